@@ -1,0 +1,175 @@
+//! Matching cost of every pixel at the 128 half-resolution disparities (SPEC §4).
+//!
+//! Contract, for pixels `x0 .. x0 + n` of row `y` (`n = out.len() / 384`):
+//! ```text
+//! x >= d: lx = x,            rx = x − d
+//! x <  d: lx = min(d, w−1),  rx = max(lx − d, 0)      // the project's clamp for narrow images
+//! out[p][3d+0] = (popcount(censusL[lx] ^ censusR[rx]) − 11.08282948) · 0.1949711
+//! out[p][3d+1] = (|U_L[lx] − U_R[rx]| − 0.02175535) · 35.91432953
+//! out[p][3d+2] = (|V_L[lx] − V_R[rx]| − 0.02679042) · 26.79782867
+//! ```
+//! subtract then multiply, in f32 (bit-exact to the authors' pipeline).
+
+use crate::vector::V;
+use wide::{i32x16, u32x16};
+
+/// Disparities at half resolution.
+pub const DISPARITIES: usize = 128;
+/// Features per pixel: 3 cost kinds × 128 disparities, index `3d + k`.
+pub const FEATURES: usize = 3 * DISPARITIES;
+/// Per-kind normalisation `(c − MEAN[k]) · SCALE[k]`.
+pub const MEAN: [f32; 3] = [11.08282948, 0.02175535, 0.02679042];
+pub const SCALE: [f32; 3] = [0.1949711, 35.91432953, 26.79782867];
+
+/// One image's inputs to the cost: census codes (`h × w`) and YUV (`h × w × 3`).
+#[derive(Clone, Copy, Debug)]
+pub struct CostSide<'a> {
+    pub census: &'a [u32],
+    pub yuv: &'a [f32],
+}
+
+fn check(
+    left: &CostSide,
+    right: &CostSide,
+    width: usize,
+    y: usize,
+    x0: usize,
+    out: &[f32],
+) -> usize {
+    assert!(width > 0 && out.len() % FEATURES == 0, "whole pixels");
+    let n = out.len() / FEATURES;
+    assert!(x0 + n <= width, "tile inside the row");
+    for side in [left, right] {
+        assert!(
+            side.census.len() >= (y + 1) * width && side.yuv.len() == side.census.len() * 3,
+            "inputs cover row y"
+        );
+    }
+    n
+}
+
+/// `(lx, rx)` for pixel `x` at disparity `d` in a row of `width`.
+#[inline(always)]
+pub fn match_columns(x: usize, d: usize, width: usize) -> (usize, usize) {
+    if x >= d {
+        (x, x - d)
+    } else {
+        let lx = d.min(width - 1);
+        (lx, lx.saturating_sub(d))
+    }
+}
+
+#[inline(always)]
+fn cost_scalar(left: &CostSide, right: &CostSide, row: usize, lx: usize, rx: usize) -> [f32; 3] {
+    let (l, r) = (row + lx, row + rx);
+    let hamming = (left.census[l] ^ right.census[r]).count_ones() as f32;
+    let du = (left.yuv[l * 3 + 1] - right.yuv[r * 3 + 1]).abs();
+    let dv = (left.yuv[l * 3 + 2] - right.yuv[r * 3 + 2]).abs();
+    [
+        (hamming - MEAN[0]) * SCALE[0],
+        (du - MEAN[1]) * SCALE[1],
+        (dv - MEAN[2]) * SCALE[2],
+    ]
+}
+
+/// Scalar oracle. `scratch` is unused (the SIMD kernel's signature).
+pub fn cost_volume_reference(
+    left: CostSide,
+    right: CostSide,
+    width: usize,
+    y: usize,
+    x0: usize,
+    out: &mut [f32],
+    _scratch: &mut [u32],
+) {
+    let n = check(&left, &right, width, y, x0, out);
+    for p in 0..n {
+        for d in 0..DISPARITIES {
+            let (lx, rx) = match_columns(x0 + p, d, width);
+            let c = cost_scalar(&left, &right, y * width, lx, rx);
+            out[p * FEATURES + 3 * d..p * FEATURES + 3 * d + 3].copy_from_slice(&c);
+        }
+    }
+}
+
+/// Scratch words [`cost_volume`] needs for a row of `width`.
+pub fn cost_scratch_len(width: usize) -> usize {
+    3 * width
+}
+
+/// SIMD kernel: 16 disparities at once. The right row's census, U and V are
+/// first laid out reversed in `scratch` (`rev[w−1−rx]`), so the 16 right
+/// pixels `x−d` of consecutive disparities load as one contiguous vector.
+/// Popcount is a SWAR reduction. Blocks touching `x < d` take the scalar rule.
+pub fn cost_volume(
+    left: CostSide,
+    right: CostSide,
+    width: usize,
+    y: usize,
+    x0: usize,
+    out: &mut [f32],
+    scratch: &mut [u32],
+) {
+    let n = check(&left, &right, width, y, x0, out);
+    assert!(scratch.len() >= cost_scratch_len(width), "scratch size");
+    let row = y * width;
+    let (rev_census, rest) = scratch.split_at_mut(width);
+    let (rev_u, rev_v) = rest.split_at_mut(width);
+    // Only right columns x0+n-1 down to x0-127 are read.
+    let lo = x0.saturating_sub(DISPARITIES - 1);
+    for rx in lo..x0 + n {
+        let i = width - 1 - rx;
+        rev_census[i] = right.census[row + rx];
+        rev_u[i] = right.yuv[(row + rx) * 3 + 1].to_bits();
+        rev_v[i] = right.yuv[(row + rx) * 3 + 2].to_bits();
+    }
+    let mean: [V; 3] = std::array::from_fn(|k| V::splat(MEAN[k]));
+    let scale: [V; 3] = std::array::from_fn(|k| V::splat(SCALE[k]));
+    for p in 0..n {
+        let x = x0 + p;
+        let dst = &mut out[p * FEATURES..(p + 1) * FEATURES];
+        let lc = u32x16::splat(left.census[row + x]);
+        let lu = V::splat(left.yuv[(row + x) * 3 + 1]);
+        let lv = V::splat(left.yuv[(row + x) * 3 + 2]);
+        for d0 in (0..DISPARITIES).step_by(16) {
+            if x < d0 + 15 {
+                for d in d0..d0 + 16 {
+                    let (lx, rx) = match_columns(x, d, width);
+                    dst[3 * d..3 * d + 3].copy_from_slice(&cost_scalar(&left, &right, row, lx, rx));
+                }
+                continue;
+            }
+            let at = width - 1 - x + d0;
+            let hamming = popcount(lc ^ load_u32(rev_census, at));
+            let hamming = V::from_i32x16(bytemuck::cast::<u32x16, i32x16>(hamming));
+            let du = (lu - bytemuck::cast::<u32x16, V>(load_u32(rev_u, at))).abs();
+            let dv = (lv - bytemuck::cast::<u32x16, V>(load_u32(rev_v, at))).abs();
+            let kinds = [
+                ((hamming - mean[0]) * scale[0]).to_array(),
+                ((du - mean[1]) * scale[1]).to_array(),
+                ((dv - mean[2]) * scale[2]).to_array(),
+            ];
+            let block = &mut dst[3 * d0..3 * d0 + 48];
+            for (l, triple) in block.chunks_exact_mut(3).enumerate() {
+                triple[0] = kinds[0][l];
+                triple[1] = kinds[1][l];
+                triple[2] = kinds[2][l];
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn load_u32(s: &[u32], at: usize) -> u32x16 {
+    let a: [u32; 16] = s[at..at + 16].try_into().expect("16 lanes");
+    u32x16::from(a)
+}
+
+/// Bit count of each lane (SWAR: pairs, nibbles, bytes, then a multiply-sum).
+#[inline(always)]
+fn popcount(v: u32x16) -> u32x16 {
+    let v = v - ((v >> 1) & u32x16::splat(0x5555_5555));
+    let v = (v & u32x16::splat(0x3333_3333)) + ((v >> 2) & u32x16::splat(0x3333_3333));
+    let v = (v + (v >> 4)) & u32x16::splat(0x0F0F_0F0F);
+    (v * u32x16::splat(0x0101_0101)) >> 24
+}

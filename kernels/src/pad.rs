@@ -1,0 +1,82 @@
+//! Reflect padding to multiples of 16 (SPEC §6), of a channel concatenation.
+//!
+//! Contract: `py = (16 − h mod 16) mod 16`, `top = py / 2`, `bottom = py − top`
+//! (same for x: `left`, `right`). Output `(h+py) × (w+px) × C` with
+//! `out[Y][X] = in[reflect(Y − top, h)][reflect(X − left, w)]` where
+//! `reflect(i, n)` mirrors without repeating the edge (−1 → 1, n → n−2).
+//! `C` is the channel count of the [`Concat`] input, its first map first.
+//! Valid for `h, w ≥ 9` (a pad never exceeds 15, so `top, bottom ≤ 8 ≤ n − 1`).
+
+use crate::Concat;
+
+/// Padding of one dimension: `(before, after)`.
+pub fn reflect_pad_amounts(n: usize) -> (usize, usize) {
+    let p = (16 - n % 16) % 16;
+    (p / 2, p - p / 2)
+}
+
+/// Padded size of one dimension.
+pub fn padded_len(n: usize) -> usize {
+    n.div_ceil(16) * 16
+}
+
+#[inline(always)]
+fn reflect(i: isize, n: usize) -> usize {
+    let n = n as isize;
+    let r = if i < 0 {
+        -i
+    } else if i >= n {
+        2 * (n - 1) - i
+    } else {
+        i
+    };
+    r as usize
+}
+
+fn check(src: &Concat, height: usize, width: usize, out: &[f32]) {
+    assert!(
+        height >= 9 && width >= 9,
+        "reflect padding needs at least 9×9"
+    );
+    src.assert_pixels(height * width);
+    assert_eq!(
+        out.len(),
+        padded_len(height) * padded_len(width) * src.channels(),
+        "output size"
+    );
+}
+
+/// Scalar oracle.
+pub fn reflect_pad16_reference(src: Concat, height: usize, width: usize, out: &mut [f32]) {
+    check(&src, height, width, out);
+    let (top, _) = reflect_pad_amounts(height);
+    let (left, _) = reflect_pad_amounts(width);
+    let (ph, pw, c) = (padded_len(height), padded_len(width), src.channels());
+    for y in 0..ph {
+        let sy = reflect(y as isize - top as isize, height);
+        for x in 0..pw {
+            let sx = reflect(x as isize - left as isize, width);
+            for ch in 0..c {
+                out[(y * pw + x) * c + ch] = src.at(sy * width + sx, ch);
+            }
+        }
+    }
+}
+
+/// Copy kernel: each output pixel is two contiguous slice copies (the two maps'
+/// channels), which compile to vector moves.
+pub fn reflect_pad16(src: Concat, height: usize, width: usize, out: &mut [f32]) {
+    check(&src, height, width, out);
+    let (top, _) = reflect_pad_amounts(height);
+    let (left, _) = reflect_pad_amounts(width);
+    let (ph, pw) = (padded_len(height), padded_len(width));
+    let (ca, cb) = (src.first_channels, src.second_channels);
+    for (y, out_row) in out.chunks_exact_mut(pw * (ca + cb)).enumerate().take(ph) {
+        let sy = reflect(y as isize - top as isize, height);
+        for (x, px) in out_row.chunks_exact_mut(ca + cb).enumerate() {
+            let s = sy * width + reflect(x as isize - left as isize, width);
+            px[..ca].copy_from_slice(&src.first[s * ca..(s + 1) * ca]);
+            px[ca..].copy_from_slice(&src.second[s * cb..(s + 1) * cb]);
+        }
+    }
+}

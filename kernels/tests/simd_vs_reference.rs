@@ -1,0 +1,227 @@
+//! Every SIMD kernel against its scalar reference on random, ragged shapes.
+//!
+//! Shapes straddle the vector width (16 lanes) and the tile sizes (8 pixels,
+//! 32 output channels). Outputs start as NaN, so an element a kernel forgets to
+//! write fails the comparison. Multiples of 0.25 make every float sum exact,
+//! so those cases compare bit for bit; random floats compare within a bound
+//! that grows with the dot-product length.
+
+use fdscs_kernels::census::{census, census_reference};
+use fdscs_kernels::conv1x1::{conv1x1, conv1x1_reference};
+use fdscs_kernels::conv3x3::{conv3x3, conv3x3_reference};
+use fdscs_kernels::cost::{
+    CostSide, FEATURES, cost_scratch_len, cost_volume, cost_volume_reference,
+};
+use fdscs_kernels::pad::{padded_len, reflect_pad16, reflect_pad16_reference};
+use fdscs_kernels::pool::{maxpool2x2, maxpool2x2_reference};
+use fdscs_kernels::preprocess::{half_res_yuv, half_res_yuv_reference};
+use fdscs_kernels::shuffle::{conv1x1_depth_to_space, conv1x1_depth_to_space_reference};
+use fdscs_kernels::upsample::{upsample_select_crop, upsample_select_crop_reference};
+use fdscs_kernels::{Concat, ConvWeights, Epilogue};
+use proptest::prelude::*;
+
+/// A small deterministic generator (splitmix64), seeded by proptest.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+    fn u32(&mut self) -> u32 {
+        self.next() as u32
+    }
+}
+
+fn rng(seed: u64) -> Rng {
+    Rng(seed)
+}
+
+/// Multiples of 0.25 in [−2, 2]: every product and sum below stays exact in f32.
+fn quarters(rng: &mut Rng, n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|_| (rng.below(17) as i32 - 8) as f32 * 0.25)
+        .collect()
+}
+
+fn floats(rng: &mut Rng, n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|_| (rng.next() >> 40) as f32 / (1u64 << 23) as f32 - 1.0)
+        .collect()
+}
+
+fn bytes(rng: &mut Rng, n: usize) -> Vec<u8> {
+    (0..n).map(|_| rng.next() as u8).collect()
+}
+
+/// Exact equality for exact data; otherwise |a−b| ≤ 1e-6·len·(1+|a|).
+fn assert_close(simd: &[f32], reference: &[f32], exact: bool, len: usize) {
+    assert_eq!(simd.len(), reference.len());
+    for (i, (&a, &b)) in simd.iter().zip(reference).enumerate() {
+        assert!(!a.is_nan() && !b.is_nan(), "unwritten element {i}");
+        if exact {
+            assert_eq!(a.to_bits(), b.to_bits(), "element {i}: {a} vs {b}");
+        } else {
+            let tol = 1e-6 * len as f32 * (1.0 + b.abs());
+            assert!((a - b).abs() <= tol, "element {i}: {a} vs {b} (tol {tol})");
+        }
+    }
+}
+
+fn weights(rng: &mut Rng, k: usize, cin: usize, cout: usize, exact: bool) -> ConvWeights {
+    let draw = |rng: &mut Rng, n| {
+        if exact {
+            quarters(rng, n)
+        } else {
+            floats(rng, n)
+        }
+    };
+    let w = draw(rng, k * k * cin * cout);
+    let b = draw(rng, cout);
+    ConvWeights::new(k, k, cin, cout, &w, &b)
+}
+
+fn epilogue(i: u8) -> Epilogue {
+    match i % 3 {
+        0 => Epilogue::Relu,
+        1 => Epilogue::Linear,
+        _ => Epilogue::ReluAfterOffset(128.0),
+    }
+}
+
+const EDGE_SIZES: [usize; 11] = [1, 2, 7, 8, 9, 15, 16, 17, 31, 32, 33];
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn conv1x1_matches(pixels in prop::sample::select(EDGE_SIZES.to_vec()), cin in 1usize..50,
+                       cout in prop::sample::select(vec![1usize, 7, 16, 17, 31, 32, 33, 48, 64, 80]),
+                       exact: bool, epi: u8, seed: u64) {
+        let mut r = rng(seed);
+        let w = weights(&mut r, 1, cin, cout, exact);
+        let x = if exact { quarters(&mut r, pixels * cin) } else { floats(&mut r, pixels * cin) };
+        let (mut a, mut b) = (vec![f32::NAN; pixels * cout], vec![f32::NAN; pixels * cout]);
+        conv1x1(&x, pixels, &w, epilogue(epi), &mut a);
+        conv1x1_reference(&x, pixels, &w, epilogue(epi), &mut b);
+        assert_close(&a, &b, exact, cin);
+    }
+
+    #[test]
+    fn conv3x3_matches(height in 1usize..12, width in prop::sample::select(EDGE_SIZES.to_vec()),
+                       ca in 1usize..20, cb in prop::sample::select(vec![0usize, 1, 3, 16, 17]),
+                       cout in prop::sample::select(vec![1usize, 15, 16, 17, 32, 48]),
+                       exact: bool, epi: u8, seed: u64, band in 0usize..3) {
+        let mut r = rng(seed);
+        let w = weights(&mut r, 3, ca + cb, cout, exact);
+        let draw = |r: &mut Rng, n| if exact { quarters(r, n) } else { floats(r, n) };
+        let (first, second) = (draw(&mut r, height * width * ca), draw(&mut r, height * width * cb));
+        let src = Concat::pair(&first, ca, &second, cb);
+        // A band of rows starting at row0, as a threaded driver would hand out.
+        let row0 = band.min(height - 1);
+        let rows = height - row0;
+        let (mut a, mut b) = (vec![f32::NAN; rows * width * cout], vec![f32::NAN; rows * width * cout]);
+        conv3x3(src, height, width, &w, epilogue(epi), &mut a, row0);
+        conv3x3_reference(src, height, width, &w, epilogue(epi), &mut b, row0);
+        assert_close(&a, &b, exact, 9 * (ca + cb));
+    }
+
+    #[test]
+    fn learned_upsampling_matches(rows in 1usize..4, width in prop::sample::select(EDGE_SIZES.to_vec()),
+                                  cin in 1usize..40, n in prop::sample::select(vec![1usize, 5, 16, 20, 32, 48]),
+                                  exact: bool, seed: u64) {
+        let mut r = rng(seed);
+        let w = weights(&mut r, 1, cin, 4 * n, exact);
+        let x = if exact { quarters(&mut r, rows * width * cin) } else { floats(&mut r, rows * width * cin) };
+        let len = rows * width * 4 * n;
+        let (mut a, mut b) = (vec![f32::NAN; len], vec![f32::NAN; len]);
+        conv1x1_depth_to_space(&x, width, &w, Epilogue::Relu, &mut a);
+        conv1x1_depth_to_space_reference(&x, width, &w, Epilogue::Relu, &mut b);
+        assert_close(&a, &b, exact, cin);
+    }
+
+    #[test]
+    fn maxpool_matches(height in 1usize..10, width in prop::sample::select(EDGE_SIZES.to_vec()),
+                       channels in prop::sample::select(EDGE_SIZES.to_vec()), seed: u64) {
+        let mut r = rng(seed);
+        let x = floats(&mut r, height * width * channels);
+        let len = (height / 2) * (width / 2) * channels;
+        let (mut a, mut b) = (vec![f32::NAN; len], vec![f32::NAN; len]);
+        maxpool2x2(&x, height, width, channels, &mut a);
+        maxpool2x2_reference(&x, height, width, channels, &mut b);
+        assert_close(&a, &b, true, 1);
+    }
+
+    #[test]
+    fn reflect_pad_matches(height in 9usize..40, width in 9usize..40, ca in 1usize..5, cb in 0usize..18, seed: u64) {
+        let mut r = rng(seed);
+        let (first, second) = (floats(&mut r, height * width * ca), floats(&mut r, height * width * cb));
+        let src = Concat::pair(&first, ca, &second, cb);
+        let len = padded_len(height) * padded_len(width) * (ca + cb);
+        let (mut a, mut b) = (vec![f32::NAN; len], vec![f32::NAN; len]);
+        reflect_pad16(src, height, width, &mut a);
+        reflect_pad16_reference(src, height, width, &mut b);
+        assert_close(&a, &b, true, 1);
+    }
+
+    #[test]
+    fn preprocess_is_bit_exact(height in 1usize..12, width in 1usize..40, seed: u64) {
+        let mut r = rng(seed);
+        let rgb = bytes(&mut r, height * width * 3);
+        let len = height.div_ceil(2) * width.div_ceil(2) * 3;
+        let (mut la, mut ya, mut lb, mut yb) = (vec![f32::NAN; len], vec![f32::NAN; len], vec![f32::NAN; len], vec![f32::NAN; len]);
+        half_res_yuv(&rgb, height, width, &mut la, &mut ya);
+        half_res_yuv_reference(&rgb, height, width, &mut lb, &mut yb);
+        assert_close(&la, &lb, true, 1);
+        assert_close(&ya, &yb, true, 1);
+    }
+
+    #[test]
+    fn census_is_bit_exact(height in 1usize..12, width in prop::sample::select(vec![1usize, 2, 5, 16, 19, 20, 21, 36, 37, 50]),
+                           quantised: bool, seed: u64) {
+        let mut r = rng(seed);
+        // Quantised luma makes ties (centre == neighbour) common, which the rule must get right.
+        let yuv: Vec<f32> = if quantised { quarters(&mut r, height * width * 3) } else { floats(&mut r, height * width * 3) };
+        let (mut a, mut b) = (vec![u32::MAX; height * width], vec![u32::MAX; height * width]);
+        let mut scratch = vec![0.0; height * width];
+        census(&yuv, height, width, &mut a, &mut scratch);
+        census_reference(&yuv, height, width, &mut b);
+        prop_assert_eq!(a, b);
+    }
+
+    #[test]
+    fn cost_volume_is_bit_exact(width in prop::sample::select(vec![1usize, 9, 16, 51, 127, 128, 129, 143, 200]),
+                                x0_frac in 0.0f64..1.0, n in 1usize..40, seed: u64) {
+        let mut r = rng(seed);
+        let height = 2;
+        let codes = |r: &mut Rng| (0..height * width).map(|_| r.u32() & 0x01FF_FFFE).collect::<Vec<u32>>();
+        let (cl, cr) = (codes(&mut r), codes(&mut r));
+        let (yl, yr) = (floats(&mut r, height * width * 3), floats(&mut r, height * width * 3));
+        let x0 = ((width as f64 * x0_frac) as usize).min(width - 1);
+        let n = n.min(width - x0);
+        let (left, right) = (CostSide { census: &cl, yuv: &yl }, CostSide { census: &cr, yuv: &yr });
+        let (mut a, mut b) = (vec![f32::NAN; n * FEATURES], vec![f32::NAN; n * FEATURES]);
+        let mut scratch = vec![0u32; cost_scratch_len(width)];
+        cost_volume(left, right, width, 1, x0, &mut a, &mut scratch);
+        cost_volume_reference(left, right, width, 1, x0, &mut b, &mut scratch);
+        assert_close(&a, &b, true, 1);
+    }
+
+    #[test]
+    fn final_upsampling_matches(height in 1usize..20, width in 1usize..40, seed: u64) {
+        let mut r = rng(seed);
+        let (h, w) = (height.div_ceil(2), width.div_ceil(2));
+        // Disparities on a coarse grid so that |N − B| = 1 exactly happens too.
+        let half: Vec<f32> = (0..h * w).map(|_| r.below(8) as f32 * 0.5).collect();
+        let (mut a, mut b) = (vec![f32::NAN; height * width], vec![f32::NAN; height * width]);
+        upsample_select_crop(&half, h, w, height, width, &mut a);
+        upsample_select_crop_reference(&half, h, w, height, width, &mut b);
+        assert_close(&a, &b, true, 1);
+    }
+}
