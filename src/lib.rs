@@ -1,1 +1,26 @@
+//! fdscs: a CPU inference engine for FDSCS, "Fast Deep Stereo with 2D
+//! Convolutional Processing of Cost Signatures" (Yee & Chakrabarti, WACV 2020).
+//!
+//! ```no_run
+//! use fdscs::{Engine, Image, Model};
+//! let model = Model::load_default(None)?;              // --weights, $FDSCS_WEIGHTS, default path
+//! let mut engine = Engine::new(model)?;
+//! let (w, h) = (1242, 375);
+//! let (left, right) = (vec![0u8; w * h * 3], vec![0u8; w * h * 3]);
+//! let disparity = engine.infer(&Image { width: w, height: h, rgb: &left },
+//!                              &Image { width: w, height: h, rgb: &right })?;
+//! assert_eq!(disparity.len(), w * h);
+//! # Ok::<(), fdscs::Error>(())
+//! ```
 
+pub mod error;
+pub mod io;
+pub mod model;
+pub mod network;
+pub mod weights;
+
+pub use error::{Error, Result, WEIGHTS_SHA256, WEIGHTS_URL};
+pub use model::{LAYERS, LayerSpec, Model, default_weights_path, locate_weights};
+pub use network::{
+    Engine, EngineOptions, Image, KernelSet, MIN_SIDE, Probe, StageTime, validate_pair,
+};

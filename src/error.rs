@@ -1,0 +1,199 @@
+//! One typed error for every boundary of the engine: weights, images, outputs, downloads.
+
+use std::fmt;
+use std::path::PathBuf;
+
+/// Where users get the authors' weights, and the file's checksum.
+pub const WEIGHTS_URL: &str = "https://github.com/ayanc/fdscs/raw/master/wts/bn600k.npz";
+pub const WEIGHTS_SHA256: &str = "ff4575629be644b3b322b8da4d5fe50c9b40cce2d70bf4a5b016bc3826d34fed";
+
+pub type Result<T> = std::result::Result<T, Error>;
+
+#[derive(Debug)]
+#[non_exhaustive]
+pub enum Error {
+    /// No weights file at any of the places searched.
+    WeightsNotFound { searched: Vec<PathBuf> },
+    /// Reading or writing a file failed.
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// The weights file is not a readable zip archive (offset of the fault).
+    CorruptArchive { offset: u64, reason: String },
+    /// A zip entry is compressed; numpy's `savez` stores entries and so do the authors.
+    CompressedEntry { name: String, method: u16 },
+    /// A tensor the network needs is absent.
+    MissingTensor { name: String },
+    /// The archive holds a tensor the network does not have.
+    UnexpectedTensor { name: String },
+    /// The archive holds the same tensor twice.
+    DuplicateTensor { name: String },
+    /// A `.npy` header is malformed.
+    BadTensorHeader { name: String, reason: String },
+    /// A tensor is not little-endian float32.
+    WrongDtype { name: String, descr: String },
+    /// A tensor is stored in Fortran (column-major) order.
+    FortranOrder { name: String },
+    /// A tensor's shape differs from the layer table.
+    WrongShape {
+        name: String,
+        expected: Vec<usize>,
+        found: Vec<usize>,
+    },
+    /// A tensor's data size disagrees with its header (truncated or padded entry).
+    WrongDataSize {
+        name: String,
+        expected: u64,
+        found: u64,
+    },
+    /// A weight is NaN or infinite.
+    NonFinite {
+        name: String,
+        index: usize,
+        value: f32,
+    },
+    /// An input image is below the network's minimum size.
+    ImageTooSmall {
+        width: usize,
+        height: usize,
+        min: usize,
+    },
+    /// An input image has more pixels than the configured limit.
+    ImageTooLarge {
+        width: usize,
+        height: usize,
+        limit: usize,
+    },
+    /// Left and right differ in size.
+    SizeMismatch {
+        left: (usize, usize),
+        right: (usize, usize),
+    },
+    /// A pixel buffer's length does not match its stated size.
+    BadPixelBuffer { expected: usize, found: usize },
+    /// An image file could not be decoded.
+    ImageDecode { path: PathBuf, reason: String },
+    /// An output could not be encoded or written.
+    ImageEncode { path: PathBuf, reason: String },
+    /// A download failed.
+    Download { url: String, reason: String },
+    /// A downloaded file's checksum is wrong (the file was deleted).
+    ChecksumMismatch { expected: String, found: String },
+    /// A bad argument (thread count, option value, …).
+    InvalidArgument(String),
+    /// The GPU backend was requested but this build has no `wgpu` feature.
+    GpuNotCompiled,
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        use Error::*;
+        match self {
+            WeightsNotFound { searched } => {
+                let places: Vec<String> =
+                    searched.iter().map(|p| p.display().to_string()).collect();
+                write!(
+                    f,
+                    "weights file bn600k.npz not found (looked in: {}); run `fdscs fetch-weights` \
+                     or download {WEIGHTS_URL} (sha256 {WEIGHTS_SHA256}) and pass --weights FILE or set FDSCS_WEIGHTS",
+                    places.join(", ")
+                )
+            }
+            Io { path, source } => write!(f, "{}: {source}", path.display()),
+            CorruptArchive { offset, reason } => {
+                write!(f, "weights archive is corrupt at byte {offset}: {reason}")
+            }
+            CompressedEntry { name, method } => {
+                write!(
+                    f,
+                    "tensor {name}: zip entry is compressed (method {method}); only stored entries are read"
+                )
+            }
+            MissingTensor { name } => write!(f, "tensor {name} is missing from the weights file"),
+            UnexpectedTensor { name } => {
+                write!(f, "tensor {name} is not part of the FDSCS network")
+            }
+            DuplicateTensor { name } => {
+                write!(f, "tensor {name} appears twice in the weights file")
+            }
+            BadTensorHeader { name, reason } => {
+                write!(f, "tensor {name}: bad .npy header: {reason}")
+            }
+            WrongDtype { name, descr } => write!(
+                f,
+                "tensor {name}: dtype {descr}, expected little-endian float32 '<f4'"
+            ),
+            FortranOrder { name } => write!(f, "tensor {name}: Fortran order, expected C order"),
+            WrongShape {
+                name,
+                expected,
+                found,
+            } => {
+                write!(f, "tensor {name}: shape {found:?}, expected {expected:?}")
+            }
+            WrongDataSize {
+                name,
+                expected,
+                found,
+            } => {
+                write!(
+                    f,
+                    "tensor {name}: {found} data bytes, header implies {expected}"
+                )
+            }
+            NonFinite { name, index, value } => write!(
+                f,
+                "tensor {name}: non-finite value {value} at index {index}"
+            ),
+            ImageTooSmall { width, height, min } => {
+                write!(
+                    f,
+                    "image is {width}x{height}; both sides must be at least {min} px"
+                )
+            }
+            ImageTooLarge {
+                width,
+                height,
+                limit,
+            } => {
+                write!(
+                    f,
+                    "image is {width}x{height} = {} pixels, over the limit of {limit}",
+                    width * height
+                )
+            }
+            SizeMismatch { left, right } => write!(
+                f,
+                "left image is {}x{} but right image is {}x{}; a rectified pair has one size",
+                left.0, left.1, right.0, right.1
+            ),
+            BadPixelBuffer { expected, found } => {
+                write!(
+                    f,
+                    "pixel buffer holds {found} bytes, expected {expected} (width x height x 3)"
+                )
+            }
+            ImageDecode { path, reason } => {
+                write!(f, "{}: cannot read image: {reason}", path.display())
+            }
+            ImageEncode { path, reason } => write!(f, "{}: cannot write: {reason}", path.display()),
+            Download { url, reason } => write!(f, "download of {url} failed: {reason}"),
+            ChecksumMismatch { expected, found } => write!(
+                f,
+                "downloaded weights have sha256 {found}, expected {expected}; the file was deleted"
+            ),
+            InvalidArgument(msg) => write!(f, "{msg}"),
+            GpuNotCompiled => write!(f, "the GPU backend needs a build with `--features wgpu`"),
+        }
+    }
+}
+
+impl std::error::Error for Error {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Error::Io { source, .. } => Some(source),
+            _ => None,
+        }
+    }
+}

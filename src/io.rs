@@ -1,0 +1,274 @@
+//! Files in and out: PNG/JPEG images in, KITTI 16-bit PNG, PFM and colour
+//! visualisations out.
+
+use crate::error::{Error, Result};
+use std::io::Write;
+use std::path::Path;
+
+/// An owned 8-bit RGB image as decoded from a file, with what was converted.
+#[derive(Clone, Debug)]
+pub struct RgbImage {
+    pub width: usize,
+    pub height: usize,
+    pub rgb: Vec<u8>,
+    /// Conversions applied (grayscale → RGB, alpha dropped, 16 → 8 bit), one line each.
+    pub notices: Vec<String>,
+}
+
+impl RgbImage {
+    pub fn view(&self) -> crate::Image<'_> {
+        crate::Image {
+            width: self.width,
+            height: self.height,
+            rgb: &self.rgb,
+        }
+    }
+}
+
+/// Largest side decoded; bigger files are refused before their pixels are allocated.
+pub const MAX_DECODE_SIDE: u32 = 1 << 15;
+
+/// Decodes an image file (format from its content, not its name) into 8-bit RGB.
+///
+/// Conversions, each reported in `notices`: grayscale → R = G = B; alpha dropped;
+/// palette expanded; 16-bit channels scaled to 8 bits as `round(v / 257)`, i.e.
+/// `v / 65535` of full range; float images clamped to [0, 1] then scaled.
+pub fn load_rgb(path: &Path) -> Result<RgbImage> {
+    let decode_err = |reason: String| Error::ImageDecode {
+        path: path.to_path_buf(),
+        reason,
+    };
+    if path.is_dir() {
+        return Err(decode_err("is a directory, not an image file".into()));
+    }
+    let reader = image::ImageReader::open(path).map_err(|e| Error::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    let mut reader = reader.with_guessed_format().map_err(|e| Error::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    if reader.format().is_none() {
+        return Err(decode_err("not a PNG or JPEG file".into()));
+    }
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_DECODE_SIDE);
+    limits.max_image_height = Some(MAX_DECODE_SIDE);
+    limits.max_alloc = Some(2 << 30);
+    reader.limits(limits);
+    let img = reader.decode().map_err(|e| decode_err(e.to_string()))?;
+    let name = path.display();
+    let mut notices = Vec::new();
+    use image::DynamicImage as D;
+    match &img {
+        D::ImageRgb8(_) => {}
+        D::ImageLuma8(_) => notices.push(format!(
+            "{name}: grayscale image converted to RGB (R = G = B)"
+        )),
+        D::ImageLumaA8(_) => notices.push(format!(
+            "{name}: grayscale+alpha image converted to RGB, alpha dropped"
+        )),
+        D::ImageRgba8(_) => notices.push(format!("{name}: alpha channel dropped")),
+        D::ImageLuma16(_) | D::ImageLumaA16(_) | D::ImageRgb16(_) | D::ImageRgba16(_) => notices
+            .push(format!(
+                "{name}: 16-bit image scaled to 8 bits (v/65535 of full range, rounded)"
+            )),
+        _ => notices.push(format!(
+            "{name}: {:?} image converted to 8-bit RGB",
+            img.color()
+        )),
+    }
+    let rgb = img.to_rgb8();
+    Ok(RgbImage {
+        width: rgb.width() as usize,
+        height: rgb.height() as usize,
+        rgb: rgb.into_raw(),
+        notices,
+    })
+}
+
+fn encode_err(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::ImageEncode {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    }
+}
+
+/// KITTI's 16-bit disparity value: `u16(max(1, min(255, d) · 256))` (0 would mean "invalid").
+pub fn kitti_value(d: f32) -> u16 {
+    (d.min(255.0) * 256.0).max(1.0) as u16
+}
+
+/// Writes a disparity map as a KITTI 16-bit grayscale PNG (SPEC §9).
+pub fn write_kitti_png(path: &Path, disp: &[f32], width: usize, height: usize) -> Result<()> {
+    let data: Vec<u16> = disp.iter().map(|&d| kitti_value(d)).collect();
+    let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
+        width as u32,
+        height as u32,
+        data,
+    )
+    .ok_or_else(|| encode_err(path, "size mismatch"))?;
+    img.save_with_format(path, image::ImageFormat::Png)
+        .map_err(|e| encode_err(path, e))
+}
+
+/// Reads a KITTI 16-bit disparity PNG: `v / 256`, 0 → NaN (no ground truth).
+pub fn read_kitti_png(path: &Path) -> Result<(Vec<f32>, usize, usize)> {
+    let img = image::open(path).map_err(|e| Error::ImageDecode {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    let gray = img.to_luma16();
+    let (w, h) = (gray.width() as usize, gray.height() as usize);
+    Ok((
+        gray.into_raw()
+            .into_iter()
+            .map(|v| if v == 0 { f32::NAN } else { v as f32 / 256.0 })
+            .collect(),
+        w,
+        h,
+    ))
+}
+
+/// Writes a Middlebury PFM: `Pf`, size, scale −1 (little endian), rows bottom to top.
+pub fn write_pfm(path: &Path, disp: &[f32], width: usize, height: usize) -> Result<()> {
+    let mut bytes = format!("Pf\n{width} {height}\n-1\n").into_bytes();
+    bytes.reserve(disp.len() * 4);
+    for row in disp.chunks_exact(width).rev() {
+        for v in row {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    let mut f = std::fs::File::create(path).map_err(|e| encode_err(path, e))?;
+    f.write_all(&bytes).map_err(|e| encode_err(path, e))
+}
+
+/// Reads a single-channel PFM (either endianness) into top-to-bottom rows.
+pub fn read_pfm(path: &Path) -> Result<(Vec<f32>, usize, usize)> {
+    let bad = |reason: &str| Error::ImageDecode {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    };
+    let bytes = std::fs::read(path).map_err(|e| Error::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    let mut fields = Vec::new();
+    let mut at = 0;
+    while fields.len() < 4 {
+        while at < bytes.len() && bytes[at].is_ascii_whitespace() {
+            at += 1;
+        }
+        let start = at;
+        while at < bytes.len() && !bytes[at].is_ascii_whitespace() {
+            at += 1;
+        }
+        if start == at {
+            return Err(bad("truncated PFM header"));
+        }
+        fields.push(String::from_utf8_lossy(&bytes[start..at]).into_owned());
+    }
+    at += 1;
+    if fields[0] != "Pf" {
+        return Err(bad("not a single-channel PFM"));
+    }
+    let (w, h): (usize, usize) = (
+        fields[1].parse().map_err(|_| bad("bad width"))?,
+        fields[2].parse().map_err(|_| bad("bad height"))?,
+    );
+    let scale: f32 = fields[3].parse().map_err(|_| bad("bad scale"))?;
+    let data = bytes.get(at..).ok_or_else(|| bad("no data"))?;
+    if w.checked_mul(h).and_then(|n| n.checked_mul(4)) != Some(data.len()) {
+        return Err(bad("data size does not match the header"));
+    }
+    let mut rows: Vec<f32> = data
+        .chunks_exact(4)
+        .map(|c| {
+            let b: [u8; 4] = c.try_into().expect("4 bytes");
+            if scale < 0.0 {
+                f32::from_le_bytes(b)
+            } else {
+                f32::from_be_bytes(b)
+            }
+        })
+        .collect();
+    // Bottom-to-top on disk.
+    let mut flipped = Vec::with_capacity(rows.len());
+    for row in rows.chunks_exact(w.max(1)).rev() {
+        flipped.extend_from_slice(row);
+    }
+    rows = flipped;
+    Ok((rows, w, h))
+}
+
+/// The KITTI devkit's disparity colour map (`disp_to_color`): eight control colours
+/// with relative bin widths, dark blue (near 0) through red to white (at `max`).
+pub fn kitti_color(value: f32, max: f32) -> [u8; 3] {
+    const MAP: [[f32; 4]; 8] = [
+        [0.0, 0.0, 0.0, 114.0],
+        [0.0, 0.0, 1.0, 185.0],
+        [1.0, 0.0, 0.0, 114.0],
+        [1.0, 0.0, 1.0, 174.0],
+        [0.0, 1.0, 0.0, 114.0],
+        [0.0, 1.0, 1.0, 185.0],
+        [1.0, 1.0, 0.0, 114.0],
+        [1.0, 1.0, 1.0, 0.0],
+    ];
+    let sum: f32 = MAP.iter().map(|m| m[3]).sum();
+    let v = if max > 0.0 && value.is_finite() {
+        (value / max).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let mut cumulative = 0.0;
+    let mut bin = 6;
+    for (i, m) in MAP.iter().enumerate().take(7) {
+        let next = cumulative + m[3] / sum;
+        if v < next {
+            bin = i;
+            break;
+        }
+        cumulative = next;
+    }
+    if bin == 6 {
+        cumulative = MAP[..6].iter().map(|m| m[3] / sum).sum();
+    }
+    let t = 1.0 - (v - cumulative) * (sum / MAP[bin][3]);
+    std::array::from_fn(|c| {
+        ((t * MAP[bin][c] + (1.0 - t) * MAP[bin + 1][c]) * 255.0).clamp(0.0, 255.0) as u8
+    })
+}
+
+/// Colour image of a disparity map with the KITTI map, scaled to `max` (the map's
+/// own maximum when `None`, as the devkit does). Invalid (NaN) pixels are black.
+pub fn color_image(disp: &[f32], max: Option<f32>) -> Vec<u8> {
+    let max = max.unwrap_or_else(|| {
+        disp.iter()
+            .copied()
+            .filter(|v| v.is_finite())
+            .fold(0.0, f32::max)
+    });
+    disp.iter()
+        .flat_map(|&d| {
+            if d.is_nan() {
+                [0, 0, 0]
+            } else {
+                kitti_color(d, max)
+            }
+        })
+        .collect()
+}
+
+/// Writes an 8-bit RGB PNG.
+pub fn write_rgb_png(path: &Path, rgb: &[u8], width: usize, height: usize) -> Result<()> {
+    image::save_buffer_with_format(
+        path,
+        rgb,
+        width as u32,
+        height as u32,
+        image::ExtendedColorType::Rgb8,
+        image::ImageFormat::Png,
+    )
+    .map_err(|e| encode_err(path, e))
+}

@@ -1,0 +1,233 @@
+//! The network's layer table and the loaded model.
+
+use crate::error::{Error, Result};
+use crate::weights::{Tensor, read_npz, read_npz_file};
+use fdscs_kernels::ConvWeights;
+use std::path::{Path, PathBuf};
+
+/// One convolution of FDSCS: `name_w` is `[k, k, cin, cout]` (HWIO), `name_b` `[cout]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LayerSpec {
+    pub name: &'static str,
+    pub kernel: usize,
+    pub cin: usize,
+    pub cout: usize,
+}
+
+const fn layer(name: &'static str, kernel: usize, cin: usize, cout: usize) -> LayerSpec {
+    LayerSpec {
+        name,
+        kernel,
+        cin,
+        cout,
+    }
+}
+
+/// Channels of U-Net level `L` (5 = full U-Net size … 1 = coarsest): `32 + 16·(5 − L)`.
+pub const fn unet_channels(level: usize) -> usize {
+    32 + 16 * (5 - level)
+}
+
+/// Every layer of FDSCS in the order the data meet them (SPEC §5, §7).
+pub const LAYERS: [LayerSpec; 30] = [
+    // Signature: per-pixel 1×1 layers over the 384 matching costs.
+    layer("enc0", 1, 384, 192),
+    layer("enc1", 1, 192, 96),
+    layer("enc2", 1, 96, 48),
+    layer("enc3", 1, 48, 32),
+    // Context: 3×3 layers over [lrl, signature].
+    layer("cenc", 3, 35, 32),
+    layer("cenc1", 3, 32, 32),
+    layer("cenc2", 3, 32, 32),
+    // U-Net, going down: two 3×3 layers a level.
+    layer("u1u1_5", 3, 35, 32),
+    layer("u2_5", 3, 32, 32),
+    layer("u1u1_4", 3, 32, 48),
+    layer("u2_4", 3, 48, 48),
+    layer("u1u1_3", 3, 48, 64),
+    layer("u2_3", 3, 64, 64),
+    layer("u1u1_2", 3, 64, 80),
+    layer("u2_2", 3, 80, 80),
+    layer("u1u1_1", 3, 80, 96),
+    layer("u2_1", 3, 96, 96),
+    // U-Net, going up: learned upsampling (1×1 to 4n, depth_to_space), then two 3×3.
+    layer("u1u3_2", 1, 96, 320),
+    layer("u4_2", 3, 160, 80),
+    layer("u1u5_2", 3, 80, 80),
+    layer("u1u3_3", 1, 80, 256),
+    layer("u4_3", 3, 128, 64),
+    layer("u1u5_3", 3, 64, 64),
+    layer("u1u3_4", 1, 64, 192),
+    layer("u4_4", 3, 96, 48),
+    layer("u1u5_4", 3, 48, 48),
+    layer("u1u3_5", 1, 48, 128),
+    layer("u4_5", 3, 64, 32),
+    layer("u1u5_5", 3, 32, 32),
+    // Output: one disparity per pixel.
+    layer("out", 1, 32, 1),
+];
+
+/// Index of a layer in [`LAYERS`] (panics on a name not in the table: a bug).
+pub const fn layer_index(name: &str) -> usize {
+    let mut i = 0;
+    while i < LAYERS.len() {
+        if const_str_eq(LAYERS[i].name, name) {
+            return i;
+        }
+        i += 1;
+    }
+    panic!("layer not in the table")
+}
+
+const fn const_str_eq(a: &str, b: &str) -> bool {
+    let (a, b) = (a.as_bytes(), b.as_bytes());
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut i = 0;
+    while i < a.len() {
+        if a[i] != b[i] {
+            return false;
+        }
+        i += 1;
+    }
+    true
+}
+
+/// The trained network: every layer's weights in reference and packed layouts.
+#[derive(Clone, Debug)]
+pub struct Model {
+    layers: Vec<ConvWeights>,
+}
+
+impl Model {
+    /// Loads `bn600k.npz` from `path`.
+    pub fn load(path: impl AsRef<Path>) -> Result<Model> {
+        Model::from_tensors(read_npz_file(path.as_ref())?)
+    }
+
+    /// Loads from the first of `--weights`-style explicit path, `FDSCS_WEIGHTS`, the default location.
+    pub fn load_default(explicit: Option<&Path>) -> Result<Model> {
+        Model::load(locate_weights(explicit)?)
+    }
+
+    /// Decodes an in-memory `.npz`.
+    pub fn from_npz_bytes(bytes: &[u8]) -> Result<Model> {
+        Model::from_tensors(read_npz(bytes)?)
+    }
+
+    /// Checks tensors against [`LAYERS`] (names, shapes, nothing missing, extra or repeated).
+    pub fn from_tensors(tensors: Vec<Tensor>) -> Result<Model> {
+        let mut slots: Vec<[Option<Tensor>; 2]> = (0..LAYERS.len()).map(|_| [None, None]).collect();
+        for t in tensors {
+            let found = LAYERS.iter().enumerate().find_map(|(i, l)| {
+                let (stem, kind) = t.name.rsplit_once('_')?;
+                (stem == l.name).then_some((i, kind))
+            });
+            let (i, slot) = match found {
+                Some((i, "w")) => (i, 0),
+                Some((i, "b")) => (i, 1),
+                _ => return Err(Error::UnexpectedTensor { name: t.name }),
+            };
+            if slots[i][slot].is_some() {
+                return Err(Error::DuplicateTensor { name: t.name });
+            }
+            slots[i][slot] = Some(t);
+        }
+        let mut layers = Vec::with_capacity(LAYERS.len());
+        for (spec, [w, b]) in LAYERS.iter().zip(slots) {
+            let w = w.ok_or_else(|| Error::MissingTensor {
+                name: format!("{}_w", spec.name),
+            })?;
+            let b = b.ok_or_else(|| Error::MissingTensor {
+                name: format!("{}_b", spec.name),
+            })?;
+            let w_shape = vec![spec.kernel, spec.kernel, spec.cin, spec.cout];
+            if w.shape != w_shape {
+                return Err(Error::WrongShape {
+                    name: w.name,
+                    expected: w_shape,
+                    found: w.shape,
+                });
+            }
+            if b.shape != [spec.cout] {
+                return Err(Error::WrongShape {
+                    name: b.name,
+                    expected: vec![spec.cout],
+                    found: b.shape,
+                });
+            }
+            layers.push(ConvWeights::new(
+                spec.kernel,
+                spec.kernel,
+                spec.cin,
+                spec.cout,
+                &w.data,
+                &b.data,
+            ));
+        }
+        Ok(Model { layers })
+    }
+
+    /// Weights of a layer by its table name.
+    pub fn layer(&self, name: &str) -> &ConvWeights {
+        &self.layers[LAYERS
+            .iter()
+            .position(|l| l.name == name)
+            .expect("layer in the table")]
+    }
+
+    pub(crate) fn at(&self, index: usize) -> &ConvWeights {
+        &self.layers[index]
+    }
+
+    /// Number of trained parameters (946,289 for FDSCS).
+    pub fn parameter_count(&self) -> usize {
+        self.layers
+            .iter()
+            .map(|l| l.hwio.len() + l.bias2.len())
+            .sum()
+    }
+}
+
+/// The default weights location: `$XDG_DATA_HOME/fdscs/bn600k.npz`, else
+/// `$HOME/.local/share/fdscs/bn600k.npz`, else `./bn600k.npz`.
+pub fn default_weights_path() -> PathBuf {
+    let base = std::env::var_os("XDG_DATA_HOME")
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
+        .or_else(|| {
+            std::env::var_os("HOME")
+                .filter(|v| !v.is_empty())
+                .map(|h| PathBuf::from(h).join(".local/share"))
+        });
+    match base {
+        Some(b) => b.join("fdscs").join("bn600k.npz"),
+        None => PathBuf::from("bn600k.npz"),
+    }
+}
+
+/// Finds the weights: an explicit path (must exist), then `FDSCS_WEIGHTS`, then the default location.
+pub fn locate_weights(explicit: Option<&Path>) -> Result<PathBuf> {
+    let mut searched = Vec::new();
+    let candidates = explicit
+        .map(Path::to_path_buf)
+        .into_iter()
+        .chain(
+            std::env::var_os("FDSCS_WEIGHTS")
+                .filter(|v| !v.is_empty())
+                .map(PathBuf::from),
+        )
+        .chain(std::iter::once(default_weights_path()));
+    for candidate in candidates {
+        if candidate.exists() {
+            return Ok(candidate);
+        }
+        searched.push(candidate);
+        if explicit.is_some() {
+            // An explicit path that does not exist is an error, not a hint to look elsewhere.
+            break;
+        }
+    }
+    Err(Error::WeightsNotFound { searched })
+}
