@@ -14,9 +14,12 @@
 //! ```
 
 pub mod error;
+pub mod eval;
+pub mod fetch;
 pub mod io;
 pub mod model;
 pub mod network;
+pub mod scene;
 pub mod weights;
 
 pub use error::{Error, Result, WEIGHTS_SHA256, WEIGHTS_URL};
