@@ -60,6 +60,9 @@ pub fn load_rgb(path: &Path) -> Result<RgbImage> {
     let img = reader.decode().map_err(|e| decode_err(e.to_string()))?;
     let name = path.display();
     let mut notices = Vec::new();
+    if is_palette_png(path) {
+        notices.push(format!("{name}: palette image expanded to RGB"));
+    }
     use image::DynamicImage as D;
     match &img {
         D::ImageRgb8(_) => {}
@@ -86,6 +89,17 @@ pub fn load_rgb(path: &Path) -> Result<RgbImage> {
         rgb: rgb.into_raw(),
         notices,
     })
+}
+
+/// True for a PNG whose IHDR colour type is 3 (indexed); the decoder expands those silently.
+fn is_palette_png(path: &Path) -> bool {
+    use std::io::Read;
+    let mut head = [0u8; 26];
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_exact(&mut head))
+        .is_ok()
+        && head[..8] == *b"\x89PNG\r\n\x1a\n"
+        && head[25] == 3
 }
 
 fn encode_err(path: &Path, e: impl std::fmt::Display) -> Error {

@@ -1,0 +1,349 @@
+//! The `fdscs` binary: outputs, and a one-line error with a non-zero exit for every bad input.
+
+mod common;
+
+use common::*;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn fdscs() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_fdscs"));
+    c.env_remove("FDSCS_WEIGHTS_URL");
+    c
+}
+
+/// A fresh, empty folder under the system temp dir.
+fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("fdscs-cli-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Runs `fdscs run` with the test weights; returns the output.
+fn run(left: &Path, right: &Path, out: &Path, extra: &[&str]) -> Option<Output> {
+    let weights = weights_path()?;
+    Some(
+        fdscs()
+            .arg("run")
+            .arg(left)
+            .arg(right)
+            .arg("-o")
+            .arg(out)
+            .arg("--weights")
+            .arg(weights)
+            .args(extra)
+            .output()
+            .unwrap(),
+    )
+}
+
+/// Asserts a failed run with exactly one stderr line containing `needle`.
+fn assert_fails_with(o: &Output, needle: &str) {
+    let err = stderr(o);
+    assert!(!o.status.success(), "expected failure, stderr: {err}");
+    assert_eq!(
+        err.trim_end().lines().count(),
+        1,
+        "one-line error expected, got: {err}"
+    );
+    assert!(
+        err.starts_with("error: ") && err.contains(needle),
+        "stderr {err:?} lacks {needle:?}"
+    );
+}
+
+#[test]
+fn run_writes_kitti_png_pfm_and_colour_identical_to_the_library() {
+    let Some(case) = golden_case("synth_37x261") else {
+        return;
+    };
+    let dir = temp_dir("outputs");
+    let (png, pfm, color) = (dir.join("d.png"), dir.join("d.pfm"), dir.join("c.png"));
+    let Some(o) = run(
+        &case.join("left.png"),
+        &case.join("right.png"),
+        &png,
+        &[
+            "--pfm",
+            pfm.to_str().unwrap(),
+            "--color",
+            color.to_str().unwrap(),
+        ],
+    ) else {
+        return;
+    };
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (l, r) = pair(&case);
+    let mut engine = fdscs::Engine::new(model().unwrap()).unwrap();
+    let disp = engine.infer(&l.view(), &r.view()).unwrap();
+    let (from_pfm, w, h) = fdscs::io::read_pfm(&pfm).unwrap();
+    assert_eq!((w, h), (261, 37));
+    assert!(
+        from_pfm
+            .iter()
+            .zip(&disp)
+            .all(|(a, b)| a.to_bits() == b.to_bits()),
+        "CLI and library differ"
+    );
+    let kitti = image::open(&png).unwrap().to_luma16();
+    assert!(
+        kitti
+            .pixels()
+            .zip(&disp)
+            .all(|(p, &d)| p.0[0] == fdscs::io::kitti_value(d))
+    );
+    let c = image::open(&color).unwrap();
+    assert_eq!(
+        (c.width(), c.height(), c.color()),
+        (261, 37, image::ColorType::Rgb8)
+    );
+}
+
+#[test]
+fn mismatched_sizes_fail() {
+    let (Some(a), Some(b)) = (golden_case("synth_37x261"), golden_case("synth_61x285")) else {
+        return;
+    };
+    let dir = temp_dir("mismatch");
+    let Some(o) = run(
+        &a.join("left.png"),
+        &b.join("right.png"),
+        &dir.join("o.png"),
+        &[],
+    ) else {
+        return;
+    };
+    assert_fails_with(&o, "left image is 261x37 but right image is 285x61");
+}
+
+#[test]
+fn images_under_32_px_fail() {
+    let dir = temp_dir("small");
+    let small = dir.join("small.png");
+    image::RgbImage::from_pixel(40, 20, image::Rgb([9, 99, 199]))
+        .save(&small)
+        .unwrap();
+    let Some(o) = run(&small, &small, &dir.join("o.png"), &[]) else {
+        return;
+    };
+    assert_fails_with(&o, "at least 32 px");
+}
+
+#[test]
+fn unreadable_inputs_fail() {
+    let dir = temp_dir("unreadable");
+    let text = dir.join("notes.png");
+    std::fs::write(&text, "this is text, not a PNG").unwrap();
+    let Some(case) = golden_case("min_32x32") else {
+        return;
+    };
+    let good = case.join("left.png");
+    let Some(o) = run(&text, &good, &dir.join("o.png"), &[]) else {
+        return;
+    };
+    assert_fails_with(&o, "cannot read image");
+    let Some(o) = run(&dir.join("absent.png"), &good, &dir.join("o.png"), &[]) else {
+        return;
+    };
+    assert_fails_with(&o, "absent.png");
+    let Some(o) = run(&dir, &good, &dir.join("o.png"), &[]) else {
+        return;
+    };
+    assert_fails_with(&o, "is a directory");
+    let truncated = dir.join("truncated.png");
+    let bytes = std::fs::read(&good).unwrap();
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let Some(o) = run(&truncated, &good, &dir.join("o.png"), &[]) else {
+        return;
+    };
+    assert_fails_with(&o, "cannot read image");
+}
+
+#[test]
+fn unwritable_output_fails_before_any_work() {
+    let Some(case) = golden_case("min_32x32") else {
+        return;
+    };
+    let Some(o) = run(
+        &case.join("left.png"),
+        &case.join("right.png"),
+        Path::new("/nonexistent-dir/out.png"),
+        &[],
+    ) else {
+        return;
+    };
+    assert_fails_with(&o, "folder does not exist");
+}
+
+#[test]
+fn bad_thread_counts_and_options_fail() {
+    let Some(case) = golden_case("min_32x32") else {
+        return;
+    };
+    let dir = temp_dir("threads");
+    let (l, r) = (case.join("left.png"), case.join("right.png"));
+    let Some(o) = run(&l, &r, &dir.join("o.png"), &["--threads", "0"]) else {
+        return;
+    };
+    assert_fails_with(&o, "thread count must be at least 1");
+    let Some(o) = run(&l, &r, &dir.join("o.png"), &["--threads", "two"]) else {
+        return;
+    };
+    assert_fails_with(&o, "--threads expects a whole number");
+    let o = fdscs().args(["run", "a.png"]).output().unwrap();
+    assert!(!o.status.success() && stderr(&o).contains("needs LEFT and RIGHT"));
+    let o = fdscs().args(["frobnicate"]).output().unwrap();
+    assert!(!o.status.success() && stderr(&o).contains("unknown command"));
+}
+
+#[test]
+fn missing_weights_name_fetch_weights_and_the_url() {
+    let Some(case) = golden_case("min_32x32") else {
+        return;
+    };
+    let home = temp_dir("noweights");
+    let o = fdscs()
+        .env_remove("FDSCS_WEIGHTS")
+        .env_remove("XDG_DATA_HOME")
+        .env("HOME", &home)
+        .arg("run")
+        .arg(case.join("left.png"))
+        .arg(case.join("right.png"))
+        .arg("-o")
+        .arg(home.join("o.png"))
+        .output()
+        .unwrap();
+    assert_fails_with(&o, "fdscs fetch-weights");
+    let err = stderr(&o);
+    assert!(
+        err.contains(fdscs::WEIGHTS_URL) && err.contains(fdscs::WEIGHTS_SHA256),
+        "{err}"
+    );
+}
+
+/// Grayscale, RGBA, palette and 16-bit versions of a golden pair, each run with a notice.
+#[test]
+fn other_png_formats_are_converted_with_a_notice() {
+    let Some(case) = golden_case("narrow_40x101") else {
+        return;
+    };
+    let dir = temp_dir("formats");
+    let left = image::open(case.join("left.png")).unwrap().to_rgb8();
+    let right = case.join("right.png");
+    let (w, h) = left.dimensions();
+
+    let gray = dir.join("gray.png");
+    image::DynamicImage::ImageRgb8(left.clone())
+        .to_luma8()
+        .save(&gray)
+        .unwrap();
+    let rgba = dir.join("rgba.png");
+    image::DynamicImage::ImageRgb8(left.clone())
+        .to_rgba8()
+        .save(&rgba)
+        .unwrap();
+    let deep = dir.join("deep.png");
+    image::DynamicImage::ImageRgb8(left.clone())
+        .to_rgb16()
+        .save(&deep)
+        .unwrap();
+    // Palette PNG: a 256-entry grey palette, written with the png crate directly.
+    let palette = dir.join("palette.png");
+    {
+        let file = std::fs::File::create(&palette).unwrap();
+        let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+        enc.set_color(png::ColorType::Indexed);
+        enc.set_palette((0..=255u8).flat_map(|v| [v, v, v]).collect::<Vec<u8>>());
+        let mut writer = enc.write_header().unwrap();
+        let luma = image::DynamicImage::ImageRgb8(left.clone()).to_luma8();
+        writer.write_image_data(luma.as_raw()).unwrap();
+    }
+    let jpeg = dir.join("left.jpg");
+    left.save(&jpeg).unwrap();
+
+    for (file, notice) in [
+        (&gray, "grayscale"),
+        (&rgba, "alpha channel dropped"),
+        (&deep, "16-bit"),
+        (&palette, "palette image expanded"),
+        (&jpeg, ""),
+    ] {
+        let out = dir.join("o.png");
+        let Some(o) = run(file, &right, &out, &[]) else {
+            return;
+        };
+        assert!(o.status.success(), "{}: {}", file.display(), stderr(&o));
+        assert!(
+            stderr(&o).contains(notice),
+            "{}: {}",
+            file.display(),
+            stderr(&o)
+        );
+        assert!(out.exists());
+    }
+    // 16-bit scaling keeps the values: a 16-bit copy gives the 8-bit result exactly.
+    let out8 = dir.join("o8.png");
+    let out16 = dir.join("o16.png");
+    run(&case.join("left.png"), &right, &out8, &[]).unwrap();
+    run(&deep, &right, &out16, &[]).unwrap();
+    assert_eq!(
+        std::fs::read(&out8).unwrap(),
+        std::fs::read(&out16).unwrap()
+    );
+}
+
+#[test]
+fn demo_renders_scores_and_writes_its_images() {
+    let Some(weights) = weights_path() else {
+        return;
+    };
+    let dir = temp_dir("demo");
+    let o = fdscs()
+        .args(["demo", "--offline", "--out"])
+        .arg(&dir)
+        .arg("--weights")
+        .arg(weights)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let epe: f64 = stdout
+        .split("EPE ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .unwrap()
+        .parse()
+        .unwrap();
+    // The scene has exact ground truth; FDSCS gets most of it right.
+    assert!(epe < 5.0, "demo EPE {epe}");
+    for f in [
+        "left.png",
+        "right.png",
+        "disparity.png",
+        "disparity.pfm",
+        "disparity_color.png",
+        "truth_color.png",
+        "error.png",
+    ] {
+        assert!(dir.join(f).exists(), "{f} missing");
+    }
+}
+
+#[test]
+fn demo_offline_without_weights_fails_clearly() {
+    let home = temp_dir("demo-offline");
+    let o = fdscs()
+        .env_remove("FDSCS_WEIGHTS")
+        .env_remove("XDG_DATA_HOME")
+        .env("HOME", &home)
+        .args(["demo", "--offline", "--out"])
+        .arg(home.join("out"))
+        .output()
+        .unwrap();
+    assert_fails_with(&o, "fetch-weights");
+}
