@@ -1,1 +1,158 @@
-fn main() {}
+//! Per-layer and full-frame benchmarks at KITTI size (375×1242 input, 188×621 half
+//! resolution, U-Net on 192×624). Layer groups run one kernel call over the whole
+//! map on one thread, with `Throughput` in MACs, so criterion's "elements/s" reads
+//! as MAC/s. The frame groups run the engine (2 threads) on a real KITTI pair.
+//!
+//!   cargo bench --bench layers                 # everything
+//!   cargo bench --bench layers -- enc0         # one layer
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use fdscs::{Engine, EngineOptions, LAYERS, Model};
+use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume};
+use fdscs_kernels::{Concat, Epilogue, conv1x1, conv3x3, shuffle};
+use std::hint::black_box;
+use std::path::PathBuf;
+
+fn shared() -> PathBuf {
+    std::env::var_os("FDSCS_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared")))
+}
+
+fn model() -> Model {
+    let path = std::env::var_os("FDSCS_WEIGHTS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| shared().join("weights/bn600k.npz"));
+    Model::load(&path).expect("weights (set FDSCS_WEIGHTS or FDSCS_SHARED)")
+}
+
+/// Deterministic activations in [0, 1).
+fn activations(n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|i| ((i as u32).wrapping_mul(2_654_435_761) >> 8) as f32 / (1u32 << 24) as f32)
+        .collect()
+}
+
+/// (height, width) a layer runs at for a 375×1242 frame (MACS.md's "resolution").
+fn layer_size(name: &str) -> (usize, usize) {
+    let level = |n: &str| n.rsplit('_').next().and_then(|l| l.parse::<u32>().ok());
+    match level(name) {
+        Some(l) if name.starts_with("u1u3") => (192 >> (6 - l), 624 >> (6 - l)),
+        Some(l) => (192 >> (5 - l), 624 >> (5 - l)),
+        None => (188, 621),
+    }
+}
+
+fn layers(c: &mut Criterion) {
+    let model = model();
+    let mut group = c.benchmark_group("layer");
+    group.sample_size(10);
+    for spec in LAYERS.iter() {
+        let w = model.layer(spec.name);
+        let (h, wd) = layer_size(spec.name);
+        let macs = (spec.kernel * spec.kernel * spec.cin * spec.cout * h * wd) as u64;
+        group.throughput(Throughput::Elements(macs));
+        let input = activations(h * wd * spec.cin);
+        let mut out = vec![0.0f32; h * wd * spec.cout];
+        group.bench_function(spec.name, |b| {
+            b.iter(|| match (spec.kernel, spec.name.starts_with("u1u3")) {
+                (3, _) => conv3x3::conv3x3(
+                    Concat::single(&input, spec.cin),
+                    h,
+                    wd,
+                    w,
+                    Epilogue::Relu,
+                    &mut out,
+                    0,
+                ),
+                (_, true) => {
+                    shuffle::conv1x1_depth_to_space(&input, wd, w, Epilogue::Relu, &mut out)
+                }
+                _ => conv1x1::conv1x1(&input, h * wd, w, Epilogue::Relu, &mut out),
+            });
+            black_box(&out);
+        });
+    }
+    group.finish();
+}
+
+/// The cost volume of one KITTI-size half-res frame, tile by tile as the engine runs it.
+fn cost(c: &mut Criterion) {
+    let (h, w) = (188, 621);
+    let census_l: Vec<u32> = activations(h * w)
+        .iter()
+        .map(|v| (v * 3.3e7) as u32 & 0x01FF_FFFE)
+        .collect();
+    let census_r: Vec<u32> = census_l
+        .iter()
+        .map(|v| v.rotate_left(3) & 0x01FF_FFFE)
+        .collect();
+    let (yuv_l, yuv_r) = (
+        activations(h * w * 3),
+        activations(h * w * 3 + 1)[1..].to_vec(),
+    );
+    let (left, right) = (
+        CostSide {
+            census: &census_l,
+            yuv: &yuv_l,
+        },
+        CostSide {
+            census: &census_r,
+            yuv: &yuv_r,
+        },
+    );
+    let mut tile = vec![0.0; 32 * FEATURES];
+    let mut scratch = vec![0u32; cost_scratch_len(w)];
+    let mut group = c.benchmark_group("stage");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements((h * w * 128) as u64));
+    group.bench_function("cost_volume", |b| {
+        b.iter(|| {
+            for y in 0..h {
+                for x0 in (0..w).step_by(32) {
+                    let n = 32.min(w - x0);
+                    cost_volume(
+                        left,
+                        right,
+                        w,
+                        y,
+                        x0,
+                        &mut tile[..n * FEATURES],
+                        &mut scratch,
+                    );
+                }
+            }
+            black_box(&tile);
+        })
+    });
+    group.finish();
+}
+
+fn frame(c: &mut Criterion) {
+    let dir = shared().join("data/kitti2015/000000");
+    let (l, r) = (
+        fdscs::io::load_rgb(&dir.join("left.png")).unwrap(),
+        fdscs::io::load_rgb(&dir.join("right.png")).unwrap(),
+    );
+    let mut group = c.benchmark_group("frame");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(25_560_600_000));
+    for threads in [1, 2] {
+        let mut engine = Engine::with_options(
+            model(),
+            EngineOptions {
+                threads: Some(threads),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let mut out = vec![0.0; l.width * l.height];
+        group.bench_function(format!("kitti_375x1242_{threads}threads"), |b| {
+            b.iter(|| engine.infer_into(&l.view(), &r.view(), &mut out).unwrap());
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, layers, cost, frame);
+criterion_main!(benches);

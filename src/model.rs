@@ -67,33 +67,6 @@ pub const LAYERS: [LayerSpec; 30] = [
     layer("out", 1, 32, 1),
 ];
 
-/// Index of a layer in [`LAYERS`] (panics on a name not in the table: a bug).
-pub const fn layer_index(name: &str) -> usize {
-    let mut i = 0;
-    while i < LAYERS.len() {
-        if const_str_eq(LAYERS[i].name, name) {
-            return i;
-        }
-        i += 1;
-    }
-    panic!("layer not in the table")
-}
-
-const fn const_str_eq(a: &str, b: &str) -> bool {
-    let (a, b) = (a.as_bytes(), b.as_bytes());
-    if a.len() != b.len() {
-        return false;
-    }
-    let mut i = 0;
-    while i < a.len() {
-        if a[i] != b[i] {
-            return false;
-        }
-        i += 1;
-    }
-    true
-}
-
 /// The trained network: every layer's weights in reference and packed layouts.
 #[derive(Clone, Debug)]
 pub struct Model {
@@ -175,10 +148,6 @@ impl Model {
             .iter()
             .position(|l| l.name == name)
             .expect("layer in the table")]
-    }
-
-    pub(crate) fn at(&self, index: usize) -> &ConvWeights {
-        &self.layers[index]
     }
 
     /// Number of trained parameters (946,289 for FDSCS).

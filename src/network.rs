@@ -18,7 +18,7 @@
 //! split, so results are bitwise identical for any thread count.
 
 use crate::error::{Error, Result};
-use crate::model::{LAYERS, Model, layer_index, unet_channels};
+use crate::model::{Model, unet_channels};
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len};
 use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
 use fdscs_kernels::{
@@ -62,11 +62,14 @@ pub enum Probe<'a> {
     U32(&'a [u32]),
 }
 
+/// Signature of the cost-volume kernels (left, right, width, row, first column, out, scratch).
+type CostKernel = fn(CostSide, CostSide, usize, usize, usize, &mut [f32], &mut [u32]);
+
 /// The kernels of one [`KernelSet`], as function pointers (one table a backend).
 struct Kernels {
     half_res_yuv: fn(&[u8], usize, usize, &mut [f32], &mut [f32]),
     census: fn(&[f32], usize, usize, &mut [u32], &mut [f32]),
-    cost: fn(CostSide, CostSide, usize, usize, usize, &mut [f32], &mut [u32]),
+    cost: CostKernel,
     conv1x1: fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]),
     conv3x3: fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [f32], usize),
     maxpool: fn(&[f32], usize, usize, usize, &mut [f32]),
@@ -549,7 +552,7 @@ impl Frame<'_> {
         width: usize,
         out: &mut [f32],
     ) {
-        let weights = self.model.at(layer_index_dyn(name));
+        let weights = self.model.layer(name);
         let k = self.kernels.conv3x3;
         let row_len = width * weights.cout;
         // Bands of at least ~0.5 MMAC keep rayon's overhead small on tiny levels.
@@ -676,7 +679,7 @@ impl Frame<'_> {
         width: usize,
         out: &mut [f32],
     ) {
-        let weights = self.model.at(layer_index_dyn(name));
+        let weights = self.model.layer(name);
         let k = self.kernels.learned_upsampling;
         let (in_row, out_row) = (width * weights.cin, 4 * width * weights.cout / 4);
         self.timed(name, layer_macs(weights, height * width), || {
@@ -742,13 +745,3 @@ const NAMES: UnetNames = UnetNames {
     merge: ["", "", "u4_2", "u4_3", "u4_4", "u4_5"],
     refine: ["", "", "u1u5_2", "u1u5_3", "u1u5_4", "u1u5_5"],
 };
-
-fn layer_index_dyn(name: &str) -> usize {
-    LAYERS
-        .iter()
-        .position(|l| l.name == name)
-        .expect("layer in the table")
-}
-
-#[allow(dead_code)]
-const _TABLE_HAS_OUT: usize = layer_index("out");

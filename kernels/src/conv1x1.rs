@@ -6,6 +6,7 @@
 //! multiply-add; the reference rounds twice, so random inputs agree to a few ulps
 //! of the dot product and multiples of 0.25 agree exactly).
 
+use crate::microkernel::{TileInput, accumulate, pixels_for};
 use crate::vector::{V, load, store};
 use crate::{ConvWeights, Epilogue, LANES};
 
@@ -36,7 +37,7 @@ pub fn conv1x1_reference(
     }
 }
 
-/// SIMD kernel: tiles of 8 pixels × 32 output channels held in registers,
+/// SIMD kernel: register tiles (up to 6 pixels × 64 output channels, see `microkernel`),
 /// weights streamed from the packed layout, bias and epilogue fused into the store.
 pub fn conv1x1(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
     check(input, pixels, w, out);
@@ -61,30 +62,52 @@ pub(crate) fn for_each_tile(
     let blocks = w.blocks();
     let mut b = 0;
     while b < blocks {
-        let nb = if blocks - b >= 2 { 2 } else { 1 };
-        let mut p = 0;
-        while p + 8 <= pixels {
-            if nb == 2 {
-                emit_tile(&tile::<8, 2>(input, p, w, b, epilogue), p, b, &mut emit);
-            } else {
-                emit_tile(&tile::<8, 1>(input, p, w, b, epilogue), p, b, &mut emit);
+        let nb = (blocks - b).min(4);
+        match nb {
+            4 => {
+                blocks_over_pixels::<{ pixels_for(4) }, 4>(input, pixels, w, b, epilogue, &mut emit)
             }
-            p += 8;
-        }
-        while p < pixels {
-            if nb == 2 {
-                emit_tile(&tile::<1, 2>(input, p, w, b, epilogue), p, b, &mut emit);
-            } else {
-                emit_tile(&tile::<1, 1>(input, p, w, b, epilogue), p, b, &mut emit);
+            3 => {
+                blocks_over_pixels::<{ pixels_for(3) }, 3>(input, pixels, w, b, epilogue, &mut emit)
             }
-            p += 1;
+            2 => {
+                blocks_over_pixels::<{ pixels_for(2) }, 2>(input, pixels, w, b, epilogue, &mut emit)
+            }
+            _ => {
+                blocks_over_pixels::<{ pixels_for(1) }, 1>(input, pixels, w, b, epilogue, &mut emit)
+            }
         }
         b += nb;
     }
 }
 
+/// Output blocks `b0 .. b0 + NB` for every pixel: full tiles of `P`, then 4, then 1.
 #[inline(always)]
-fn emit_tile<const P: usize, const NB: usize>(
+fn blocks_over_pixels<const P: usize, const NB: usize>(
+    input: &[f32],
+    pixels: usize,
+    w: &ConvWeights,
+    b0: usize,
+    epilogue: Epilogue,
+    emit: &mut impl FnMut(usize, usize, V),
+) {
+    let mut p = 0;
+    while p + P <= pixels {
+        emit_tile(&tile::<P, NB>(input, p, w, b0, epilogue), p, b0, emit);
+        p += P;
+    }
+    while p + 4 <= pixels {
+        emit_tile(&tile::<4, NB>(input, p, w, b0, epilogue), p, b0, emit);
+        p += 4;
+    }
+    while p < pixels {
+        emit_tile(&tile::<1, NB>(input, p, w, b0, epilogue), p, b0, emit);
+        p += 1;
+    }
+}
+
+#[inline(always)]
+pub(crate) fn emit_tile<const P: usize, const NB: usize>(
     acc: &[[V; NB]; P],
     p0: usize,
     b0: usize,
@@ -106,22 +129,14 @@ fn tile<const P: usize, const NB: usize>(
     b0: usize,
     epilogue: Epilogue,
 ) -> [[V; NB]; P] {
-    let cin = w.cin;
-    let pixels: [&[f32]; P] = std::array::from_fn(|p| &input[(p0 + p) * cin..(p0 + p + 1) * cin]);
-    let streams: [&[f32]; NB] = std::array::from_fn(|j| {
-        let start = w.packed_at(b0 + j, 0, 0);
-        &w.packed[start..start + cin * LANES]
-    });
     let mut acc = [[V::ZERO; NB]; P];
-    for ci in 0..cin {
-        let wv: [V; NB] = std::array::from_fn(|j| load(streams[j], ci * LANES));
-        for p in 0..P {
-            let x = V::splat(pixels[p][ci]);
-            for j in 0..NB {
-                acc[p][j] = x.mul_add(wv[j], acc[p][j]);
-            }
-        }
-    }
+    let source = TileInput {
+        data: input,
+        base: p0 * w.cin,
+        stride: w.cin,
+        channels: w.cin,
+    };
+    accumulate::<P, NB>(&mut acc, source, w, b0, 0, 0);
     finish(acc, w, b0, epilogue)
 }
 

@@ -8,8 +8,9 @@
 //! the second's). `out_rows` holds exactly the requested rows (`rows × width × cout`),
 //! so a driver can hand disjoint row bands to different threads.
 
-use crate::conv1x1::finish;
-use crate::vector::{V, load, store};
+use crate::conv1x1::{emit_tile, finish};
+use crate::microkernel::{TileInput, accumulate, pixels_for};
+use crate::vector::{V, store};
 use crate::{Concat, ConvWeights, Epilogue, LANES};
 
 fn check(
@@ -25,7 +26,7 @@ fn check(
     src.assert_pixels(height * width);
     let row_len = width * w.cout;
     assert!(
-        row_len > 0 && out_rows.len() % row_len == 0,
+        row_len > 0 && out_rows.len().is_multiple_of(row_len),
         "output is whole rows"
     );
     let rows = out_rows.len() / row_len;
@@ -69,9 +70,10 @@ pub fn conv3x3_reference(
     }
 }
 
-/// SIMD kernel: register tiles of 8 pixels × 32 output channels in the interior,
-/// single-pixel tiles on the left/right border (where one column of taps is
-/// skipped), rows above/below the image skipped per row. Nothing is copied.
+/// SIMD kernel: register tiles (up to 6 pixels × 64 output channels, see
+/// `microkernel`) in the interior, single-pixel tiles on the left/right border
+/// (where one column of taps is skipped), rows above/below the image skipped
+/// per row. Nothing is copied.
 pub fn conv3x3(
     src: Concat,
     height: usize,
@@ -86,135 +88,95 @@ pub fn conv3x3(
     let blocks = w.blocks();
     for r in 0..rows {
         let y = row0 + r;
-        let dy = (usize::from(y == 0))..(if y + 1 == height { 2 } else { 3 });
         let out_row = &mut out_rows[r * width * cout..(r + 1) * width * cout];
+        let mut emit = |x: usize, block: usize, v: V| {
+            let co = block * LANES;
+            store(out_row, x * cout + co, v, (cout - co).min(LANES));
+        };
         let mut b = 0;
         while b < blocks {
-            let nb = if blocks - b >= 2 { 2 } else { 1 };
-            let mut emit = |x: usize, block: usize, v: V| {
-                let co = block * LANES;
-                store(out_row, x * cout + co, v, (cout - co).min(LANES));
+            let nb = (blocks - b).min(4);
+            let row = RowJob {
+                src: &src,
+                height,
+                width,
+                w,
+                y,
+                b0: b,
+                epilogue,
             };
-            // x = 0 and x = width-1 lose a column of taps; everything between is interior.
-            let mut x = 0;
-            while x < width {
-                let dx = (usize::from(x == 0))..(if x + 1 == width { 2 } else { 3 });
-                let interior = x > 0 && x + 8 < width;
-                let span = if interior { 8 } else { 1 };
-                match (span, nb) {
-                    (8, 2) => emit_all(
-                        &tile::<8, 2>(&src, width, w, y, x, b, dy.clone(), dx, epilogue),
-                        x,
-                        b,
-                        &mut emit,
-                    ),
-                    (8, _) => emit_all(
-                        &tile::<8, 1>(&src, width, w, y, x, b, dy.clone(), dx, epilogue),
-                        x,
-                        b,
-                        &mut emit,
-                    ),
-                    (_, 2) => emit_all(
-                        &tile::<1, 2>(&src, width, w, y, x, b, dy.clone(), dx, epilogue),
-                        x,
-                        b,
-                        &mut emit,
-                    ),
-                    _ => emit_all(
-                        &tile::<1, 1>(&src, width, w, y, x, b, dy.clone(), dx, epilogue),
-                        x,
-                        b,
-                        &mut emit,
-                    ),
-                }
-                x += span;
+            match nb {
+                4 => row.run::<{ pixels_for(4) }, 4>(&mut emit),
+                3 => row.run::<{ pixels_for(3) }, 3>(&mut emit),
+                2 => row.run::<{ pixels_for(2) }, 2>(&mut emit),
+                _ => row.run::<{ pixels_for(1) }, 1>(&mut emit),
             }
             b += nb;
         }
     }
 }
 
-#[inline(always)]
-fn emit_all<const P: usize, const NB: usize>(
-    acc: &[[V; NB]; P],
-    x0: usize,
-    b0: usize,
-    emit: &mut impl FnMut(usize, usize, V),
-) {
-    for (p, row) in acc.iter().enumerate() {
-        for (j, &v) in row.iter().enumerate() {
-            emit(x0 + p, b0 + j, v);
-        }
-    }
-}
-
-/// `P` pixels of row `y` from column `x0`, `NB` output blocks from `b0`, taps
-/// restricted to `dy × dx` (the same for every pixel of the tile).
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn tile<const P: usize, const NB: usize>(
-    src: &Concat,
+/// Output row `y`, output blocks `b0 ..`: the tiles of one row.
+struct RowJob<'a> {
+    src: &'a Concat<'a>,
+    height: usize,
     width: usize,
-    w: &ConvWeights,
+    w: &'a ConvWeights,
     y: usize,
-    x0: usize,
     b0: usize,
-    dy: std::ops::Range<usize>,
-    dx: std::ops::Range<usize>,
     epilogue: Epilogue,
-) -> [[V; NB]; P] {
-    let mut acc = [[V::ZERO; NB]; P];
-    for ty in dy {
-        for tx in dx.clone() {
-            let tap = ty * 3 + tx;
-            // First input pixel of the tile for this tap (in bounds by construction of dy, dx).
-            let base = (y + ty - 1) * width + x0 + tx - 1;
-            accumulate::<P, NB>(&mut acc, src.first, src.first_channels, base, w, b0, tap, 0);
-            accumulate::<P, NB>(
-                &mut acc,
-                src.second,
-                src.second_channels,
-                base,
-                w,
-                b0,
-                tap,
-                src.first_channels,
-            );
-        }
-    }
-    finish(acc, w, b0, epilogue)
 }
 
-/// Adds one tap of one source map: `channels` input channels of pixels
-/// `base .. base + P`, whose weights start at input channel `ci0`.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn accumulate<const P: usize, const NB: usize>(
-    acc: &mut [[V; NB]; P],
-    map: &[f32],
-    channels: usize,
-    base: usize,
-    w: &ConvWeights,
-    b0: usize,
-    tap: usize,
-    ci0: usize,
-) {
-    if channels == 0 {
-        return;
+impl RowJob<'_> {
+    #[inline(always)]
+    fn run<const P: usize, const NB: usize>(&self, emit: &mut impl FnMut(usize, usize, V)) {
+        let width = self.width;
+        // x = 0 and x = width−1 lose a column of taps; everything between is interior.
+        emit_tile(&self.tile::<1, NB>(0), 0, self.b0, emit);
+        let mut x = 1;
+        while x + P < width {
+            emit_tile(&self.tile::<P, NB>(x), x, self.b0, emit);
+            x += P;
+        }
+        while x + 4 < width {
+            emit_tile(&self.tile::<4, NB>(x), x, self.b0, emit);
+            x += 4;
+        }
+        while x < width {
+            emit_tile(&self.tile::<1, NB>(x), x, self.b0, emit);
+            x += 1;
+        }
     }
-    let pixels: [&[f32]; P] =
-        std::array::from_fn(|p| &map[(base + p) * channels..(base + p + 1) * channels]);
-    let streams: [&[f32]; NB] = std::array::from_fn(|j| {
-        let start = w.packed_at(b0 + j, tap, ci0);
-        &w.packed[start..start + channels * LANES]
-    });
-    for ci in 0..channels {
-        let wv: [V; NB] = std::array::from_fn(|j| load(streams[j], ci * LANES));
-        for p in 0..P {
-            let x = V::splat(pixels[p][ci]);
-            for j in 0..NB {
-                acc[p][j] = x.mul_add(wv[j], acc[p][j]);
+
+    /// `P` pixels of row `y` from column `x0`. Taps outside the image are skipped;
+    /// a multi-pixel tile never touches the left or right border.
+    #[inline(always)]
+    fn tile<const P: usize, const NB: usize>(&self, x0: usize) -> [[V; NB]; P] {
+        let (y, width, src) = (self.y, self.width, self.src);
+        let dy = usize::from(y == 0)..(if y + 1 == self.height { 2 } else { 3 });
+        let dx = usize::from(x0 == 0)..(if x0 + P == width { 2 } else { 3 });
+        let mut acc = [[V::ZERO; NB]; P];
+        for ty in dy {
+            for tx in dx.clone() {
+                let tap = ty * 3 + tx;
+                let pixel = (y + ty - 1) * width + x0 + tx - 1;
+                let (ca, cb) = (src.first_channels, src.second_channels);
+                let first = TileInput {
+                    data: src.first,
+                    base: pixel * ca,
+                    stride: ca,
+                    channels: ca,
+                };
+                accumulate::<P, NB>(&mut acc, first, self.w, self.b0, tap, 0);
+                let second = TileInput {
+                    data: src.second,
+                    base: pixel * cb,
+                    stride: cb,
+                    channels: cb,
+                };
+                accumulate::<P, NB>(&mut acc, second, self.w, self.b0, tap, ca);
             }
         }
+        finish(acc, self.w, self.b0, self.epilogue)
     }
 }

@@ -18,7 +18,9 @@ pub const DISPARITIES: usize = 128;
 /// Features per pixel: 3 cost kinds × 128 disparities, index `3d + k`.
 pub const FEATURES: usize = 3 * DISPARITIES;
 /// Per-kind normalisation `(c − MEAN[k]) · SCALE[k]`.
+#[allow(clippy::excessive_precision)] // spelled as in SPEC.md, rounded to f32 by the compiler
 pub const MEAN: [f32; 3] = [11.08282948, 0.02175535, 0.02679042];
+#[allow(clippy::excessive_precision)]
 pub const SCALE: [f32; 3] = [0.1949711, 35.91432953, 26.79782867];
 
 /// One image's inputs to the cost: census codes (`h × w`) and YUV (`h × w × 3`).
@@ -36,7 +38,10 @@ fn check(
     x0: usize,
     out: &[f32],
 ) -> usize {
-    assert!(width > 0 && out.len() % FEATURES == 0, "whole pixels");
+    assert!(
+        width > 0 && out.len().is_multiple_of(FEATURES),
+        "whole pixels"
+    );
     let n = out.len() / FEATURES;
     assert!(x0 + n <= width, "tile inside the row");
     for side in [left, right] {

@@ -18,6 +18,7 @@ pub mod census;
 pub mod conv1x1;
 pub mod conv3x3;
 pub mod cost;
+mod microkernel;
 pub mod pad;
 pub mod pool;
 pub mod preprocess;

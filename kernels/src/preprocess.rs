@@ -9,6 +9,7 @@
 //! - YUV per pixel: channel j = `fma(B, K[2][j], fma(G, K[1][j], R·K[0][j]))`.
 
 /// TF's `_rgb_to_yuv_kernel`, rows R, G, B; columns Y, U, V.
+#[allow(clippy::excessive_precision)] // spelled as in TF and SPEC.md
 pub const RGB_TO_YUV: [[f32; 3]; 3] = [
     [0.299, -0.14714119, 0.61497538],
     [0.587, -0.28886916, -0.51496512],

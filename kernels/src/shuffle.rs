@@ -12,10 +12,10 @@ use crate::{ConvWeights, Epilogue, LANES};
 
 fn check(input_rows: &[f32], width: usize, w: &ConvWeights, out_rows: &[f32]) -> (usize, usize) {
     assert_eq!((w.kh, w.kw), (1, 1), "learned upsampling uses a 1×1 kernel");
-    assert!(w.cout % 4 == 0, "cout = 4n");
+    assert!(w.cout.is_multiple_of(4), "cout = 4n");
     let row_len = width * w.cin;
     assert!(
-        row_len > 0 && input_rows.len() % row_len == 0,
+        row_len > 0 && input_rows.len().is_multiple_of(row_len),
         "whole input rows"
     );
     let rows = input_rows.len() / row_len;

@@ -1,0 +1,81 @@
+//! The register-blocked multiply-accumulate shared by the 1×1 and 3×3 convolutions.
+//!
+//! A tile is `P` pixels × `NB` blocks of 16 output channels, held in `P·NB`
+//! vector registers. For each input channel the kernel loads `NB` weight vectors
+//! (contiguous in the packed layout) and broadcasts `P` input values, then issues
+//! `P·NB` fused multiply-adds. The tile shapes below keep 24 accumulators plus
+//! the operands within AVX-512's 32 registers, and make each broadcast feed 2–4
+//! FMAs so the loop is bound by FMA throughput, not loads.
+
+use crate::vector::V;
+use crate::{ConvWeights, LANES};
+
+/// One source of input channels for a tile: `pixels[p]` starts `p · stride`
+/// floats after `base`, and holds `channels` consecutive channels.
+#[derive(Clone, Copy)]
+pub(crate) struct TileInput<'a> {
+    pub data: &'a [f32],
+    pub base: usize,
+    pub stride: usize,
+    pub channels: usize,
+}
+
+/// Adds `Σ_ci in[p][ci] · W[tap][ci0 + ci][block b0 + j]` to `acc[p][j]`, in
+/// increasing `ci`, one fused multiply-add per term.
+#[inline(always)]
+pub(crate) fn accumulate<const P: usize, const NB: usize>(
+    acc: &mut [[V; NB]; P],
+    input: TileInput,
+    w: &ConvWeights,
+    b0: usize,
+    tap: usize,
+    ci0: usize,
+) {
+    let channels = input.channels;
+    if channels == 0 {
+        return;
+    }
+    // Bounds of everything the loop touches, checked once per call.
+    let last_pixel = input.base + (P - 1) * input.stride;
+    assert!(
+        last_pixel + channels <= input.data.len(),
+        "tile input in bounds"
+    );
+    let weight_at: [usize; NB] = std::array::from_fn(|j| w.packed_at(b0 + j, tap, ci0));
+    for &at in &weight_at {
+        assert!(
+            at + channels * LANES <= w.packed.len(),
+            "tile weights in bounds"
+        );
+    }
+    let x = input.data.as_ptr();
+    let wp = w.packed.as_ptr();
+    for ci in 0..channels {
+        // SAFETY: `base + p·stride + ci < data.len()` for p < P and ci < channels
+        // (asserted above: the last pixel's last channel is in bounds, and
+        // stride ≥ 0); `weight_at[j] + ci·16 + 15 < packed.len()` likewise.
+        // Removing the per-element bounds checks here doubled the loop's speed
+        // (docs/PERFORMANCE.md).
+        unsafe {
+            let wv: [V; NB] = std::array::from_fn(|j| {
+                V::from(*(wp.add(weight_at[j] + ci * LANES) as *const [f32; LANES]))
+            });
+            for (p, row) in acc.iter_mut().enumerate() {
+                let xv = V::splat(*x.add(input.base + p * input.stride + ci));
+                for (a, &wj) in row.iter_mut().zip(wv.iter()) {
+                    *a = xv.mul_add(wj, *a);
+                }
+            }
+        }
+    }
+}
+
+/// Tile widths in pixels for a given number of 16-channel blocks (≤ 24 accumulators).
+pub(crate) const fn pixels_for(blocks: usize) -> usize {
+    match blocks {
+        4 => 6,
+        3 => 8,
+        2 => 12,
+        _ => 16,
+    }
+}
