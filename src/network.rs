@@ -33,8 +33,9 @@ use std::time::{Duration, Instant};
 pub const MIN_SIDE: usize = 32;
 /// Default pixel limit: a 4-megapixel frame keeps the workspace under about 1 GB.
 pub const DEFAULT_MAX_PIXELS: usize = 4_000_000;
-/// Pixels of a row the fused cost/signature stage processes at once (its tile stays in L2).
-const SIGNATURE_TILE: usize = 32;
+/// Pixels of a row the fused cost/signature stage processes at once: a multiple of
+/// every micro-kernel tile width (6, 8, 12, 16), small enough to stay in L2.
+const SIGNATURE_TILE: usize = 48;
 /// The U-Net's depth.
 const LEVELS: usize = 5;
 

@@ -81,7 +81,7 @@ pub(crate) fn for_each_tile(
     }
 }
 
-/// Output blocks `b0 .. b0 + NB` for every pixel: full tiles of `P`, then 4, then 1.
+/// Output blocks `b0 .. b0 + NB` for every pixel: full tiles of `P`, then 4, 3, 2, 1.
 #[inline(always)]
 fn blocks_over_pixels<const P: usize, const NB: usize>(
     input: &[f32],
@@ -99,6 +99,15 @@ fn blocks_over_pixels<const P: usize, const NB: usize>(
     while p + 4 <= pixels {
         emit_tile(&tile::<4, NB>(input, p, w, b0, epilogue), p, b0, emit);
         p += 4;
+    }
+    // Narrower tails: a single-pixel tile runs at a quarter of the full rate.
+    if p + 3 <= pixels {
+        emit_tile(&tile::<3, NB>(input, p, w, b0, epilogue), p, b0, emit);
+        p += 3;
+    }
+    if p + 2 <= pixels {
+        emit_tile(&tile::<2, NB>(input, p, w, b0, epilogue), p, b0, emit);
+        p += 2;
     }
     while p < pixels {
         emit_tile(&tile::<1, NB>(input, p, w, b0, epilogue), p, b0, emit);

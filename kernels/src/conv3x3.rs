@@ -142,6 +142,14 @@ impl RowJob<'_> {
             emit_tile(&self.tile::<4, NB>(x), x, self.b0, emit);
             x += 4;
         }
+        if x + 3 < width {
+            emit_tile(&self.tile::<3, NB>(x), x, self.b0, emit);
+            x += 3;
+        }
+        if x + 2 < width {
+            emit_tile(&self.tile::<2, NB>(x), x, self.b0, emit);
+            x += 2;
+        }
         while x < width {
             emit_tile(&self.tile::<1, NB>(x), x, self.b0, emit);
             x += 1;

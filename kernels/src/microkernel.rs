@@ -8,6 +8,7 @@
 //! FMAs so the loop is bound by FMA throughput, not loads.
 
 use crate::vector::V;
+use crate::weights::PANEL_BLOCKS;
 use crate::{ConvWeights, LANES};
 
 /// One source of input channels for a tile: `pixels[p]` starts `p · stride`
@@ -41,24 +42,27 @@ pub(crate) fn accumulate<const P: usize, const NB: usize>(
         last_pixel + channels <= input.data.len(),
         "tile input in bounds"
     );
-    let weight_at: [usize; NB] = std::array::from_fn(|j| w.packed_at(b0 + j, tap, ci0));
-    for &at in &weight_at {
-        assert!(
-            at + channels * LANES <= w.packed.len(),
-            "tile weights in bounds"
-        );
-    }
+    // The tile spans one whole panel, so its NB vectors for an input channel are
+    // adjacent and consecutive channels follow each other.
+    debug_assert!(
+        b0 % PANEL_BLOCKS == 0 && w.panel_width(b0) == NB,
+        "tile = one panel"
+    );
+    let weight_at = w.packed_at(b0, tap, ci0);
+    assert!(
+        weight_at + channels * NB * LANES <= w.packed.len(),
+        "tile weights in bounds"
+    );
     let x = input.data.as_ptr();
     let wp = w.packed.as_ptr();
     for ci in 0..channels {
         // SAFETY: `base + p·stride + ci < data.len()` for p < P and ci < channels
-        // (asserted above: the last pixel's last channel is in bounds, and
-        // stride ≥ 0); `weight_at[j] + ci·16 + 15 < packed.len()` likewise.
-        // Removing the per-element bounds checks here doubled the loop's speed
-        // (docs/PERFORMANCE.md).
+        // (asserted above: the last pixel's last channel is in bounds), and
+        // `weight_at + (ci·NB + j)·16 + 15 < packed.len()` for j < NB likewise.
+        // Without the per-element bounds checks the loop runs about twice as fast.
         unsafe {
             let wv: [V; NB] = std::array::from_fn(|j| {
-                V::from(*(wp.add(weight_at[j] + ci * LANES) as *const [f32; LANES]))
+                V::from(*(wp.add(weight_at + (ci * NB + j) * LANES) as *const [f32; LANES]))
             });
             for (p, row) in acc.iter_mut().enumerate() {
                 let xv = V::splat(*x.add(input.base + p * input.stride + ci));

@@ -3,6 +3,8 @@
 
 /// Output channels per packed block: one `f32x16`.
 pub const LANES: usize = 16;
+/// Blocks of 16 output channels in one packed panel (a micro-kernel tile's width).
+pub const PANEL_BLOCKS: usize = 4;
 
 /// What happens to `acc + 2*bias` before it is stored.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -30,9 +32,10 @@ impl Epilogue {
 ///
 /// - `hwio`: `[kh][kw][cin][cout]`, TensorFlow's layout as stored in `bn600k.npz`.
 /// - `bias2`: `2 * b` (SPEC §5: every convolution adds its bias twice).
-/// - `packed`: for each block of 16 output channels (zero-padded past `cout`),
-///   `[block][kh][kw][cin][16]`, so a micro-kernel streams one contiguous run of
-///   weights while it broadcasts input values.
+/// - `packed`: output channels in blocks of 16 (zero-padded past `cout`), blocks
+///   grouped in panels of up to [`PANEL_BLOCKS`]: `[panel][kh·kw][cin][block in panel][16]`.
+///   A micro-kernel tile covers one panel, so its weights are one contiguous,
+///   prefetch-friendly stream.
 #[derive(Clone, Debug)]
 pub struct ConvWeights {
     pub kh: usize,
@@ -57,23 +60,10 @@ impl ConvWeights {
         let bias2: Vec<f32> = bias.iter().map(|&v| flush(2.0 * v)).collect();
         let blocks = cout.div_ceil(LANES);
         let taps = kh * kw;
-        let mut packed = vec![0.0f32; blocks * taps * cin * LANES];
-        for b in 0..blocks {
-            for t in 0..taps {
-                for ci in 0..cin {
-                    for l in 0..LANES {
-                        let co = b * LANES + l;
-                        if co < cout {
-                            packed[((b * taps + t) * cin + ci) * LANES + l] =
-                                hwio[(t * cin + ci) * cout + co];
-                        }
-                    }
-                }
-            }
-        }
         let mut packed_bias2 = vec![0.0f32; blocks * LANES];
         packed_bias2[..cout].copy_from_slice(&bias2);
-        ConvWeights {
+        let packed = vec![0.0f32; blocks * taps * cin * LANES];
+        let mut weights = ConvWeights {
             kh,
             kw,
             cin,
@@ -82,7 +72,21 @@ impl ConvWeights {
             bias2,
             packed,
             packed_bias2,
+        };
+        for b in 0..blocks {
+            for t in 0..taps {
+                for ci in 0..cin {
+                    let at = weights.packed_at(b, t, ci);
+                    for l in 0..LANES {
+                        let co = b * LANES + l;
+                        if co < cout {
+                            weights.packed[at + l] = weights.hwio[(t * cin + ci) * cout + co];
+                        }
+                    }
+                }
+            }
         }
+        weights
     }
 
     /// Number of 16-channel output blocks.
@@ -90,9 +94,17 @@ impl ConvWeights {
         self.cout.div_ceil(LANES)
     }
 
-    /// Offset in `packed` of block `b`, tap `t`, input channel `ci`.
+    /// Blocks in the panel holding block `b`.
+    #[inline(always)]
+    pub(crate) fn panel_width(&self, b: usize) -> usize {
+        (self.blocks() - b / PANEL_BLOCKS * PANEL_BLOCKS).min(PANEL_BLOCKS)
+    }
+
+    /// Offset in `packed` of the 16 weights of block `b`, tap `t`, input channel `ci`.
     #[inline(always)]
     pub(crate) fn packed_at(&self, b: usize, t: usize, ci: usize) -> usize {
-        ((b * self.kh * self.kw + t) * self.cin + ci) * LANES
+        let (panel, within) = (b / PANEL_BLOCKS, b % PANEL_BLOCKS);
+        let panel_start = panel * PANEL_BLOCKS * self.kh * self.kw * self.cin * LANES;
+        panel_start + ((t * self.cin + ci) * self.panel_width(b) + within) * LANES
     }
 }

@@ -98,7 +98,7 @@ fn epilogue(i: u8) -> Epilogue {
 const EDGE_SIZES: [usize; 11] = [1, 2, 7, 8, 9, 15, 16, 17, 31, 32, 33];
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 64, failure_persistence: None, ..ProptestConfig::default() })]
 
     #[test]
     fn conv1x1_matches(pixels in prop::sample::select(EDGE_SIZES.to_vec()), cin in 1usize..50,
@@ -116,7 +116,7 @@ proptest! {
     #[test]
     fn conv3x3_matches(height in 1usize..12, width in prop::sample::select(EDGE_SIZES.to_vec()),
                        ca in 1usize..20, cb in prop::sample::select(vec![0usize, 1, 3, 16, 17]),
-                       cout in prop::sample::select(vec![1usize, 15, 16, 17, 32, 48]),
+                       cout in prop::sample::select(vec![1usize, 15, 16, 17, 32, 48, 64, 80]),
                        exact: bool, epi: u8, seed: u64, band in 0usize..3) {
         let mut r = rng(seed);
         let w = weights(&mut r, 3, ca + cb, cout, exact);

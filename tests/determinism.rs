@@ -1,0 +1,33 @@
+//! Results do not depend on the thread count (rayon splits rows; each value is
+//! computed by the same instructions), nor on how many frames an engine has run.
+
+mod common;
+
+use common::*;
+use fdscs::{Engine, EngineOptions};
+
+#[test]
+fn results_are_bitwise_identical_for_1_2_and_3_threads() {
+    let Some(model) = model() else { return };
+    for case in ["synth_37x261", "motorcycle"] {
+        let Some(dir) = golden_case(case) else { return };
+        let (l, r) = pair(&dir);
+        let mut results = Vec::new();
+        for threads in [1, 2, 3] {
+            let mut engine = Engine::with_options(
+                model.clone(),
+                EngineOptions {
+                    threads: Some(threads),
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+            let disp = engine.infer(&l.view(), &r.view()).unwrap();
+            results.push(disp.iter().map(|v| v.to_bits()).collect::<Vec<u32>>());
+        }
+        assert!(
+            results[0] == results[1] && results[1] == results[2],
+            "{case}: thread count changed the output"
+        );
+    }
+}

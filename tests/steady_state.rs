@@ -1,0 +1,70 @@
+//! A steady-state frame allocates nothing. This file holds one test only: the
+//! counting allocator is process-wide, so no other test may run beside it.
+
+mod common;
+
+use common::*;
+use fdscs::{Engine, EngineOptions};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+/// Counts allocations made while `COUNTING` is set, from any thread.
+struct CountingAllocator;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards every call to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `System.alloc` with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+#[test]
+fn the_second_frame_allocates_nothing() {
+    let Some(dir) = golden_case("synth_61x285") else {
+        return;
+    };
+    let Some(model) = model() else { return };
+    let (l, r) = pair(&dir);
+    let mut engine = Engine::with_options(
+        model,
+        EngineOptions {
+            threads: Some(2),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let mut out = vec![0.0; l.width * l.height];
+    engine.infer_into(&l.view(), &r.view(), &mut out).unwrap();
+    let first = out.clone();
+    ALLOCATIONS.store(0, Ordering::SeqCst);
+    COUNTING.store(true, Ordering::SeqCst);
+    engine.infer_into(&l.view(), &r.view(), &mut out).unwrap();
+    COUNTING.store(false, Ordering::SeqCst);
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::SeqCst),
+        0,
+        "allocations in a steady-state frame"
+    );
+    assert_eq!(first, out, "the same frame twice gives the same result");
+}
