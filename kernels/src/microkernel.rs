@@ -45,7 +45,7 @@ pub(crate) fn accumulate<const P: usize, const NB: usize>(
     // The tile spans one whole panel, so its NB vectors for an input channel are
     // adjacent and consecutive channels follow each other.
     debug_assert!(
-        b0 % PANEL_BLOCKS == 0 && w.panel_width(b0) == NB,
+        b0.is_multiple_of(PANEL_BLOCKS) && w.panel_width(b0) == NB,
         "tile = one panel"
     );
     let weight_at = w.packed_at(b0, tap, ci0);
