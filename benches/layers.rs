@@ -56,18 +56,8 @@ fn layers(c: &mut Criterion) {
         let mut out = vec![0.0f32; h * wd * spec.cout];
         group.bench_function(spec.name, |b| {
             b.iter(|| match (spec.kernel, spec.name.starts_with("u1u3")) {
-                (3, _) => conv3x3::conv3x3(
-                    Concat::single(&input, spec.cin),
-                    h,
-                    wd,
-                    w,
-                    Epilogue::Relu,
-                    &mut out,
-                    0,
-                ),
-                (_, true) => {
-                    shuffle::conv1x1_depth_to_space(&input, wd, w, Epilogue::Relu, &mut out)
-                }
+                (3, _) => conv3x3::conv3x3(Concat::single(&input, spec.cin), h, wd, w, Epilogue::Relu, &mut out, 0),
+                (_, true) => shuffle::conv1x1_depth_to_space(&input, wd, w, Epilogue::Relu, &mut out),
                 _ => conv1x1::conv1x1(&input, h * wd, w, Epilogue::Relu, &mut out),
             });
             black_box(&out);
@@ -83,14 +73,8 @@ fn cost(c: &mut Criterion) {
         .iter()
         .map(|v| (v * 3.3e7) as u32 & 0x01FF_FFFE)
         .collect();
-    let census_r: Vec<u32> = census_l
-        .iter()
-        .map(|v| v.rotate_left(3) & 0x01FF_FFFE)
-        .collect();
-    let (yuv_l, yuv_r) = (
-        activations(h * w * 3),
-        activations(h * w * 3 + 1)[1..].to_vec(),
-    );
+    let census_r: Vec<u32> = census_l.iter().map(|v| v.rotate_left(3) & 0x01FF_FFFE).collect();
+    let (yuv_l, yuv_r) = (activations(h * w * 3), activations(h * w * 3 + 1)[1..].to_vec());
     let (left, right) = (
         CostSide {
             census: &census_l,
@@ -111,15 +95,7 @@ fn cost(c: &mut Criterion) {
             for y in 0..h {
                 for x0 in (0..w).step_by(32) {
                     let n = 32.min(w - x0);
-                    cost_volume(
-                        left,
-                        right,
-                        w,
-                        y,
-                        x0,
-                        &mut tile[..n * FEATURES],
-                        &mut scratch,
-                    );
+                    cost_volume(left, right, w, y, x0, &mut tile[..n * FEATURES], &mut scratch);
                 }
             }
             black_box(&tile);

@@ -15,10 +15,7 @@ pub enum Error {
     /// No weights file at any of the places searched.
     WeightsNotFound { searched: Vec<PathBuf> },
     /// Reading or writing a file failed.
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    Io { path: PathBuf, source: std::io::Error },
     /// The weights file is not a readable zip archive (offset of the fault).
     CorruptArchive { offset: u64, reason: String },
     /// A zip entry is compressed; numpy's `savez` stores entries and so do the authors.
@@ -42,29 +39,13 @@ pub enum Error {
         found: Vec<usize>,
     },
     /// A tensor's data size disagrees with its header (truncated or padded entry).
-    WrongDataSize {
-        name: String,
-        expected: u64,
-        found: u64,
-    },
+    WrongDataSize { name: String, expected: u64, found: u64 },
     /// A weight is NaN or infinite.
-    NonFinite {
-        name: String,
-        index: usize,
-        value: f32,
-    },
+    NonFinite { name: String, index: usize, value: f32 },
     /// An input image is below the network's minimum size.
-    ImageTooSmall {
-        width: usize,
-        height: usize,
-        min: usize,
-    },
+    ImageTooSmall { width: usize, height: usize, min: usize },
     /// An input image has more pixels than the configured limit.
-    ImageTooLarge {
-        width: usize,
-        height: usize,
-        limit: usize,
-    },
+    ImageTooLarge { width: usize, height: usize, limit: usize },
     /// Left and right differ in size.
     SizeMismatch {
         left: (usize, usize),
@@ -91,8 +72,7 @@ impl fmt::Display for Error {
         use Error::*;
         match self {
             WeightsNotFound { searched } => {
-                let places: Vec<String> =
-                    searched.iter().map(|p| p.display().to_string()).collect();
+                let places: Vec<String> = searched.iter().map(|p| p.display().to_string()).collect();
                 write!(
                     f,
                     "weights file bn600k.npz not found (looked in: {}); run `fdscs fetch-weights` \
@@ -120,43 +100,21 @@ impl fmt::Display for Error {
             BadTensorHeader { name, reason } => {
                 write!(f, "tensor {name}: bad .npy header: {reason}")
             }
-            WrongDtype { name, descr } => write!(
-                f,
-                "tensor {name}: dtype {descr}, expected little-endian float32 '<f4'"
-            ),
+            WrongDtype { name, descr } => {
+                write!(f, "tensor {name}: dtype {descr}, expected little-endian float32 '<f4'")
+            }
             FortranOrder { name } => write!(f, "tensor {name}: Fortran order, expected C order"),
-            WrongShape {
-                name,
-                expected,
-                found,
-            } => {
+            WrongShape { name, expected, found } => {
                 write!(f, "tensor {name}: shape {found:?}, expected {expected:?}")
             }
-            WrongDataSize {
-                name,
-                expected,
-                found,
-            } => {
-                write!(
-                    f,
-                    "tensor {name}: {found} data bytes, header implies {expected}"
-                )
+            WrongDataSize { name, expected, found } => {
+                write!(f, "tensor {name}: {found} data bytes, header implies {expected}")
             }
-            NonFinite { name, index, value } => write!(
-                f,
-                "tensor {name}: non-finite value {value} at index {index}"
-            ),
+            NonFinite { name, index, value } => write!(f, "tensor {name}: non-finite value {value} at index {index}"),
             ImageTooSmall { width, height, min } => {
-                write!(
-                    f,
-                    "image is {width}x{height}; both sides must be at least {min} px"
-                )
+                write!(f, "image is {width}x{height}; both sides must be at least {min} px")
             }
-            ImageTooLarge {
-                width,
-                height,
-                limit,
-            } => {
+            ImageTooLarge { width, height, limit } => {
                 write!(
                     f,
                     "image is {width}x{height} = {} pixels, over the limit of {limit}",

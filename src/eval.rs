@@ -16,11 +16,7 @@ pub struct Metrics {
 impl Metrics {
     /// Scores `estimate` against `truth` wherever `truth` is finite and positive.
     pub fn compute(estimate: &[f32], truth: &[f32]) -> Metrics {
-        assert_eq!(
-            estimate.len(),
-            truth.len(),
-            "estimate and truth have one size"
-        );
+        assert_eq!(estimate.len(), truth.len(), "estimate and truth have one size");
         let (mut pixels, mut sum, mut bad3, mut d1) = (0usize, 0.0f64, 0usize, 0usize);
         for (&e, &t) in estimate.iter().zip(truth) {
             if !(t.is_finite() && t > 0.0) {

@@ -9,10 +9,7 @@ use std::path::Path;
 
 /// Lower-case hex sha256 of a byte slice.
 pub fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// Downloads `url` to `dest` (through a `.part` file, renamed once verified),
@@ -30,9 +27,7 @@ pub fn fetch_weights(url: &str, dest: &Path, expected_sha256: &str, progress: bo
             source: e,
         })?;
     }
-    let response = ureq::get(url)
-        .call()
-        .map_err(|e| download_err(e.to_string()))?;
+    let response = ureq::get(url).call().map_err(|e| download_err(e.to_string()))?;
     let total: Option<u64> = response
         .headers()
         .get("content-length")
@@ -63,9 +58,7 @@ pub fn fetch_weights(url: &str, dest: &Path, expected_sha256: &str, progress: bo
         };
         received += n as u64;
         if received > MAX_WEIGHTS_FILE_BYTES {
-            break Err(download_err(
-                "more data than any weights file; stopped".into(),
-            ));
+            break Err(download_err("more data than any weights file; stopped".into()));
         }
         hasher.update(&buf[..n]);
         if let Err(e) = file.write_all(&buf[..n]) {
@@ -94,11 +87,7 @@ pub fn fetch_weights(url: &str, dest: &Path, expected_sha256: &str, progress: bo
         let _ = std::fs::remove_file(&part);
         return Err(e);
     }
-    let found: String = hasher
-        .finalize()
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
+    let found: String = hasher.finalize().iter().map(|b| format!("{b:02x}")).collect();
     if found != expected_sha256 {
         let _ = std::fs::remove_file(&part);
         return Err(Error::ChecksumMismatch {

@@ -66,23 +66,15 @@ pub fn load_rgb(path: &Path) -> Result<RgbImage> {
     use image::DynamicImage as D;
     match &img {
         D::ImageRgb8(_) => {}
-        D::ImageLuma8(_) => notices.push(format!(
-            "{name}: grayscale image converted to RGB (R = G = B)"
-        )),
-        D::ImageLumaA8(_) => notices.push(format!(
-            "{name}: grayscale+alpha image converted to RGB, alpha dropped"
-        )),
+        D::ImageLuma8(_) => notices.push(format!("{name}: grayscale image converted to RGB (R = G = B)")),
+        D::ImageLumaA8(_) => notices.push(format!("{name}: grayscale+alpha image converted to RGB, alpha dropped")),
         D::ImageRgba8(_) => notices.push(format!("{name}: alpha channel dropped")),
-        D::ImageLuma16(_) | D::ImageLumaA16(_) | D::ImageRgb16(_) | D::ImageRgba16(_) => notices
-            .push(format!(
-                "{name}: 16-bit image scaled to 8 bits (v/65535 of full range, rounded)"
-            )),
-        _ => notices.push(format!(
-            "{name}: {:?} image converted to 8-bit RGB",
-            img.color()
+        D::ImageLuma16(_) | D::ImageLumaA16(_) | D::ImageRgb16(_) | D::ImageRgba16(_) => notices.push(format!(
+            "{name}: 16-bit image scaled to 8 bits (v/65535 of full range, rounded)"
         )),
+        _ => notices.push(format!("{name}: {:?} image converted to 8-bit RGB", img.color())),
     }
-    let rgb = img.to_rgb8();
+    let rgb = img.into_rgb8(); // no copy when already RGB8
     Ok(RgbImage {
         width: rgb.width() as usize,
         height: rgb.height() as usize,
@@ -117,12 +109,8 @@ pub fn kitti_value(d: f32) -> u16 {
 /// Writes a disparity map as a KITTI 16-bit grayscale PNG (SPEC §9).
 pub fn write_kitti_png(path: &Path, disp: &[f32], width: usize, height: usize) -> Result<()> {
     let data: Vec<u16> = disp.iter().map(|&d| kitti_value(d)).collect();
-    let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
-        width as u32,
-        height as u32,
-        data,
-    )
-    .ok_or_else(|| encode_err(path, "size mismatch"))?;
+    let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(width as u32, height as u32, data)
+        .ok_or_else(|| encode_err(path, "size mismatch"))?;
     img.save_with_format(path, image::ImageFormat::Png)
         .map_err(|e| encode_err(path, e))
 }
@@ -249,28 +237,15 @@ pub fn kitti_color(value: f32, max: f32) -> [u8; 3] {
         cumulative = MAP[..6].iter().map(|m| m[3] / sum).sum();
     }
     let t = 1.0 - (v - cumulative) * (sum / MAP[bin][3]);
-    std::array::from_fn(|c| {
-        ((t * MAP[bin][c] + (1.0 - t) * MAP[bin + 1][c]) * 255.0).clamp(0.0, 255.0) as u8
-    })
+    std::array::from_fn(|c| ((t * MAP[bin][c] + (1.0 - t) * MAP[bin + 1][c]) * 255.0).clamp(0.0, 255.0) as u8)
 }
 
 /// Colour image of a disparity map with the KITTI map, scaled to `max` (the map's
 /// own maximum when `None`, as the devkit does). Invalid (NaN) pixels are black.
 pub fn color_image(disp: &[f32], max: Option<f32>) -> Vec<u8> {
-    let max = max.unwrap_or_else(|| {
-        disp.iter()
-            .copied()
-            .filter(|v| v.is_finite())
-            .fold(0.0, f32::max)
-    });
+    let max = max.unwrap_or_else(|| disp.iter().copied().filter(|v| v.is_finite()).fold(0.0, f32::max));
     disp.iter()
-        .flat_map(|&d| {
-            if d.is_nan() {
-                [0, 0, 0]
-            } else {
-                kitti_color(d, max)
-            }
-        })
+        .flat_map(|&d| if d.is_nan() { [0, 0, 0] } else { kitti_color(d, max) })
         .collect()
 }
 

@@ -13,6 +13,7 @@
 //! # Ok::<(), fdscs::Error>(())
 //! ```
 
+mod buffers;
 pub mod error;
 pub mod eval;
 pub mod fetch;
@@ -24,6 +25,4 @@ pub mod weights;
 
 pub use error::{Error, Result, WEIGHTS_SHA256, WEIGHTS_URL};
 pub use model::{LAYERS, LayerSpec, Model, default_weights_path, locate_weights};
-pub use network::{
-    Engine, EngineOptions, Image, KernelSet, MIN_SIDE, Probe, StageTime, validate_pair,
-};
+pub use network::{Engine, EngineOptions, Image, KernelSet, MIN_SIDE, Probe, StageTime, validate_pair};

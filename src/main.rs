@@ -79,9 +79,7 @@ impl Args {
             } else if bare.contains(&w.as_str()) {
                 args.switches.push(w.clone());
             } else if w.starts_with('-') && w.len() > 1 {
-                return Err(Error::InvalidArgument(format!(
-                    "unknown option {w}\n{USAGE}"
-                )));
+                return Err(Error::InvalidArgument(format!("unknown option {w}\n{USAGE}")));
             } else {
                 args.positional.push(w.clone());
             }
@@ -108,9 +106,8 @@ impl Args {
     fn number(&self, name: &str) -> Result<Option<usize>> {
         self.get(name)
             .map(|v| {
-                v.parse::<usize>().map_err(|_| {
-                    Error::InvalidArgument(format!("{name} expects a whole number, got {v:?}"))
-                })
+                v.parse::<usize>()
+                    .map_err(|_| Error::InvalidArgument(format!("{name} expects a whole number, got {v:?}")))
             })
             .transpose()
     }
@@ -143,9 +140,7 @@ fn dispatch(words: &[String]) -> Result<()> {
             println!("fdscs {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
-        other => Err(Error::InvalidArgument(format!(
-            "unknown command {other:?}\n{USAGE}"
-        ))),
+        other => Err(Error::InvalidArgument(format!("unknown command {other:?}\n{USAGE}"))),
     }
 }
 
@@ -193,22 +188,14 @@ fn check_output(path: &Path) -> Result<()> {
 }
 
 fn run(words: &[String]) -> Result<()> {
-    let args = Args::parse(
-        words,
-        &["-o", "--pfm", "--color", "--weights", "--threads"],
-        &[],
-    )?;
+    let args = Args::parse(words, &["-o", "--pfm", "--color", "--weights", "--threads"], &[])?;
     let (left, right) = args.pair("run")?;
     let out = args
         .path("-o")
         .ok_or_else(|| Error::InvalidArgument("run needs -o OUT.png".into()))?;
-    for p in [
-        Some(&out),
-        args.path("--pfm").as_ref(),
-        args.path("--color").as_ref(),
-    ]
-    .into_iter()
-    .flatten()
+    for p in [Some(&out), args.path("--pfm").as_ref(), args.path("--color").as_ref()]
+        .into_iter()
+        .flatten()
     {
         check_output(p)?;
     }
@@ -248,11 +235,7 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 fn bench(words: &[String]) -> Result<()> {
-    let args = Args::parse(
-        words,
-        &["--runs", "--threads", "--weights", "--kernels"],
-        &["--json"],
-    )?;
+    let args = Args::parse(words, &["--runs", "--threads", "--weights", "--kernels"], &["--json"])?;
     let (left, right) = args.pair("bench")?;
     let runs = args.number("--runs")?.unwrap_or(10);
     if runs == 0 {
@@ -339,10 +322,7 @@ fn bench(words: &[String]) -> Result<()> {
         println!("{:<18} {:>9} {:>9} {:>7}", "stage", "ms", "GMAC/s", "share");
         let total: f64 = layers.iter().map(|(_, ms, _)| ms).sum();
         for (name, ms, g) in &layers {
-            println!(
-                "{name:<18} {ms:>9.2} {g:>9.1} {:>6.1}%",
-                100.0 * ms / total.max(1e-9)
-            );
+            println!("{name:<18} {ms:>9.2} {g:>9.1} {:>6.1}%", 100.0 * ms / total.max(1e-9));
         }
     }
     Ok(())
@@ -351,13 +331,9 @@ fn bench(words: &[String]) -> Result<()> {
 fn fetch(words: &[String]) -> Result<()> {
     let args = Args::parse(words, &["--to"], &["--force"])?;
     if !args.positional.is_empty() {
-        return Err(Error::InvalidArgument(format!(
-            "fetch-weights takes no paths\n{USAGE}"
-        )));
+        return Err(Error::InvalidArgument(format!("fetch-weights takes no paths\n{USAGE}")));
     }
-    let dest = args
-        .path("--to")
-        .unwrap_or_else(fdscs::default_weights_path);
+    let dest = args.path("--to").unwrap_or_else(fdscs::default_weights_path);
     if dest.exists() && !args.has("--force") {
         let bytes = std::fs::read(&dest).map_err(|e| Error::Io {
             path: dest.clone(),
@@ -367,10 +343,7 @@ fn fetch(words: &[String]) -> Result<()> {
             eprintln!("weights already at {} (sha256 verified)", dest.display());
             return Ok(());
         }
-        eprintln!(
-            "note: {} has the wrong checksum; downloading again",
-            dest.display()
-        );
+        eprintln!("note: {} has the wrong checksum; downloading again", dest.display());
     }
     let url = fdscs::fetch::weights_url();
     eprintln!("fetching {url}\n      -> {}", dest.display());
@@ -389,12 +362,7 @@ fn demo(words: &[String]) -> Result<()> {
         }
         let dest = fdscs::default_weights_path();
         eprintln!("weights not found; fetching them first (use --offline to refuse)");
-        fdscs::fetch::fetch_weights(
-            &fdscs::fetch::weights_url(),
-            &dest,
-            fdscs::WEIGHTS_SHA256,
-            true,
-        )?;
+        fdscs::fetch::fetch_weights(&fdscs::fetch::weights_url(), &dest, fdscs::WEIGHTS_SHA256, true)?;
     }
     std::fs::create_dir_all(&out_dir).map_err(|e| Error::Io {
         path: out_dir.clone(),
@@ -420,11 +388,7 @@ fn demo(words: &[String]) -> Result<()> {
         .copied()
         .filter(|v| v.is_finite())
         .fold(0.0, f32::max);
-    let error: Vec<f32> = disp
-        .iter()
-        .zip(&scene.truth)
-        .map(|(d, t)| (d - t).abs())
-        .collect();
+    let error: Vec<f32> = disp.iter().zip(&scene.truth).map(|(d, t)| (d - t).abs()).collect();
     let files = [
         ("left.png", scene.left.clone()),
         ("right.png", scene.right.clone()),
@@ -437,9 +401,7 @@ fn demo(words: &[String]) -> Result<()> {
     }
     write_kitti_png(&out_dir.join("disparity.png"), &disp, width, height)?;
     write_pfm(&out_dir.join("disparity.pfm"), &disp, width, height)?;
-    println!(
-        "synthetic {width}x{height} scene: a wall and four boxes at disparities 12, 28, 46, 64, 90 px"
-    );
+    println!("synthetic {width}x{height} scene: a wall and four boxes at disparities 12, 28, 46, 64, 90 px");
     println!("EPE {epe:.3} px, bad-3px {bad3:.2} % (pixels whose match is inside the right image)");
     println!(
         "frame time: {:.1} ms first (allocates buffers), {:.1} ms steady state, {} threads",

@@ -144,18 +144,17 @@ impl Model {
 
     /// Weights of a layer by its table name.
     pub fn layer(&self, name: &str) -> &ConvWeights {
-        &self.layers[LAYERS
-            .iter()
-            .position(|l| l.name == name)
-            .expect("layer in the table")]
+        &self.layers[LAYERS.iter().position(|l| l.name == name).expect("layer in the table")]
+    }
+
+    /// Frees every layer's HWIO copy, keeping only the packed SIMD layout.
+    pub(crate) fn drop_reference_layout(&mut self) {
+        self.layers.iter_mut().for_each(ConvWeights::drop_reference_layout);
     }
 
     /// Number of trained parameters (946,289 for FDSCS).
     pub fn parameter_count(&self) -> usize {
-        self.layers
-            .iter()
-            .map(|l| l.hwio.len() + l.bias2.len())
-            .sum()
+        self.layers.iter().map(|l| l.kh * l.kw * l.cin * l.cout + l.cout).sum()
     }
 }
 

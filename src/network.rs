@@ -17,13 +17,13 @@
 //! bands only; each output value is computed by the same instructions whatever the
 //! split, so results are bitwise identical for any thread count.
 
+use crate::buffers::{BufferPlan, Slabs};
 use crate::error::{Error, Result};
-use crate::model::{Model, unet_channels};
+use crate::model::Model;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len};
 use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
 use fdscs_kernels::{
-    Concat, ConvWeights, Epilogue, census, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle,
-    upsample,
+    Concat, ConvWeights, Epilogue, census, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle, upsample,
 };
 use rayon::prelude::*;
 use std::sync::Mutex;
@@ -161,69 +161,23 @@ struct SignatureScratch {
     cost_words: Vec<u32>,
 }
 
-/// Buffers of one U-Net level: `input` (pooled from the level above; the padded
-/// map at level 5), `first` (after u1u1, later after u4), `skip` (after u2, kept
-/// for the way up), `up` (learned upsampling of the level below, later the level's output).
-struct Level {
-    height: usize,
-    width: usize,
-    channels: usize,
-    input: Vec<f32>,
-    first: Vec<f32>,
-    skip: Vec<f32>,
-    up: Vec<f32>,
-}
-
-/// Every buffer of one frame at one image size.
+/// Every buffer of one frame at one image size: the three slabs that the
+/// [`BufferPlan`] carves for every map, and the per-thread tile scratch.
 struct Workspace {
     height: usize,
     width: usize,
     h: usize,
     w: usize,
-    yuv_l: Vec<f32>,
-    yuv_r: Vec<f32>,
-    lrl: Vec<f32>,
-    luma_l: Vec<f32>,
-    luma_r: Vec<f32>,
-    census_l: Vec<u32>,
-    census_r: Vec<u32>,
-    signature: Vec<f32>,
-    context_a: Vec<f32>,
-    context_b: Vec<f32>,
-    /// Index 0 is level 1 (coarsest), index 4 level 5 (`input` = the padded map).
-    levels: Vec<Level>,
     half_disp: Vec<f32>,
+    plan: BufferPlan,
+    slabs: Slabs,
     signature_scratch: Vec<Mutex<SignatureScratch>>,
 }
 
 impl Workspace {
     fn new(height: usize, width: usize, threads: usize) -> Workspace {
         let (h, w) = (height.div_ceil(2), width.div_ceil(2));
-        let (ph, pw) = (padded_len(h), padded_len(w));
-        let levels = (1..=LEVELS)
-            .map(|level| {
-                let scale = 1 << (LEVELS - level);
-                let (lh, lw, n) = (ph / scale, pw / scale, unet_channels(level));
-                let input_channels = if level == LEVELS {
-                    35
-                } else {
-                    unet_channels(level + 1)
-                };
-                Level {
-                    height: lh,
-                    width: lw,
-                    channels: n,
-                    input: vec![0.0; lh * lw * input_channels],
-                    first: vec![0.0; lh * lw * n],
-                    skip: vec![0.0; lh * lw * n],
-                    up: if level > 1 {
-                        vec![0.0; lh * lw * n]
-                    } else {
-                        Vec::new()
-                    },
-                }
-            })
-            .collect();
+        let (plan, slabs) = BufferPlan::new(h, w, padded_len(h), padded_len(w));
         let scratch = || SignatureScratch {
             costs: vec![0.0; SIGNATURE_TILE * FEATURES],
             enc0: vec![0.0; SIGNATURE_TILE * 192],
@@ -236,18 +190,9 @@ impl Workspace {
             width,
             h,
             w,
-            yuv_l: vec![0.0; h * w * 3],
-            yuv_r: vec![0.0; h * w * 3],
-            lrl: vec![0.0; h * w * 3],
-            luma_l: vec![0.0; h * w],
-            luma_r: vec![0.0; h * w],
-            census_l: vec![0; h * w],
-            census_r: vec![0; h * w],
-            signature: vec![0.0; h * w * 32],
-            context_a: vec![0.0; h * w * 32],
-            context_b: vec![0.0; h * w * 32],
-            levels,
             half_disp: vec![0.0; h * w],
+            plan,
+            slabs,
             signature_scratch: (0..threads.max(1)).map(|_| Mutex::new(scratch())).collect(),
         }
     }
@@ -300,14 +245,10 @@ impl Engine {
     pub fn with_options(model: Model, options: EngineOptions) -> Result<Engine> {
         let threads = match options.threads {
             Some(0) => {
-                return Err(Error::InvalidArgument(
-                    "thread count must be at least 1".into(),
-                ));
+                return Err(Error::InvalidArgument("thread count must be at least 1".into()));
             }
             Some(n) if n > 1024 => {
-                return Err(Error::InvalidArgument(format!(
-                    "{n} threads is more than 1024"
-                )));
+                return Err(Error::InvalidArgument(format!("{n} threads is more than 1024")));
             }
             Some(n) => n,
             None => std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -317,6 +258,11 @@ impl Engine {
                 "pixel limit {} is below one 32×32 frame",
                 options.max_pixels
             )));
+        }
+        let mut model = model;
+        if options.kernels == KernelSet::Simd {
+            // The SIMD kernels read only the packed layout: keep one copy of the weights.
+            model.drop_reference_layout();
         }
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -382,6 +328,7 @@ impl Engine {
             .as_ref()
             .is_some_and(|ws| (ws.height, ws.width) == (left.height, left.width));
         if !reuse {
+            self.workspace = None; // free the old size's buffers before allocating the new
             self.workspace = Some(Workspace::new(left.height, left.width, self.threads));
         }
         let mut ws = self.workspace.take().expect("workspace");
@@ -444,35 +391,35 @@ impl Frame<'_> {
     fn half_resolution(&mut self, ws: &mut Workspace, left: &Image, right: &Image) {
         let k = self.kernels.half_res_yuv;
         let (height, width) = (ws.height, ws.width);
-        let (yuv_l, yuv_r, lrl) = (&mut ws.yuv_l, &mut ws.yuv_r, &mut ws.lrl);
+        let [yuv_l, yuv_r, lrl] = ws.slabs.regions([ws.plan.yuv_l, ws.plan.yuv_r, ws.plan.lrl]);
         self.timed("half_res_yuv", 0, || {
             rayon::join(
                 || k(left.rgb, height, width, lrl, yuv_l),
                 || k(right.rgb, height, width, &mut [], yuv_r),
             )
         });
-        (self.probe)("lrl", Probe::F32(&ws.lrl));
-        (self.probe)("yuv_l", Probe::F32(&ws.yuv_l));
-        (self.probe)("yuv_r", Probe::F32(&ws.yuv_r));
+        (self.probe)("lrl", Probe::F32(lrl));
+        (self.probe)("yuv_l", Probe::F32(yuv_l));
+        (self.probe)("yuv_r", Probe::F32(yuv_r));
     }
 
     /// §3: census codes of Y.
     fn census(&mut self, ws: &mut Workspace) {
         let k = self.kernels.census;
         let (h, w) = (ws.h, ws.w);
-        let (yl, yr, cl, cr, ll, lr) = (
-            &ws.yuv_l,
-            &ws.yuv_r,
-            &mut ws.census_l,
-            &mut ws.census_r,
-            &mut ws.luma_l,
-            &mut ws.luma_r,
+        let p = &ws.plan;
+        let [yl, yr, cl, cr, luma_l, luma_r] = ws
+            .slabs
+            .regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.luma_l, p.luma_r]);
+        let (cl, cr) = (
+            bytemuck::cast_slice_mut::<f32, u32>(cl),
+            bytemuck::cast_slice_mut::<f32, u32>(cr),
         );
         self.timed("census", 0, || {
-            rayon::join(|| k(yl, h, w, cl, ll), || k(yr, h, w, cr, lr))
+            rayon::join(|| k(yl, h, w, cl, luma_l), || k(yr, h, w, cr, luma_r))
         });
-        (self.probe)("census_l", Probe::U32(&ws.census_l));
-        (self.probe)("census_r", Probe::U32(&ws.census_r));
+        (self.probe)("census_l", Probe::U32(cl));
+        (self.probe)("census_r", Probe::U32(cr));
     }
 
     /// §4–5: cost volume and the four 1×1 signature layers, fused per tile of a row.
@@ -481,78 +428,49 @@ impl Frame<'_> {
         let enc = ["enc0", "enc1", "enc2", "enc3"].map(|n| self.model.layer(n));
         let macs = enc.iter().map(|l| layer_macs(l, h * w)).sum();
         let (cost, conv) = (self.kernels.cost, self.kernels.conv1x1);
-        let left = CostSide {
-            census: &ws.census_l,
-            yuv: &ws.yuv_l,
-        };
-        let right = CostSide {
-            census: &ws.census_r,
-            yuv: &ws.yuv_r,
-        };
+        let p = &ws.plan;
+        let [yl, yr, cl, cr, signature] = ws
+            .slabs
+            .regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.signature]);
+        let (cl, cr) = (
+            bytemuck::cast_slice::<f32, u32>(cl),
+            bytemuck::cast_slice::<f32, u32>(cr),
+        );
+        let left = CostSide { census: cl, yuv: yl };
+        let right = CostSide { census: cr, yuv: yr };
         let scratch = &ws.signature_scratch;
-        let signature = &mut ws.signature;
         self.timed("cost+enc0..enc3", macs, || {
-            signature
-                .par_chunks_mut(w * 32)
-                .enumerate()
-                .for_each(|(y, row)| {
-                    let slot = rayon::current_thread_index().unwrap_or(0) % scratch.len();
-                    let mut guard = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
-                    let s = &mut *guard;
-                    for x0 in (0..w).step_by(SIGNATURE_TILE) {
-                        let n = SIGNATURE_TILE.min(w - x0);
-                        cost(
-                            left,
-                            right,
-                            w,
-                            y,
-                            x0,
-                            &mut s.costs[..n * FEATURES],
-                            &mut s.cost_words,
-                        );
-                        conv(
-                            &s.costs[..n * FEATURES],
-                            n,
-                            enc[0],
-                            Epilogue::Relu,
-                            &mut s.enc0[..n * 192],
-                        );
-                        conv(
-                            &s.enc0[..n * 192],
-                            n,
-                            enc[1],
-                            Epilogue::Relu,
-                            &mut s.enc1[..n * 96],
-                        );
-                        conv(
-                            &s.enc1[..n * 96],
-                            n,
-                            enc[2],
-                            Epilogue::Relu,
-                            &mut s.enc2[..n * 48],
-                        );
-                        conv(
-                            &s.enc2[..n * 48],
-                            n,
-                            enc[3],
-                            Epilogue::Relu,
-                            &mut row[x0 * 32..(x0 + n) * 32],
-                        );
-                    }
-                });
+            signature.par_chunks_mut(w * 32).enumerate().for_each(|(y, row)| {
+                let slot = rayon::current_thread_index().unwrap_or(0) % scratch.len();
+                let mut guard = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
+                let s = &mut *guard;
+                for x0 in (0..w).step_by(SIGNATURE_TILE) {
+                    let n = SIGNATURE_TILE.min(w - x0);
+                    cost(left, right, w, y, x0, &mut s.costs[..n * FEATURES], &mut s.cost_words);
+                    conv(
+                        &s.costs[..n * FEATURES],
+                        n,
+                        enc[0],
+                        Epilogue::Relu,
+                        &mut s.enc0[..n * 192],
+                    );
+                    conv(&s.enc0[..n * 192], n, enc[1], Epilogue::Relu, &mut s.enc1[..n * 96]);
+                    conv(&s.enc1[..n * 96], n, enc[2], Epilogue::Relu, &mut s.enc2[..n * 48]);
+                    conv(
+                        &s.enc2[..n * 48],
+                        n,
+                        enc[3],
+                        Epilogue::Relu,
+                        &mut row[x0 * 32..(x0 + n) * 32],
+                    );
+                }
+            });
         });
-        (self.probe)("enc3", Probe::F32(&ws.signature));
+        (self.probe)("enc3", Probe::F32(signature));
     }
 
     /// A 3×3 layer over row bands in parallel.
-    fn conv3x3(
-        &mut self,
-        name: &'static str,
-        src: Concat,
-        height: usize,
-        width: usize,
-        out: &mut [f32],
-    ) {
+    fn conv3x3(&mut self, name: &'static str, src: Concat, height: usize, width: usize, out: &mut [f32]) {
         let weights = self.model.layer(name);
         let k = self.kernels.conv3x3;
         let row_len = width * weights.cout;
@@ -562,15 +480,7 @@ impl Frame<'_> {
             out.par_chunks_mut(band_rows * row_len)
                 .enumerate()
                 .for_each(|(band, rows)| {
-                    k(
-                        src,
-                        height,
-                        width,
-                        weights,
-                        Epilogue::Relu,
-                        rows,
-                        band * band_rows,
-                    );
+                    k(src, height, width, weights, Epilogue::Relu, rows, band * band_rows);
                 });
         });
         (self.probe)(name, Probe::F32(out));
@@ -579,27 +489,13 @@ impl Frame<'_> {
     /// §5: the three context layers; cenc reads [lrl, signature] without a copy.
     fn context(&mut self, ws: &mut Workspace) {
         let (h, w) = (ws.h, ws.w);
-        self.conv3x3(
-            "cenc",
-            Concat::pair(&ws.lrl, 3, &ws.signature, 32),
-            h,
-            w,
-            &mut ws.context_a,
-        );
-        self.conv3x3(
-            "cenc1",
-            Concat::single(&ws.context_a, 32),
-            h,
-            w,
-            &mut ws.context_b,
-        );
-        self.conv3x3(
-            "cenc2",
-            Concat::single(&ws.context_b, 32),
-            h,
-            w,
-            &mut ws.context_a,
-        );
+        let [c0, c1, c2] = ws.plan.context;
+        let [lrl, signature, out] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, c0]);
+        self.conv3x3("cenc", Concat::pair(lrl, 3, signature, 32), h, w, out);
+        let [input, out] = ws.slabs.regions([c0, c1]);
+        self.conv3x3("cenc1", Concat::single(input, 32), h, w, out);
+        let [input, out] = ws.slabs.regions([c1, c2]);
+        self.conv3x3("cenc2", Concat::single(input, 32), h, w, out);
     }
 
     /// §6–7: reflect-pad [lrl, context] into level 5's input, then the U-Net:
@@ -608,78 +504,61 @@ impl Frame<'_> {
     fn unet(&mut self, ws: &mut Workspace) {
         let (h, w) = (ws.h, ws.w);
         let pad = self.kernels.reflect_pad;
-        let top = &mut ws.levels[LEVELS - 1];
-        let (lrl, context) = (&ws.lrl, &ws.context_a);
+        let levels = ws.plan.levels;
+        let [lrl, context, padded] = ws
+            .slabs
+            .regions([ws.plan.lrl, ws.plan.context[2], levels[LEVELS - 1].input]);
         self.timed("reflect_pad", 0, || {
-            pad(Concat::pair(lrl, 3, context, 32), h, w, &mut top.input)
+            pad(Concat::pair(lrl, 3, context, 32), h, w, padded)
         });
-        (self.probe)("unet_in_padded", Probe::F32(&ws.levels[LEVELS - 1].input));
+        (self.probe)("unet_in_padded", Probe::F32(padded));
 
         for level in (1..=LEVELS).rev() {
-            let (below, rest) = ws.levels.split_at_mut(level - 1);
-            let l = &mut rest[0];
-            let cin = l.input.len() / (l.height * l.width);
+            let l = levels[level - 1];
+            let [input, first] = ws.slabs.regions([l.input, l.first]);
             self.conv3x3(
                 NAMES.first[level],
-                Concat::single(&l.input, cin),
+                Concat::single(input, l.input_channels),
                 l.height,
                 l.width,
-                &mut l.first,
+                first,
             );
+            let [first, skip] = ws.slabs.regions([l.first, l.skip]);
             self.conv3x3(
                 NAMES.second[level],
-                Concat::single(&l.first, l.channels),
+                Concat::single(first, l.channels),
                 l.height,
                 l.width,
-                &mut l.skip,
+                skip,
             );
             if level > 1 {
                 let maxpool = self.kernels.maxpool;
-                let next = &mut below[level - 2].input;
-                self.timed("maxpool", 0, || {
-                    maxpool(&l.skip, l.height, l.width, l.channels, next)
-                });
+                let [skip, next] = ws.slabs.regions([l.skip, levels[level - 2].input]);
+                self.timed("maxpool", 0, || maxpool(skip, l.height, l.width, l.channels, next));
             }
         }
 
         for level in 2..=LEVELS {
-            let (below, rest) = ws.levels.split_at_mut(level - 1);
-            let (lower, l) = (&below[level - 2], &mut rest[0]);
-            let coarse = if level == 2 { &lower.skip } else { &lower.up };
-            self.learned_upsampling(
-                NAMES.upsample[level],
-                coarse,
-                lower.height,
-                lower.width,
-                &mut l.up,
-            );
-            let skip_and_up = Concat::pair(&l.skip, l.channels, &l.up, l.channels);
-            self.conv3x3(
-                NAMES.merge[level],
-                skip_and_up,
-                l.height,
-                l.width,
-                &mut l.first,
-            );
+            let (lower, l) = (levels[level - 2], levels[level - 1]);
+            let coarse = if level == 2 { lower.skip } else { lower.up };
+            let [coarse, up] = ws.slabs.regions([coarse, l.up]);
+            self.learned_upsampling(NAMES.upsample[level], coarse, lower.height, lower.width, up);
+            let [skip, up, first] = ws.slabs.regions([l.skip, l.up, l.first]);
+            let skip_and_up = Concat::pair(skip, l.channels, up, l.channels);
+            self.conv3x3(NAMES.merge[level], skip_and_up, l.height, l.width, first);
+            let [first, up] = ws.slabs.regions([l.first, l.up]);
             self.conv3x3(
                 NAMES.refine[level],
-                Concat::single(&l.first, l.channels),
+                Concat::single(first, l.channels),
                 l.height,
                 l.width,
-                &mut l.up,
+                up,
             );
         }
     }
 
     /// 1×1 to 4n channels + depth_to_space, over row bands of the coarse map.
-    fn learned_upsampling(
-        &mut self,
-        name: &'static str,
-        coarse: &[f32],
-        height: usize,
-        width: usize,
-        out: &mut [f32],
-    ) {
+    fn learned_upsampling(&mut self, name: &'static str, coarse: &[f32], height: usize, width: usize, out: &mut [f32]) {
         let weights = self.model.layer(name);
         let k = self.kernels.learned_upsampling;
         let (in_row, out_row) = (width * weights.cin, 4 * width * weights.cout / 4);
@@ -697,26 +576,23 @@ impl Frame<'_> {
     /// Crop the U-Net output to h×w and apply `out`: `relu(conv1x1 + 2b + 128)`.
     fn output(&mut self, ws: &mut Workspace) {
         let (h, w) = (ws.h, ws.w);
-        let top = &ws.levels[LEVELS - 1];
+        let top = ws.plan.levels[LEVELS - 1];
+        let [unet_out] = ws.slabs.regions([top.up]);
+        let unet_out: &[f32] = unet_out;
         let (pad_top, _) = reflect_pad_amounts(h);
         let (pad_left, _) = reflect_pad_amounts(w);
         let (pw, n) = (top.width, top.channels);
         let cropped_row = |y: usize| {
-            &top.up[((pad_top + y) * pw + pad_left) * n..((pad_top + y) * pw + pad_left + w) * n]
+            let start = ((pad_top + y) * pw + pad_left) * n;
+            &unet_out[start..start + w * n]
         };
         let weights = self.model.layer("out");
         let k = self.kernels.conv1x1;
         let half = &mut ws.half_disp;
         self.timed("out", layer_macs(weights, h * w), || {
-            half.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-                k(
-                    cropped_row(y),
-                    w,
-                    weights,
-                    Epilogue::ReluAfterOffset(128.0),
-                    row,
-                )
-            });
+            half.par_chunks_mut(w)
+                .enumerate()
+                .for_each(|(y, row)| k(cropped_row(y), w, weights, Epilogue::ReluAfterOffset(128.0), row));
         });
         (self.probe)("out_half", Probe::F32(&ws.half_disp));
     }

@@ -42,8 +42,7 @@ fn noise(seed: u64, u: f32, v: f32) -> f32 {
         let (iu, iv) = (fu.floor(), fv.floor());
         let (tu, tv) = (fu - iu, fv - iv);
         let lattice = |a: f32, b: f32| {
-            let h =
-                hash(seed ^ (octave as u64) << 48 ^ ((a as i64 as u64) << 24) ^ (b as i64 as u64));
+            let h = hash(seed ^ (octave as u64) << 48 ^ ((a as i64 as u64) << 24) ^ (b as i64 as u64));
             (h >> 40) as f32 / (1u64 << 24) as f32
         };
         let top = lattice(iu, iv) * (1.0 - tu) + lattice(iu + 1.0, iv) * tu;
@@ -56,9 +55,7 @@ fn noise(seed: u64, u: f32, v: f32) -> f32 {
 }
 
 fn texel(seed: u64, u: usize, v: usize) -> [u8; 3] {
-    std::array::from_fn(|c| {
-        (noise(seed.wrapping_add(c as u64 * 7919), u as f32, v as f32) * 255.0) as u8
-    })
+    std::array::from_fn(|c| (noise(seed.wrapping_add(c as u64 * 7919), u as f32, v as f32) * 255.0) as u8)
 }
 
 /// The demo's default scene: a KITTI-sized frame with a far wall and four boxes.
@@ -142,11 +139,7 @@ pub fn render(width: usize, height: usize, layers: &[Layer]) -> Scene {
         for x in 0..width {
             let j = y * width + x;
             if depth_r[j] < 0 {
-                right[j * 3..j * 3 + 3].copy_from_slice(&texel(
-                    layers[0].seed,
-                    x + layers[0].disparity,
-                    y,
-                ));
+                right[j * 3..j * 3 + 3].copy_from_slice(&texel(layers[0].seed, x + layers[0].disparity, y));
             }
         }
     }
@@ -172,8 +165,5 @@ pub fn epe_and_bad3(estimate: &[f32], truth: &[f32], width: usize) -> (f64, f64)
         bad += usize::from(err > 3.0);
         count += 1;
     }
-    (
-        sum / count.max(1) as f64,
-        100.0 * bad as f64 / count.max(1) as f64,
-    )
+    (sum / count.max(1) as f64, 100.0 * bad as f64 / count.max(1) as f64)
 }

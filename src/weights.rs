@@ -36,10 +36,7 @@ pub fn read_npz_file(path: &Path) -> Result<Vec<Tensor>> {
     if meta.len() > MAX_WEIGHTS_FILE_BYTES {
         return Err(Error::CorruptArchive {
             offset: 0,
-            reason: format!(
-                "file is {} bytes, far larger than any FDSCS weights file",
-                meta.len()
-            ),
+            reason: format!("file is {} bytes, far larger than any FDSCS weights file", meta.len()),
         });
     }
     let bytes = std::fs::read(path).map_err(io)?;
@@ -58,9 +55,7 @@ struct Bytes<'a>(&'a [u8]);
 
 impl Bytes<'_> {
     fn slice(&self, at: u64, len: u64) -> Result<&[u8]> {
-        let end = at
-            .checked_add(len)
-            .ok_or_else(|| corrupt(at, "offset overflow"))?;
+        let end = at.checked_add(len).ok_or_else(|| corrupt(at, "offset overflow"))?;
         if end > self.0.len() as u64 {
             return Err(corrupt(
                 at,
@@ -70,19 +65,13 @@ impl Bytes<'_> {
         Ok(&self.0[at as usize..end as usize])
     }
     fn u16(&self, at: u64) -> Result<u16> {
-        Ok(u16::from_le_bytes(
-            self.slice(at, 2)?.try_into().expect("2 bytes"),
-        ))
+        Ok(u16::from_le_bytes(self.slice(at, 2)?.try_into().expect("2 bytes")))
     }
     fn u32(&self, at: u64) -> Result<u32> {
-        Ok(u32::from_le_bytes(
-            self.slice(at, 4)?.try_into().expect("4 bytes"),
-        ))
+        Ok(u32::from_le_bytes(self.slice(at, 4)?.try_into().expect("4 bytes")))
     }
     fn u64(&self, at: u64) -> Result<u64> {
-        Ok(u64::from_le_bytes(
-            self.slice(at, 8)?.try_into().expect("8 bytes"),
-        ))
+        Ok(u64::from_le_bytes(self.slice(at, 8)?.try_into().expect("8 bytes")))
     }
 }
 
@@ -107,22 +96,14 @@ pub fn read_npz(data: &[u8]) -> Result<Vec<Tensor>> {
     let file = Bytes(data);
     let len = data.len() as u64;
     if len < 22 {
-        return Err(corrupt(
-            0,
-            format!("{len} bytes is too short to be a zip archive"),
-        ));
+        return Err(corrupt(0, format!("{len} bytes is too short to be a zip archive")));
     }
     // End of central directory: the last 22..22+65535 bytes.
     let earliest = len.saturating_sub(22 + 0xFFFF);
     let eocd = (earliest..=len - 22)
         .rev()
         .find(|&at| file.u32(at).ok() == Some(EOCD_SIG))
-        .ok_or_else(|| {
-            corrupt(
-                len,
-                "no end-of-central-directory record (not a zip archive?)",
-            )
-        })?;
+        .ok_or_else(|| corrupt(len, "no end-of-central-directory record (not a zip archive?)"))?;
     let mut entries = file.u16(eocd + 10)? as u64;
     let mut cd_size = file.u32(eocd + 12)? as u64;
     let mut cd_offset = file.u32(eocd + 16)? as u64;
@@ -155,8 +136,7 @@ pub fn read_npz(data: &[u8]) -> Result<Vec<Tensor>> {
     let mut at = cd_offset;
     for _ in 0..entries {
         let entry = central_entry(&file, at)?;
-        at +=
-            46 + file.u16(at + 28)? as u64 + file.u16(at + 30)? as u64 + file.u16(at + 32)? as u64;
+        at += 46 + file.u16(at + 28)? as u64 + file.u16(at + 30)? as u64 + file.u16(at + 32)? as u64;
         tensors.push(read_entry(&file, &entry, cd_offset)?);
     }
     Ok(tensors)
@@ -228,16 +208,10 @@ fn read_entry(file: &Bytes, entry: &Entry, cd_offset: u64) -> Result<Tensor> {
     }
     let at = entry.local_offset;
     if file.u32(at)? != LOCAL_SIG {
-        return Err(corrupt(
-            at,
-            format!("bad local header signature for {name}"),
-        ));
+        return Err(corrupt(at, format!("bad local header signature for {name}")));
     }
     let start = at + 30 + file.u16(at + 26)? as u64 + file.u16(at + 28)? as u64;
-    if start
-        .checked_add(entry.compressed)
-        .is_none_or(|end| end > cd_offset)
-    {
+    if start.checked_add(entry.compressed).is_none_or(|end| end > cd_offset) {
         return Err(corrupt(
             start,
             format!("data of {name} runs past the end of the entries"),
@@ -245,10 +219,7 @@ fn read_entry(file: &Bytes, entry: &Entry, cd_offset: u64) -> Result<Tensor> {
     }
     let body = file.slice(start, entry.compressed)?;
     if crc32(body) != entry.crc {
-        return Err(corrupt(
-            start,
-            format!("CRC-32 mismatch in {name} (damaged data)"),
-        ));
+        return Err(corrupt(start, format!("CRC-32 mismatch in {name} (damaged data)")));
     }
     parse_npy(name, body)
 }
@@ -285,9 +256,7 @@ pub fn parse_npy(name: &str, body: &[u8]) -> Result<Tensor> {
     match dict_value(header, "fortran_order") {
         Some("False") => {}
         Some("True") => {
-            return Err(Error::FortranOrder {
-                name: name.to_string(),
-            });
+            return Err(Error::FortranOrder { name: name.to_string() });
         }
         _ => return Err(bad("no boolean 'fortran_order'")),
     }
@@ -300,10 +269,7 @@ pub fn parse_npy(name: &str, body: &[u8]) -> Result<Tensor> {
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
-        .map(|s| {
-            s.parse::<usize>()
-                .map_err(|_| bad("shape holds a non-integer"))
-        })
+        .map(|s| s.parse::<usize>().map_err(|_| bad("shape holds a non-integer")))
         .collect::<Result<_>>()?;
     let count = shape
         .iter()
@@ -360,11 +326,7 @@ pub fn crc32(data: &[u8]) -> u32 {
             let mut c = i as u32;
             let mut k = 0;
             while k < 8 {
-                c = if c & 1 != 0 {
-                    0xEDB8_8320 ^ (c >> 1)
-                } else {
-                    c >> 1
-                };
+                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
                 k += 1;
             }
             table[i] = c;
@@ -372,7 +334,7 @@ pub fn crc32(data: &[u8]) -> u32 {
         }
         table
     };
-    !data.iter().fold(!0u32, |c, &b| {
-        TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8)
-    })
+    !data
+        .iter()
+        .fold(!0u32, |c, &b| TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8))
 }

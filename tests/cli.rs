@@ -46,11 +46,7 @@ fn run(left: &Path, right: &Path, out: &Path, extra: &[&str]) -> Option<Output> 
 fn assert_fails_with(o: &Output, needle: &str) {
     let err = stderr(o);
     assert!(!o.status.success(), "expected failure, stderr: {err}");
-    assert_eq!(
-        err.trim_end().lines().count(),
-        1,
-        "one-line error expected, got: {err}"
-    );
+    assert_eq!(err.trim_end().lines().count(), 1, "one-line error expected, got: {err}");
     assert!(
         err.starts_with("error: ") && err.contains(needle),
         "stderr {err:?} lacks {needle:?}"
@@ -68,12 +64,7 @@ fn run_writes_kitti_png_pfm_and_colour_identical_to_the_library() {
         &case.join("left.png"),
         &case.join("right.png"),
         &png,
-        &[
-            "--pfm",
-            pfm.to_str().unwrap(),
-            "--color",
-            color.to_str().unwrap(),
-        ],
+        &["--pfm", pfm.to_str().unwrap(), "--color", color.to_str().unwrap()],
     ) else {
         return;
     };
@@ -84,10 +75,7 @@ fn run_writes_kitti_png_pfm_and_colour_identical_to_the_library() {
     let (from_pfm, w, h) = fdscs::io::read_pfm(&pfm).unwrap();
     assert_eq!((w, h), (261, 37));
     assert!(
-        from_pfm
-            .iter()
-            .zip(&disp)
-            .all(|(a, b)| a.to_bits() == b.to_bits()),
+        from_pfm.iter().zip(&disp).all(|(a, b)| a.to_bits() == b.to_bits()),
         "CLI and library differ"
     );
     let kitti = image::open(&png).unwrap().to_luma16();
@@ -98,10 +86,7 @@ fn run_writes_kitti_png_pfm_and_colour_identical_to_the_library() {
             .all(|(p, &d)| p.0[0] == fdscs::io::kitti_value(d))
     );
     let c = image::open(&color).unwrap();
-    assert_eq!(
-        (c.width(), c.height(), c.color()),
-        (261, 37, image::ColorType::Rgb8)
-    );
+    assert_eq!((c.width(), c.height(), c.color()), (261, 37, image::ColorType::Rgb8));
 }
 
 #[test]
@@ -110,12 +95,7 @@ fn mismatched_sizes_fail() {
         return;
     };
     let dir = temp_dir("mismatch");
-    let Some(o) = run(
-        &a.join("left.png"),
-        &b.join("right.png"),
-        &dir.join("o.png"),
-        &[],
-    ) else {
+    let Some(o) = run(&a.join("left.png"), &b.join("right.png"), &dir.join("o.png"), &[]) else {
         return;
     };
     assert_fails_with(&o, "left image is 261x37 but right image is 285x61");
@@ -278,12 +258,7 @@ fn other_png_formats_are_converted_with_a_notice() {
             return;
         };
         assert!(o.status.success(), "{}: {}", file.display(), stderr(&o));
-        assert!(
-            stderr(&o).contains(notice),
-            "{}: {}",
-            file.display(),
-            stderr(&o)
-        );
+        assert!(stderr(&o).contains(notice), "{}: {}", file.display(), stderr(&o));
         assert!(out.exists());
     }
     // 16-bit scaling keeps the values: a 16-bit copy gives the 8-bit result exactly.
@@ -291,10 +266,7 @@ fn other_png_formats_are_converted_with_a_notice() {
     let out16 = dir.join("o16.png");
     run(&case.join("left.png"), &right, &out8, &[]).unwrap();
     run(&deep, &right, &out16, &[]).unwrap();
-    assert_eq!(
-        std::fs::read(&out8).unwrap(),
-        std::fs::read(&out16).unwrap()
-    );
+    assert_eq!(std::fs::read(&out8).unwrap(), std::fs::read(&out16).unwrap());
 }
 
 #[test]

@@ -19,9 +19,7 @@ use common::*;
 use fdscs::{Engine, EngineOptions, KernelSet, Probe};
 use fdscs_kernels::Epilogue;
 use fdscs_kernels::conv1x1::{conv1x1, conv1x1_reference};
-use fdscs_kernels::cost::{
-    CostSide, FEATURES, cost_scratch_len, cost_volume, cost_volume_reference,
-};
+use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume, cost_volume_reference};
 use fdscs_kernels::upsample::{upsample_bilinear_reference, upsample_nearest_reference};
 use std::collections::HashMap;
 use std::path::Path;
@@ -107,16 +105,7 @@ fn cost_volume_of(dir: &Path, simd: bool) -> Vec<f32> {
     let cl = read_npy(&dir.join("census_l.npy"));
     let (h, w) = (cl.shape[0], cl.shape[1]);
     let (cl, cr) = (cl.u32(), read_npy(&dir.join("census_r.npy")).u32());
-    let (left, right) = (
-        CostSide {
-            census: &cl,
-            yuv: &yl,
-        },
-        CostSide {
-            census: &cr,
-            yuv: &yr,
-        },
-    );
+    let (left, right) = (CostSide { census: &cl, yuv: &yl }, CostSide { census: &cr, yuv: &yr });
     let mut cv = vec![f32::NAN; h * w * FEATURES];
     let mut scratch = vec![0u32; cost_scratch_len(w)];
     for (y, row) in cv.chunks_exact_mut(w * FEATURES).enumerate() {
@@ -159,18 +148,12 @@ fn signature_layers_match() {
         for name in ["enc0", "enc1", "enc2", "enc3"] {
             let layer = model.layer(name);
             let golden = golden_f32(&dir, name);
-            let (mut simd, mut reference) = (
-                vec![0.0; pixels * layer.cout],
-                vec![0.0; pixels * layer.cout],
-            );
+            let (mut simd, mut reference) = (vec![0.0; pixels * layer.cout], vec![0.0; pixels * layer.cout]);
             conv1x1(&input, pixels, layer, Epilogue::Relu, &mut simd);
             conv1x1_reference(&input, pixels, layer, Epilogue::Relu, &mut reference);
             for (label, ours) in [("simd", &simd), ("reference", &reference)] {
                 let err = relative_max_error(ours, &golden);
-                assert!(
-                    err <= 1e-5,
-                    "{case}/{name} ({label}): relative error {err:e}"
-                );
+                assert!(err <= 1e-5, "{case}/{name} ({label}): relative error {err:e}");
             }
             // Each layer starts from the golden input, so errors do not compound here.
             input = golden;
@@ -211,10 +194,7 @@ fn network_tensors_match() {
             let golden = golden_f32(&dir, name);
             let err = relative_max_error(f32_of(&seen, name), &golden);
             eprintln!("{case}/{name}: relative max error {err:.2e}");
-            assert!(
-                err <= tolerance(name),
-                "{case}/{name}: relative error {err:e}"
-            );
+            assert!(err <= tolerance(name), "{case}/{name}: relative error {err:e}");
         }
         // The learned upsampling is probed after depth_to_space; the golden file is before it.
         for level in 2..=5 {
@@ -227,8 +207,7 @@ fn network_tensors_match() {
                 for x in 0..w {
                     for co in 0..c4 {
                         let (q, c) = (co / n, co % n);
-                        shuffled[((2 * y + q / 2) * 2 * w + 2 * x + q % 2) * n + c] =
-                            g[(y * w + x) * c4 + co];
+                        shuffled[((2 * y + q / 2) * 2 * w + 2 * x + q % 2) * n + c] = g[(y * w + x) * c4 + co];
                     }
                 }
             }

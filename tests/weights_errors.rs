@@ -84,27 +84,17 @@ fn real_entries() -> Option<Vec<(String, Vec<u8>)>> {
                     1 => format!("({},)", t.shape[0]),
                     _ => format!(
                         "({})",
-                        t.shape
-                            .iter()
-                            .map(|d| d.to_string())
-                            .collect::<Vec<_>>()
-                            .join(", ")
+                        t.shape.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ")
                     ),
                 };
-                (
-                    format!("{}.npy", t.name),
-                    npy("<f4", false, &shape, &f32s(&t.data)),
-                )
+                (format!("{}.npy", t.name), npy("<f4", false, &shape, &f32s(&t.data)))
             })
             .collect(),
     )
 }
 
 fn model_from(entries: &[(String, Vec<u8>)]) -> Result<Model, Error> {
-    let borrowed: Vec<(&str, Vec<u8>)> = entries
-        .iter()
-        .map(|(n, d)| (n.as_str(), d.clone()))
-        .collect();
+    let borrowed: Vec<(&str, Vec<u8>)> = entries.iter().map(|(n, d)| (n.as_str(), d.clone())).collect();
     Model::from_npz_bytes(&zip(&borrowed, 0))
 }
 
@@ -125,18 +115,11 @@ fn missing_extra_duplicate_and_misshapen_tensors_are_named() {
     let Some(entries) = real_entries() else {
         return;
     };
-    let without: Vec<_> = entries
-        .iter()
-        .filter(|(n, _)| n != "u4_3_b.npy")
-        .cloned()
-        .collect();
+    let without: Vec<_> = entries.iter().filter(|(n, _)| n != "u4_3_b.npy").cloned().collect();
     assert!(matches!(model_from(&without), Err(Error::MissingTensor { name }) if name == "u4_3_b"));
 
     let mut extra = entries.clone();
-    extra.push((
-        "bonus_w.npy".into(),
-        npy("<f4", false, "(1,)", &f32s(&[1.0])),
-    ));
+    extra.push(("bonus_w.npy".into(), npy("<f4", false, "(1,)", &f32s(&[1.0]))));
     let e = model_from(&extra).unwrap_err();
     assert!(
         matches!(&e, Error::UnexpectedTensor { name } if name == "bonus_w"),
@@ -149,10 +132,7 @@ fn missing_extra_duplicate_and_misshapen_tensors_are_named() {
     assert!(matches!(model_from(&twice), Err(Error::DuplicateTensor { name }) if name == "enc1_b"));
 
     let mut wrong = entries.clone();
-    wrong[1] = (
-        "enc0_b.npy".into(),
-        npy("<f4", false, "(191,)", &f32s(&[0.5; 191])),
-    );
+    wrong[1] = ("enc0_b.npy".into(), npy("<f4", false, "(191,)", &f32s(&[0.5; 191])));
     let e = model_from(&wrong).unwrap_err();
     assert!(
         matches!(&e, Error::WrongShape { name, expected, found } if name == "enc0_b" && expected == &[192] && found == &[191]),
@@ -170,11 +150,7 @@ fn dtype_order_and_values_are_checked() {
             "{e}"
         );
     }
-    let e = read_npz(&zip(
-        &[("w.npy", npy("<f4", true, "(2,)", &f32s(&[1.0, 2.0])))],
-        0,
-    ))
-    .unwrap_err();
+    let e = read_npz(&zip(&[("w.npy", npy("<f4", true, "(2,)", &f32s(&[1.0, 2.0])))], 0)).unwrap_err();
     assert!(matches!(e, Error::FortranOrder { .. }));
     for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
         let e = read_npz(&zip(
@@ -192,10 +168,7 @@ fn a_header_claiming_a_huge_shape_is_refused_without_allocating() {
     let data = npy("<f4", false, "(4611686018427387904,)", &[0; 8]);
     let e = read_npz(&zip(&[("w.npy", data)], 0)).unwrap_err();
     assert!(
-        matches!(
-            e,
-            Error::BadTensorHeader { .. } | Error::WrongDataSize { .. }
-        ),
+        matches!(e, Error::BadTensorHeader { .. } | Error::WrongDataSize { .. }),
         "{e}"
     );
     let data = npy("<f4", false, "(1000000, 1000)", &[0; 8]);
@@ -215,13 +188,7 @@ fn a_header_claiming_a_huge_shape_is_refused_without_allocating() {
 
 #[test]
 fn archive_damage_is_a_corrupt_archive_error() {
-    let good = zip(
-        &[(
-            "w.npy",
-            npy("<f4", false, "(4,)", &f32s(&[1.0, 2.0, 3.0, 4.0])),
-        )],
-        0,
-    );
+    let good = zip(&[("w.npy", npy("<f4", false, "(4,)", &f32s(&[1.0, 2.0, 3.0, 4.0])))], 0);
     assert!(read_npz(&good).is_ok());
     assert!(matches!(read_npz(&[]), Err(Error::CorruptArchive { .. })));
     assert!(matches!(
@@ -230,18 +197,13 @@ fn archive_damage_is_a_corrupt_archive_error() {
     ));
     // Every truncation fails cleanly.
     for cut in 0..good.len() {
-        assert!(
-            read_npz(&good[..cut]).is_err(),
-            "truncated at {cut} was accepted"
-        );
+        assert!(read_npz(&good[..cut]).is_err(), "truncated at {cut} was accepted");
     }
     // A damaged central directory.
     let mut broken = good.clone();
     let cd = good.len() - 22 - (46 + 5);
     broken[cd] ^= 0xFF;
-    assert!(
-        matches!(read_npz(&broken), Err(Error::CorruptArchive { offset, .. }) if offset == cd as u64)
-    );
+    assert!(matches!(read_npz(&broken), Err(Error::CorruptArchive { offset, .. }) if offset == cd as u64));
     // A flipped bit in the data: the CRC catches it.
     let mut flipped = good.clone();
     flipped[30 + 5 + 70] ^= 0x01;
@@ -257,13 +219,10 @@ fn archive_damage_is_a_corrupt_archive_error() {
 
 #[test]
 fn missing_weights_say_where_to_get_them() {
-    let e =
-        fdscs::locate_weights(Some(std::path::Path::new("/nonexistent/bn600k.npz"))).unwrap_err();
+    let e = fdscs::locate_weights(Some(std::path::Path::new("/nonexistent/bn600k.npz"))).unwrap_err();
     let msg = e.to_string();
     assert!(
-        msg.contains(fdscs::WEIGHTS_URL)
-            && msg.contains(fdscs::WEIGHTS_SHA256)
-            && msg.contains("fetch-weights"),
+        msg.contains(fdscs::WEIGHTS_URL) && msg.contains(fdscs::WEIGHTS_SHA256) && msg.contains("fetch-weights"),
         "{msg}"
     );
 }

@@ -23,28 +23,13 @@ fn main() {
         (reps * pixels * cin * cout) as f64 / s / 1e9
     );
     let (h, wd, cin, cout) = (4, 624, 32, 32);
-    let w = ConvWeights::new(
-        3,
-        3,
-        cin,
-        cout,
-        &vec![0.01; 9 * cin * cout],
-        &vec![0.0; cout],
-    );
+    let w = ConvWeights::new(3, 3, cin, cout, &vec![0.01; 9 * cin * cout], &vec![0.0; cout]);
     let x = vec![0.5f32; h * wd * cin];
     let mut out = vec![0.0f32; h * wd * cout];
     let reps = 300;
     let t = Instant::now();
     for _ in 0..reps {
-        conv3x3::conv3x3(
-            Concat::single(&x, cin),
-            h,
-            wd,
-            &w,
-            Epilogue::Relu,
-            &mut out,
-            0,
-        );
+        conv3x3::conv3x3(Concat::single(&x, cin), h, wd, &w, Epilogue::Relu, &mut out, 0);
         std::hint::black_box(&out);
     }
     let s = t.elapsed().as_secs_f64();

@@ -48,13 +48,7 @@ pub fn census_reference(yuv: &[f32], height: usize, width: usize, codes: &mut [u
 /// inside the image (one compare + mask per neighbour), the scalar rule on the
 /// two-pixel frame. `scratch_luma` (≥ `height × width`) receives Y as a plane so
 /// that neighbours load contiguously.
-pub fn census(
-    yuv: &[f32],
-    height: usize,
-    width: usize,
-    codes: &mut [u32],
-    scratch_luma: &mut [f32],
-) {
+pub fn census(yuv: &[f32], height: usize, width: usize, codes: &mut [u32], scratch_luma: &mut [f32]) {
     check(yuv, height, width, codes);
     assert!(scratch_luma.len() >= height * width, "scratch size");
     let luma = &mut scratch_luma[..height * width];

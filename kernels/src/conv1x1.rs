@@ -17,13 +17,7 @@ fn check(input: &[f32], pixels: usize, w: &ConvWeights, out: &[f32]) {
 }
 
 /// Scalar oracle.
-pub fn conv1x1_reference(
-    input: &[f32],
-    pixels: usize,
-    w: &ConvWeights,
-    epilogue: Epilogue,
-    out: &mut [f32],
-) {
+pub fn conv1x1_reference(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
     check(input, pixels, w, out);
     let (cin, cout) = (w.cin, w.cout);
     for p in 0..pixels {
@@ -64,18 +58,10 @@ pub(crate) fn for_each_tile(
     while b < blocks {
         let nb = (blocks - b).min(4);
         match nb {
-            4 => {
-                blocks_over_pixels::<{ pixels_for(4) }, 4>(input, pixels, w, b, epilogue, &mut emit)
-            }
-            3 => {
-                blocks_over_pixels::<{ pixels_for(3) }, 3>(input, pixels, w, b, epilogue, &mut emit)
-            }
-            2 => {
-                blocks_over_pixels::<{ pixels_for(2) }, 2>(input, pixels, w, b, epilogue, &mut emit)
-            }
-            _ => {
-                blocks_over_pixels::<{ pixels_for(1) }, 1>(input, pixels, w, b, epilogue, &mut emit)
-            }
+            4 => blocks_over_pixels::<{ pixels_for(4) }, 4>(input, pixels, w, b, epilogue, &mut emit),
+            3 => blocks_over_pixels::<{ pixels_for(3) }, 3>(input, pixels, w, b, epilogue, &mut emit),
+            2 => blocks_over_pixels::<{ pixels_for(2) }, 2>(input, pixels, w, b, epilogue, &mut emit),
+            _ => blocks_over_pixels::<{ pixels_for(1) }, 1>(input, pixels, w, b, epilogue, &mut emit),
         }
         b += nb;
     }

@@ -13,14 +13,7 @@ use crate::microkernel::{TileInput, accumulate, pixels_for};
 use crate::vector::{V, store};
 use crate::{Concat, ConvWeights, Epilogue, LANES};
 
-fn check(
-    src: &Concat,
-    height: usize,
-    width: usize,
-    w: &ConvWeights,
-    out_rows: &[f32],
-    row0: usize,
-) -> usize {
+fn check(src: &Concat, height: usize, width: usize, w: &ConvWeights, out_rows: &[f32], row0: usize) -> usize {
     assert_eq!((w.kh, w.kw), (3, 3), "conv3x3 needs a 3×3 kernel");
     assert_eq!(src.channels(), w.cin, "input channels");
     src.assert_pixels(height * width);
@@ -59,8 +52,7 @@ pub fn conv3x3_reference(
                         }
                         let pixel = sy as usize * width + sx as usize;
                         for ci in 0..cin {
-                            acc +=
-                                src.at(pixel, ci) * w.hwio[((dy * 3 + dx) * cin + ci) * cout + co];
+                            acc += src.at(pixel, ci) * w.hwio[((dy * 3 + dx) * cin + ci) * cout + co];
                         }
                     }
                 }

@@ -30,18 +30,8 @@ pub struct CostSide<'a> {
     pub yuv: &'a [f32],
 }
 
-fn check(
-    left: &CostSide,
-    right: &CostSide,
-    width: usize,
-    y: usize,
-    x0: usize,
-    out: &[f32],
-) -> usize {
-    assert!(
-        width > 0 && out.len().is_multiple_of(FEATURES),
-        "whole pixels"
-    );
+fn check(left: &CostSide, right: &CostSide, width: usize, y: usize, x0: usize, out: &[f32]) -> usize {
+    assert!(width > 0 && out.len().is_multiple_of(FEATURES), "whole pixels");
     let n = out.len() / FEATURES;
     assert!(x0 + n <= width, "tile inside the row");
     for side in [left, right] {

@@ -52,12 +52,7 @@ impl<'a> Concat<'a> {
     }
 
     /// Two maps, `first` channels first.
-    pub fn pair(
-        first: &'a [f32],
-        first_channels: usize,
-        second: &'a [f32],
-        second_channels: usize,
-    ) -> Self {
+    pub fn pair(first: &'a [f32], first_channels: usize, second: &'a [f32], second_channels: usize) -> Self {
         Concat {
             first,
             first_channels,
@@ -72,16 +67,8 @@ impl<'a> Concat<'a> {
 
     /// Checks that both maps hold `pixels` pixels.
     pub fn assert_pixels(&self, pixels: usize) {
-        assert_eq!(
-            self.first.len(),
-            pixels * self.first_channels,
-            "first map size"
-        );
-        assert_eq!(
-            self.second.len(),
-            pixels * self.second_channels,
-            "second map size"
-        );
+        assert_eq!(self.first.len(), pixels * self.first_channels, "first map size");
+        assert_eq!(self.second.len(), pixels * self.second_channels, "second map size");
     }
 
     /// Channel `c` of pixel `p` (scalar path).

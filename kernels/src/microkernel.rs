@@ -38,10 +38,7 @@ pub(crate) fn accumulate<const P: usize, const NB: usize>(
     }
     // Bounds of everything the loop touches, checked once per call.
     let last_pixel = input.base + (P - 1) * input.stride;
-    assert!(
-        last_pixel + channels <= input.data.len(),
-        "tile input in bounds"
-    );
+    assert!(last_pixel + channels <= input.data.len(), "tile input in bounds");
     // The tile spans one whole panel, so its NB vectors for an input channel are
     // adjacent and consecutive channels follow each other.
     debug_assert!(
@@ -61,9 +58,8 @@ pub(crate) fn accumulate<const P: usize, const NB: usize>(
         // `weight_at + (ci·NB + j)·16 + 15 < packed.len()` for j < NB likewise.
         // Without the per-element bounds checks the loop runs about twice as fast.
         unsafe {
-            let wv: [V; NB] = std::array::from_fn(|j| {
-                V::from(*(wp.add(weight_at + (ci * NB + j) * LANES) as *const [f32; LANES]))
-            });
+            let wv: [V; NB] =
+                std::array::from_fn(|j| V::from(*(wp.add(weight_at + (ci * NB + j) * LANES) as *const [f32; LANES])));
             for (p, row) in acc.iter_mut().enumerate() {
                 let xv = V::splat(*x.add(input.base + p * input.stride + ci));
                 for (a, &wj) in row.iter_mut().zip(wv.iter()) {

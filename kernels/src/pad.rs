@@ -34,10 +34,7 @@ fn reflect(i: isize, n: usize) -> usize {
 }
 
 fn check(src: &Concat, height: usize, width: usize, out: &[f32]) {
-    assert!(
-        height >= 9 && width >= 9,
-        "reflect padding needs at least 9×9"
-    );
+    assert!(height >= 9 && width >= 9, "reflect padding needs at least 9×9");
     src.assert_pixels(height * width);
     assert_eq!(
         out.len(),

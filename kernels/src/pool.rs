@@ -7,21 +7,11 @@ use crate::vector::{load, store};
 
 fn check(input: &[f32], height: usize, width: usize, channels: usize, out: &[f32]) {
     assert_eq!(input.len(), height * width * channels, "input size");
-    assert_eq!(
-        out.len(),
-        (height / 2) * (width / 2) * channels,
-        "output size"
-    );
+    assert_eq!(out.len(), (height / 2) * (width / 2) * channels, "output size");
 }
 
 /// Scalar oracle.
-pub fn maxpool2x2_reference(
-    input: &[f32],
-    height: usize,
-    width: usize,
-    channels: usize,
-    out: &mut [f32],
-) {
+pub fn maxpool2x2_reference(input: &[f32], height: usize, width: usize, channels: usize, out: &mut [f32]) {
     check(input, height, width, channels, out);
     let at = |y: usize, x: usize, c: usize| input[(y * width + x) * channels + c];
     for y in 0..height / 2 {

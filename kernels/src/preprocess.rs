@@ -30,32 +30,17 @@ fn check(rgb: &[u8], height: usize, width: usize, lrl: &[f32], yuv: &[f32]) -> (
 #[inline(always)]
 fn source(index: usize, k: usize, odd: bool) -> usize {
     let padded = 2 * index + k;
-    if odd {
-        padded.saturating_sub(1)
-    } else {
-        padded
-    }
+    if odd { padded.saturating_sub(1) } else { padded }
 }
 
 /// `fma(B, K[2][j], fma(G, K[1][j], R·K[0][j]))` for j = Y, U, V.
 #[inline(always)]
 pub fn rgb_to_yuv(r: f32, g: f32, b: f32) -> [f32; 3] {
-    std::array::from_fn(|j| {
-        b.mul_add(
-            RGB_TO_YUV[2][j],
-            g.mul_add(RGB_TO_YUV[1][j], r * RGB_TO_YUV[0][j]),
-        )
-    })
+    std::array::from_fn(|j| b.mul_add(RGB_TO_YUV[2][j], g.mul_add(RGB_TO_YUV[1][j], r * RGB_TO_YUV[0][j])))
 }
 
 /// Scalar oracle. Writes `yuv` and, unless `lrl` is empty, `lrl`.
-pub fn half_res_yuv_reference(
-    rgb: &[u8],
-    height: usize,
-    width: usize,
-    lrl: &mut [f32],
-    yuv: &mut [f32],
-) {
+pub fn half_res_yuv_reference(rgb: &[u8], height: usize, width: usize, lrl: &mut [f32], yuv: &mut [f32]) {
     let (h, w) = check(rgb, height, width, lrl, yuv);
     let value = |y: usize, x: usize, c: usize| rgb[(y * width + x) * 3 + c] as f32 * INV_255;
     for i in 0..h {
@@ -63,8 +48,7 @@ pub fn half_res_yuv_reference(
         for j in 0..w {
             let (x0, x1) = (source(j, 0, width % 2 == 1), source(j, 1, width % 2 == 1));
             let half: [f32; 3] = std::array::from_fn(|c| {
-                (((value(y0, x0, c) + value(y0, x1, c)) + value(y1, x0, c)) + value(y1, x1, c))
-                    / 4.0
+                (((value(y0, x0, c) + value(y0, x1, c)) + value(y1, x0, c)) + value(y1, x1, c)) / 4.0
             });
             let o = (i * w + j) * 3;
             if !lrl.is_empty() {
@@ -92,14 +76,8 @@ pub fn half_res_yuv(rgb: &[u8], height: usize, width: usize, lrl: &mut [f32], yu
         for j in 0..w {
             let (x0, x1) = (source(j, 0, odd_w), source(j, 1, odd_w));
             let half: [f32; 3] = std::array::from_fn(|c| {
-                let (a, b) = (
-                    table[top[x0 * 3 + c] as usize],
-                    table[top[x1 * 3 + c] as usize],
-                );
-                let (d, e) = (
-                    table[bottom[x0 * 3 + c] as usize],
-                    table[bottom[x1 * 3 + c] as usize],
-                );
+                let (a, b) = (table[top[x0 * 3 + c] as usize], table[top[x1 * 3 + c] as usize]);
+                let (d, e) = (table[bottom[x0 * 3 + c] as usize], table[bottom[x1 * 3 + c] as usize]);
                 (((a + b) + d) + e) * 0.25
             });
             yuv_row[j * 3..j * 3 + 3].copy_from_slice(&rgb_to_yuv(half[0], half[1], half[2]));

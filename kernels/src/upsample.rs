@@ -70,14 +70,7 @@ fn check_full(half: &[f32], h: usize, w: usize, height: usize, width: usize, out
 }
 
 /// Scalar oracle: nearest, bilinear, select and crop exactly as the contract reads.
-pub fn upsample_select_crop_reference(
-    half: &[f32],
-    h: usize,
-    w: usize,
-    height: usize,
-    width: usize,
-    out: &mut [f32],
-) {
+pub fn upsample_select_crop_reference(half: &[f32], h: usize, w: usize, height: usize, width: usize, out: &mut [f32]) {
     check_full(half, h, w, height, width, out);
     let (dy, dx) = (2 * h - height, 2 * w - width);
     for y in 0..height {
@@ -97,14 +90,7 @@ pub fn upsample_select_crop_reference(
 /// coordinate copies its source and an odd one averages it with the next
 /// (clamped). Rows are built from two source rows without any intermediate map;
 /// the arithmetic is the reference's, term for term (`a + (b − a)·0.5`).
-pub fn upsample_select_crop(
-    half: &[f32],
-    h: usize,
-    w: usize,
-    height: usize,
-    width: usize,
-    out: &mut [f32],
-) {
+pub fn upsample_select_crop(half: &[f32], h: usize, w: usize, height: usize, width: usize, out: &mut [f32]) {
     check_full(half, h, w, height, width, out);
     let (dy, dx) = (2 * h - height, 2 * w - width);
     for (y, out_row) in out.chunks_exact_mut(width).enumerate() {

@@ -89,6 +89,12 @@ impl ConvWeights {
         weights
     }
 
+    /// Frees the HWIO copy (3.8 MB for FDSCS) when only SIMD kernels will run;
+    /// the reference kernels then must not be called with these weights.
+    pub fn drop_reference_layout(&mut self) {
+        self.hwio = Vec::new();
+    }
+
     /// Number of 16-channel output blocks.
     pub fn blocks(&self) -> usize {
         self.cout.div_ceil(LANES)

@@ -9,9 +9,7 @@
 use fdscs_kernels::census::{census, census_reference};
 use fdscs_kernels::conv1x1::{conv1x1, conv1x1_reference};
 use fdscs_kernels::conv3x3::{conv3x3, conv3x3_reference};
-use fdscs_kernels::cost::{
-    CostSide, FEATURES, cost_scratch_len, cost_volume, cost_volume_reference,
-};
+use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume, cost_volume_reference};
 use fdscs_kernels::pad::{padded_len, reflect_pad16, reflect_pad16_reference};
 use fdscs_kernels::pool::{maxpool2x2, maxpool2x2_reference};
 use fdscs_kernels::preprocess::{half_res_yuv, half_res_yuv_reference};
@@ -45,9 +43,7 @@ fn rng(seed: u64) -> Rng {
 
 /// Multiples of 0.25 in [−2, 2]: every product and sum below stays exact in f32.
 fn quarters(rng: &mut Rng, n: usize) -> Vec<f32> {
-    (0..n)
-        .map(|_| (rng.below(17) as i32 - 8) as f32 * 0.25)
-        .collect()
+    (0..n).map(|_| (rng.below(17) as i32 - 8) as f32 * 0.25).collect()
 }
 
 fn floats(rng: &mut Rng, n: usize) -> Vec<f32> {
@@ -76,11 +72,7 @@ fn assert_close(simd: &[f32], reference: &[f32], exact: bool, len: usize) {
 
 fn weights(rng: &mut Rng, k: usize, cin: usize, cout: usize, exact: bool) -> ConvWeights {
     let draw = |rng: &mut Rng, n| {
-        if exact {
-            quarters(rng, n)
-        } else {
-            floats(rng, n)
-        }
+        if exact { quarters(rng, n) } else { floats(rng, n) }
     };
     let w = draw(rng, k * k * cin * cout);
     let b = draw(rng, cout);

@@ -73,10 +73,7 @@ pub fn read_npy(path: &Path) -> Npy {
     let (len, start) = if bytes[6] == 1 {
         (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10)
     } else {
-        (
-            u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize,
-            12,
-        )
+        (u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize, 12)
     };
     let header = std::str::from_utf8(&bytes[start..start + len]).unwrap();
     let field = |key: &str| {
@@ -112,17 +109,12 @@ pub fn pair(case_dir: &Path) -> (fdscs::io::RgbImage, fdscs::io::RgbImage) {
 pub fn relative_max_error(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
     let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-12);
-    a.iter()
-        .zip(b)
-        .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()))
-        / scale
+    a.iter().zip(b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs())) / scale
 }
 
 pub fn max_abs_error(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()))
+    a.iter().zip(b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()))
 }
 
 /// The `q`-quantile of |a − b|.
