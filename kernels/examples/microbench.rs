@@ -22,11 +22,25 @@ fn main() {
         "conv1x1 384->192 x32 px: {:.1} GMAC/s",
         (reps * pixels * cin * cout) as f64 / s / 1e9
     );
-    let (h, wd, cin, cout) = (4, 624, 32, 32);
+    let cin3: usize = std::env::args().nth(3).map_or(32, |a| a.parse().unwrap());
+    let cout3: usize = std::env::args().nth(4).map_or(32, |a| a.parse().unwrap());
+    let h3: usize = std::env::args().nth(5).map_or(4, |a| a.parse().unwrap());
+    let (h, wd, cin, cout) = (h3, 624, cin3, cout3);
     let w = ConvWeights::new(3, 3, cin, cout, &vec![0.01; 9 * cin * cout], &vec![0.0; cout]);
-    let x = vec![0.5f32; h * wd * cin];
-    let mut out = vec![0.0f32; h * wd * cout];
-    let reps = 300;
+    let huge = std::env::var("HUGE").is_ok();
+    let alloc = |n: usize, v: f32| {
+        let mut b: Vec<f32> = Vec::with_capacity(n + 1024 * 1024);
+        if huge {
+            let p = b.as_mut_ptr() as usize;
+            let aligned = (p + (2 << 20) - 1) & !((2 << 20) - 1);
+            unsafe { libc::madvise(aligned as *mut libc::c_void, (n * 4) & !((2 << 20) - 1), libc::MADV_HUGEPAGE) };
+        }
+        b.resize(n, v);
+        b
+    };
+    let x = alloc(h * wd * cin, 0.5);
+    let mut out = alloc(h * wd * cout, 0.0);
+    let reps = 1200 / h;
     let t = Instant::now();
     for _ in 0..reps {
         conv3x3::conv3x3(Concat::single(&x, cin), h, wd, &w, Epilogue::Relu, &mut out, 0);
