@@ -1,20 +1,24 @@
-//! The buffer plan: three slabs sized once per image size, carved into the
-//! regions each stage reads and writes, reusing memory once its data is dead.
+//! The buffer plan: two slabs sized once per image size, carved into the
+//! regions each stage reads and writes, reusing memory once its data is dead,
+//! plus per-thread band scratch for the streamed chains of 3×3 layers.
 //!
-//! Slab sizes, with `P` the pixels of the padded U-Net map: A holds 35·P floats,
-//! B and C 32·P. Which region lives where, stage by stage:
+//! With `P` the pixels of the padded U-Net map, slab A holds 32·P floats and
+//! slab B 36·P. Which region lives where, stage by stage:
 //!
-//! | stage              | reads            | writes                        |
-//! |--------------------|------------------|-------------------------------|
-//! | half res           | images           | C: yuv, lrl                   |
-//! | census             | C: yuv           | C: census (luma scratch in B) |
-//! | signature          | census, yuv      | A: signature                  |
-//! | cenc / cenc1 / cenc2 | C+A / B / A    | B / A / B                     |
-//! | reflect pad        | C: lrl, B        | A: U-Net input (35 ch)        |
-//! | u1u1_5, u2_5       | A, B             | B: first₅, C: skip₅           |
-//! | levels 4…1         | C, carved A, B   | A: L4 input/first/skip, L1; B: L4 up, L3, L2 |
-//! | u1u3_5             | B (L4 up)        | A: up₅                        |
-//! | u4_5, u1u5_5       | C + A, B         | B: first₅, A: up₅ (output)    |
+//! | stage                         | reads                 | writes                          |
+//! |-------------------------------|-----------------------|---------------------------------|
+//! | half res                      | images                | B: yuv, lrl                     |
+//! | census                        | B: yuv                | B: census (luma scratch in B)   |
+//! | signature                     | B: yuv, census        | A: signature                    |
+//! | context (streamed)            | A: signature, B: lrl  | B: context (over yuv, census)   |
+//! | U-Net head (streamed)         | B: lrl, context       | A: skip₅ (over signature)       |
+//! | levels 4…1                    | A: skip₅              | B: carved as below              |
+//! | U-Net tail + out (streamed)   | A: skip₅, B: L4 up    | half-res disparity              |
+//!
+//! Levels 4…1 in B, in units of P: `[0, 12)` L4 skip, `[12, 24)` L4 first,
+//! `[24, 36)` L4 input then L4 up, and L3, L2, L1 carved from 12·P on (they are
+//! only alive while L4's first and input are dead), L3's up first so that it is
+//! still intact when the learned upsampling reads it into L4's up.
 //!
 //! Every level's maps are in fixed proportion to `P` (sizes are multiples of 16),
 //! so the carving fits for every image size; [`Slabs::regions`] checks at run
@@ -27,7 +31,6 @@ use crate::model::unet_channels;
 pub(crate) enum Slab {
     A,
     B,
-    C,
 }
 
 /// A run of floats inside a slab.
@@ -44,7 +47,7 @@ impl Region {
     }
 }
 
-/// Hands out consecutive regions of one slab.
+/// Hands out consecutive regions of one slab from a starting offset.
 struct Carver {
     slab: Slab,
     next: usize,
@@ -52,10 +55,10 @@ struct Carver {
 }
 
 impl Carver {
-    fn new(slab: Slab, capacity: usize) -> Carver {
+    fn new(slab: Slab, start: usize, capacity: usize) -> Carver {
         Carver {
             slab,
-            next: 0,
+            next: start,
             capacity,
         }
     }
@@ -72,11 +75,10 @@ impl Carver {
     }
 }
 
-/// The three slabs.
+/// The two slabs.
 pub(crate) struct Slabs {
     a: Vec<f32>,
     b: Vec<f32>,
-    c: Vec<f32>,
 }
 
 impl Slabs {
@@ -93,8 +95,7 @@ impl Slabs {
                 );
             }
         }
-        let bases = [(Slab::A, &mut self.a), (Slab::B, &mut self.b), (Slab::C, &mut self.c)]
-            .map(|(s, v)| (s, v.as_mut_ptr(), v.len()));
+        let bases = [(Slab::A, &mut self.a), (Slab::B, &mut self.b)].map(|(s, v)| (s, v.as_mut_ptr(), v.len()));
         regions.map(|r| {
             let (_, ptr, len) = bases.iter().find(|(s, _, _)| *s == r.slab).copied().expect("slab");
             assert!(r.start + r.len <= len, "region inside its slab");
@@ -106,7 +107,7 @@ impl Slabs {
     }
 }
 
-/// Regions of one U-Net level (see [`crate::network`] for the data flow).
+/// Regions of one U-Net level below the top (levels 4…1).
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct LevelPlan {
     pub height: usize,
@@ -130,93 +131,160 @@ pub(crate) struct BufferPlan {
     pub luma_l: Region,
     pub luma_r: Region,
     pub signature: Region,
-    pub context: [Region; 3],
-    /// Index 0 is level 1 (coarsest), index 4 level 5.
-    pub levels: [LevelPlan; 5],
+    pub context: Region,
+    /// U-Net level 5's skip map (after u2_5), `ph × pw × 32`.
+    pub skip5: Region,
+    /// Index 0 is level 1 (coarsest), index 3 level 4.
+    pub levels: [LevelPlan; 4],
 }
 
 impl BufferPlan {
     /// The plan and the slabs for an `h × w` half-resolution map padded to `ph × pw`.
     pub fn new(h: usize, w: usize, ph: usize, pw: usize) -> (BufferPlan, Slabs) {
         let p = ph * pw;
-        let (cap_a, cap_b, cap_c) = (35 * p, 32 * p, 32 * p);
-        let whole = |slab, len| Region { slab, start: 0, len };
-        let size = |level: usize| (ph >> (5 - level), pw >> (5 - level));
-        let level5 = {
-            let n = unet_channels(5);
-            LevelPlan {
-                height: ph,
-                width: pw,
-                channels: n,
-                input_channels: 35,
-                input: whole(Slab::A, 35 * p),
-                first: whole(Slab::B, n * p),
-                skip: whole(Slab::C, n * p),
-                up: whole(Slab::A, n * p),
-            }
+        let (cap_a, cap_b) = (32 * p, 36 * p);
+        let hw = h * w;
+        // B: the context map, with the short-lived inputs of census and signature
+        // inside it (dead before context is written), then lrl after it.
+        let mut early = Carver::new(Slab::B, 0, cap_b);
+        let (yuv_l, yuv_r) = (early.take(3 * hw), early.take(3 * hw));
+        let (census_l, census_r) = (early.take(hw), early.take(hw));
+        let (luma_l, luma_r) = (early.take(hw), early.take(hw));
+        let context = Region {
+            slab: Slab::B,
+            start: 0,
+            len: 32 * hw,
         };
-        // Lower levels: L4's input/first/skip and all of L1 in A; L4's up, L3, L2 in B.
-        let (mut in_a, mut in_b) = (Carver::new(Slab::A, cap_a), Carver::new(Slab::B, cap_b));
-        let lower = |level: usize, carver_main: &mut Carver, carver_up: Option<&mut Carver>| {
-            let (lh, lw) = size(level);
-            let (n, cin) = (unet_channels(level), unet_channels(level + 1));
-            let px = lh * lw;
-            let input = carver_main.take(cin * px);
-            let first = carver_main.take(n * px);
-            let skip = carver_main.take(n * px);
-            let up = match (level, carver_up) {
-                (1, _) => Region {
-                    slab: Slab::A,
-                    start: 0,
-                    len: 0,
-                },
-                (_, Some(c)) => c.take(n * px),
-                (_, None) => carver_main.take(n * px),
-            };
+        let lrl = Region {
+            slab: Slab::B,
+            start: 32 * hw,
+            len: 3 * hw,
+        };
+        assert!(
+            early.next <= context.len && lrl.start + lrl.len <= cap_b,
+            "early regions fit"
+        );
+
+        let level = |l: usize, input: Region, first: Region, skip: Region, up: Region| {
+            let scale = 1 << (5 - l);
             LevelPlan {
-                height: lh,
-                width: lw,
-                channels: n,
-                input_channels: cin,
+                height: ph / scale,
+                width: pw / scale,
+                channels: unet_channels(l),
+                input_channels: unet_channels(l + 1),
                 input,
                 first,
                 skip,
                 up,
             }
         };
-        let l4 = lower(4, &mut in_a, Some(&mut in_b));
-        let l3 = lower(3, &mut in_b, None);
-        let l2 = lower(2, &mut in_b, None);
-        let l1 = lower(1, &mut in_a, None);
-        let map32 = h * w * 32;
-        // The half-resolution inputs live in C until u2_5 first writes there.
-        let mut in_c = Carver::new(Slab::C, cap_c);
-        let hw = h * w;
-        let plan = BufferPlan {
-            yuv_l: in_c.take(3 * hw),
-            yuv_r: in_c.take(3 * hw),
-            lrl: in_c.take(3 * hw),
-            census_l: in_c.take(hw),
-            census_r: in_c.take(hw),
-            luma_l: Region {
+        let px = |l: usize| p >> (2 * (5 - l));
+        let l4 = {
+            let n = unet_channels(4) * px(4); // 12·P
+            let skip = Region {
                 slab: Slab::B,
                 start: 0,
-                len: h * w,
-            },
-            luma_r: Region {
+                len: n,
+            };
+            let first = Region {
                 slab: Slab::B,
-                start: h * w,
-                len: h * w,
+                start: n,
+                len: n,
+            };
+            let input = Region {
+                slab: Slab::B,
+                start: 2 * n,
+                len: unet_channels(5) * px(4),
+            };
+            let up = Region {
+                slab: Slab::B,
+                start: 2 * n,
+                len: n,
+            };
+            level(4, input, first, skip, up)
+        };
+        let mut lower = Carver::new(Slab::B, l4.first.start, cap_b);
+        let mut carve = |l: usize| {
+            let (n, cin) = (unet_channels(l) * px(l), unet_channels(l + 1) * px(l));
+            let up = if l > 1 {
+                lower.take(n)
+            } else {
+                Region {
+                    slab: Slab::B,
+                    start: 0,
+                    len: 0,
+                }
+            };
+            let (input, first, skip) = (lower.take(cin), lower.take(n), lower.take(n));
+            level(l, input, first, skip, up)
+        };
+        let (l3, l2, l1) = (carve(3), carve(2), carve(1));
+        let plan = BufferPlan {
+            yuv_l,
+            yuv_r,
+            lrl,
+            census_l,
+            census_r,
+            luma_l,
+            luma_r,
+            signature: Region {
+                slab: Slab::A,
+                start: 0,
+                len: 32 * hw,
             },
-            signature: whole(Slab::A, map32),
-            context: [whole(Slab::B, map32), whole(Slab::A, map32), whole(Slab::B, map32)],
-            levels: [l1, l2, l3, l4, level5],
+            context,
+            skip5: Region {
+                slab: Slab::A,
+                start: 0,
+                len: 32 * p,
+            },
+            levels: [l1, l2, l3, l4],
         };
         let slabs = Slabs {
             a: vec![0.0; cap_a],
             b: vec![0.0; cap_b],
-            c: vec![0.0; cap_c],
         };
         (plan, slabs)
+    }
+}
+
+/// Rows `start .. end` of a map.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Rows {
+    pub start: usize,
+    pub end: usize,
+}
+
+impl Rows {
+    pub fn len(&self) -> usize {
+        self.end - self.start
+    }
+
+    /// These rows grown by `k` on each side, clipped to `0 .. height`: the rows a
+    /// chain of `k` 3×3 layers needs to produce these.
+    pub fn grow(&self, k: usize, height: usize) -> Rows {
+        Rows {
+            start: self.start.saturating_sub(k),
+            end: (self.end + k).min(height),
+        }
+    }
+}
+
+/// Per-thread windows for a streamed chain: `first` up to 35 channels, the others 32.
+pub(crate) struct BandScratch {
+    pub first: Vec<f32>,
+    pub second: Vec<f32>,
+    pub third: Vec<f32>,
+}
+
+impl BandScratch {
+    /// Windows for bands of `band_rows` output rows of maps `width` wide
+    /// (`band_rows + 6` rows at most are ever needed, for the tail's upsampled window).
+    pub fn new(band_rows: usize, width: usize) -> BandScratch {
+        BandScratch {
+            first: vec![0.0; (band_rows + 6) * width * 35],
+            second: vec![0.0; (band_rows + 2) * width * 32],
+            third: vec![0.0; band_rows * width * 32],
+        }
     }
 }

@@ -17,7 +17,7 @@
 //! bands only; each output value is computed by the same instructions whatever the
 //! split, so results are bitwise identical for any thread count.
 
-use crate::buffers::{BufferPlan, Slabs};
+use crate::buffers::{BandScratch, BufferPlan, Rows, Slabs};
 use crate::error::{Error, Result};
 use crate::model::Model;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len};
@@ -38,6 +38,9 @@ pub const DEFAULT_MAX_PIXELS: usize = 4_000_000;
 const SIGNATURE_TILE: usize = 48;
 /// The U-Net's depth.
 const LEVELS: usize = 5;
+/// Output rows a thread produces at once in a streamed chain of 3×3 layers: its
+/// windows stay small while the rows recomputed at band edges stay a few percent.
+const BAND_ROWS: usize = 16;
 
 /// A borrowed 8-bit RGB image, rows top to bottom, `rgb.len() == width * height * 3`.
 #[derive(Clone, Copy, Debug)]
@@ -66,16 +69,19 @@ pub enum Probe<'a> {
 /// Signature of the cost-volume kernels (left, right, width, row, first column, out, scratch).
 type CostKernel = fn(CostSide, CostSide, usize, usize, usize, &mut [f32], &mut [u32]);
 
+/// A probe: called with each intermediate tensor's golden-file name.
+pub type ProbeFn<'a> = dyn FnMut(&str, Probe) + Send + 'a;
+
 /// The kernels of one [`KernelSet`], as function pointers (one table a backend).
 struct Kernels {
     half_res_yuv: fn(&[u8], usize, usize, &mut [f32], &mut [f32]),
     census: fn(&[f32], usize, usize, &mut [u32], &mut [f32]),
     cost: CostKernel,
     conv1x1: fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]),
-    conv3x3: fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [f32], usize),
+    conv3x3: Conv3x3Kernel,
     maxpool: fn(&[f32], usize, usize, usize, &mut [f32]),
     learned_upsampling: fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]),
-    reflect_pad: fn(Concat, usize, usize, &mut [f32]),
+    reflect_pad: fn(Concat, usize, usize, &mut [f32], usize),
     upsample: fn(&[f32], usize, usize, usize, usize, &mut [f32]),
 }
 
@@ -172,6 +178,7 @@ struct Workspace {
     plan: BufferPlan,
     slabs: Slabs,
     signature_scratch: Vec<Mutex<SignatureScratch>>,
+    band_scratch: Vec<Mutex<BandScratch>>,
 }
 
 impl Workspace {
@@ -194,6 +201,9 @@ impl Workspace {
             plan,
             slabs,
             signature_scratch: (0..threads.max(1)).map(|_| Mutex::new(scratch())).collect(),
+            band_scratch: (0..threads.max(1))
+                .map(|_| Mutex::new(BandScratch::new(BAND_ROWS, padded_len(w))))
+                .collect(),
         }
     }
 }
@@ -304,18 +314,18 @@ impl Engine {
     /// As [`Engine::infer`], into a caller's `width × height` buffer (no allocation
     /// once the engine has seen this image size).
     pub fn infer_into(&mut self, left: &Image, right: &Image, out: &mut [f32]) -> Result<()> {
-        self.infer_probed(left, right, out, &mut |_, _| {})
+        self.run(left, right, out, None)
     }
 
-    /// As [`Engine::infer_into`], handing each materialised intermediate tensor
-    /// to `probe` under its golden-file name.
-    pub fn infer_probed(
-        &mut self,
-        left: &Image,
-        right: &Image,
-        out: &mut [f32],
-        probe: &mut (dyn FnMut(&str, Probe) + Send),
-    ) -> Result<()> {
+    /// As [`Engine::infer_into`], handing every intermediate tensor to `probe`
+    /// under its golden-file name. To make each tensor whole, the streamed chains
+    /// run as one band with whole-map windows (allocated for the call): the same
+    /// kernels and the same arithmetic, so the result equals `infer_into`'s bit for bit.
+    pub fn infer_probed(&mut self, left: &Image, right: &Image, out: &mut [f32], probe: &mut ProbeFn) -> Result<()> {
+        self.run(left, right, out, Some(probe))
+    }
+
+    fn run(&mut self, left: &Image, right: &Image, out: &mut [f32], probe: Option<&mut ProbeFn>) -> Result<()> {
         validate_pair(left, right, self.max_pixels)?;
         if out.len() != left.width * left.height {
             return Err(Error::BadPixelBuffer {
@@ -353,11 +363,11 @@ impl Engine {
 }
 
 /// One frame's run: the stages in order, borrowing the engine's parts.
-struct Frame<'a> {
+struct Frame<'a, 'p> {
     model: &'a Model,
     kernels: &'a Kernels,
     profile: &'a mut Vec<StageTime>,
-    probe: &'a mut (dyn FnMut(&str, Probe) + Send),
+    probe: Option<&'a mut ProbeFn<'p>>,
 }
 
 /// Multiply-accumulates of a convolution layer over `pixels` output pixels.
@@ -365,15 +375,31 @@ fn layer_macs(weights: &ConvWeights, pixels: usize) -> u64 {
     (weights.kh * weights.kw * weights.cin * weights.cout * pixels) as u64
 }
 
-impl Frame<'_> {
+impl Frame<'_, '_> {
     fn frame(&mut self, ws: &mut Workspace, left: &Image, right: &Image, out: &mut [f32]) {
         self.half_resolution(ws, left, right);
         self.census(ws);
         self.signature(ws);
         self.context(ws);
         self.unet(ws);
-        self.output(ws);
+        self.unet_tail(ws);
         self.full_resolution(ws, out);
+    }
+
+    fn probe(&mut self, name: &str, tensor: Probe) {
+        if let Some(p) = self.probe.as_mut() {
+            p(name, tensor);
+        }
+    }
+
+    /// Band height of the streamed chains: whole maps while probing (so every
+    /// tensor exists whole), else [`BAND_ROWS`].
+    fn band_rows(&self) -> usize {
+        if self.probe.is_some() {
+            usize::MAX / 4
+        } else {
+            BAND_ROWS
+        }
     }
 
     fn timed<T>(&mut self, name: &'static str, macs: u64, f: impl FnOnce() -> T) -> T {
@@ -398,9 +424,9 @@ impl Frame<'_> {
                 || k(right.rgb, height, width, &mut [], yuv_r),
             )
         });
-        (self.probe)("lrl", Probe::F32(lrl));
-        (self.probe)("yuv_l", Probe::F32(yuv_l));
-        (self.probe)("yuv_r", Probe::F32(yuv_r));
+        self.probe("lrl", Probe::F32(lrl));
+        self.probe("yuv_l", Probe::F32(yuv_l));
+        self.probe("yuv_r", Probe::F32(yuv_r));
     }
 
     /// §3: census codes of Y.
@@ -418,8 +444,8 @@ impl Frame<'_> {
         self.timed("census", 0, || {
             rayon::join(|| k(yl, h, w, cl, luma_l), || k(yr, h, w, cr, luma_r))
         });
-        (self.probe)("census_l", Probe::U32(cl));
-        (self.probe)("census_r", Probe::U32(cr));
+        self.probe("census_l", Probe::U32(cl));
+        self.probe("census_r", Probe::U32(cr));
     }
 
     /// §4–5: cost volume and the four 1×1 signature layers, fused per tile of a row.
@@ -466,7 +492,7 @@ impl Frame<'_> {
                 }
             });
         });
-        (self.probe)("enc3", Probe::F32(signature));
+        self.probe("enc3", Probe::F32(signature));
     }
 
     /// A 3×3 layer over row bands in parallel.
@@ -483,37 +509,147 @@ impl Frame<'_> {
                     k(src, height, width, weights, Epilogue::Relu, rows, band * band_rows);
                 });
         });
-        (self.probe)(name, Probe::F32(out));
+        self.probe(name, Probe::F32(out));
     }
 
-    /// §5: the three context layers; cenc reads [lrl, signature] without a copy.
+    /// Runs `band` for each band of `band_rows` rows of `out` (rows of `row_len`
+    /// floats) in parallel, each with its thread's [`BandScratch`] (a whole-map
+    /// scratch, allocated here, when probing).
+    fn streamed(
+        &self,
+        ws_scratch: &[Mutex<BandScratch>],
+        out: &mut [f32],
+        row_len: usize,
+        map_width: usize,
+        band: impl Fn(usize, &mut [f32], &mut BandScratch) + Sync,
+    ) {
+        let band_rows = self.band_rows();
+        let rows = out.len() / row_len.max(1);
+        if band_rows >= rows {
+            let mut whole = BandScratch::new(rows, map_width);
+            band(0, out, &mut whole);
+            return;
+        }
+        out.par_chunks_mut(band_rows * row_len)
+            .enumerate()
+            .for_each(|(i, out_band)| {
+                let slot = rayon::current_thread_index().unwrap_or(0) % ws_scratch.len();
+                let mut guard = ws_scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
+                band(i * band_rows, out_band, &mut guard);
+            });
+    }
+
+    /// §5: the three context layers, streamed: each band of context rows computes
+    /// cenc (±2 rows) and cenc1 (±1 row) into its thread's windows, then cenc2.
+    /// cenc reads [lrl, signature] without a copy.
     fn context(&mut self, ws: &mut Workspace) {
         let (h, w) = (ws.h, ws.w);
-        let [c0, c1, c2] = ws.plan.context;
-        let [lrl, signature, out] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, c0]);
-        self.conv3x3("cenc", Concat::pair(lrl, 3, signature, 32), h, w, out);
-        let [input, out] = ws.slabs.regions([c0, c1]);
-        self.conv3x3("cenc1", Concat::single(input, 32), h, w, out);
-        let [input, out] = ws.slabs.regions([c1, c2]);
-        self.conv3x3("cenc2", Concat::single(input, 32), h, w, out);
+        let layers = ["cenc", "cenc1", "cenc2"].map(|n| self.model.layer(n));
+        let macs = layers.iter().map(|l| layer_macs(l, h * w)).sum();
+        let k = self.kernels.conv3x3;
+        let [lrl, signature, context] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, ws.plan.context]);
+        let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
+        let start = Instant::now();
+        self.streamed(&ws.band_scratch, context, w * 32, w, |y0, out, s| {
+            let rows = Rows {
+                start: y0,
+                end: y0 + out.len() / (w * 32),
+            };
+            let (r1, r2, r3) = (rows.grow(1, h), rows.grow(2, h), rows.grow(3, h));
+            let src = Concat::pair(
+                &lrl[r3.start * w * 3..r3.end * w * 3],
+                3,
+                &signature[r3.start * w * 32..r3.end * w * 32],
+                32,
+            );
+            let cenc = &mut s.first[..r2.len() * w * 32];
+            conv_window(k, layers[0], src, r3, w, cenc, r2);
+            let cenc1 = &mut s.second[..r1.len() * w * 32];
+            conv_window(k, layers[1], Concat::single(cenc, 32), r2, w, cenc1, r1);
+            conv_window(k, layers[2], Concat::single(cenc1, 32), r1, w, out, rows);
+        });
+        self.profile.push(StageTime {
+            name: "context cenc..cenc2",
+            time: start.elapsed(),
+            macs,
+        });
+        if self.probe.is_some() {
+            // Recompute the first two layers whole for the probe (tests only).
+            let mut a = vec![0.0; h * w * 32];
+            let mut b = vec![0.0; h * w * 32];
+            k(
+                Concat::pair(lrl, 3, signature, 32),
+                h,
+                w,
+                layers[0],
+                Epilogue::Relu,
+                &mut a,
+                0,
+            );
+            k(Concat::single(&a, 32), h, w, layers[1], Epilogue::Relu, &mut b, 0);
+            self.probe("cenc", Probe::F32(&a));
+            self.probe("cenc1", Probe::F32(&b));
+            self.probe("cenc2", Probe::F32(context));
+        }
     }
 
-    /// §6–7: reflect-pad [lrl, context] into level 5's input, then the U-Net:
-    /// down through levels 5…1 (two 3×3 layers, max-pool), up through 2…5
-    /// (learned upsampling of the level below, 3×3 on [skip, upsampled], 3×3).
+    /// §6–7: the U-Net. Level 5's first half (reflect pad, u1u1_5, u2_5) is
+    /// streamed band by band into the skip map; levels 4…1 go down (two 3×3
+    /// layers, max-pool) and up (learned upsampling of the level below, 3×3 on
+    /// [skip, upsampled], 3×3) on whole maps; level 5's second half and `out`
+    /// are streamed in [`Frame::unet_tail`].
     fn unet(&mut self, ws: &mut Workspace) {
         let (h, w) = (ws.h, ws.w);
-        let pad = self.kernels.reflect_pad;
-        let levels = ws.plan.levels;
-        let [lrl, context, padded] = ws
-            .slabs
-            .regions([ws.plan.lrl, ws.plan.context[2], levels[LEVELS - 1].input]);
-        self.timed("reflect_pad", 0, || {
-            pad(Concat::pair(lrl, 3, context, 32), h, w, padded)
+        let (ph, pw) = (padded_len(h), padded_len(w));
+        let (pad, k) = (self.kernels.reflect_pad, self.kernels.conv3x3);
+        let (u1u1, u2) = (self.model.layer("u1u1_5"), self.model.layer("u2_5"));
+        let macs = layer_macs(u1u1, ph * pw) + layer_macs(u2, ph * pw);
+        let [lrl, context, skip5] = ws.slabs.regions([ws.plan.lrl, ws.plan.context, ws.plan.skip5]);
+        let (lrl, context): (&[f32], &[f32]) = (lrl, context);
+        let probing = self.probe.is_some();
+        let mut padded_probe = Vec::new();
+        let start = Instant::now();
+        self.streamed(&ws.band_scratch, skip5, pw * 32, pw, |y0, out, s| {
+            let rows = Rows {
+                start: y0,
+                end: y0 + out.len() / (pw * 32),
+            };
+            let (r1, r2) = (rows.grow(1, ph), rows.grow(2, ph));
+            let padded = &mut s.first[..r2.len() * pw * 35];
+            pad(Concat::pair(lrl, 3, context, 32), h, w, padded, r2.start);
+            let first = &mut s.second[..r1.len() * pw * 32];
+            conv_window(k, u1u1, Concat::single(padded, 35), r2, pw, first, r1);
+            conv_window(k, u2, Concat::single(first, 32), r1, pw, out, rows);
         });
-        (self.probe)("unet_in_padded", Probe::F32(padded));
+        self.profile.push(StageTime {
+            name: "pad+u1u1_5+u2_5",
+            time: start.elapsed(),
+            macs,
+        });
+        if probing {
+            padded_probe.resize(ph * pw * 35, 0.0);
+            pad(Concat::pair(lrl, 3, context, 32), h, w, &mut padded_probe, 0);
+            let mut first = vec![0.0; ph * pw * 32];
+            k(
+                Concat::single(&padded_probe, 35),
+                ph,
+                pw,
+                u1u1,
+                Epilogue::Relu,
+                &mut first,
+                0,
+            );
+            self.probe("unet_in_padded", Probe::F32(&padded_probe));
+            self.probe("u1u1_5", Probe::F32(&first));
+            self.probe("u2_5", Probe::F32(skip5));
+        }
 
-        for level in (1..=LEVELS).rev() {
+        let levels = ws.plan.levels;
+        let maxpool = self.kernels.maxpool;
+        let l4 = levels[3];
+        let [skip5, input4] = ws.slabs.regions([ws.plan.skip5, l4.input]);
+        self.timed("maxpool", 0, || maxpool(skip5, ph, pw, 32, input4));
+        for level in (1..LEVELS).rev() {
             let l = levels[level - 1];
             let [input, first] = ws.slabs.regions([l.input, l.first]);
             self.conv3x3(
@@ -532,13 +668,11 @@ impl Frame<'_> {
                 skip,
             );
             if level > 1 {
-                let maxpool = self.kernels.maxpool;
                 let [skip, next] = ws.slabs.regions([l.skip, levels[level - 2].input]);
                 self.timed("maxpool", 0, || maxpool(skip, l.height, l.width, l.channels, next));
             }
         }
-
-        for level in 2..=LEVELS {
+        for level in 2..LEVELS {
             let (lower, l) = (levels[level - 2], levels[level - 1]);
             let coarse = if level == 2 { lower.skip } else { lower.up };
             let [coarse, up] = ws.slabs.regions([coarse, l.up]);
@@ -570,31 +704,124 @@ impl Frame<'_> {
                     k(rows_in, width, weights, Epilogue::Relu, rows_out);
                 });
         });
-        (self.probe)(name, Probe::F32(out));
+        self.probe(name, Probe::F32(out));
     }
 
-    /// Crop the U-Net output to h×w and apply `out`: `relu(conv1x1 + 2b + 128)`.
-    fn output(&mut self, ws: &mut Workspace) {
+    /// Level 5's second half and the output layer, streamed over the rows that
+    /// survive the crop: for each band, the learned upsampling of level 4's
+    /// output (±2 rows), u4_5 on [skip₅, upsampled] (±1 row), u1u5_5, then `out`
+    /// (`relu(conv1x1 + 2b + 128)`) on the cropped columns into the half-res disparity.
+    fn unet_tail(&mut self, ws: &mut Workspace) {
         let (h, w) = (ws.h, ws.w);
-        let top = ws.plan.levels[LEVELS - 1];
-        let [unet_out] = ws.slabs.regions([top.up]);
-        let unet_out: &[f32] = unet_out;
+        let (ph, pw) = (padded_len(h), padded_len(w));
         let (pad_top, _) = reflect_pad_amounts(h);
         let (pad_left, _) = reflect_pad_amounts(w);
-        let (pw, n) = (top.width, top.channels);
-        let cropped_row = |y: usize| {
-            let start = ((pad_top + y) * pw + pad_left) * n;
-            &unet_out[start..start + w * n]
-        };
-        let weights = self.model.layer("out");
-        let k = self.kernels.conv1x1;
+        let names = ["u1u3_5", "u4_5", "u1u5_5", "out"];
+        let [up_layer, merge, refine, out_layer] = names.map(|n| self.model.layer(n));
+        let macs = layer_macs(up_layer, ph * pw / 4)
+            + layer_macs(merge, ph * pw)
+            + layer_macs(refine, ph * pw)
+            + layer_macs(out_layer, h * w);
+        let (k3, k1, kup) = (
+            self.kernels.conv3x3,
+            self.kernels.conv1x1,
+            self.kernels.learned_upsampling,
+        );
+        let l4 = ws.plan.levels[3];
+        let [skip5, up4] = ws.slabs.regions([ws.plan.skip5, l4.up]);
+        let (skip5, up4): (&[f32], &[f32]) = (skip5, up4);
+        let probing = self.probe.is_some();
+        // While probing, one band covers the whole padded map so every tensor is whole.
+        let (first_row, last_row) = if probing { (0, ph) } else { (pad_top, pad_top + h) };
         let half = &mut ws.half_disp;
-        self.timed("out", layer_macs(weights, h * w), || {
-            half.par_chunks_mut(w)
+        let mut whole = if probing {
+            Some(vec![0.0f32; ph * pw * 32 * 3])
+        } else {
+            None
+        };
+        let start = Instant::now();
+        let band = |rows: Rows, out_rows: &mut [f32], s: &mut BandScratch, keep: Option<&mut Vec<f32>>| {
+            let (r1, r2) = (rows.grow(1, ph), rows.grow(2, ph));
+            // The coarse rows whose depth_to_space covers r2 (each gives two fine rows).
+            let coarse = Rows {
+                start: r2.start / 2,
+                end: r2.end.div_ceil(2),
+            };
+            let fine = Rows {
+                start: 2 * coarse.start,
+                end: 2 * coarse.end,
+            };
+            let n4 = l4.channels;
+            let upsampled = &mut s.first[..fine.len() * pw * 32];
+            kup(
+                &up4[coarse.start * l4.width * n4..coarse.end * l4.width * n4],
+                l4.width,
+                up_layer,
+                Epilogue::Relu,
+                upsampled,
+            );
+            let up = &upsampled[(r2.start - fine.start) * pw * 32..(r2.end - fine.start) * pw * 32];
+            let src = Concat::pair(&skip5[r2.start * pw * 32..r2.end * pw * 32], 32, up, 32);
+            let merged = &mut s.second[..r1.len() * pw * 32];
+            conv_window(k3, merge, src, r2, pw, merged, r1);
+            let refined = &mut s.third[..rows.len() * pw * 32];
+            conv_window(k3, refine, Concat::single(merged, 32), r1, pw, refined, rows);
+            for y in rows.start.max(pad_top)..rows.end.min(pad_top + h) {
+                let at = ((y - rows.start) * pw + pad_left) * 32;
+                let dst = &mut out_rows[(y - pad_top.max(rows.start)) * w..][..w];
+                k1(
+                    &refined[at..at + w * 32],
+                    w,
+                    out_layer,
+                    Epilogue::ReluAfterOffset(128.0),
+                    dst,
+                );
+            }
+            if let Some(keep) = keep {
+                keep[..ph * pw * 32].copy_from_slice(upsampled);
+                keep[ph * pw * 32..2 * ph * pw * 32].copy_from_slice(merged);
+                keep[2 * ph * pw * 32..].copy_from_slice(refined);
+            }
+        };
+        if probing {
+            let mut s = BandScratch::new(ph, pw);
+            band(
+                Rows {
+                    start: first_row,
+                    end: last_row,
+                },
+                half,
+                &mut s,
+                whole.as_mut(),
+            );
+        } else {
+            let band_rows = self.band_rows();
+            let scratch = &ws.band_scratch;
+            half.par_chunks_mut(band_rows * w)
                 .enumerate()
-                .for_each(|(y, row)| k(cropped_row(y), w, weights, Epilogue::ReluAfterOffset(128.0), row));
+                .for_each(|(i, out_rows)| {
+                    let y0 = first_row + i * band_rows;
+                    let rows = Rows {
+                        start: y0,
+                        end: (y0 + band_rows).min(last_row),
+                    };
+                    let slot = rayon::current_thread_index().unwrap_or(0) % scratch.len();
+                    let mut guard = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
+                    band(rows, out_rows, &mut guard, None);
+                });
+        }
+        self.profile.push(StageTime {
+            name: "u1u3_5+u4_5+u1u5_5+out",
+            time: start.elapsed(),
+            macs,
         });
-        (self.probe)("out_half", Probe::F32(&ws.half_disp));
+        if let Some(maps) = whole {
+            let m = ph * pw * 32;
+            self.probe("u1u3_5", Probe::F32(&maps[..m]));
+            self.probe("u4_5", Probe::F32(&maps[m..2 * m]));
+            self.probe("u1u5_5", Probe::F32(&maps[2 * m..]));
+        }
+        self.probe("out_half", Probe::F32(&ws.half_disp));
     }
 
     /// §8: back to full resolution.
@@ -604,6 +831,34 @@ impl Frame<'_> {
         let half = &ws.half_disp;
         self.timed("upsample", 0, || k(half, h, w, height, width, out));
     }
+}
+
+/// Signature of the 3×3 kernels.
+type Conv3x3Kernel = fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [f32], usize);
+
+/// A 3×3 layer on a window: `src` holds rows `src_rows` of the input map, which
+/// must be `out_rows` grown by one row each side (clipped to the map), and `out`
+/// receives rows `out_rows`. The kernel sees the window as the whole map: the
+/// window's first/last row is an image border exactly when it is the map's.
+fn conv_window(
+    k: Conv3x3Kernel,
+    w: &ConvWeights,
+    src: Concat,
+    src_rows: Rows,
+    width: usize,
+    out: &mut [f32],
+    out_rows: Rows,
+) {
+    debug_assert!(src_rows.start == out_rows.start.saturating_sub(1) && src_rows.end >= out_rows.end);
+    k(
+        src,
+        src_rows.len(),
+        width,
+        w,
+        Epilogue::Relu,
+        out,
+        out_rows.start - src_rows.start,
+    );
 }
 
 /// Layer names of the U-Net by role, indexed by level (index 0 unused).

@@ -31,3 +31,26 @@ fn results_are_bitwise_identical_for_1_2_and_3_threads() {
         );
     }
 }
+
+#[test]
+fn probing_does_not_change_the_result() {
+    // Probing runs the streamed chains as one whole-map band; plain inference
+    // streams bands of rows. Both must give the same bits.
+    let Some(model) = model() else { return };
+    for case in ["synth_61x285", "motorcycle"] {
+        let Some(dir) = golden_case(case) else { return };
+        let (l, r) = pair(&dir);
+        let mut engine = Engine::new(model.clone()).unwrap();
+        let plain = engine.infer(&l.view(), &r.view()).unwrap();
+        let mut probed = vec![0.0; plain.len()];
+        let mut names = 0;
+        engine
+            .infer_probed(&l.view(), &r.view(), &mut probed, &mut |_, _| names += 1)
+            .unwrap();
+        assert!(names >= 30, "{case}: only {names} tensors probed");
+        assert!(
+            plain.iter().zip(&probed).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "{case}: probing changed the output"
+        );
+    }
+}

@@ -33,7 +33,13 @@ fn main() {
         if huge {
             let p = b.as_mut_ptr() as usize;
             let aligned = (p + (2 << 20) - 1) & !((2 << 20) - 1);
-            unsafe { libc::madvise(aligned as *mut libc::c_void, (n * 4) & !((2 << 20) - 1), libc::MADV_HUGEPAGE) };
+            unsafe {
+                libc::madvise(
+                    aligned as *mut libc::c_void,
+                    (n * 4) & !((2 << 20) - 1),
+                    libc::MADV_HUGEPAGE,
+                )
+            };
         }
         b.resize(n, v);
         b

@@ -35,11 +35,110 @@ pub fn conv1x1_reference(input: &[f32], pixels: usize, w: &ConvWeights, epilogue
 /// weights streamed from the packed layout, bias and epilogue fused into the store.
 pub fn conv1x1(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
     check(input, pixels, w, out);
+    if w.cin > SPLIT_ABOVE && w.cout.is_multiple_of(LANES) {
+        return conv1x1_split(input, pixels, w, epilogue, out);
+    }
     let cout = w.cout;
     for_each_tile(input, pixels, w, epilogue, |p, block, v| {
         let co = block * LANES;
         store(out, p * cout + co, v, (cout - co).min(LANES));
     });
+}
+
+/// Input channels above which [`conv1x1`] splits the sum (enc0, enc1; the split
+/// path needs whole 16-channel blocks, which every such FDSCS layer has).
+const SPLIT_ABOVE: usize = 128;
+/// Input channels per chunk of the split sum: a panel's weights for one chunk
+/// (64 × 64 floats, 16 KB) stay in L1 while every pixel tile uses them.
+const K_CHUNK: usize = 64;
+
+/// Long dot products (enc0's 384 inputs): for each panel, the sum over input
+/// channels runs in chunks of [`K_CHUNK`], each chunk over all pixel tiles, with
+/// the partial sums parked in `out` between chunks. Every output still sums its
+/// terms in increasing channel order with the same fused multiply-adds, so the
+/// result is bitwise that of the unsplit loop; only the weights' trips from L2
+/// to L1 drop, from once per 6-pixel tile to once per call.
+fn conv1x1_split(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
+    let blocks = w.blocks();
+    let mut b = 0;
+    while b < blocks {
+        let nb = (blocks - b).min(4);
+        match nb {
+            4 => split_panel::<{ pixels_for(4) }, 4>(input, pixels, w, b, epilogue, out),
+            3 => split_panel::<{ pixels_for(3) }, 3>(input, pixels, w, b, epilogue, out),
+            2 => split_panel::<{ pixels_for(2) }, 2>(input, pixels, w, b, epilogue, out),
+            _ => split_panel::<{ pixels_for(1) }, 1>(input, pixels, w, b, epilogue, out),
+        }
+        b += nb;
+    }
+}
+
+#[inline(always)]
+fn split_panel<const P: usize, const NB: usize>(
+    input: &[f32],
+    pixels: usize,
+    w: &ConvWeights,
+    b0: usize,
+    epilogue: Epilogue,
+    out: &mut [f32],
+) {
+    for c0 in (0..w.cin).step_by(K_CHUNK) {
+        let chunk = K_CHUNK.min(w.cin - c0);
+        let last = c0 + chunk == w.cin;
+        let mut p = 0;
+        while p + P <= pixels {
+            split_tile::<P, NB>(input, p, w, b0, c0, chunk, last, epilogue, out);
+            p += P;
+        }
+        while p + 4 <= pixels {
+            split_tile::<4, NB>(input, p, w, b0, c0, chunk, last, epilogue, out);
+            p += 4;
+        }
+        while p < pixels {
+            split_tile::<1, NB>(input, p, w, b0, c0, chunk, last, epilogue, out);
+            p += 1;
+        }
+    }
+}
+
+/// One register tile, one chunk of input channels: resume from the parked
+/// partial sums (unless first), accumulate, then park them again or finish.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn split_tile<const P: usize, const NB: usize>(
+    input: &[f32],
+    p0: usize,
+    w: &ConvWeights,
+    b0: usize,
+    c0: usize,
+    chunk: usize,
+    last: bool,
+    epilogue: Epilogue,
+    out: &mut [f32],
+) {
+    let cout = w.cout;
+    let at = |p: usize, j: usize| (p0 + p) * cout + (b0 + j) * LANES;
+    let mut acc = [[V::ZERO; NB]; P];
+    if c0 > 0 {
+        for (p, row) in acc.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = load(out, at(p, j));
+            }
+        }
+    }
+    let source = TileInput {
+        data: input,
+        base: p0 * w.cin + c0,
+        stride: w.cin,
+        channels: chunk,
+    };
+    accumulate::<P, NB>(&mut acc, source, w, b0, 0, c0);
+    let acc = if last { finish(acc, w, b0, epilogue) } else { acc };
+    for (p, row) in acc.iter().enumerate() {
+        for (j, &v) in row.iter().enumerate() {
+            store(out, at(p, j), v, LANES);
+        }
+    }
 }
 
 /// Runs the register-blocked micro-kernel over all pixels and output blocks and

@@ -6,6 +6,7 @@
 //! `reflect(i, n)` mirrors without repeating the edge (−1 → 1, n → n−2).
 //! `C` is the channel count of the [`Concat`] input, its first map first.
 //! Valid for `h, w ≥ 9` (a pad never exceeds 15, so `top, bottom ≤ 8 ≤ n − 1`).
+//! A call writes padded rows `row0 ..` only, so a driver can pad band by band.
 
 use crate::Concat;
 
@@ -33,28 +34,32 @@ fn reflect(i: isize, n: usize) -> usize {
     r as usize
 }
 
-fn check(src: &Concat, height: usize, width: usize, out: &[f32]) {
+/// Checks shapes; returns the number of output rows in `out_rows`.
+fn check(src: &Concat, height: usize, width: usize, out_rows: &[f32], row0: usize) -> usize {
     assert!(height >= 9 && width >= 9, "reflect padding needs at least 9×9");
     src.assert_pixels(height * width);
-    assert_eq!(
-        out.len(),
-        padded_len(height) * padded_len(width) * src.channels(),
-        "output size"
+    let row_len = padded_len(width) * src.channels();
+    assert!(
+        row_len > 0 && out_rows.len().is_multiple_of(row_len),
+        "output is whole padded rows"
     );
+    let rows = out_rows.len() / row_len;
+    assert!(row0 + rows <= padded_len(height), "rows inside the padded map");
+    rows
 }
 
-/// Scalar oracle.
-pub fn reflect_pad16_reference(src: Concat, height: usize, width: usize, out: &mut [f32]) {
-    check(&src, height, width, out);
+/// Scalar oracle. Writes padded rows `row0 .. row0 + rows` (`out_rows` holds exactly those).
+pub fn reflect_pad16_reference(src: Concat, height: usize, width: usize, out_rows: &mut [f32], row0: usize) {
+    let rows = check(&src, height, width, out_rows, row0);
     let (top, _) = reflect_pad_amounts(height);
     let (left, _) = reflect_pad_amounts(width);
-    let (ph, pw, c) = (padded_len(height), padded_len(width), src.channels());
-    for y in 0..ph {
-        let sy = reflect(y as isize - top as isize, height);
+    let (pw, c) = (padded_len(width), src.channels());
+    for r in 0..rows {
+        let sy = reflect((row0 + r) as isize - top as isize, height);
         for x in 0..pw {
             let sx = reflect(x as isize - left as isize, width);
             for ch in 0..c {
-                out[(y * pw + x) * c + ch] = src.at(sy * width + sx, ch);
+                out_rows[(r * pw + x) * c + ch] = src.at(sy * width + sx, ch);
             }
         }
     }
@@ -62,14 +67,14 @@ pub fn reflect_pad16_reference(src: Concat, height: usize, width: usize, out: &m
 
 /// Copy kernel: each output pixel is two contiguous slice copies (the two maps'
 /// channels), which compile to vector moves.
-pub fn reflect_pad16(src: Concat, height: usize, width: usize, out: &mut [f32]) {
-    check(&src, height, width, out);
+pub fn reflect_pad16(src: Concat, height: usize, width: usize, out_rows: &mut [f32], row0: usize) {
+    check(&src, height, width, out_rows, row0);
     let (top, _) = reflect_pad_amounts(height);
     let (left, _) = reflect_pad_amounts(width);
-    let (ph, pw) = (padded_len(height), padded_len(width));
+    let pw = padded_len(width);
     let (ca, cb) = (src.first_channels, src.second_channels);
-    for (y, out_row) in out.chunks_exact_mut(pw * (ca + cb)).enumerate().take(ph) {
-        let sy = reflect(y as isize - top as isize, height);
+    for (r, out_row) in out_rows.chunks_exact_mut(pw * (ca + cb)).enumerate() {
+        let sy = reflect((row0 + r) as isize - top as isize, height);
         for (x, px) in out_row.chunks_exact_mut(ca + cb).enumerate() {
             let s = sy * width + reflect(x as isize - left as isize, width);
             px[..ca].copy_from_slice(&src.first[s * ca..(s + 1) * ca]);

@@ -13,6 +13,12 @@ pub(crate) fn load(s: &[f32], at: usize) -> V {
 /// Stores the first `n` lanes of `v` into `s[at..at + n]` (n ≤ 16).
 #[inline(always)]
 pub(crate) fn store(s: &mut [f32], at: usize, v: V, n: usize) {
-    let a = v.to_array();
-    s[at..at + n].copy_from_slice(&a[..n]);
+    if n == 16 {
+        // A whole vector: one unaligned store, not a variable-length copy.
+        let dst: &mut [f32; 16] = (&mut s[at..at + 16]).try_into().expect("16 lanes");
+        *dst = v.to_array();
+    } else {
+        let a = v.to_array();
+        s[at..at + n].copy_from_slice(&a[..n]);
+    }
 }

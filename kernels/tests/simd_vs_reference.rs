@@ -93,7 +93,8 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 64, failure_persistence: None, ..ProptestConfig::default() })]
 
     #[test]
-    fn conv1x1_matches(pixels in prop::sample::select(EDGE_SIZES.to_vec()), cin in 1usize..50,
+    fn conv1x1_matches(pixels in prop::sample::select(EDGE_SIZES.to_vec()),
+                       cin in prop::sample::select(vec![1usize, 2, 7, 16, 17, 33, 48, 64, 127, 128, 129, 191, 200, 384]),
                        cout in prop::sample::select(vec![1usize, 7, 16, 17, 31, 32, 33, 48, 64, 80]),
                        exact: bool, epi: u8, seed: u64) {
         let mut r = rng(seed);
@@ -151,14 +152,18 @@ proptest! {
     }
 
     #[test]
-    fn reflect_pad_matches(height in 9usize..40, width in 9usize..40, ca in 1usize..5, cb in 0usize..18, seed: u64) {
+    fn reflect_pad_matches(height in 9usize..40, width in 9usize..40, ca in 1usize..5, cb in 0usize..18,
+                           first_row in 0usize..48, band_rows in 1usize..48, seed: u64) {
         let mut r = rng(seed);
         let (first, second) = (floats(&mut r, height * width * ca), floats(&mut r, height * width * cb));
         let src = Concat::pair(&first, ca, &second, cb);
-        let len = padded_len(height) * padded_len(width) * (ca + cb);
+        // A band of padded rows, as the engine pads them.
+        let row0 = first_row % padded_len(height);
+        let rows = (padded_len(height) - row0).min(band_rows);
+        let len = rows * padded_len(width) * (ca + cb);
         let (mut a, mut b) = (vec![f32::NAN; len], vec![f32::NAN; len]);
-        reflect_pad16(src, height, width, &mut a);
-        reflect_pad16_reference(src, height, width, &mut b);
+        reflect_pad16(src, height, width, &mut a, row0);
+        reflect_pad16_reference(src, height, width, &mut b, row0);
         assert_close(&a, &b, true, 1);
     }
 
