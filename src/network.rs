@@ -645,10 +645,9 @@ impl Frame<'_, '_> {
         }
 
         let levels = ws.plan.levels;
-        let maxpool = self.kernels.maxpool;
         let l4 = levels[3];
         let [skip5, input4] = ws.slabs.regions([ws.plan.skip5, l4.input]);
-        self.timed("maxpool", 0, || maxpool(skip5, ph, pw, 32, input4));
+        self.maxpool(skip5, ph, pw, 32, input4);
         for level in (1..LEVELS).rev() {
             let l = levels[level - 1];
             let [input, first] = ws.slabs.regions([l.input, l.first]);
@@ -669,7 +668,7 @@ impl Frame<'_, '_> {
             );
             if level > 1 {
                 let [skip, next] = ws.slabs.regions([l.skip, levels[level - 2].input]);
-                self.timed("maxpool", 0, || maxpool(skip, l.height, l.width, l.channels, next));
+                self.maxpool(skip, l.height, l.width, l.channels, next);
             }
         }
         for level in 2..LEVELS {
@@ -689,6 +688,25 @@ impl Frame<'_, '_> {
                 up,
             );
         }
+    }
+
+    /// 2×2 max-pool over bands of output rows in parallel (each band reads its two input rows per output row).
+    fn maxpool(&mut self, input: &[f32], height: usize, width: usize, channels: usize, out: &mut [f32]) {
+        let k = self.kernels.maxpool;
+        let (in_row, out_row) = (width * channels, (width / 2) * channels);
+        let band = 8;
+        assert!(
+            height.is_multiple_of(2) && out.len() == (height / 2) * out_row,
+            "U-Net maps have even heights"
+        );
+        self.timed("maxpool", 0, || {
+            input
+                .par_chunks(2 * band * in_row)
+                .zip(out.par_chunks_mut(band * out_row))
+                .for_each(|(rows_in, rows_out)| {
+                    k(rows_in, rows_out.len() / out_row.max(1) * 2, width, channels, rows_out)
+                });
+        });
     }
 
     /// 1×1 to 4n channels + depth_to_space, over row bands of the coarse map.

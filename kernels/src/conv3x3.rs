@@ -156,11 +156,28 @@ impl RowJob<'_> {
         let dy = usize::from(y == 0)..(if y + 1 == self.height { 2 } else { 3 });
         let dx = usize::from(x0 == 0)..(if x0 + P == width { 2 } else { 3 });
         let mut acc = [[V::ZERO; NB]; P];
+        let (ca, cb) = (src.first_channels, src.second_channels);
+        if cb == 0 && dx == (0..3) {
+            // One map, all three columns of taps: for each row of taps the inputs
+            // (pixel x−1, x, x+1 × all channels) and the weights (taps dx = 0, 1, 2)
+            // are both contiguous, so the three taps are one run of 3·cin terms —
+            // the same terms in the same order, in one loop instead of three.
+            for ty in dy {
+                let pixel = (y + ty - 1) * width + x0 - 1;
+                let run = TileInput {
+                    data: src.first,
+                    base: pixel * ca,
+                    stride: ca,
+                    channels: 3 * ca,
+                };
+                accumulate::<P, NB>(&mut acc, run, self.w, self.b0, ty * 3, 0);
+            }
+            return finish(acc, self.w, self.b0, self.epilogue);
+        }
         for ty in dy {
             for tx in dx.clone() {
                 let tap = ty * 3 + tx;
                 let pixel = (y + ty - 1) * width + x0 + tx - 1;
-                let (ca, cb) = (src.first_channels, src.second_channels);
                 let first = TileInput {
                     data: src.first,
                     base: pixel * ca,
