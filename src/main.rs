@@ -11,7 +11,7 @@ fdscs — fast deep stereo (FDSCS, Yee & Chakrabarti, WACV 2020) on the CPU
 
 usage:
   fdscs run LEFT RIGHT -o OUT.png [--pfm OUT.pfm] [--color OUT.png] [--weights FILE] [--threads N]
-  fdscs bench LEFT RIGHT [--runs N] [--threads N] [--json] [--kernels simd|reference] [--weights FILE]
+  fdscs bench LEFT RIGHT | --synthetic WxH  [--runs N] [--threads N] [--json] [--kernels simd|reference] [--weights FILE]
   fdscs fetch-weights [--to FILE] [--force]
   fdscs demo [--out DIR] [--offline] [--weights FILE] [--threads N]
 
@@ -235,8 +235,7 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 fn bench(words: &[String]) -> Result<()> {
-    let args = Args::parse(words, &["--runs", "--threads", "--weights", "--kernels"], &["--json"])?;
-    let (left, right) = args.pair("bench")?;
+    let args = Args::parse(words, &["--runs", "--threads", "--weights", "--kernels", "--synthetic"], &["--json"])?;
     let runs = args.number("--runs")?.unwrap_or(10);
     if runs == 0 {
         return Err(Error::InvalidArgument("--runs must be at least 1".into()));
@@ -251,7 +250,13 @@ fn bench(words: &[String]) -> Result<()> {
         }
     };
     let mut engine = engine(&args, kernels)?;
-    let (l, r) = load_pair(&left, &right)?;
+    let (l, r) = match args.get("--synthetic") {
+        Some(size) => synthetic_pair(size)?,
+        None => {
+            let (left, right) = args.pair("bench")?;
+            load_pair(&left, &right)?
+        }
+    };
     let mut out = vec![0.0; l.width * l.height];
     for _ in 0..2 {
         engine.infer_into(&l.view(), &r.view(), &mut out)?;
@@ -326,6 +331,19 @@ fn bench(words: &[String]) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The demo's synthetic scene rendered at `WxH` (for timing at any size).
+fn synthetic_pair(size: &str) -> Result<(fdscs::io::RgbImage, fdscs::io::RgbImage)> {
+    let bad = || Error::InvalidArgument(format!("--synthetic expects WIDTHxHEIGHT, got {size:?}"));
+    let (w, h) = size.split_once('x').ok_or_else(bad)?;
+    let (width, height): (usize, usize) = (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?);
+    if width.saturating_mul(height) > fdscs::network::DEFAULT_MAX_PIXELS {
+        return Err(Error::ImageTooLarge { width, height, limit: fdscs::network::DEFAULT_MAX_PIXELS });
+    }
+    let scene = fdscs::scene::render(width, height, &fdscs::scene::demo_layers(width, height));
+    let image = |rgb| fdscs::io::RgbImage { width, height, rgb, notices: Vec::new() };
+    Ok((image(scene.left), image(scene.right)))
 }
 
 fn fetch(words: &[String]) -> Result<()> {
