@@ -20,17 +20,14 @@ fn shared() -> PathBuf {
 }
 
 fn model() -> Model {
-    let path = std::env::var_os("FDSCS_WEIGHTS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| shared().join("weights/bn600k.npz"));
+    let path =
+        std::env::var_os("FDSCS_WEIGHTS").map(PathBuf::from).unwrap_or_else(|| shared().join("weights/bn600k.npz"));
     Model::load(&path).expect("weights (set FDSCS_WEIGHTS or FDSCS_SHARED)")
 }
 
 /// Deterministic activations in [0, 1).
 fn activations(n: usize) -> Vec<f32> {
-    (0..n)
-        .map(|i| ((i as u32).wrapping_mul(2_654_435_761) >> 8) as f32 / (1u32 << 24) as f32)
-        .collect()
+    (0..n).map(|i| ((i as u32).wrapping_mul(2_654_435_761) >> 8) as f32 / (1u32 << 24) as f32).collect()
 }
 
 /// (height, width) a layer runs at for a 375×1242 frame (MACS.md's "resolution").
@@ -69,22 +66,10 @@ fn layers(c: &mut Criterion) {
 /// The cost volume of one KITTI-size half-res frame, tile by tile as the engine runs it.
 fn cost(c: &mut Criterion) {
     let (h, w) = (188, 621);
-    let census_l: Vec<u32> = activations(h * w)
-        .iter()
-        .map(|v| (v * 3.3e7) as u32 & 0x01FF_FFFE)
-        .collect();
+    let census_l: Vec<u32> = activations(h * w).iter().map(|v| (v * 3.3e7) as u32 & 0x01FF_FFFE).collect();
     let census_r: Vec<u32> = census_l.iter().map(|v| v.rotate_left(3) & 0x01FF_FFFE).collect();
     let (yuv_l, yuv_r) = (activations(h * w * 3), activations(h * w * 3 + 1)[1..].to_vec());
-    let (left, right) = (
-        CostSide {
-            census: &census_l,
-            yuv: &yuv_l,
-        },
-        CostSide {
-            census: &census_r,
-            yuv: &yuv_r,
-        },
-    );
+    let (left, right) = (CostSide { census: &census_l, yuv: &yuv_l }, CostSide { census: &census_r, yuv: &yuv_r });
     let mut tile = vec![0.0; 32 * FEATURES];
     let mut scratch = vec![0u32; cost_scratch_len(w)];
     let mut group = c.benchmark_group("stage");
@@ -106,22 +91,14 @@ fn cost(c: &mut Criterion) {
 
 fn frame(c: &mut Criterion) {
     let dir = shared().join("data/kitti2015/000000");
-    let (l, r) = (
-        fdscs::io::load_rgb(&dir.join("left.png")).unwrap(),
-        fdscs::io::load_rgb(&dir.join("right.png")).unwrap(),
-    );
+    let (l, r) =
+        (fdscs::io::load_rgb(&dir.join("left.png")).unwrap(), fdscs::io::load_rgb(&dir.join("right.png")).unwrap());
     let mut group = c.benchmark_group("frame");
     group.sample_size(10);
     group.throughput(Throughput::Elements(25_560_600_000));
     for threads in [1, 2] {
-        let mut engine = Engine::with_options(
-            model(),
-            EngineOptions {
-                threads: Some(threads),
-                ..Default::default()
-            },
-        )
-        .unwrap();
+        let mut engine =
+            Engine::with_options(model(), EngineOptions { threads: Some(threads), ..Default::default() }).unwrap();
         let mut out = vec![0.0; l.width * l.height];
         group.bench_function(format!("kitti_375x1242_{threads}threads"), |b| {
             b.iter(|| engine.infer_into(&l.view(), &r.view(), &mut out).unwrap());

@@ -56,19 +56,11 @@ struct Carver {
 
 impl Carver {
     fn new(slab: Slab, start: usize, capacity: usize) -> Carver {
-        Carver {
-            slab,
-            next: start,
-            capacity,
-        }
+        Carver { slab, next: start, capacity }
     }
 
     fn take(&mut self, len: usize) -> Region {
-        let r = Region {
-            slab: self.slab,
-            start: self.next,
-            len,
-        };
+        let r = Region { slab: self.slab, start: self.next, len };
         self.next += len;
         assert!(self.next <= self.capacity, "buffer plan exceeds slab {:?}", self.slab);
         r
@@ -87,12 +79,7 @@ impl Slabs {
     pub fn regions<const N: usize>(&mut self, regions: [Region; N]) -> [&mut [f32]; N] {
         for i in 0..N {
             for j in i + 1..N {
-                assert!(
-                    !regions[i].overlaps(&regions[j]),
-                    "regions {:?} and {:?} overlap",
-                    regions[i],
-                    regions[j]
-                );
+                assert!(!regions[i].overlaps(&regions[j]), "regions {:?} and {:?} overlap", regions[i], regions[j]);
             }
         }
         let bases = [(Slab::A, &mut self.a), (Slab::B, &mut self.b)].map(|(s, v)| (s, v.as_mut_ptr(), v.len()));
@@ -150,20 +137,9 @@ impl BufferPlan {
         let (yuv_l, yuv_r) = (early.take(3 * hw), early.take(3 * hw));
         let (census_l, census_r) = (early.take(hw), early.take(hw));
         let (luma_l, luma_r) = (early.take(hw), early.take(hw));
-        let context = Region {
-            slab: Slab::B,
-            start: 0,
-            len: 32 * hw,
-        };
-        let lrl = Region {
-            slab: Slab::B,
-            start: 32 * hw,
-            len: 3 * hw,
-        };
-        assert!(
-            early.next <= context.len && lrl.start + lrl.len <= cap_b,
-            "early regions fit"
-        );
+        let context = Region { slab: Slab::B, start: 0, len: 32 * hw };
+        let lrl = Region { slab: Slab::B, start: 32 * hw, len: 3 * hw };
+        assert!(early.next <= context.len && lrl.start + lrl.len <= cap_b, "early regions fit");
 
         let level = |l: usize, input: Region, first: Region, skip: Region, up: Region| {
             let scale = 1 << (5 - l);
@@ -181,40 +157,16 @@ impl BufferPlan {
         let px = |l: usize| p >> (2 * (5 - l));
         let l4 = {
             let n = unet_channels(4) * px(4); // 12·P
-            let skip = Region {
-                slab: Slab::B,
-                start: 0,
-                len: n,
-            };
-            let first = Region {
-                slab: Slab::B,
-                start: n,
-                len: n,
-            };
-            let input = Region {
-                slab: Slab::B,
-                start: 2 * n,
-                len: unet_channels(5) * px(4),
-            };
-            let up = Region {
-                slab: Slab::B,
-                start: 2 * n,
-                len: n,
-            };
+            let skip = Region { slab: Slab::B, start: 0, len: n };
+            let first = Region { slab: Slab::B, start: n, len: n };
+            let input = Region { slab: Slab::B, start: 2 * n, len: unet_channels(5) * px(4) };
+            let up = Region { slab: Slab::B, start: 2 * n, len: n };
             level(4, input, first, skip, up)
         };
         let mut lower = Carver::new(Slab::B, l4.first.start, cap_b);
         let mut carve = |l: usize| {
             let (n, cin) = (unet_channels(l) * px(l), unet_channels(l + 1) * px(l));
-            let up = if l > 1 {
-                lower.take(n)
-            } else {
-                Region {
-                    slab: Slab::B,
-                    start: 0,
-                    len: 0,
-                }
-            };
+            let up = if l > 1 { lower.take(n) } else { Region { slab: Slab::B, start: 0, len: 0 } };
             let (input, first, skip) = (lower.take(cin), lower.take(n), lower.take(n));
             level(l, input, first, skip, up)
         };
@@ -227,23 +179,12 @@ impl BufferPlan {
             census_r,
             luma_l,
             luma_r,
-            signature: Region {
-                slab: Slab::A,
-                start: 0,
-                len: 32 * hw,
-            },
+            signature: Region { slab: Slab::A, start: 0, len: 32 * hw },
             context,
-            skip5: Region {
-                slab: Slab::A,
-                start: 0,
-                len: 32 * p,
-            },
+            skip5: Region { slab: Slab::A, start: 0, len: 32 * p },
             levels: [l1, l2, l3, l4],
         };
-        let slabs = Slabs {
-            a: vec![0.0; cap_a],
-            b: vec![0.0; cap_b],
-        };
+        let slabs = Slabs { a: vec![0.0; cap_a], b: vec![0.0; cap_b] };
         (plan, slabs)
     }
 }
@@ -263,10 +204,7 @@ impl Rows {
     /// These rows grown by `k` on each side, clipped to `0 .. height`: the rows a
     /// chain of `k` 3×3 layers needs to produce these.
     pub fn grow(&self, k: usize, height: usize) -> Rows {
-        Rows {
-            start: self.start.saturating_sub(k),
-            end: (self.end + k).min(height),
-        }
+        Rows { start: self.start.saturating_sub(k), end: (self.end + k).min(height) }
     }
 }
 

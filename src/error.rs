@@ -33,11 +33,7 @@ pub enum Error {
     /// A tensor is stored in Fortran (column-major) order.
     FortranOrder { name: String },
     /// A tensor's shape differs from the layer table.
-    WrongShape {
-        name: String,
-        expected: Vec<usize>,
-        found: Vec<usize>,
-    },
+    WrongShape { name: String, expected: Vec<usize>, found: Vec<usize> },
     /// A tensor's data size disagrees with its header (truncated or padded entry).
     WrongDataSize { name: String, expected: u64, found: u64 },
     /// A weight is NaN or infinite.
@@ -47,10 +43,7 @@ pub enum Error {
     /// An input image has more pixels than the configured limit.
     ImageTooLarge { width: usize, height: usize, limit: usize },
     /// Left and right differ in size.
-    SizeMismatch {
-        left: (usize, usize),
-        right: (usize, usize),
-    },
+    SizeMismatch { left: (usize, usize), right: (usize, usize) },
     /// A pixel buffer's length does not match its stated size.
     BadPixelBuffer { expected: usize, found: usize },
     /// An image file could not be decoded.
@@ -85,10 +78,7 @@ impl fmt::Display for Error {
                 write!(f, "weights archive is corrupt at byte {offset}: {reason}")
             }
             CompressedEntry { name, method } => {
-                write!(
-                    f,
-                    "tensor {name}: zip entry is compressed (method {method}); only stored entries are read"
-                )
+                write!(f, "tensor {name}: zip entry is compressed (method {method}); only stored entries are read")
             }
             MissingTensor { name } => write!(f, "tensor {name} is missing from the weights file"),
             UnexpectedTensor { name } => {
@@ -115,11 +105,7 @@ impl fmt::Display for Error {
                 write!(f, "image is {width}x{height}; both sides must be at least {min} px")
             }
             ImageTooLarge { width, height, limit } => {
-                write!(
-                    f,
-                    "image is {width}x{height} = {} pixels, over the limit of {limit}",
-                    width * height
-                )
+                write!(f, "image is {width}x{height} = {} pixels, over the limit of {limit}", width * height)
             }
             SizeMismatch { left, right } => write!(
                 f,
@@ -127,20 +113,16 @@ impl fmt::Display for Error {
                 left.0, left.1, right.0, right.1
             ),
             BadPixelBuffer { expected, found } => {
-                write!(
-                    f,
-                    "pixel buffer holds {found} bytes, expected {expected} (width x height x 3)"
-                )
+                write!(f, "pixel buffer holds {found} bytes, expected {expected} (width x height x 3)")
             }
             ImageDecode { path, reason } => {
                 write!(f, "{}: cannot read image: {reason}", path.display())
             }
             ImageEncode { path, reason } => write!(f, "{}: cannot write: {reason}", path.display()),
             Download { url, reason } => write!(f, "download of {url} failed: {reason}"),
-            ChecksumMismatch { expected, found } => write!(
-                f,
-                "downloaded weights have sha256 {found}, expected {expected}; the file was deleted"
-            ),
+            ChecksumMismatch { expected, found } => {
+                write!(f, "downloaded weights have sha256 {found}, expected {expected}; the file was deleted")
+            }
             InvalidArgument(msg) => write!(f, "{msg}"),
             GpuNotCompiled => write!(f, "the GPU backend needs a build with `--features wgpu`"),
         }

@@ -29,11 +29,6 @@ impl Metrics {
             d1 += usize::from(err > 3.0 && err > 0.05 * t as f64);
         }
         let pct = |n: usize| 100.0 * n as f64 / pixels.max(1) as f64;
-        Metrics {
-            pixels,
-            epe: sum / pixels.max(1) as f64,
-            bad3: pct(bad3),
-            d1: pct(d1),
-        }
+        Metrics { pixels, epe: sum / pixels.max(1) as f64, bad3: pct(bad3), d1: pct(d1) }
     }
 }

@@ -17,33 +17,18 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 /// against `expected_sha256` (normally [`crate::WEIGHTS_SHA256`]). On a mismatch the
 /// file is deleted and the error says so.
 pub fn fetch_weights(url: &str, dest: &Path, expected_sha256: &str, progress: bool) -> Result<()> {
-    let download_err = |reason: String| Error::Download {
-        url: url.to_string(),
-        reason,
-    };
+    let download_err = |reason: String| Error::Download { url: url.to_string(), reason };
     if let Some(dir) = dest.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| Error::Io {
-            path: dir.to_path_buf(),
-            source: e,
-        })?;
+        std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.to_path_buf(), source: e })?;
     }
     let response = ureq::get(url).call().map_err(|e| download_err(e.to_string()))?;
-    let total: Option<u64> = response
-        .headers()
-        .get("content-length")
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.parse().ok());
+    let total: Option<u64> =
+        response.headers().get("content-length").and_then(|v| v.to_str().ok()).and_then(|v| v.parse().ok());
     if total.is_some_and(|t| t > MAX_WEIGHTS_FILE_BYTES) {
-        return Err(download_err(format!(
-            "server announces {} bytes, more than any weights file",
-            total.unwrap_or(0)
-        )));
+        return Err(download_err(format!("server announces {} bytes, more than any weights file", total.unwrap_or(0))));
     }
     let part = dest.with_extension("npz.part");
-    let io_err = |e: std::io::Error| Error::Io {
-        path: part.clone(),
-        source: e,
-    };
+    let io_err = |e: std::io::Error| Error::Io { path: part.clone(), source: e };
     let mut file = std::fs::File::create(&part).map_err(io_err)?;
     let mut reader = response.into_body().into_reader();
     let mut hasher = Sha256::new();
@@ -77,10 +62,7 @@ pub fn fetch_weights(url: &str, dest: &Path, expected_sha256: &str, progress: bo
         }
     };
     if progress {
-        eprintln!(
-            "\rdownloading weights: {:.1} MB received          ",
-            received as f64 / 1e6
-        );
+        eprintln!("\rdownloading weights: {:.1} MB received          ", received as f64 / 1e6);
     }
     drop(file);
     if let Err(e) = result {
@@ -90,21 +72,12 @@ pub fn fetch_weights(url: &str, dest: &Path, expected_sha256: &str, progress: bo
     let found: String = hasher.finalize().iter().map(|b| format!("{b:02x}")).collect();
     if found != expected_sha256 {
         let _ = std::fs::remove_file(&part);
-        return Err(Error::ChecksumMismatch {
-            expected: expected_sha256.to_string(),
-            found,
-        });
+        return Err(Error::ChecksumMismatch { expected: expected_sha256.to_string(), found });
     }
-    std::fs::rename(&part, dest).map_err(|e| Error::Io {
-        path: dest.to_path_buf(),
-        source: e,
-    })
+    std::fs::rename(&part, dest).map_err(|e| Error::Io { path: dest.to_path_buf(), source: e })
 }
 
 /// The download URL: `$FDSCS_WEIGHTS_URL` if set (mirrors, tests), else the authors'.
 pub fn weights_url() -> String {
-    std::env::var("FDSCS_WEIGHTS_URL")
-        .ok()
-        .filter(|v| !v.is_empty())
-        .unwrap_or_else(|| crate::WEIGHTS_URL.to_string())
+    std::env::var("FDSCS_WEIGHTS_URL").ok().filter(|v| !v.is_empty()).unwrap_or_else(|| crate::WEIGHTS_URL.to_string())
 }

@@ -17,11 +17,7 @@ pub struct RgbImage {
 
 impl RgbImage {
     pub fn view(&self) -> crate::Image<'_> {
-        crate::Image {
-            width: self.width,
-            height: self.height,
-            rgb: &self.rgb,
-        }
+        crate::Image { width: self.width, height: self.height, rgb: &self.rgb }
     }
 }
 
@@ -34,29 +30,35 @@ pub const MAX_DECODE_SIDE: u32 = 1 << 15;
 /// palette expanded; 16-bit channels scaled to 8 bits as `round(v / 257)`, i.e.
 /// `v / 65535` of full range; float images clamped to [0, 1] then scaled.
 pub fn load_rgb(path: &Path) -> Result<RgbImage> {
-    let decode_err = |reason: String| Error::ImageDecode {
-        path: path.to_path_buf(),
-        reason,
-    };
+    load_rgb_limited(path, crate::network::DEFAULT_MAX_PIXELS)
+}
+
+/// As [`load_rgb`], refusing images of more than `max_pixels` pixels from their
+/// header, before any pixel memory is allocated.
+pub fn load_rgb_limited(path: &Path, max_pixels: usize) -> Result<RgbImage> {
+    let decode_err = |reason: String| Error::ImageDecode { path: path.to_path_buf(), reason };
     if path.is_dir() {
         return Err(decode_err("is a directory, not an image file".into()));
     }
-    let reader = image::ImageReader::open(path).map_err(|e| Error::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
-    let mut reader = reader.with_guessed_format().map_err(|e| Error::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
+    let reader = image::ImageReader::open(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    let mut reader = reader.with_guessed_format().map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
     if reader.format().is_none() {
         return Err(decode_err("not a PNG or JPEG file".into()));
     }
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_DECODE_SIDE);
     limits.max_image_height = Some(MAX_DECODE_SIDE);
-    limits.max_alloc = Some(2 << 30);
+    // 8 bytes a pixel covers 16-bit RGBA, the widest format decoded.
+    limits.max_alloc = Some((max_pixels as u64).saturating_mul(8).saturating_add(1 << 20));
     reader.limits(limits);
+    let header = image::ImageReader::open(path)
+        .and_then(|r| r.with_guessed_format())
+        .map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    let (width, height) = header.into_dimensions().map_err(|e| decode_err(e.to_string()))?;
+    let (width, height) = (width as usize, height as usize);
+    if width.saturating_mul(height) > max_pixels {
+        return Err(Error::ImageTooLarge { width, height, limit: max_pixels });
+    }
     let img = reader.decode().map_err(|e| decode_err(e.to_string()))?;
     let name = path.display();
     let mut notices = Vec::new();
@@ -69,36 +71,26 @@ pub fn load_rgb(path: &Path) -> Result<RgbImage> {
         D::ImageLuma8(_) => notices.push(format!("{name}: grayscale image converted to RGB (R = G = B)")),
         D::ImageLumaA8(_) => notices.push(format!("{name}: grayscale+alpha image converted to RGB, alpha dropped")),
         D::ImageRgba8(_) => notices.push(format!("{name}: alpha channel dropped")),
-        D::ImageLuma16(_) | D::ImageLumaA16(_) | D::ImageRgb16(_) | D::ImageRgba16(_) => notices.push(format!(
-            "{name}: 16-bit image scaled to 8 bits (v/65535 of full range, rounded)"
-        )),
+        D::ImageLuma16(_) | D::ImageLumaA16(_) | D::ImageRgb16(_) | D::ImageRgba16(_) => {
+            notices.push(format!("{name}: 16-bit image scaled to 8 bits (v/65535 of full range, rounded)"))
+        }
         _ => notices.push(format!("{name}: {:?} image converted to 8-bit RGB", img.color())),
     }
     let rgb = img.into_rgb8(); // no copy when already RGB8
-    Ok(RgbImage {
-        width: rgb.width() as usize,
-        height: rgb.height() as usize,
-        rgb: rgb.into_raw(),
-        notices,
-    })
+    Ok(RgbImage { width: rgb.width() as usize, height: rgb.height() as usize, rgb: rgb.into_raw(), notices })
 }
 
 /// True for a PNG whose IHDR colour type is 3 (indexed); the decoder expands those silently.
 fn is_palette_png(path: &Path) -> bool {
     use std::io::Read;
     let mut head = [0u8; 26];
-    std::fs::File::open(path)
-        .and_then(|mut f| f.read_exact(&mut head))
-        .is_ok()
+    std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut head)).is_ok()
         && head[..8] == *b"\x89PNG\r\n\x1a\n"
         && head[25] == 3
 }
 
 fn encode_err(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::ImageEncode {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    }
+    Error::ImageEncode { path: path.to_path_buf(), reason: e.to_string() }
 }
 
 /// KITTI's 16-bit disparity value: `u16(max(1, min(255, d) · 256))` (0 would mean "invalid").
@@ -111,26 +103,15 @@ pub fn write_kitti_png(path: &Path, disp: &[f32], width: usize, height: usize) -
     let data: Vec<u16> = disp.iter().map(|&d| kitti_value(d)).collect();
     let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(width as u32, height as u32, data)
         .ok_or_else(|| encode_err(path, "size mismatch"))?;
-    img.save_with_format(path, image::ImageFormat::Png)
-        .map_err(|e| encode_err(path, e))
+    img.save_with_format(path, image::ImageFormat::Png).map_err(|e| encode_err(path, e))
 }
 
 /// Reads a KITTI 16-bit disparity PNG: `v / 256`, 0 → NaN (no ground truth).
 pub fn read_kitti_png(path: &Path) -> Result<(Vec<f32>, usize, usize)> {
-    let img = image::open(path).map_err(|e| Error::ImageDecode {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
+    let img = image::open(path).map_err(|e| Error::ImageDecode { path: path.to_path_buf(), reason: e.to_string() })?;
     let gray = img.to_luma16();
     let (w, h) = (gray.width() as usize, gray.height() as usize);
-    Ok((
-        gray.into_raw()
-            .into_iter()
-            .map(|v| if v == 0 { f32::NAN } else { v as f32 / 256.0 })
-            .collect(),
-        w,
-        h,
-    ))
+    Ok((gray.into_raw().into_iter().map(|v| if v == 0 { f32::NAN } else { v as f32 / 256.0 }).collect(), w, h))
 }
 
 /// Writes a Middlebury PFM: `Pf`, size, scale −1 (little endian), rows bottom to top.
@@ -148,14 +129,8 @@ pub fn write_pfm(path: &Path, disp: &[f32], width: usize, height: usize) -> Resu
 
 /// Reads a single-channel PFM (either endianness) into top-to-bottom rows.
 pub fn read_pfm(path: &Path) -> Result<(Vec<f32>, usize, usize)> {
-    let bad = |reason: &str| Error::ImageDecode {
-        path: path.to_path_buf(),
-        reason: reason.into(),
-    };
-    let bytes = std::fs::read(path).map_err(|e| Error::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
+    let bad = |reason: &str| Error::ImageDecode { path: path.to_path_buf(), reason: reason.into() };
+    let bytes = std::fs::read(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
     let mut fields = Vec::new();
     let mut at = 0;
     while fields.len() < 4 {
@@ -175,10 +150,8 @@ pub fn read_pfm(path: &Path) -> Result<(Vec<f32>, usize, usize)> {
     if fields[0] != "Pf" {
         return Err(bad("not a single-channel PFM"));
     }
-    let (w, h): (usize, usize) = (
-        fields[1].parse().map_err(|_| bad("bad width"))?,
-        fields[2].parse().map_err(|_| bad("bad height"))?,
-    );
+    let (w, h): (usize, usize) =
+        (fields[1].parse().map_err(|_| bad("bad width"))?, fields[2].parse().map_err(|_| bad("bad height"))?);
     let scale: f32 = fields[3].parse().map_err(|_| bad("bad scale"))?;
     let data = bytes.get(at..).ok_or_else(|| bad("no data"))?;
     if w.checked_mul(h).and_then(|n| n.checked_mul(4)) != Some(data.len()) {
@@ -188,11 +161,7 @@ pub fn read_pfm(path: &Path) -> Result<(Vec<f32>, usize, usize)> {
         .chunks_exact(4)
         .map(|c| {
             let b: [u8; 4] = c.try_into().expect("4 bytes");
-            if scale < 0.0 {
-                f32::from_le_bytes(b)
-            } else {
-                f32::from_be_bytes(b)
-            }
+            if scale < 0.0 { f32::from_le_bytes(b) } else { f32::from_be_bytes(b) }
         })
         .collect();
     // Bottom-to-top on disk.
@@ -218,11 +187,7 @@ pub fn kitti_color(value: f32, max: f32) -> [u8; 3] {
         [1.0, 1.0, 1.0, 0.0],
     ];
     let sum: f32 = MAP.iter().map(|m| m[3]).sum();
-    let v = if max > 0.0 && value.is_finite() {
-        (value / max).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
+    let v = if max > 0.0 && value.is_finite() { (value / max).clamp(0.0, 1.0) } else { 0.0 };
     let mut cumulative = 0.0;
     let mut bin = 6;
     for (i, m) in MAP.iter().enumerate().take(7) {
@@ -244,9 +209,7 @@ pub fn kitti_color(value: f32, max: f32) -> [u8; 3] {
 /// own maximum when `None`, as the devkit does). Invalid (NaN) pixels are black.
 pub fn color_image(disp: &[f32], max: Option<f32>) -> Vec<u8> {
     let max = max.unwrap_or_else(|| disp.iter().copied().filter(|v| v.is_finite()).fold(0.0, f32::max));
-    disp.iter()
-        .flat_map(|&d| if d.is_nan() { [0, 0, 0] } else { kitti_color(d, max) })
-        .collect()
+    disp.iter().flat_map(|&d| if d.is_nan() { [0, 0, 0] } else { kitti_color(d, max) }).collect()
 }
 
 /// Writes an 8-bit RGB PNG.

@@ -1,6 +1,6 @@
 //! The `fdscs` command line: run, bench, fetch-weights, demo.
 
-use fdscs::io::{color_image, load_rgb, write_kitti_png, write_pfm, write_rgb_png};
+use fdscs::io::{color_image, load_rgb_limited, write_kitti_png, write_pfm, write_rgb_png};
 use fdscs::{Engine, EngineOptions, Error, KernelSet, Model, Result};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -10,7 +10,7 @@ const USAGE: &str = "\
 fdscs — fast deep stereo (FDSCS, Yee & Chakrabarti, WACV 2020) on the CPU
 
 usage:
-  fdscs run LEFT RIGHT -o OUT.png [--pfm OUT.pfm] [--color OUT.png] [--weights FILE] [--threads N]
+  fdscs run LEFT RIGHT -o OUT.png [--pfm OUT.pfm] [--color OUT.png] [--weights FILE] [--threads N] [--max-pixels N]
   fdscs bench LEFT RIGHT | --synthetic WxH  [--runs N] [--threads N] [--json] [--kernels simd|reference] [--weights FILE]
   fdscs fetch-weights [--to FILE] [--force]
   fdscs demo [--out DIR] [--offline] [--weights FILE] [--threads N]
@@ -48,9 +48,7 @@ fn missing_cpu_feature() -> Option<&'static str> {
                 }
             )*};
         }
-        require!(
-            "sse4.2", "popcnt", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512dq", "avx512vl"
-        );
+        require!("sse4.2", "popcnt", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512dq", "avx512vl");
     }
     None
 }
@@ -64,17 +62,11 @@ struct Args {
 
 impl Args {
     fn parse(words: &[String], with_value: &[&str], bare: &[&str]) -> Result<Args> {
-        let mut args = Args {
-            positional: vec![],
-            options: vec![],
-            switches: vec![],
-        };
+        let mut args = Args { positional: vec![], options: vec![], switches: vec![] };
         let mut it = words.iter();
         while let Some(w) = it.next() {
             if with_value.contains(&w.as_str()) {
-                let v = it
-                    .next()
-                    .ok_or_else(|| Error::InvalidArgument(format!("{w} needs a value")))?;
+                let v = it.next().ok_or_else(|| Error::InvalidArgument(format!("{w} needs a value")))?;
                 args.options.push((w.clone(), v.clone()));
             } else if bare.contains(&w.as_str()) {
                 args.switches.push(w.clone());
@@ -88,11 +80,7 @@ impl Args {
     }
 
     fn get(&self, name: &str) -> Option<&str> {
-        self.options
-            .iter()
-            .rev()
-            .find(|(k, _)| k == name)
-            .map(|(_, v)| v.as_str())
+        self.options.iter().rev().find(|(k, _)| k == name).map(|(_, v)| v.as_str())
     }
 
     fn path(&self, name: &str) -> Option<PathBuf> {
@@ -115,9 +103,7 @@ impl Args {
     fn pair(&self, command: &str) -> Result<(PathBuf, PathBuf)> {
         match self.positional.as_slice() {
             [l, r] => Ok((PathBuf::from(l), PathBuf::from(r))),
-            _ => Err(Error::InvalidArgument(format!(
-                "{command} needs LEFT and RIGHT image paths\n{USAGE}"
-            ))),
+            _ => Err(Error::InvalidArgument(format!("{command} needs LEFT and RIGHT image paths\n{USAGE}"))),
         }
     }
 }
@@ -146,20 +132,14 @@ fn dispatch(words: &[String]) -> Result<()> {
 
 fn engine(args: &Args, kernels: KernelSet) -> Result<Engine> {
     let threads = args.number("--threads")?;
+    let max_pixels = args.number("--max-pixels")?.unwrap_or(fdscs::network::DEFAULT_MAX_PIXELS);
     let model = Model::load_default(args.path("--weights").as_deref())?;
-    Engine::with_options(
-        model,
-        EngineOptions {
-            threads,
-            kernels,
-            ..EngineOptions::default()
-        },
-    )
+    Engine::with_options(model, EngineOptions { threads, kernels, max_pixels })
 }
 
-/// Loads a pair, reporting conversions on stderr.
-fn load_pair(left: &Path, right: &Path) -> Result<(fdscs::io::RgbImage, fdscs::io::RgbImage)> {
-    let (l, r) = (load_rgb(left)?, load_rgb(right)?);
+/// Loads a pair (each refused from its header if over `max_pixels`), reporting conversions on stderr.
+fn load_pair(left: &Path, right: &Path, max_pixels: usize) -> Result<(fdscs::io::RgbImage, fdscs::io::RgbImage)> {
+    let (l, r) = (load_rgb_limited(left, max_pixels)?, load_rgb_limited(right, max_pixels)?);
     for notice in l.notices.iter().chain(&r.notices) {
         eprintln!("note: {notice}");
     }
@@ -168,39 +148,25 @@ fn load_pair(left: &Path, right: &Path) -> Result<(fdscs::io::RgbImage, fdscs::i
 
 /// Fails early, before any work, if an output's folder does not exist.
 fn check_output(path: &Path) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
     if !dir.is_dir() {
-        return Err(Error::ImageEncode {
-            path: path.to_path_buf(),
-            reason: "its folder does not exist".into(),
-        });
+        return Err(Error::ImageEncode { path: path.to_path_buf(), reason: "its folder does not exist".into() });
     }
     if path.is_dir() {
-        return Err(Error::ImageEncode {
-            path: path.to_path_buf(),
-            reason: "is a directory".into(),
-        });
+        return Err(Error::ImageEncode { path: path.to_path_buf(), reason: "is a directory".into() });
     }
     Ok(())
 }
 
 fn run(words: &[String]) -> Result<()> {
-    let args = Args::parse(words, &["-o", "--pfm", "--color", "--weights", "--threads"], &[])?;
+    let args = Args::parse(words, &["-o", "--pfm", "--color", "--weights", "--threads", "--max-pixels"], &[])?;
     let (left, right) = args.pair("run")?;
-    let out = args
-        .path("-o")
-        .ok_or_else(|| Error::InvalidArgument("run needs -o OUT.png".into()))?;
-    for p in [Some(&out), args.path("--pfm").as_ref(), args.path("--color").as_ref()]
-        .into_iter()
-        .flatten()
-    {
+    let out = args.path("-o").ok_or_else(|| Error::InvalidArgument("run needs -o OUT.png".into()))?;
+    for p in [Some(&out), args.path("--pfm").as_ref(), args.path("--color").as_ref()].into_iter().flatten() {
         check_output(p)?;
     }
     let mut engine = engine(&args, KernelSet::Simd)?;
-    let (l, r) = load_pair(&left, &right)?;
+    let (l, r) = load_pair(&left, &right, engine.max_pixels())?;
     let disp = engine.infer(&l.view(), &r.view())?;
     write_kitti_png(&out, &disp, l.width, l.height)?;
     if let Some(p) = args.path("--pfm") {
@@ -217,9 +183,7 @@ fn peak_rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
         })
         .map_or(0.0, |kb| kb / 1024.0)
 }
@@ -227,11 +191,7 @@ fn peak_rss_mb() -> f64 {
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
 }
 
 fn bench(words: &[String]) -> Result<()> {
@@ -244,9 +204,7 @@ fn bench(words: &[String]) -> Result<()> {
         "simd" => KernelSet::Simd,
         "reference" => KernelSet::Reference,
         other => {
-            return Err(Error::InvalidArgument(format!(
-                "--kernels is simd or reference, not {other:?}"
-            )));
+            return Err(Error::InvalidArgument(format!("--kernels is simd or reference, not {other:?}")));
         }
     };
     let mut engine = engine(&args, kernels)?;
@@ -254,7 +212,7 @@ fn bench(words: &[String]) -> Result<()> {
         Some(size) => synthetic_pair(size)?,
         None => {
             let (left, right) = args.pair("bench")?;
-            load_pair(&left, &right)?
+            load_pair(&left, &right, engine.max_pixels())?
         }
     };
     let mut out = vec![0.0; l.width * l.height];
@@ -285,24 +243,14 @@ fn bench(words: &[String]) -> Result<()> {
             }
         }
     }
-    let (min, max) = frames
-        .iter()
-        .fold((f64::MAX, 0.0f64), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    let (min, max) = frames.iter().fold((f64::MAX, 0.0f64), |(lo, hi), &v| (lo.min(v), hi.max(v)));
     let med = median(&mut frames);
     let rss = peak_rss_mb();
     let layers: Vec<(&str, f64, f64)> = stages
         .iter_mut()
         .map(|(name, macs, times)| {
             let ms = median(times);
-            (
-                *name,
-                ms,
-                if ms > 0.0 {
-                    *macs as f64 / (ms * 1e-3) / 1e9
-                } else {
-                    0.0
-                },
-            )
+            (*name, ms, if ms > 0.0 { *macs as f64 / (ms * 1e-3) / 1e9 } else { 0.0 })
         })
         .collect();
     if args.has("--json") {
@@ -353,10 +301,7 @@ fn fetch(words: &[String]) -> Result<()> {
     }
     let dest = args.path("--to").unwrap_or_else(fdscs::default_weights_path);
     if dest.exists() && !args.has("--force") {
-        let bytes = std::fs::read(&dest).map_err(|e| Error::Io {
-            path: dest.clone(),
-            source: e,
-        })?;
+        let bytes = std::fs::read(&dest).map_err(|e| Error::Io { path: dest.clone(), source: e })?;
         if fdscs::fetch::sha256_hex(&bytes) == fdscs::WEIGHTS_SHA256 {
             eprintln!("weights already at {} (sha256 verified)", dest.display());
             return Ok(());
@@ -382,10 +327,7 @@ fn demo(words: &[String]) -> Result<()> {
         eprintln!("weights not found; fetching them first (use --offline to refuse)");
         fdscs::fetch::fetch_weights(&fdscs::fetch::weights_url(), &dest, fdscs::WEIGHTS_SHA256, true)?;
     }
-    std::fs::create_dir_all(&out_dir).map_err(|e| Error::Io {
-        path: out_dir.clone(),
-        source: e,
-    })?;
+    std::fs::create_dir_all(&out_dir).map_err(|e| Error::Io { path: out_dir.clone(), source: e })?;
     let mut engine = engine(&args, KernelSet::Simd)?;
 
     let (width, height) = (1242, 375);
@@ -400,12 +342,7 @@ fn demo(words: &[String]) -> Result<()> {
     debug_assert_eq!(disp, disp_again);
 
     let (epe, bad3) = fdscs::scene::epe_and_bad3(&disp, &scene.truth, width);
-    let max = scene
-        .truth
-        .iter()
-        .copied()
-        .filter(|v| v.is_finite())
-        .fold(0.0, f32::max);
+    let max = scene.truth.iter().copied().filter(|v| v.is_finite()).fold(0.0, f32::max);
     let error: Vec<f32> = disp.iter().zip(&scene.truth).map(|(d, t)| (d - t).abs()).collect();
     let files = [
         ("left.png", scene.left.clone()),

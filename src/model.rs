@@ -15,12 +15,7 @@ pub struct LayerSpec {
 }
 
 const fn layer(name: &'static str, kernel: usize, cin: usize, cout: usize) -> LayerSpec {
-    LayerSpec {
-        name,
-        kernel,
-        cin,
-        cout,
-    }
+    LayerSpec { name, kernel, cin, cout }
 }
 
 /// Channels of U-Net level `L` (5 = full U-Net size … 1 = coarsest): `32 + 16·(5 − L)`.
@@ -109,35 +104,16 @@ impl Model {
         }
         let mut layers = Vec::with_capacity(LAYERS.len());
         for (spec, [w, b]) in LAYERS.iter().zip(slots) {
-            let w = w.ok_or_else(|| Error::MissingTensor {
-                name: format!("{}_w", spec.name),
-            })?;
-            let b = b.ok_or_else(|| Error::MissingTensor {
-                name: format!("{}_b", spec.name),
-            })?;
+            let w = w.ok_or_else(|| Error::MissingTensor { name: format!("{}_w", spec.name) })?;
+            let b = b.ok_or_else(|| Error::MissingTensor { name: format!("{}_b", spec.name) })?;
             let w_shape = vec![spec.kernel, spec.kernel, spec.cin, spec.cout];
             if w.shape != w_shape {
-                return Err(Error::WrongShape {
-                    name: w.name,
-                    expected: w_shape,
-                    found: w.shape,
-                });
+                return Err(Error::WrongShape { name: w.name, expected: w_shape, found: w.shape });
             }
             if b.shape != [spec.cout] {
-                return Err(Error::WrongShape {
-                    name: b.name,
-                    expected: vec![spec.cout],
-                    found: b.shape,
-                });
+                return Err(Error::WrongShape { name: b.name, expected: vec![spec.cout], found: b.shape });
             }
-            layers.push(ConvWeights::new(
-                spec.kernel,
-                spec.kernel,
-                spec.cin,
-                spec.cout,
-                &w.data,
-                &b.data,
-            ));
+            layers.push(ConvWeights::new(spec.kernel, spec.kernel, spec.cin, spec.cout, &w.data, &b.data));
         }
         Ok(Model { layers })
     }
@@ -164,11 +140,7 @@ pub fn default_weights_path() -> PathBuf {
     let base = std::env::var_os("XDG_DATA_HOME")
         .filter(|v| !v.is_empty())
         .map(PathBuf::from)
-        .or_else(|| {
-            std::env::var_os("HOME")
-                .filter(|v| !v.is_empty())
-                .map(|h| PathBuf::from(h).join(".local/share"))
-        });
+        .or_else(|| std::env::var_os("HOME").filter(|v| !v.is_empty()).map(|h| PathBuf::from(h).join(".local/share")));
     match base {
         Some(b) => b.join("fdscs").join("bn600k.npz"),
         None => PathBuf::from("bn600k.npz"),
@@ -181,11 +153,7 @@ pub fn locate_weights(explicit: Option<&Path>) -> Result<PathBuf> {
     let candidates = explicit
         .map(Path::to_path_buf)
         .into_iter()
-        .chain(
-            std::env::var_os("FDSCS_WEIGHTS")
-                .filter(|v| !v.is_empty())
-                .map(PathBuf::from),
-        )
+        .chain(std::env::var_os("FDSCS_WEIGHTS").filter(|v| !v.is_empty()).map(PathBuf::from))
         .chain(std::iter::once(default_weights_path()));
     for candidate in candidates {
         if candidate.exists() {

@@ -130,11 +130,7 @@ pub struct EngineOptions {
 
 impl Default for EngineOptions {
     fn default() -> Self {
-        EngineOptions {
-            threads: None,
-            kernels: KernelSet::Simd,
-            max_pixels: DEFAULT_MAX_PIXELS,
-        }
+        EngineOptions { threads: None, kernels: KernelSet::Simd, max_pixels: DEFAULT_MAX_PIXELS }
     }
 }
 
@@ -201,9 +197,7 @@ impl Workspace {
             plan,
             slabs,
             signature_scratch: (0..threads.max(1)).map(|_| Mutex::new(scratch())).collect(),
-            band_scratch: (0..threads.max(1))
-                .map(|_| Mutex::new(BandScratch::new(BAND_ROWS, padded_len(w))))
-                .collect(),
+            band_scratch: (0..threads.max(1)).map(|_| Mutex::new(BandScratch::new(BAND_ROWS, padded_len(w)))).collect(),
         }
     }
 }
@@ -211,37 +205,19 @@ impl Workspace {
 /// Checks a pair against SPEC §0 and the engine's limits.
 pub fn validate_pair(left: &Image, right: &Image, max_pixels: usize) -> Result<()> {
     for img in [left, right] {
-        let expected = img
-            .width
-            .checked_mul(img.height)
-            .and_then(|p| p.checked_mul(3))
-            .unwrap_or(usize::MAX);
+        let expected = img.width.checked_mul(img.height).and_then(|p| p.checked_mul(3)).unwrap_or(usize::MAX);
         if img.rgb.len() != expected {
-            return Err(Error::BadPixelBuffer {
-                expected,
-                found: img.rgb.len(),
-            });
+            return Err(Error::BadPixelBuffer { expected, found: img.rgb.len() });
         }
     }
     if (left.width, left.height) != (right.width, right.height) {
-        return Err(Error::SizeMismatch {
-            left: (left.width, left.height),
-            right: (right.width, right.height),
-        });
+        return Err(Error::SizeMismatch { left: (left.width, left.height), right: (right.width, right.height) });
     }
     if left.width < MIN_SIDE || left.height < MIN_SIDE {
-        return Err(Error::ImageTooSmall {
-            width: left.width,
-            height: left.height,
-            min: MIN_SIDE,
-        });
+        return Err(Error::ImageTooSmall { width: left.width, height: left.height, min: MIN_SIDE });
     }
     if left.width.saturating_mul(left.height) > max_pixels {
-        return Err(Error::ImageTooLarge {
-            width: left.width,
-            height: left.height,
-            limit: max_pixels,
-        });
+        return Err(Error::ImageTooLarge { width: left.width, height: left.height, limit: max_pixels });
     }
     Ok(())
 }
@@ -264,10 +240,7 @@ impl Engine {
             None => std::thread::available_parallelism().map_or(1, |n| n.get()),
         };
         if options.max_pixels < MIN_SIDE * MIN_SIDE {
-            return Err(Error::InvalidArgument(format!(
-                "pixel limit {} is below one 32×32 frame",
-                options.max_pixels
-            )));
+            return Err(Error::InvalidArgument(format!("pixel limit {} is below one 32×32 frame", options.max_pixels)));
         }
         let mut model = model;
         if options.kernels == KernelSet::Simd {
@@ -292,6 +265,11 @@ impl Engine {
 
     pub fn threads(&self) -> usize {
         self.threads
+    }
+
+    /// The largest `width × height` this engine accepts.
+    pub fn max_pixels(&self) -> usize {
+        self.max_pixels
     }
 
     pub fn model(&self) -> &Model {
@@ -328,34 +306,17 @@ impl Engine {
     fn run(&mut self, left: &Image, right: &Image, out: &mut [f32], probe: Option<&mut ProbeFn>) -> Result<()> {
         validate_pair(left, right, self.max_pixels)?;
         if out.len() != left.width * left.height {
-            return Err(Error::BadPixelBuffer {
-                expected: left.width * left.height,
-                found: out.len(),
-            });
+            return Err(Error::BadPixelBuffer { expected: left.width * left.height, found: out.len() });
         }
-        let reuse = self
-            .workspace
-            .as_ref()
-            .is_some_and(|ws| (ws.height, ws.width) == (left.height, left.width));
+        let reuse = self.workspace.as_ref().is_some_and(|ws| (ws.height, ws.width) == (left.height, left.width));
         if !reuse {
             self.workspace = None; // free the old size's buffers before allocating the new
             self.workspace = Some(Workspace::new(left.height, left.width, self.threads));
         }
         let mut ws = self.workspace.take().expect("workspace");
         self.profile.clear();
-        let Engine {
-            pool,
-            model,
-            kernels,
-            profile,
-            ..
-        } = self;
-        let mut run = Frame {
-            model,
-            kernels,
-            profile,
-            probe,
-        };
+        let Engine { pool, model, kernels, profile, .. } = self;
+        let mut run = Frame { model, kernels, profile, probe };
         pool.install(|| run.frame(&mut ws, left, right, out));
         self.workspace = Some(ws);
         Ok(())
@@ -395,21 +356,13 @@ impl Frame<'_, '_> {
     /// Band height of the streamed chains: whole maps while probing (so every
     /// tensor exists whole), else [`BAND_ROWS`].
     fn band_rows(&self) -> usize {
-        if self.probe.is_some() {
-            usize::MAX / 4
-        } else {
-            BAND_ROWS
-        }
+        if self.probe.is_some() { usize::MAX / 4 } else { BAND_ROWS }
     }
 
     fn timed<T>(&mut self, name: &'static str, macs: u64, f: impl FnOnce() -> T) -> T {
         let start = Instant::now();
         let result = f();
-        self.profile.push(StageTime {
-            name,
-            time: start.elapsed(),
-            macs,
-        });
+        self.profile.push(StageTime { name, time: start.elapsed(), macs });
         result
     }
 
@@ -419,10 +372,7 @@ impl Frame<'_, '_> {
         let (height, width) = (ws.height, ws.width);
         let [yuv_l, yuv_r, lrl] = ws.slabs.regions([ws.plan.yuv_l, ws.plan.yuv_r, ws.plan.lrl]);
         self.timed("half_res_yuv", 0, || {
-            rayon::join(
-                || k(left.rgb, height, width, lrl, yuv_l),
-                || k(right.rgb, height, width, &mut [], yuv_r),
-            )
+            rayon::join(|| k(left.rgb, height, width, lrl, yuv_l), || k(right.rgb, height, width, &mut [], yuv_r))
         });
         self.probe("lrl", Probe::F32(lrl));
         self.probe("yuv_l", Probe::F32(yuv_l));
@@ -434,16 +384,10 @@ impl Frame<'_, '_> {
         let k = self.kernels.census;
         let (h, w) = (ws.h, ws.w);
         let p = &ws.plan;
-        let [yl, yr, cl, cr, luma_l, luma_r] = ws
-            .slabs
-            .regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.luma_l, p.luma_r]);
-        let (cl, cr) = (
-            bytemuck::cast_slice_mut::<f32, u32>(cl),
-            bytemuck::cast_slice_mut::<f32, u32>(cr),
-        );
-        self.timed("census", 0, || {
-            rayon::join(|| k(yl, h, w, cl, luma_l), || k(yr, h, w, cr, luma_r))
-        });
+        let [yl, yr, cl, cr, luma_l, luma_r] =
+            ws.slabs.regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.luma_l, p.luma_r]);
+        let (cl, cr) = (bytemuck::cast_slice_mut::<f32, u32>(cl), bytemuck::cast_slice_mut::<f32, u32>(cr));
+        self.timed("census", 0, || rayon::join(|| k(yl, h, w, cl, luma_l), || k(yr, h, w, cr, luma_r)));
         self.probe("census_l", Probe::U32(cl));
         self.probe("census_r", Probe::U32(cr));
     }
@@ -455,13 +399,8 @@ impl Frame<'_, '_> {
         let macs = enc.iter().map(|l| layer_macs(l, h * w)).sum();
         let (cost, conv) = (self.kernels.cost, self.kernels.conv1x1);
         let p = &ws.plan;
-        let [yl, yr, cl, cr, signature] = ws
-            .slabs
-            .regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.signature]);
-        let (cl, cr) = (
-            bytemuck::cast_slice::<f32, u32>(cl),
-            bytemuck::cast_slice::<f32, u32>(cr),
-        );
+        let [yl, yr, cl, cr, signature] = ws.slabs.regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.signature]);
+        let (cl, cr) = (bytemuck::cast_slice::<f32, u32>(cl), bytemuck::cast_slice::<f32, u32>(cr));
         let left = CostSide { census: cl, yuv: yl };
         let right = CostSide { census: cr, yuv: yr };
         let scratch = &ws.signature_scratch;
@@ -473,22 +412,10 @@ impl Frame<'_, '_> {
                 for x0 in (0..w).step_by(SIGNATURE_TILE) {
                     let n = SIGNATURE_TILE.min(w - x0);
                     cost(left, right, w, y, x0, &mut s.costs[..n * FEATURES], &mut s.cost_words);
-                    conv(
-                        &s.costs[..n * FEATURES],
-                        n,
-                        enc[0],
-                        Epilogue::Relu,
-                        &mut s.enc0[..n * 192],
-                    );
+                    conv(&s.costs[..n * FEATURES], n, enc[0], Epilogue::Relu, &mut s.enc0[..n * 192]);
                     conv(&s.enc0[..n * 192], n, enc[1], Epilogue::Relu, &mut s.enc1[..n * 96]);
                     conv(&s.enc1[..n * 96], n, enc[2], Epilogue::Relu, &mut s.enc2[..n * 48]);
-                    conv(
-                        &s.enc2[..n * 48],
-                        n,
-                        enc[3],
-                        Epilogue::Relu,
-                        &mut row[x0 * 32..(x0 + n) * 32],
-                    );
+                    conv(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, &mut row[x0 * 32..(x0 + n) * 32]);
                 }
             });
         });
@@ -503,11 +430,9 @@ impl Frame<'_, '_> {
         // Bands of at least ~0.5 MMAC keep rayon's overhead small on tiny levels.
         let band_rows = (500_000 / (row_len * 9 * weights.cin).max(1)).clamp(1, height.max(1));
         self.timed(name, layer_macs(weights, height * width), || {
-            out.par_chunks_mut(band_rows * row_len)
-                .enumerate()
-                .for_each(|(band, rows)| {
-                    k(src, height, width, weights, Epilogue::Relu, rows, band * band_rows);
-                });
+            out.par_chunks_mut(band_rows * row_len).enumerate().for_each(|(band, rows)| {
+                k(src, height, width, weights, Epilogue::Relu, rows, band * band_rows);
+            });
         });
         self.probe(name, Probe::F32(out));
     }
@@ -530,13 +455,11 @@ impl Frame<'_, '_> {
             band(0, out, &mut whole);
             return;
         }
-        out.par_chunks_mut(band_rows * row_len)
-            .enumerate()
-            .for_each(|(i, out_band)| {
-                let slot = rayon::current_thread_index().unwrap_or(0) % ws_scratch.len();
-                let mut guard = ws_scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
-                band(i * band_rows, out_band, &mut guard);
-            });
+        out.par_chunks_mut(band_rows * row_len).enumerate().for_each(|(i, out_band)| {
+            let slot = rayon::current_thread_index().unwrap_or(0) % ws_scratch.len();
+            let mut guard = ws_scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
+            band(i * band_rows, out_band, &mut guard);
+        });
     }
 
     /// §5: the three context layers, streamed: each band of context rows computes
@@ -551,10 +474,7 @@ impl Frame<'_, '_> {
         let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
         let start = Instant::now();
         self.streamed(&ws.band_scratch, context, w * 32, w, |y0, out, s| {
-            let rows = Rows {
-                start: y0,
-                end: y0 + out.len() / (w * 32),
-            };
+            let rows = Rows { start: y0, end: y0 + out.len() / (w * 32) };
             let (r1, r2, r3) = (rows.grow(1, h), rows.grow(2, h), rows.grow(3, h));
             let src = Concat::pair(
                 &lrl[r3.start * w * 3..r3.end * w * 3],
@@ -568,24 +488,12 @@ impl Frame<'_, '_> {
             conv_window(k, layers[1], Concat::single(cenc, 32), r2, w, cenc1, r1);
             conv_window(k, layers[2], Concat::single(cenc1, 32), r1, w, out, rows);
         });
-        self.profile.push(StageTime {
-            name: "context cenc..cenc2",
-            time: start.elapsed(),
-            macs,
-        });
+        self.profile.push(StageTime { name: "context cenc..cenc2", time: start.elapsed(), macs });
         if self.probe.is_some() {
             // Recompute the first two layers whole for the probe (tests only).
             let mut a = vec![0.0; h * w * 32];
             let mut b = vec![0.0; h * w * 32];
-            k(
-                Concat::pair(lrl, 3, signature, 32),
-                h,
-                w,
-                layers[0],
-                Epilogue::Relu,
-                &mut a,
-                0,
-            );
+            k(Concat::pair(lrl, 3, signature, 32), h, w, layers[0], Epilogue::Relu, &mut a, 0);
             k(Concat::single(&a, 32), h, w, layers[1], Epilogue::Relu, &mut b, 0);
             self.probe("cenc", Probe::F32(&a));
             self.probe("cenc1", Probe::F32(&b));
@@ -610,10 +518,7 @@ impl Frame<'_, '_> {
         let mut padded_probe = Vec::new();
         let start = Instant::now();
         self.streamed(&ws.band_scratch, skip5, pw * 32, pw, |y0, out, s| {
-            let rows = Rows {
-                start: y0,
-                end: y0 + out.len() / (pw * 32),
-            };
+            let rows = Rows { start: y0, end: y0 + out.len() / (pw * 32) };
             let (r1, r2) = (rows.grow(1, ph), rows.grow(2, ph));
             let padded = &mut s.first[..r2.len() * pw * 35];
             pad(Concat::pair(lrl, 3, context, 32), h, w, padded, r2.start);
@@ -621,24 +526,12 @@ impl Frame<'_, '_> {
             conv_window(k, u1u1, Concat::single(padded, 35), r2, pw, first, r1);
             conv_window(k, u2, Concat::single(first, 32), r1, pw, out, rows);
         });
-        self.profile.push(StageTime {
-            name: "pad+u1u1_5+u2_5",
-            time: start.elapsed(),
-            macs,
-        });
+        self.profile.push(StageTime { name: "pad+u1u1_5+u2_5", time: start.elapsed(), macs });
         if probing {
             padded_probe.resize(ph * pw * 35, 0.0);
             pad(Concat::pair(lrl, 3, context, 32), h, w, &mut padded_probe, 0);
             let mut first = vec![0.0; ph * pw * 32];
-            k(
-                Concat::single(&padded_probe, 35),
-                ph,
-                pw,
-                u1u1,
-                Epilogue::Relu,
-                &mut first,
-                0,
-            );
+            k(Concat::single(&padded_probe, 35), ph, pw, u1u1, Epilogue::Relu, &mut first, 0);
             self.probe("unet_in_padded", Probe::F32(&padded_probe));
             self.probe("u1u1_5", Probe::F32(&first));
             self.probe("u2_5", Probe::F32(skip5));
@@ -651,21 +544,9 @@ impl Frame<'_, '_> {
         for level in (1..LEVELS).rev() {
             let l = levels[level - 1];
             let [input, first] = ws.slabs.regions([l.input, l.first]);
-            self.conv3x3(
-                NAMES.first[level],
-                Concat::single(input, l.input_channels),
-                l.height,
-                l.width,
-                first,
-            );
+            self.conv3x3(NAMES.first[level], Concat::single(input, l.input_channels), l.height, l.width, first);
             let [first, skip] = ws.slabs.regions([l.first, l.skip]);
-            self.conv3x3(
-                NAMES.second[level],
-                Concat::single(first, l.channels),
-                l.height,
-                l.width,
-                skip,
-            );
+            self.conv3x3(NAMES.second[level], Concat::single(first, l.channels), l.height, l.width, skip);
             if level > 1 {
                 let [skip, next] = ws.slabs.regions([l.skip, levels[level - 2].input]);
                 self.maxpool(skip, l.height, l.width, l.channels, next);
@@ -680,13 +561,7 @@ impl Frame<'_, '_> {
             let skip_and_up = Concat::pair(skip, l.channels, up, l.channels);
             self.conv3x3(NAMES.merge[level], skip_and_up, l.height, l.width, first);
             let [first, up] = ws.slabs.regions([l.first, l.up]);
-            self.conv3x3(
-                NAMES.refine[level],
-                Concat::single(first, l.channels),
-                l.height,
-                l.width,
-                up,
-            );
+            self.conv3x3(NAMES.refine[level], Concat::single(first, l.channels), l.height, l.width, up);
         }
     }
 
@@ -695,17 +570,11 @@ impl Frame<'_, '_> {
         let k = self.kernels.maxpool;
         let (in_row, out_row) = (width * channels, (width / 2) * channels);
         let band = 8;
-        assert!(
-            height.is_multiple_of(2) && out.len() == (height / 2) * out_row,
-            "U-Net maps have even heights"
-        );
+        assert!(height.is_multiple_of(2) && out.len() == (height / 2) * out_row, "U-Net maps have even heights");
         self.timed("maxpool", 0, || {
-            input
-                .par_chunks(2 * band * in_row)
-                .zip(out.par_chunks_mut(band * out_row))
-                .for_each(|(rows_in, rows_out)| {
-                    k(rows_in, rows_out.len() / out_row.max(1) * 2, width, channels, rows_out)
-                });
+            input.par_chunks(2 * band * in_row).zip(out.par_chunks_mut(band * out_row)).for_each(
+                |(rows_in, rows_out)| k(rows_in, rows_out.len() / out_row.max(1) * 2, width, channels, rows_out),
+            );
         });
     }
 
@@ -715,12 +584,9 @@ impl Frame<'_, '_> {
         let k = self.kernels.learned_upsampling;
         let (in_row, out_row) = (width * weights.cin, 4 * width * weights.cout / 4);
         self.timed(name, layer_macs(weights, height * width), || {
-            coarse
-                .par_chunks(in_row)
-                .zip(out.par_chunks_mut(out_row))
-                .for_each(|(rows_in, rows_out)| {
-                    k(rows_in, width, weights, Epilogue::Relu, rows_out);
-                });
+            coarse.par_chunks(in_row).zip(out.par_chunks_mut(out_row)).for_each(|(rows_in, rows_out)| {
+                k(rows_in, width, weights, Epilogue::Relu, rows_out);
+            });
         });
         self.probe(name, Probe::F32(out));
     }
@@ -740,11 +606,7 @@ impl Frame<'_, '_> {
             + layer_macs(merge, ph * pw)
             + layer_macs(refine, ph * pw)
             + layer_macs(out_layer, h * w);
-        let (k3, k1, kup) = (
-            self.kernels.conv3x3,
-            self.kernels.conv1x1,
-            self.kernels.learned_upsampling,
-        );
+        let (k3, k1, kup) = (self.kernels.conv3x3, self.kernels.conv1x1, self.kernels.learned_upsampling);
         let l4 = ws.plan.levels[3];
         let [skip5, up4] = ws.slabs.regions([ws.plan.skip5, l4.up]);
         let (skip5, up4): (&[f32], &[f32]) = (skip5, up4);
@@ -752,23 +614,13 @@ impl Frame<'_, '_> {
         // While probing, one band covers the whole padded map so every tensor is whole.
         let (first_row, last_row) = if probing { (0, ph) } else { (pad_top, pad_top + h) };
         let half = &mut ws.half_disp;
-        let mut whole = if probing {
-            Some(vec![0.0f32; ph * pw * 32 * 3])
-        } else {
-            None
-        };
+        let mut whole = if probing { Some(vec![0.0f32; ph * pw * 32 * 3]) } else { None };
         let start = Instant::now();
         let band = |rows: Rows, out_rows: &mut [f32], s: &mut BandScratch, keep: Option<&mut Vec<f32>>| {
             let (r1, r2) = (rows.grow(1, ph), rows.grow(2, ph));
             // The coarse rows whose depth_to_space covers r2 (each gives two fine rows).
-            let coarse = Rows {
-                start: r2.start / 2,
-                end: r2.end.div_ceil(2),
-            };
-            let fine = Rows {
-                start: 2 * coarse.start,
-                end: 2 * coarse.end,
-            };
+            let coarse = Rows { start: r2.start / 2, end: r2.end.div_ceil(2) };
+            let fine = Rows { start: 2 * coarse.start, end: 2 * coarse.end };
             let n4 = l4.channels;
             let upsampled = &mut s.first[..fine.len() * pw * 32];
             kup(
@@ -787,13 +639,7 @@ impl Frame<'_, '_> {
             for y in rows.start.max(pad_top)..rows.end.min(pad_top + h) {
                 let at = ((y - rows.start) * pw + pad_left) * 32;
                 let dst = &mut out_rows[(y - pad_top.max(rows.start)) * w..][..w];
-                k1(
-                    &refined[at..at + w * 32],
-                    w,
-                    out_layer,
-                    Epilogue::ReluAfterOffset(128.0),
-                    dst,
-                );
+                k1(&refined[at..at + w * 32], w, out_layer, Epilogue::ReluAfterOffset(128.0), dst);
             }
             if let Some(keep) = keep {
                 keep[..ph * pw * 32].copy_from_slice(upsampled);
@@ -803,36 +649,19 @@ impl Frame<'_, '_> {
         };
         if probing {
             let mut s = BandScratch::new(ph, pw);
-            band(
-                Rows {
-                    start: first_row,
-                    end: last_row,
-                },
-                half,
-                &mut s,
-                whole.as_mut(),
-            );
+            band(Rows { start: first_row, end: last_row }, half, &mut s, whole.as_mut());
         } else {
             let band_rows = self.band_rows();
             let scratch = &ws.band_scratch;
-            half.par_chunks_mut(band_rows * w)
-                .enumerate()
-                .for_each(|(i, out_rows)| {
-                    let y0 = first_row + i * band_rows;
-                    let rows = Rows {
-                        start: y0,
-                        end: (y0 + band_rows).min(last_row),
-                    };
-                    let slot = rayon::current_thread_index().unwrap_or(0) % scratch.len();
-                    let mut guard = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
-                    band(rows, out_rows, &mut guard, None);
-                });
+            half.par_chunks_mut(band_rows * w).enumerate().for_each(|(i, out_rows)| {
+                let y0 = first_row + i * band_rows;
+                let rows = Rows { start: y0, end: (y0 + band_rows).min(last_row) };
+                let slot = rayon::current_thread_index().unwrap_or(0) % scratch.len();
+                let mut guard = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
+                band(rows, out_rows, &mut guard, None);
+            });
         }
-        self.profile.push(StageTime {
-            name: "u1u3_5+u4_5+u1u5_5+out",
-            time: start.elapsed(),
-            macs,
-        });
+        self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
         if let Some(maps) = whole {
             let m = ph * pw * 32;
             self.probe("u1u3_5", Probe::F32(&maps[..m]));
@@ -868,15 +697,7 @@ fn conv_window(
     out_rows: Rows,
 ) {
     debug_assert!(src_rows.start == out_rows.start.saturating_sub(1) && src_rows.end >= out_rows.end);
-    k(
-        src,
-        src_rows.len(),
-        width,
-        w,
-        Epilogue::Relu,
-        out,
-        out_rows.start - src_rows.start,
-    );
+    k(src, src_rows.len(), width, w, Epilogue::Relu, out, out_rows.start - src_rows.start);
 }
 
 /// Layer names of the U-Net by role, indexed by level (index 0 unused).

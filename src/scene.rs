@@ -62,46 +62,11 @@ fn texel(seed: u64, u: usize, v: usize) -> [u8; 3] {
 pub fn demo_layers(width: usize, height: usize) -> Vec<Layer> {
     let (w, h) = (width, height);
     vec![
-        Layer {
-            x0: 0,
-            y0: 0,
-            x1: w,
-            y1: h,
-            disparity: 12,
-            seed: 1,
-        },
-        Layer {
-            x0: w / 10,
-            y0: h / 5,
-            x1: w / 10 + w / 5,
-            y1: h * 4 / 5,
-            disparity: 28,
-            seed: 2,
-        },
-        Layer {
-            x0: w * 2 / 5,
-            y0: h / 3,
-            x1: w * 2 / 5 + w / 6,
-            y1: h * 9 / 10,
-            disparity: 46,
-            seed: 3,
-        },
-        Layer {
-            x0: w * 3 / 5,
-            y0: h / 8,
-            x1: w * 3 / 5 + w / 4,
-            y1: h / 2,
-            disparity: 64,
-            seed: 4,
-        },
-        Layer {
-            x0: w * 4 / 5,
-            y0: h / 2,
-            x1: w * 4 / 5 + w / 7,
-            y1: h,
-            disparity: 90,
-            seed: 5,
-        },
+        Layer { x0: 0, y0: 0, x1: w, y1: h, disparity: 12, seed: 1 },
+        Layer { x0: w / 10, y0: h / 5, x1: w / 10 + w / 5, y1: h * 4 / 5, disparity: 28, seed: 2 },
+        Layer { x0: w * 2 / 5, y0: h / 3, x1: w * 2 / 5 + w / 6, y1: h * 9 / 10, disparity: 46, seed: 3 },
+        Layer { x0: w * 3 / 5, y0: h / 8, x1: w * 3 / 5 + w / 4, y1: h / 2, disparity: 64, seed: 4 },
+        Layer { x0: w * 4 / 5, y0: h / 2, x1: w * 4 / 5 + w / 7, y1: h, disparity: 90, seed: 5 },
     ]
 }
 
@@ -143,13 +108,7 @@ pub fn render(width: usize, height: usize, layers: &[Layer]) -> Scene {
             }
         }
     }
-    Scene {
-        width,
-        height,
-        left,
-        right,
-        truth,
-    }
+    Scene { width, height, left, right, truth }
 }
 
 /// End-point error and the share of pixels off by more than 3 px, over pixels with truth

@@ -22,10 +22,7 @@ pub struct Tensor {
 
 /// Reads a weights file from disk (bounded size) and decodes all its tensors.
 pub fn read_npz_file(path: &Path) -> Result<Vec<Tensor>> {
-    let io = |source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    };
+    let io = |source| Error::Io { path: path.to_path_buf(), source };
     let meta = std::fs::metadata(path).map_err(io)?;
     if meta.is_dir() {
         return Err(Error::Io {
@@ -44,10 +41,7 @@ pub fn read_npz_file(path: &Path) -> Result<Vec<Tensor>> {
 }
 
 fn corrupt(offset: u64, reason: impl Into<String>) -> Error {
-    Error::CorruptArchive {
-        offset,
-        reason: reason.into(),
-    }
+    Error::CorruptArchive { offset, reason: reason.into() }
 }
 
 /// Little-endian field reader with bounds checks that report the offset.
@@ -57,10 +51,7 @@ impl Bytes<'_> {
     fn slice(&self, at: u64, len: u64) -> Result<&[u8]> {
         let end = at.checked_add(len).ok_or_else(|| corrupt(at, "offset overflow"))?;
         if end > self.0.len() as u64 {
-            return Err(corrupt(
-                at,
-                format!("needs {len} bytes but the file ends at {}", self.0.len()),
-            ));
+            return Err(corrupt(at, format!("needs {len} bytes but the file ends at {}", self.0.len())));
         }
         Ok(&self.0[at as usize..end as usize])
     }
@@ -108,9 +99,7 @@ pub fn read_npz(data: &[u8]) -> Result<Vec<Tensor>> {
     let mut cd_size = file.u32(eocd + 12)? as u64;
     let mut cd_offset = file.u32(eocd + 16)? as u64;
     if entries == 0xFFFF || cd_size == 0xFFFF_FFFF || cd_offset == 0xFFFF_FFFF {
-        let locator = eocd
-            .checked_sub(20)
-            .ok_or_else(|| corrupt(eocd, "zip64 locator missing"))?;
+        let locator = eocd.checked_sub(20).ok_or_else(|| corrupt(eocd, "zip64 locator missing"))?;
         if file.u32(locator)? != ZIP64_LOCATOR_SIG {
             return Err(corrupt(locator, "zip64 locator missing"));
         }
@@ -126,10 +115,7 @@ pub fn read_npz(data: &[u8]) -> Result<Vec<Tensor>> {
         return Err(corrupt(eocd, "central directory lies outside the file"));
     }
     if entries > cd_size / 46 {
-        return Err(corrupt(
-            eocd,
-            format!("{entries} entries cannot fit in a {cd_size}-byte central directory"),
-        ));
+        return Err(corrupt(eocd, format!("{entries} entries cannot fit in a {cd_size}-byte central directory")));
     }
 
     let mut tensors = Vec::with_capacity(entries as usize);
@@ -161,50 +147,30 @@ fn central_entry(file: &Bytes, at: u64) -> Result<Entry> {
     while i + 4 <= extra.len() {
         let id = u16::from_le_bytes([extra[i], extra[i + 1]]);
         let size = u16::from_le_bytes([extra[i + 2], extra[i + 3]]) as usize;
-        let body = extra
-            .get(i + 4..i + 4 + size)
-            .ok_or_else(|| corrupt(at + 46 + name_len, "truncated extra field"))?;
+        let body =
+            extra.get(i + 4..i + 4 + size).ok_or_else(|| corrupt(at + 46 + name_len, "truncated extra field"))?;
         if id == 1 {
-            let mut fields = body
-                .chunks_exact(8)
-                .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")));
+            let mut fields = body.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")));
             for slot in [&mut uncompressed, &mut compressed, &mut local_offset] {
                 if *slot == 0xFFFF_FFFF {
-                    *slot = fields
-                        .next()
-                        .ok_or_else(|| corrupt(at, "zip64 extra field too short"))?;
+                    *slot = fields.next().ok_or_else(|| corrupt(at, "zip64 extra field too short"))?;
                 }
             }
         }
         i += 4 + size;
     }
-    Ok(Entry {
-        name,
-        method,
-        crc,
-        compressed,
-        uncompressed,
-        local_offset,
-    })
+    Ok(Entry { name, method, crc, compressed, uncompressed, local_offset })
 }
 
 fn read_entry(file: &Bytes, entry: &Entry, cd_offset: u64) -> Result<Tensor> {
     let Some(name) = entry.name.strip_suffix(".npy") else {
-        return Err(Error::UnexpectedTensor {
-            name: entry.name.clone(),
-        });
+        return Err(Error::UnexpectedTensor { name: entry.name.clone() });
     };
     if entry.method != 0 {
-        return Err(Error::CompressedEntry {
-            name: name.to_string(),
-            method: entry.method,
-        });
+        return Err(Error::CompressedEntry { name: name.to_string(), method: entry.method });
     }
     if entry.compressed != entry.uncompressed {
-        return Err(corrupt(
-            entry.local_offset,
-            format!("stored entry {name} has differing sizes"),
-        ));
+        return Err(corrupt(entry.local_offset, format!("stored entry {name} has differing sizes")));
     }
     let at = entry.local_offset;
     if file.u32(at)? != LOCAL_SIG {
@@ -212,10 +178,7 @@ fn read_entry(file: &Bytes, entry: &Entry, cd_offset: u64) -> Result<Tensor> {
     }
     let start = at + 30 + file.u16(at + 26)? as u64 + file.u16(at + 28)? as u64;
     if start.checked_add(entry.compressed).is_none_or(|end| end > cd_offset) {
-        return Err(corrupt(
-            start,
-            format!("data of {name} runs past the end of the entries"),
-        ));
+        return Err(corrupt(start, format!("data of {name} runs past the end of the entries")));
     }
     let body = file.slice(start, entry.compressed)?;
     if crc32(body) != entry.crc {
@@ -226,19 +189,13 @@ fn read_entry(file: &Bytes, entry: &Entry, cd_offset: u64) -> Result<Tensor> {
 
 /// Parses one `.npy` (versions 1–3) holding little-endian float32 in C order.
 pub fn parse_npy(name: &str, body: &[u8]) -> Result<Tensor> {
-    let bad = |reason: &str| Error::BadTensorHeader {
-        name: name.to_string(),
-        reason: reason.to_string(),
-    };
+    let bad = |reason: &str| Error::BadTensorHeader { name: name.to_string(), reason: reason.to_string() };
     if body.len() < 10 || &body[..6] != b"\x93NUMPY" {
         return Err(bad("missing \\x93NUMPY magic"));
     }
     let (header_len, header_start) = match body[6] {
         1 => (u16::from_le_bytes([body[8], body[9]]) as usize, 10usize),
-        2 | 3 if body.len() >= 12 => (
-            u32::from_le_bytes(body[8..12].try_into().expect("4 bytes")) as usize,
-            12,
-        ),
+        2 | 3 if body.len() >= 12 => (u32::from_le_bytes(body[8..12].try_into().expect("4 bytes")) as usize, 12),
         v => return Err(bad(&format!("unsupported .npy version {v}"))),
     };
     let header = body
@@ -248,10 +205,7 @@ pub fn parse_npy(name: &str, body: &[u8]) -> Result<Tensor> {
     let descr = dict_value(header, "descr").ok_or_else(|| bad("no 'descr'"))?;
     let descr = descr.trim_matches(|c| c == '\'' || c == '"');
     if descr != "<f4" {
-        return Err(Error::WrongDtype {
-            name: name.to_string(),
-            descr: descr.to_string(),
-        });
+        return Err(Error::WrongDtype { name: name.to_string(), descr: descr.to_string() });
     }
     match dict_value(header, "fortran_order") {
         Some("False") => {}
@@ -261,46 +215,27 @@ pub fn parse_npy(name: &str, body: &[u8]) -> Result<Tensor> {
         _ => return Err(bad("no boolean 'fortran_order'")),
     }
     let shape_text = dict_value(header, "shape").ok_or_else(|| bad("no 'shape'"))?;
-    let shape_text = shape_text
-        .strip_prefix('(')
-        .and_then(|s| s.strip_suffix(')'))
-        .ok_or_else(|| bad("shape is not a tuple"))?;
+    let shape_text =
+        shape_text.strip_prefix('(').and_then(|s| s.strip_suffix(')')).ok_or_else(|| bad("shape is not a tuple"))?;
     let shape: Vec<usize> = shape_text
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
         .map(|s| s.parse::<usize>().map_err(|_| bad("shape holds a non-integer")))
         .collect::<Result<_>>()?;
-    let count = shape
-        .iter()
-        .try_fold(1u64, |acc, &d| acc.checked_mul(d as u64))
-        .ok_or_else(|| bad("shape overflows"))?;
+    let count =
+        shape.iter().try_fold(1u64, |acc, &d| acc.checked_mul(d as u64)).ok_or_else(|| bad("shape overflows"))?;
     let expected = count.checked_mul(4).ok_or_else(|| bad("shape overflows"))?;
     let data = &body[header_start + header_len..];
     if data.len() as u64 != expected {
-        return Err(Error::WrongDataSize {
-            name: name.to_string(),
-            expected,
-            found: data.len() as u64,
-        });
+        return Err(Error::WrongDataSize { name: name.to_string(), expected, found: data.len() as u64 });
     }
     // Only now, with the size proven to be the bytes in hand, allocate.
-    let values: Vec<f32> = data
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
-        .collect();
+    let values: Vec<f32> = data.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect();
     if let Some((index, &value)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-        return Err(Error::NonFinite {
-            name: name.to_string(),
-            index,
-            value,
-        });
+        return Err(Error::NonFinite { name: name.to_string(), index, value });
     }
-    Ok(Tensor {
-        name: name.to_string(),
-        shape,
-        data: values,
-    })
+    Ok(Tensor { name: name.to_string(), shape, data: values })
 }
 
 /// The raw text of `'key': value` in a numpy header dict (value up to the next
@@ -309,11 +244,7 @@ fn dict_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
     let pattern = format!("'{key}':");
     let start = header.find(&pattern)? + pattern.len();
     let rest = header[start..].trim_start();
-    let end = if rest.starts_with('(') {
-        rest.find(')')? + 1
-    } else {
-        rest.find([',', '}']).unwrap_or(rest.len())
-    };
+    let end = if rest.starts_with('(') { rest.find(')')? + 1 } else { rest.find([',', '}']).unwrap_or(rest.len()) };
     Some(rest[..end].trim())
 }
 
@@ -334,7 +265,5 @@ pub fn crc32(data: &[u8]) -> u32 {
         }
         table
     };
-    !data
-        .iter()
-        .fold(!0u32, |c, &b| TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8))
+    !data.iter().fold(!0u32, |c, &b| TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8))
 }

@@ -47,10 +47,7 @@ fn assert_fails_with(o: &Output, needle: &str) {
     let err = stderr(o);
     assert!(!o.status.success(), "expected failure, stderr: {err}");
     assert_eq!(err.trim_end().lines().count(), 1, "one-line error expected, got: {err}");
-    assert!(
-        err.starts_with("error: ") && err.contains(needle),
-        "stderr {err:?} lacks {needle:?}"
-    );
+    assert!(err.starts_with("error: ") && err.contains(needle), "stderr {err:?} lacks {needle:?}");
 }
 
 #[test]
@@ -74,17 +71,9 @@ fn run_writes_kitti_png_pfm_and_colour_identical_to_the_library() {
     let disp = engine.infer(&l.view(), &r.view()).unwrap();
     let (from_pfm, w, h) = fdscs::io::read_pfm(&pfm).unwrap();
     assert_eq!((w, h), (261, 37));
-    assert!(
-        from_pfm.iter().zip(&disp).all(|(a, b)| a.to_bits() == b.to_bits()),
-        "CLI and library differ"
-    );
+    assert!(from_pfm.iter().zip(&disp).all(|(a, b)| a.to_bits() == b.to_bits()), "CLI and library differ");
     let kitti = image::open(&png).unwrap().to_luma16();
-    assert!(
-        kitti
-            .pixels()
-            .zip(&disp)
-            .all(|(p, &d)| p.0[0] == fdscs::io::kitti_value(d))
-    );
+    assert!(kitti.pixels().zip(&disp).all(|(p, &d)| p.0[0] == fdscs::io::kitti_value(d)));
     let c = image::open(&color).unwrap();
     assert_eq!((c.width(), c.height(), c.color()), (261, 37, image::ColorType::Rgb8));
 }
@@ -105,9 +94,7 @@ fn mismatched_sizes_fail() {
 fn images_under_32_px_fail() {
     let dir = temp_dir("small");
     let small = dir.join("small.png");
-    image::RgbImage::from_pixel(40, 20, image::Rgb([9, 99, 199]))
-        .save(&small)
-        .unwrap();
+    image::RgbImage::from_pixel(40, 20, image::Rgb([9, 99, 199])).save(&small).unwrap();
     let Some(o) = run(&small, &small, &dir.join("o.png"), &[]) else {
         return;
     };
@@ -149,12 +136,8 @@ fn unwritable_output_fails_before_any_work() {
     let Some(case) = golden_case("min_32x32") else {
         return;
     };
-    let Some(o) = run(
-        &case.join("left.png"),
-        &case.join("right.png"),
-        Path::new("/nonexistent-dir/out.png"),
-        &[],
-    ) else {
+    let Some(o) = run(&case.join("left.png"), &case.join("right.png"), Path::new("/nonexistent-dir/out.png"), &[])
+    else {
         return;
     };
     assert_fails_with(&o, "folder does not exist");
@@ -200,10 +183,7 @@ fn missing_weights_name_fetch_weights_and_the_url() {
         .unwrap();
     assert_fails_with(&o, "fdscs fetch-weights");
     let err = stderr(&o);
-    assert!(
-        err.contains(fdscs::WEIGHTS_URL) && err.contains(fdscs::WEIGHTS_SHA256),
-        "{err}"
-    );
+    assert!(err.contains(fdscs::WEIGHTS_URL) && err.contains(fdscs::WEIGHTS_SHA256), "{err}");
 }
 
 /// Grayscale, RGBA, palette and 16-bit versions of a golden pair, each run with a notice.
@@ -218,20 +198,11 @@ fn other_png_formats_are_converted_with_a_notice() {
     let (w, h) = left.dimensions();
 
     let gray = dir.join("gray.png");
-    image::DynamicImage::ImageRgb8(left.clone())
-        .to_luma8()
-        .save(&gray)
-        .unwrap();
+    image::DynamicImage::ImageRgb8(left.clone()).to_luma8().save(&gray).unwrap();
     let rgba = dir.join("rgba.png");
-    image::DynamicImage::ImageRgb8(left.clone())
-        .to_rgba8()
-        .save(&rgba)
-        .unwrap();
+    image::DynamicImage::ImageRgb8(left.clone()).to_rgba8().save(&rgba).unwrap();
     let deep = dir.join("deep.png");
-    image::DynamicImage::ImageRgb8(left.clone())
-        .to_rgb16()
-        .save(&deep)
-        .unwrap();
+    image::DynamicImage::ImageRgb8(left.clone()).to_rgb16().save(&deep).unwrap();
     // Palette PNG: a 256-entry grey palette, written with the png crate directly.
     let palette = dir.join("palette.png");
     {
@@ -275,22 +246,10 @@ fn demo_renders_scores_and_writes_its_images() {
         return;
     };
     let dir = temp_dir("demo");
-    let o = fdscs()
-        .args(["demo", "--offline", "--out"])
-        .arg(&dir)
-        .arg("--weights")
-        .arg(weights)
-        .output()
-        .unwrap();
+    let o = fdscs().args(["demo", "--offline", "--out"]).arg(&dir).arg("--weights").arg(weights).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);
-    let epe: f64 = stdout
-        .split("EPE ")
-        .nth(1)
-        .and_then(|s| s.split(' ').next())
-        .unwrap()
-        .parse()
-        .unwrap();
+    let epe: f64 = stdout.split("EPE ").nth(1).and_then(|s| s.split(' ').next()).unwrap().parse().unwrap();
     // The scene has exact ground truth; FDSCS gets most of it right.
     assert!(epe < 5.0, "demo EPE {epe}");
     for f in [

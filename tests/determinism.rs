@@ -14,21 +14,13 @@ fn results_are_bitwise_identical_for_1_2_and_3_threads() {
         let (l, r) = pair(&dir);
         let mut results = Vec::new();
         for threads in [1, 2, 3] {
-            let mut engine = Engine::with_options(
-                model.clone(),
-                EngineOptions {
-                    threads: Some(threads),
-                    ..Default::default()
-                },
-            )
-            .unwrap();
+            let mut engine =
+                Engine::with_options(model.clone(), EngineOptions { threads: Some(threads), ..Default::default() })
+                    .unwrap();
             let disp = engine.infer(&l.view(), &r.view()).unwrap();
             results.push(disp.iter().map(|v| v.to_bits()).collect::<Vec<u32>>());
         }
-        assert!(
-            results[0] == results[1] && results[1] == results[2],
-            "{case}: thread count changed the output"
-        );
+        assert!(results[0] == results[1] && results[1] == results[2], "{case}: thread count changed the output");
     }
 }
 
@@ -44,9 +36,7 @@ fn probing_does_not_change_the_result() {
         let plain = engine.infer(&l.view(), &r.view()).unwrap();
         let mut probed = vec![0.0; plain.len()];
         let mut names = 0;
-        engine
-            .infer_probed(&l.view(), &r.view(), &mut probed, &mut |_, _| names += 1)
-            .unwrap();
+        engine.infer_probed(&l.view(), &r.view(), &mut probed, &mut |_, _| names += 1).unwrap();
         assert!(names >= 30, "{case}: only {names} tensors probed");
         assert!(
             plain.iter().zip(&probed).all(|(a, b)| a.to_bits() == b.to_bits()),

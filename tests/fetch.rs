@@ -36,11 +36,7 @@ fn serve(weights: Vec<u8>, requests: usize) -> String {
                 &Vec::new()
             };
             let status = if body.is_empty() { "404 Not Found" } else { "200 OK" };
-            let _ = write!(
-                stream,
-                "HTTP/1.1 {status}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
-                body.len()
-            );
+            let _ = write!(stream, "HTTP/1.1 {status}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n", body.len());
             let _ = stream.write_all(body);
         }
     });
@@ -70,10 +66,7 @@ fn fetch_weights_downloads_and_verifies() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
-    assert!(
-        err.contains("downloading weights") && err.contains("sha256 verified"),
-        "{err}"
-    );
+    assert!(err.contains("downloading weights") && err.contains("sha256 verified"), "{err}");
     assert_eq!(std::fs::read(&dest).unwrap(), std::fs::read(&weights).unwrap());
     fdscs::Model::load(&dest).unwrap();
 }
@@ -94,10 +87,7 @@ fn a_checksum_mismatch_deletes_the_file_and_fails() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
-    assert!(
-        err.contains("error: downloaded weights have sha256") && err.contains("the file was deleted"),
-        "{err}"
-    );
+    assert!(err.contains("error: downloaded weights have sha256") && err.contains("the file was deleted"), "{err}");
     assert!(!dest.exists(), "a corrupt download was left behind");
     assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "partial file left behind");
     // A 404 is a download error, not a panic.

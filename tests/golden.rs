@@ -25,15 +25,8 @@ use std::collections::HashMap;
 use std::path::Path;
 
 const DETAILED: [&str; 4] = ["synth_37x261", "synth_61x285", "narrow_40x101", "min_32x32"];
-const ALL: [&str; 7] = [
-    "synth_37x261",
-    "synth_61x285",
-    "narrow_40x101",
-    "min_32x32",
-    "motorcycle",
-    "synth_375x1242",
-    "kitti2015_000000",
-];
+const ALL: [&str; 7] =
+    ["synth_37x261", "synth_61x285", "narrow_40x101", "min_32x32", "motorcycle", "synth_375x1242", "kitti2015_000000"];
 
 enum Captured {
     F32(Vec<f32>),
@@ -44,14 +37,7 @@ enum Captured {
 fn run_case(dir: &Path, kernels: KernelSet) -> (Vec<f32>, HashMap<String, Captured>) {
     let model = model().expect("weights");
     let (l, r) = pair(dir);
-    let mut engine = Engine::with_options(
-        model,
-        EngineOptions {
-            kernels,
-            ..EngineOptions::default()
-        },
-    )
-    .unwrap();
+    let mut engine = Engine::with_options(model, EngineOptions { kernels, ..EngineOptions::default() }).unwrap();
     let mut out = vec![0.0; l.width * l.height];
     let mut seen = HashMap::new();
     engine
@@ -81,18 +67,12 @@ fn preprocessing_and_census_are_bit_exact() {
         for name in ["lrl", "yuv_l", "yuv_r"] {
             let golden = golden_f32(&dir, name);
             let ours = f32_of(&seen, name);
-            let diff = ours
-                .iter()
-                .zip(&golden)
-                .filter(|(a, b)| a.to_bits() != b.to_bits())
-                .count();
+            let diff = ours.iter().zip(&golden).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
             assert_eq!(diff, 0, "{case}/{name}: {diff} values differ");
         }
         for name in ["census_l", "census_r"] {
             let golden = read_npy(&dir.join(format!("{name}.npy"))).u32();
-            let Some(Captured::U32(ours)) = seen.get(name) else {
-                panic!("{name} not probed")
-            };
+            let Some(Captured::U32(ours)) = seen.get(name) else { panic!("{name} not probed") };
             assert_eq!(ours, &golden, "{case}/{name}");
         }
     }
@@ -128,11 +108,7 @@ fn cost_volume_is_bit_exact() {
         let golden = golden_f32(&dir, "cv");
         for simd in [true, false] {
             let ours = cost_volume_of(&dir, simd);
-            let diff = ours
-                .iter()
-                .zip(&golden)
-                .filter(|(a, b)| a.to_bits() != b.to_bits())
-                .count();
+            let diff = ours.iter().zip(&golden).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
             assert_eq!(diff, 0, "{case}: {diff} cost values differ (simd = {simd})");
         }
     }
@@ -163,11 +139,7 @@ fn signature_layers_match() {
 
 /// Tolerance of a probed network tensor (see the module doc).
 fn tolerance(name: &str) -> f32 {
-    if name.starts_with("enc") || name.starts_with("cenc") {
-        1e-5
-    } else {
-        2e-4
-    }
+    if name.starts_with("enc") || name.starts_with("cenc") { 1e-5 } else { 2e-4 }
 }
 
 #[test]
@@ -175,13 +147,8 @@ fn network_tensors_match() {
     for case in DETAILED {
         let Some(dir) = golden_case(case) else { return };
         let (_, seen) = run_case(&dir, KernelSet::Simd);
-        let mut names: Vec<String> = vec![
-            "enc3".into(),
-            "cenc".into(),
-            "cenc1".into(),
-            "cenc2".into(),
-            "unet_in_padded".into(),
-        ];
+        let mut names: Vec<String> =
+            vec!["enc3".into(), "cenc".into(), "cenc1".into(), "cenc2".into(), "unet_in_padded".into()];
         for level in (1..=5).rev() {
             names.push(format!("u1u1_{level}"));
             names.push(format!("u2_{level}"));
@@ -235,11 +202,7 @@ fn final_upsampling_matches_golden() {
         let (height, width) = (disp.shape[0], disp.shape[1]);
         let mut ours = vec![0.0; height * width];
         fdscs_kernels::upsample::upsample_select_crop(&half, h, w, height, width, &mut ours);
-        assert_eq!(
-            ours,
-            disp.f32(),
-            "{case}: selected and cropped from the golden half-res map"
-        );
+        assert_eq!(ours, disp.f32(), "{case}: selected and cropped from the golden half-res map");
     }
 }
 
@@ -247,23 +210,11 @@ fn final_upsampling_matches_golden() {
 fn assert_disparity_close(case: &str, ours: &[f32], golden: &[f32]) {
     let p999 = quantile_abs_error(ours, golden, 0.999);
     assert!(p999 <= 0.002, "{case}: p99.9 |Δ| = {p999} px");
-    let off: Vec<f32> = ours
-        .iter()
-        .zip(golden)
-        .map(|(a, b)| (a - b).abs())
-        .filter(|&d| d > 0.02)
-        .collect();
+    let off: Vec<f32> = ours.iter().zip(golden).map(|(a, b)| (a - b).abs()).filter(|&d| d > 0.02).collect();
     let allowed = ((ours.len() as f64 * 1e-5).floor() as usize).max(1);
-    assert!(
-        off.len() <= allowed,
-        "{case}: {} pixels off by > 0.02 px (allowed {allowed})",
-        off.len()
-    );
+    assert!(off.len() <= allowed, "{case}: {} pixels off by > 0.02 px (allowed {allowed})", off.len());
     for d in off {
-        assert!(
-            (0.5..1.5).contains(&d),
-            "{case}: a pixel is off by {d} px, not a nearest/bilinear flip"
-        );
+        assert!((0.5..1.5).contains(&d), "{case}: a pixel is off by {d} px, not a nearest/bilinear flip");
     }
 }
 

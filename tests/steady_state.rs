@@ -46,14 +46,7 @@ fn the_second_frame_allocates_nothing() {
     };
     let Some(model) = model() else { return };
     let (l, r) = pair(&dir);
-    let mut engine = Engine::with_options(
-        model,
-        EngineOptions {
-            threads: Some(2),
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let mut engine = Engine::with_options(model, EngineOptions { threads: Some(2), ..Default::default() }).unwrap();
     let mut out = vec![0.0; l.width * l.height];
     engine.infer_into(&l.view(), &r.view(), &mut out).unwrap();
     let first = out.clone();
@@ -61,10 +54,6 @@ fn the_second_frame_allocates_nothing() {
     COUNTING.store(true, Ordering::SeqCst);
     engine.infer_into(&l.view(), &r.view(), &mut out).unwrap();
     COUNTING.store(false, Ordering::SeqCst);
-    assert_eq!(
-        ALLOCATIONS.load(Ordering::SeqCst),
-        0,
-        "allocations in a steady-state frame"
-    );
+    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0, "allocations in a steady-state frame");
     assert_eq!(first, out, "the same frame twice gives the same result");
 }

@@ -82,10 +82,7 @@ fn real_entries() -> Option<Vec<(String, Vec<u8>)>> {
             .map(|t| {
                 let shape = match t.shape.len() {
                     1 => format!("({},)", t.shape[0]),
-                    _ => format!(
-                        "({})",
-                        t.shape.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ")
-                    ),
+                    _ => format!("({})", t.shape.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ")),
                 };
                 (format!("{}.npy", t.name), npy("<f4", false, &shape, &f32s(&t.data)))
             })
@@ -121,10 +118,7 @@ fn missing_extra_duplicate_and_misshapen_tensors_are_named() {
     let mut extra = entries.clone();
     extra.push(("bonus_w.npy".into(), npy("<f4", false, "(1,)", &f32s(&[1.0]))));
     let e = model_from(&extra).unwrap_err();
-    assert!(
-        matches!(&e, Error::UnexpectedTensor { name } if name == "bonus_w"),
-        "{e}"
-    );
+    assert!(matches!(&e, Error::UnexpectedTensor { name } if name == "bonus_w"), "{e}");
     assert!(e.to_string().contains("bonus_w"));
 
     let mut twice = entries.clone();
@@ -145,19 +139,12 @@ fn dtype_order_and_values_are_checked() {
     for (descr, fortran) in [("<f8", false), (">f4", false), ("<i4", false)] {
         let data = npy(descr, fortran, "(2,)", &[0; 8]);
         let e = read_npz(&zip(&[("w.npy", data)], 0)).unwrap_err();
-        assert!(
-            matches!(&e, Error::WrongDtype { name, descr: d } if name == "w" && d == descr),
-            "{e}"
-        );
+        assert!(matches!(&e, Error::WrongDtype { name, descr: d } if name == "w" && d == descr), "{e}");
     }
     let e = read_npz(&zip(&[("w.npy", npy("<f4", true, "(2,)", &f32s(&[1.0, 2.0])))], 0)).unwrap_err();
     assert!(matches!(e, Error::FortranOrder { .. }));
     for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
-        let e = read_npz(&zip(
-            &[("w.npy", npy("<f4", false, "(3,)", &f32s(&[1.0, bad, 2.0])))],
-            0,
-        ))
-        .unwrap_err();
+        let e = read_npz(&zip(&[("w.npy", npy("<f4", false, "(3,)", &f32s(&[1.0, bad, 2.0])))], 0)).unwrap_err();
         assert!(matches!(e, Error::NonFinite { index: 1, .. }), "{e}");
     }
 }
@@ -167,23 +154,10 @@ fn a_header_claiming_a_huge_shape_is_refused_without_allocating() {
     // 2^62 floats claimed, 8 bytes present: must be a size error, not an allocation.
     let data = npy("<f4", false, "(4611686018427387904,)", &[0; 8]);
     let e = read_npz(&zip(&[("w.npy", data)], 0)).unwrap_err();
-    assert!(
-        matches!(e, Error::BadTensorHeader { .. } | Error::WrongDataSize { .. }),
-        "{e}"
-    );
+    assert!(matches!(e, Error::BadTensorHeader { .. } | Error::WrongDataSize { .. }), "{e}");
     let data = npy("<f4", false, "(1000000, 1000)", &[0; 8]);
     let e = read_npz(&zip(&[("w.npy", data)], 0)).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            Error::WrongDataSize {
-                expected: 4_000_000_000,
-                found: 8,
-                ..
-            }
-        ),
-        "{e}"
-    );
+    assert!(matches!(e, Error::WrongDataSize { expected: 4_000_000_000, found: 8, .. }), "{e}");
 }
 
 #[test]
@@ -191,10 +165,7 @@ fn archive_damage_is_a_corrupt_archive_error() {
     let good = zip(&[("w.npy", npy("<f4", false, "(4,)", &f32s(&[1.0, 2.0, 3.0, 4.0])))], 0);
     assert!(read_npz(&good).is_ok());
     assert!(matches!(read_npz(&[]), Err(Error::CorruptArchive { .. })));
-    assert!(matches!(
-        read_npz(b"this is plainly not a zip file at all, just text"),
-        Err(Error::CorruptArchive { .. })
-    ));
+    assert!(matches!(read_npz(b"this is plainly not a zip file at all, just text"), Err(Error::CorruptArchive { .. })));
     // Every truncation fails cleanly.
     for cut in 0..good.len() {
         assert!(read_npz(&good[..cut]).is_err(), "truncated at {cut} was accepted");
@@ -211,10 +182,7 @@ fn archive_damage_is_a_corrupt_archive_error() {
     assert!(e.to_string().contains("CRC"), "{e}");
     // A compressed (deflate) entry.
     let compressed = zip(&[("w.npy", npy("<f4", false, "(4,)", &f32s(&[1.0; 4])))], 8);
-    assert!(matches!(
-        read_npz(&compressed),
-        Err(Error::CompressedEntry { method: 8, .. })
-    ));
+    assert!(matches!(read_npz(&compressed), Err(Error::CompressedEntry { method: 8, .. })));
 }
 
 #[test]

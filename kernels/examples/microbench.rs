@@ -18,10 +18,7 @@ fn main() {
         std::hint::black_box(&out);
     }
     let s = t.elapsed().as_secs_f64();
-    println!(
-        "conv1x1 384->192 x32 px: {:.1} GMAC/s",
-        (reps * pixels * cin * cout) as f64 / s / 1e9
-    );
+    println!("conv1x1 384->192 x32 px: {:.1} GMAC/s", (reps * pixels * cin * cout) as f64 / s / 1e9);
     let cin3: usize = std::env::args().nth(3).map_or(32, |a| a.parse().unwrap());
     let cout3: usize = std::env::args().nth(4).map_or(32, |a| a.parse().unwrap());
     let h3: usize = std::env::args().nth(5).map_or(4, |a| a.parse().unwrap());
@@ -33,13 +30,7 @@ fn main() {
         if huge {
             let p = b.as_mut_ptr() as usize;
             let aligned = (p + (2 << 20) - 1) & !((2 << 20) - 1);
-            unsafe {
-                libc::madvise(
-                    aligned as *mut libc::c_void,
-                    (n * 4) & !((2 << 20) - 1),
-                    libc::MADV_HUGEPAGE,
-                )
-            };
+            unsafe { libc::madvise(aligned as *mut libc::c_void, (n * 4) & !((2 << 20) - 1), libc::MADV_HUGEPAGE) };
         }
         b.resize(n, v);
         b
@@ -53,8 +44,5 @@ fn main() {
         std::hint::black_box(&out);
     }
     let s = t.elapsed().as_secs_f64();
-    println!(
-        "conv3x3 32->32 4x624: {:.1} GMAC/s",
-        (reps * h * wd * 9 * cin * cout) as f64 / s / 1e9
-    );
+    println!("conv3x3 32->32 4x624: {:.1} GMAC/s", (reps * h * wd * 9 * cin * cout) as f64 / s / 1e9);
 }

@@ -126,12 +126,7 @@ fn split_tile<const P: usize, const NB: usize>(
             }
         }
     }
-    let source = TileInput {
-        data: input,
-        base: p0 * w.cin + c0,
-        stride: w.cin,
-        channels: chunk,
-    };
+    let source = TileInput { data: input, base: p0 * w.cin + c0, stride: w.cin, channels: chunk };
     accumulate::<P, NB>(&mut acc, source, w, b0, 0, c0);
     let acc = if last { finish(acc, w, b0, epilogue) } else { acc };
     for (p, row) in acc.iter().enumerate() {
@@ -224,12 +219,7 @@ fn tile<const P: usize, const NB: usize>(
     epilogue: Epilogue,
 ) -> [[V; NB]; P] {
     let mut acc = [[V::ZERO; NB]; P];
-    let source = TileInput {
-        data: input,
-        base: p0 * w.cin,
-        stride: w.cin,
-        channels: w.cin,
-    };
+    let source = TileInput { data: input, base: p0 * w.cin, stride: w.cin, channels: w.cin };
     accumulate::<P, NB>(&mut acc, source, w, b0, 0, 0);
     finish(acc, w, b0, epilogue)
 }

@@ -18,10 +18,7 @@ fn check(src: &Concat, height: usize, width: usize, w: &ConvWeights, out_rows: &
     assert_eq!(src.channels(), w.cin, "input channels");
     src.assert_pixels(height * width);
     let row_len = width * w.cout;
-    assert!(
-        row_len > 0 && out_rows.len().is_multiple_of(row_len),
-        "output is whole rows"
-    );
+    assert!(row_len > 0 && out_rows.len().is_multiple_of(row_len), "output is whole rows");
     let rows = out_rows.len() / row_len;
     assert!(row0 + rows <= height, "rows inside the map");
     rows
@@ -88,15 +85,7 @@ pub fn conv3x3(
         let mut b = 0;
         while b < blocks {
             let nb = (blocks - b).min(4);
-            let row = RowJob {
-                src: &src,
-                height,
-                width,
-                w,
-                y,
-                b0: b,
-                epilogue,
-            };
+            let row = RowJob { src: &src, height, width, w, y, b0: b, epilogue };
             match nb {
                 4 => row.run::<{ pixels_for(4) }, 4>(&mut emit),
                 3 => row.run::<{ pixels_for(3) }, 3>(&mut emit),
@@ -164,12 +153,7 @@ impl RowJob<'_> {
             // the same terms in the same order, in one loop instead of three.
             for ty in dy {
                 let pixel = (y + ty - 1) * width + x0 - 1;
-                let run = TileInput {
-                    data: src.first,
-                    base: pixel * ca,
-                    stride: ca,
-                    channels: 3 * ca,
-                };
+                let run = TileInput { data: src.first, base: pixel * ca, stride: ca, channels: 3 * ca };
                 accumulate::<P, NB>(&mut acc, run, self.w, self.b0, ty * 3, 0);
             }
             return finish(acc, self.w, self.b0, self.epilogue);
@@ -178,19 +162,9 @@ impl RowJob<'_> {
             for tx in dx.clone() {
                 let tap = ty * 3 + tx;
                 let pixel = (y + ty - 1) * width + x0 + tx - 1;
-                let first = TileInput {
-                    data: src.first,
-                    base: pixel * ca,
-                    stride: ca,
-                    channels: ca,
-                };
+                let first = TileInput { data: src.first, base: pixel * ca, stride: ca, channels: ca };
                 accumulate::<P, NB>(&mut acc, first, self.w, self.b0, tap, 0);
-                let second = TileInput {
-                    data: src.second,
-                    base: pixel * cb,
-                    stride: cb,
-                    channels: cb,
-                };
+                let second = TileInput { data: src.second, base: pixel * cb, stride: cb, channels: cb };
                 accumulate::<P, NB>(&mut acc, second, self.w, self.b0, tap, ca);
             }
         }

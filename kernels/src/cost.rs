@@ -35,10 +35,7 @@ fn check(left: &CostSide, right: &CostSide, width: usize, y: usize, x0: usize, o
     let n = out.len() / FEATURES;
     assert!(x0 + n <= width, "tile inside the row");
     for side in [left, right] {
-        assert!(
-            side.census.len() >= (y + 1) * width && side.yuv.len() == side.census.len() * 3,
-            "inputs cover row y"
-        );
+        assert!(side.census.len() >= (y + 1) * width && side.yuv.len() == side.census.len() * 3, "inputs cover row y");
     }
     n
 }
@@ -60,11 +57,7 @@ fn cost_scalar(left: &CostSide, right: &CostSide, row: usize, lx: usize, rx: usi
     let hamming = (left.census[l] ^ right.census[r]).count_ones() as f32;
     let du = (left.yuv[l * 3 + 1] - right.yuv[r * 3 + 1]).abs();
     let dv = (left.yuv[l * 3 + 2] - right.yuv[r * 3 + 2]).abs();
-    [
-        (hamming - MEAN[0]) * SCALE[0],
-        (du - MEAN[1]) * SCALE[1],
-        (dv - MEAN[2]) * SCALE[2],
-    ]
+    [(hamming - MEAN[0]) * SCALE[0], (du - MEAN[1]) * SCALE[1], (dv - MEAN[2]) * SCALE[2]]
 }
 
 /// Scalar oracle. `scratch` is unused (the SIMD kernel's signature).

@@ -43,22 +43,12 @@ pub struct Concat<'a> {
 impl<'a> Concat<'a> {
     /// One map, no concatenation.
     pub fn single(data: &'a [f32], channels: usize) -> Self {
-        Concat {
-            first: data,
-            first_channels: channels,
-            second: &[],
-            second_channels: 0,
-        }
+        Concat { first: data, first_channels: channels, second: &[], second_channels: 0 }
     }
 
     /// Two maps, `first` channels first.
     pub fn pair(first: &'a [f32], first_channels: usize, second: &'a [f32], second_channels: usize) -> Self {
-        Concat {
-            first,
-            first_channels,
-            second,
-            second_channels,
-        }
+        Concat { first, first_channels, second, second_channels }
     }
 
     pub fn channels(&self) -> usize {

@@ -41,15 +41,9 @@ pub(crate) fn accumulate<const P: usize, const NB: usize>(
     assert!(last_pixel + channels <= input.data.len(), "tile input in bounds");
     // The tile spans one whole panel, so its NB vectors for an input channel are
     // adjacent and consecutive channels follow each other.
-    debug_assert!(
-        b0.is_multiple_of(PANEL_BLOCKS) && w.panel_width(b0) == NB,
-        "tile = one panel"
-    );
+    debug_assert!(b0.is_multiple_of(PANEL_BLOCKS) && w.panel_width(b0) == NB, "tile = one panel");
     let weight_at = w.packed_at(b0, tap, ci0);
-    assert!(
-        weight_at + channels * NB * LANES <= w.packed.len(),
-        "tile weights in bounds"
-    );
+    assert!(weight_at + channels * NB * LANES <= w.packed.len(), "tile weights in bounds");
     let x = input.data.as_ptr();
     let wp = w.packed.as_ptr();
     for ci in 0..channels {

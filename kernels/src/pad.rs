@@ -39,10 +39,7 @@ fn check(src: &Concat, height: usize, width: usize, out_rows: &[f32], row0: usiz
     assert!(height >= 9 && width >= 9, "reflect padding needs at least 9×9");
     src.assert_pixels(height * width);
     let row_len = padded_len(width) * src.channels();
-    assert!(
-        row_len > 0 && out_rows.len().is_multiple_of(row_len),
-        "output is whole padded rows"
-    );
+    assert!(row_len > 0 && out_rows.len().is_multiple_of(row_len), "output is whole padded rows");
     let rows = out_rows.len() / row_len;
     assert!(row0 + rows <= padded_len(height), "rows inside the padded map");
     rows

@@ -17,10 +17,11 @@ pub fn maxpool2x2_reference(input: &[f32], height: usize, width: usize, channels
     for y in 0..height / 2 {
         for x in 0..width / 2 {
             for c in 0..channels {
-                let m = at(2 * y, 2 * x, c)
-                    .max(at(2 * y, 2 * x + 1, c))
-                    .max(at(2 * y + 1, 2 * x, c))
-                    .max(at(2 * y + 1, 2 * x + 1, c));
+                let m = at(2 * y, 2 * x, c).max(at(2 * y, 2 * x + 1, c)).max(at(2 * y + 1, 2 * x, c)).max(at(
+                    2 * y + 1,
+                    2 * x + 1,
+                    c,
+                ));
                 out[(y * (width / 2) + x) * channels + c] = m;
             }
         }
@@ -34,13 +35,8 @@ pub fn maxpool2x2(input: &[f32], height: usize, width: usize, channels: usize, o
     let vector_channels = channels - channels % 16;
     for y in 0..oh {
         for x in 0..ow {
-            let src = [
-                (2 * y, 2 * x),
-                (2 * y, 2 * x + 1),
-                (2 * y + 1, 2 * x),
-                (2 * y + 1, 2 * x + 1),
-            ]
-            .map(|(sy, sx)| (sy * width + sx) * channels);
+            let src = [(2 * y, 2 * x), (2 * y, 2 * x + 1), (2 * y + 1, 2 * x), (2 * y + 1, 2 * x + 1)]
+                .map(|(sy, sx)| (sy * width + sx) * channels);
             let dst = (y * ow + x) * channels;
             for c in (0..vector_channels).step_by(16) {
                 let m = load(input, src[0] + c)
@@ -50,10 +46,7 @@ pub fn maxpool2x2(input: &[f32], height: usize, width: usize, channels: usize, o
                 store(out, dst + c, m, 16);
             }
             for c in vector_channels..channels {
-                out[dst + c] = input[src[0] + c]
-                    .max(input[src[1] + c])
-                    .max(input[src[2] + c])
-                    .max(input[src[3] + c]);
+                out[dst + c] = input[src[0] + c].max(input[src[1] + c]).max(input[src[2] + c]).max(input[src[3] + c]);
             }
         }
     }

@@ -14,10 +14,7 @@ fn check(input_rows: &[f32], width: usize, w: &ConvWeights, out_rows: &[f32]) ->
     assert_eq!((w.kh, w.kw), (1, 1), "learned upsampling uses a 1×1 kernel");
     assert!(w.cout.is_multiple_of(4), "cout = 4n");
     let row_len = width * w.cin;
-    assert!(
-        row_len > 0 && input_rows.len().is_multiple_of(row_len),
-        "whole input rows"
-    );
+    assert!(row_len > 0 && input_rows.len().is_multiple_of(row_len), "whole input rows");
     let rows = input_rows.len() / row_len;
     assert_eq!(out_rows.len(), rows * 4 * width * w.cout / 4, "output size");
     (rows, w.cout / 4)

@@ -52,20 +52,13 @@ pub fn upsample_bilinear_reference(half: &[f32], h: usize, w: usize, out: &mut [
 /// `|N − B| < 1 ? B : N`, the authors' edge-preserving choice.
 #[inline(always)]
 pub fn select(nearest: f32, bilinear: f32) -> f32 {
-    if (nearest - bilinear).abs() < 1.0 {
-        bilinear
-    } else {
-        nearest
-    }
+    if (nearest - bilinear).abs() < 1.0 { bilinear } else { nearest }
 }
 
 fn check_full(half: &[f32], h: usize, w: usize, height: usize, width: usize, out: &[f32]) {
     assert!(h > 0 && w > 0, "non-empty map");
     assert_eq!(half.len(), h * w, "half-res size");
-    assert!(
-        height.div_ceil(2) == h && width.div_ceil(2) == w,
-        "full size halves to the map"
-    );
+    assert!(height.div_ceil(2) == h && width.div_ceil(2) == w, "full size halves to the map");
     assert_eq!(out.len(), height * width, "output size");
 }
 
@@ -102,11 +95,7 @@ pub fn upsample_select_crop(half: &[f32], h: usize, w: usize, height: usize, wid
         for (x, o) in out_row.iter_mut().enumerate() {
             let xx = x + dx;
             let x0 = xx / 2;
-            let (x1, fx) = if xx % 2 == 1 {
-                ((x0 + 1).min(w - 1), 0.5)
-            } else {
-                (x0, 0.0)
-            };
+            let (x1, fx) = if xx % 2 == 1 { ((x0 + 1).min(w - 1), 0.5) } else { (x0, 0.0) };
             let top = r0[x0] + (r0[x1] - r0[x0]) * fx;
             let bottom = r1[x0] + (r1[x1] - r1[x0]) * fx;
             *o = select(r0[x0], top + (bottom - top) * fy);

@@ -63,16 +63,7 @@ impl ConvWeights {
         let mut packed_bias2 = vec![0.0f32; blocks * LANES];
         packed_bias2[..cout].copy_from_slice(&bias2);
         let packed = vec![0.0f32; blocks * taps * cin * LANES];
-        let mut weights = ConvWeights {
-            kh,
-            kw,
-            cin,
-            cout,
-            hwio,
-            bias2,
-            packed,
-            packed_bias2,
-        };
+        let mut weights = ConvWeights { kh, kw, cin, cout, hwio, bias2, packed, packed_bias2 };
         for b in 0..blocks {
             for t in 0..taps {
                 for ci in 0..cin {

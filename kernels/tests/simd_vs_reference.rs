@@ -47,9 +47,7 @@ fn quarters(rng: &mut Rng, n: usize) -> Vec<f32> {
 }
 
 fn floats(rng: &mut Rng, n: usize) -> Vec<f32> {
-    (0..n)
-        .map(|_| (rng.next() >> 40) as f32 / (1u64 << 23) as f32 - 1.0)
-        .collect()
+    (0..n).map(|_| (rng.next() >> 40) as f32 / (1u64 << 23) as f32 - 1.0).collect()
 }
 
 fn bytes(rng: &mut Rng, n: usize) -> Vec<u8> {

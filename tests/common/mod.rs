@@ -53,17 +53,11 @@ pub struct Npy {
 impl Npy {
     pub fn f32(&self) -> Vec<f32> {
         assert_eq!(self.descr, "<f4");
-        self.raw
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-            .collect()
+        self.raw.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect()
     }
     pub fn u32(&self) -> Vec<u32> {
         assert_eq!(self.descr, "<u4");
-        self.raw
-            .chunks_exact(4)
-            .map(|c| u32::from_le_bytes(c.try_into().unwrap()))
-            .collect()
+        self.raw.chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect()
     }
 }
 
@@ -87,11 +81,7 @@ pub fn read_npy(path: &Path) -> Npy {
         .filter(|s| !s.trim().is_empty())
         .map(|s| s.trim().parse().unwrap())
         .collect();
-    Npy {
-        shape,
-        descr,
-        raw: bytes[start + len..].to_vec(),
-    }
+    Npy { shape, descr, raw: bytes[start + len..].to_vec() }
 }
 
 pub fn golden_f32(case_dir: &Path, name: &str) -> Vec<f32> {

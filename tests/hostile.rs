@@ -1,0 +1,192 @@
+//! Hostile input: fuzzing the weights reader and the image front end with random
+//! and mutated bytes, random shapes across the public API, and the pixel limit.
+//! Every call must return `Ok` or a typed `Err` — never panic, hang or allocate
+//! beyond the input's real size.
+//!
+//! Cases per target: 64 by default (fast enough for every CI run); set
+//! `FDSCS_FUZZ_CASES=100000` for the long runs recorded in docs/reliability.md.
+
+mod common;
+
+use common::*;
+use fdscs::weights::{parse_npy, read_npz};
+use fdscs::{Engine, EngineOptions, Error, Image, Model};
+use proptest::prelude::*;
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+fn cases() -> u32 {
+    std::env::var("FDSCS_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(64)
+}
+
+fn config() -> ProptestConfig {
+    ProptestConfig { cases: cases(), failure_persistence: None, ..ProptestConfig::default() }
+}
+
+fn weights_bytes() -> Option<&'static [u8]> {
+    static BYTES: OnceLock<Option<Vec<u8>>> = OnceLock::new();
+    BYTES.get_or_init(|| weights_path().map(|p| std::fs::read(p).unwrap())).as_deref()
+}
+
+fn small_png() -> Option<&'static [u8]> {
+    static BYTES: OnceLock<Option<Vec<u8>>> = OnceLock::new();
+    BYTES.get_or_init(|| golden_case("min_32x32").map(|d| std::fs::read(d.join("left.png")).unwrap())).as_deref()
+}
+
+fn temp_file(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("fdscs-hostile-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(format!("{tag}-{:?}", std::thread::current().id()).replace(['(', ')'], ""))
+}
+
+/// Flips, overwrites or deletes bytes at random places.
+fn mutate(bytes: &[u8], edits: &[(usize, u8, u8)]) -> Vec<u8> {
+    let mut out = bytes.to_vec();
+    for &(pos, kind, value) in edits {
+        if out.is_empty() {
+            break;
+        }
+        let at = pos % out.len();
+        match kind % 4 {
+            0 => out[at] ^= 1 << (value % 8),
+            1 => out[at] = value,
+            2 => {
+                out.remove(at);
+            }
+            _ => out.truncate(at),
+        }
+    }
+    out
+}
+
+proptest! {
+    #![proptest_config(config())]
+
+    #[test]
+    fn random_bytes_never_panic_the_weights_reader(bytes in prop::collection::vec(any::<u8>(), 0..4096)) {
+        let _ = read_npz(&bytes);
+        let _ = parse_npy("w", &bytes);
+    }
+
+    #[test]
+    fn mutated_weights_are_an_error_or_a_valid_model(edits in prop::collection::vec((any::<usize>(), any::<u8>(), any::<u8>()), 1..8)) {
+        let Some(real) = weights_bytes() else { return Ok(()) };
+        let bytes = mutate(real, &edits);
+        if let Ok(model) = Model::from_npz_bytes(&bytes) {
+            prop_assert_eq!(model.parameter_count(), 946_289);
+        }
+    }
+
+    #[test]
+    fn mutated_npy_headers_never_panic(edits in prop::collection::vec((0usize..128, any::<u8>(), any::<u8>()), 1..6)) {
+        let mut npy = b"\x93NUMPY\x01\x00\x76\x00{'descr': '<f4', 'fortran_order': False, 'shape': (2, 3), }".to_vec();
+        npy.resize(10 + 0x76, b' ');
+        npy[10 + 0x75] = b'\n';
+        npy.extend((0..6).flat_map(|i| (i as f32).to_le_bytes()));
+        prop_assert!(parse_npy("w", &npy).is_ok());
+        let _ = parse_npy("w", &mutate(&npy, &edits));
+    }
+
+    #[test]
+    fn mutated_images_are_an_error_or_an_image(edits in prop::collection::vec((any::<usize>(), any::<u8>(), any::<u8>()), 1..6)) {
+        let Some(png) = small_png() else { return Ok(()) };
+        let path = temp_file("img.png");
+        std::fs::write(&path, mutate(png, &edits)).unwrap();
+        if let Ok(img) = fdscs::io::load_rgb(&path) {
+            prop_assert_eq!(img.rgb.len(), img.width * img.height * 3);
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: cases().min(200), failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// Random sizes (tiny, odd, mismatched), buffer lengths, limits and thread
+    /// counts through the public API: `Ok` with an H×W map, or a typed error.
+    #[test]
+    fn the_public_api_never_panics(lw in 0usize..80, lh in 0usize..80, rw in 0usize..80, rh in 0usize..80,
+                                   same in prop::bool::weighted(0.8), short in prop::sample::select(vec![0usize, 0, 0, 1, 2]),
+                                   limit in 0usize..8000, threads in 0usize..4, seed: u64) {
+        let (rw, rh) = if same { (lw, lh) } else { (rw, rh) };
+        static MODEL: OnceLock<Option<Model>> = OnceLock::new();
+        let Some(model) = MODEL.get_or_init(model).clone() else { return Ok(()) };
+        let opts = EngineOptions { threads: Some(threads), max_pixels: limit, ..Default::default() };
+        let mut engine = match Engine::with_options(model, opts) {
+            Ok(e) => e,
+            Err(e) => {
+                prop_assert!(matches!(e, Error::InvalidArgument(_)));
+                return Ok(());
+            }
+        };
+        let pixels = |w: usize, h: usize, k: u64| -> Vec<u8> {
+            (0..(w * h * 3).saturating_sub(short)).map(|i| ((i as u64).wrapping_mul(2654435761) ^ seed ^ k) as u8).collect()
+        };
+        let (l, r) = (pixels(lw, lh, 1), pixels(rw, rh, 2));
+        let result = engine.infer(&Image { width: lw, height: lh, rgb: &l }, &Image { width: rw, height: rh, rgb: &r });
+        match result {
+            Ok(d) => {
+                prop_assert!(short == 0 && (lw, lh) == (rw, rh) && lw >= 32 && lh >= 32 && lw * lh <= limit);
+                prop_assert_eq!(d.len(), lw * lh);
+                prop_assert!(d.iter().all(|v| v.is_finite() && *v >= 0.0));
+            }
+            Err(e) => prop_assert!(matches!(e, Error::BadPixelBuffer { .. } | Error::SizeMismatch { .. }
+                | Error::ImageTooSmall { .. } | Error::ImageTooLarge { .. }), "{e}"),
+        }
+    }
+}
+
+#[test]
+fn truncations_of_the_real_weights_are_errors() {
+    let Some(real) = weights_bytes() else { return };
+    for k in 0..64 {
+        let cut = real.len() * k / 64 + k; // spread over the file, different offsets within entries
+        let e = Model::from_npz_bytes(&real[..cut.min(real.len() - 1)]).unwrap_err();
+        assert!(matches!(e, Error::CorruptArchive { .. }), "cut at {cut}: {e}");
+    }
+    let empty = temp_file("empty.npz");
+    std::fs::write(&empty, b"").unwrap();
+    let e = Model::load(&empty).unwrap_err();
+    assert!(e.to_string().contains("too short to be a zip"), "{e}");
+}
+
+#[test]
+fn over_the_pixel_limit_is_a_typed_error_from_the_header() {
+    let Some(dir) = golden_case("synth_61x285") else { return };
+    // Library: the engine refuses before allocating a workspace.
+    let Some(model) = model() else { return };
+    let mut engine = Engine::with_options(model, EngineOptions { max_pixels: 10_000, ..Default::default() }).unwrap();
+    let (l, r) = pair(&dir);
+    let e = engine.infer(&l.view(), &r.view()).unwrap_err();
+    assert!(matches!(e, Error::ImageTooLarge { width: 285, height: 61, limit: 10_000 }), "{e}");
+    // Image front end: refused from the PNG header.
+    let e = fdscs::io::load_rgb_limited(&dir.join("left.png"), 10_000).unwrap_err();
+    assert!(matches!(e, Error::ImageTooLarge { .. }), "{e}");
+    // CLI.
+    let out = temp_file("limit.png");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_fdscs"))
+        .arg("run")
+        .arg(dir.join("left.png"))
+        .arg(dir.join("right.png"))
+        .arg("-o")
+        .arg(&out)
+        .args(["--max-pixels", "10000", "--weights"])
+        .arg(weights_path().unwrap())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("over the limit of 10000"), "{err}");
+}
+
+#[test]
+fn a_png_header_claiming_a_huge_image_is_refused_without_decoding() {
+    let Some(png) = small_png() else { return };
+    // Rewrite IHDR to 30000 × 30000 (CRC no longer matches: either error is fine,
+    // but no 2.7 GB allocation may happen first).
+    let mut bytes = png.to_vec();
+    bytes[16..20].copy_from_slice(&30000u32.to_be_bytes());
+    bytes[20..24].copy_from_slice(&30000u32.to_be_bytes());
+    let path = temp_file("huge.png");
+    std::fs::write(&path, &bytes).unwrap();
+    let e = fdscs::io::load_rgb(&path).unwrap_err();
+    assert!(matches!(e, Error::ImageTooLarge { .. } | Error::ImageDecode { .. }), "{e}");
+}
