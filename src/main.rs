@@ -1,5 +1,7 @@
 //! The `fdscs` command line: run, bench, fetch-weights, demo.
 
+use fdscs::depth::Camera;
+use fdscs::eval::Scores;
 use fdscs::io::{color_image, load_rgb_limited, write_kitti_png, write_pfm, write_rgb_png};
 use fdscs::{Engine, EngineOptions, Error, KernelSet, Model, Result};
 use std::path::{Path, PathBuf};
@@ -12,11 +14,15 @@ fdscs — fast deep stereo (FDSCS, Yee & Chakrabarti, WACV 2020) on the CPU
 usage:
   fdscs run LEFT RIGHT -o OUT.png [--pfm OUT.pfm] [--color OUT.png] [--weights FILE] [--threads N] [--max-pixels N]
   fdscs bench LEFT RIGHT | --synthetic WxH  [--runs N] [--threads N] [--json] [--kernels simd|reference] [--weights FILE]
+  fdscs run --left-dir L --right-dir R --out-dir O [--weights FILE] [--threads N]
+  fdscs eval DIR [--json FILE] [--csv FILE] [--errors DIR] [--weights FILE] [--threads N]
   fdscs fetch-weights [--to FILE] [--force]
   fdscs demo [--out DIR] [--offline] [--weights FILE] [--threads N]
 
 OUT.png is KITTI's 16-bit format (disparity × 256); --pfm writes float disparity;
---color writes the KITTI devkit colour map. Weights: --weights, then $FDSCS_WEIGHTS,
+--color writes the KITTI devkit colour map. Depth for robots: --depth OUT(.png: mm,
+.pfm: m) and --ply OUT.ply [--ply-ascii] [--max-depth M (80)], with --calib
+calib_cam_to_cam.txt or --focal PX --baseline M. Weights: --weights, then $FDSCS_WEIGHTS,
 then the default location (fdscs fetch-weights puts them there).";
 
 fn main() -> ExitCode {
@@ -118,6 +124,7 @@ fn dispatch(words: &[String]) -> Result<()> {
         "bench" => bench(rest),
         "fetch-weights" => fetch(rest),
         "demo" => demo(rest),
+        "eval" => eval(rest),
         "-h" | "--help" | "help" => {
             println!("{USAGE}");
             Ok(())
@@ -158,15 +165,39 @@ fn check_output(path: &Path) -> Result<()> {
     Ok(())
 }
 
+const RUN_OPTIONS: [&str; 15] = [
+    "-o",
+    "--pfm",
+    "--color",
+    "--weights",
+    "--threads",
+    "--max-pixels",
+    "--left-dir",
+    "--right-dir",
+    "--out-dir",
+    "--depth",
+    "--focal",
+    "--baseline",
+    "--calib",
+    "--ply",
+    "--max-depth",
+];
+
 fn run(words: &[String]) -> Result<()> {
-    let args = Args::parse(words, &["-o", "--pfm", "--color", "--weights", "--threads", "--max-pixels"], &[])?;
+    let args = Args::parse(words, &RUN_OPTIONS, &["--ply-ascii"])?;
+    if args.get("--left-dir").is_some() || args.get("--right-dir").is_some() || args.get("--out-dir").is_some() {
+        return run_batch(&args);
+    }
     let (left, right) = args.pair("run")?;
     let out = args.path("-o").ok_or_else(|| Error::InvalidArgument("run needs -o OUT.png".into()))?;
-    for p in [Some(&out), args.path("--pfm").as_ref(), args.path("--color").as_ref()].into_iter().flatten() {
+    let outputs =
+        [Some(out.clone()), args.path("--pfm"), args.path("--color"), args.path("--depth"), args.path("--ply")];
+    for p in outputs.iter().flatten() {
         check_output(p)?;
     }
     let mut engine = engine(&args, KernelSet::Simd)?;
     let (l, r) = load_pair(&left, &right, engine.max_pixels())?;
+    let camera = camera(&args, l.width, l.height)?;
     let disp = engine.infer(&l.view(), &r.view())?;
     write_kitti_png(&out, &disp, l.width, l.height)?;
     if let Some(p) = args.path("--pfm") {
@@ -175,7 +206,290 @@ fn run(words: &[String]) -> Result<()> {
     if let Some(p) = args.path("--color") {
         write_rgb_png(&p, &color_image(&disp, None), l.width, l.height)?;
     }
+    write_depth_outputs(&args, camera.as_ref(), &disp, &l)
+}
+
+/// The camera for `--depth` / `--ply`: `--calib FILE` (KITTI) or `--focal PX --baseline M`.
+fn camera(args: &Args, width: usize, height: usize) -> Result<Option<Camera>> {
+    let wanted = args.get("--depth").is_some() || args.get("--ply").is_some();
+    let number = |name: &str| -> Result<Option<f64>> {
+        args.get(name)
+            .map(|v| {
+                v.parse::<f64>().map_err(|_| Error::InvalidArgument(format!("{name} expects a number, got {v:?}")))
+            })
+            .transpose()
+    };
+    let camera = match (args.path("--calib"), number("--focal")?, number("--baseline")?) {
+        (Some(calib), None, None) => Some(Camera::from_kitti_calib(&calib)?),
+        (None, Some(f), Some(b)) => Some(Camera::new(f, b, width, height)?),
+        (None, None, None) => None,
+        _ => return Err(Error::InvalidArgument("give either --calib FILE or both --focal PX and --baseline M".into())),
+    };
+    if wanted && camera.is_none() {
+        return Err(Error::InvalidArgument("--depth and --ply need --calib FILE or --focal PX --baseline M".into()));
+    }
+    Ok(camera)
+}
+
+/// Default far cut of `--ply`, metres: beyond ~80 m a KITTI-like rig measures a
+/// disparity of under 5 px, where 0.1 px of error moves a point by metres.
+const DEFAULT_MAX_DEPTH_M: f64 = 80.0;
+
+fn write_depth_outputs(args: &Args, camera: Option<&Camera>, disp: &[f32], left: &fdscs::io::RgbImage) -> Result<()> {
+    let Some(camera) = camera else { return Ok(()) };
+    if let Some(p) = args.path("--depth") {
+        let depth = fdscs::depth::depth_map(disp, camera);
+        if p.extension().is_some_and(|e| e == "pfm") {
+            write_pfm(&p, &depth, left.width, left.height)?;
+        } else {
+            fdscs::depth::write_depth_png_mm(&p, &depth, left.width, left.height)?;
+        }
+    }
+    if let Some(p) = args.path("--ply") {
+        let max_depth = match args.get("--max-depth") {
+            Some(v) => v
+                .parse::<f64>()
+                .ok()
+                .filter(|m| *m > 0.0)
+                .ok_or_else(|| Error::InvalidArgument(format!("--max-depth expects metres > 0, got {v:?}")))?,
+            None => DEFAULT_MAX_DEPTH_M,
+        };
+        let points = fdscs::depth::point_cloud(disp, &left.rgb, left.width, camera, max_depth);
+        fdscs::depth::write_ply(&p, &points, args.has("--ply-ascii"))?;
+    }
     Ok(())
+}
+
+/// `run --left-dir L --right-dir R --out-dir O`: every left image with a right
+/// image of the same name, in name order, through one engine. Writes
+/// `O/<stem>.png` (KITTI 16-bit), `O/<stem>.pfm` and `O/<stem>_color.png`; a bad
+/// pair is reported and skipped; the exit status is non-zero if any was.
+fn run_batch(args: &Args) -> Result<()> {
+    let need = |name: &str| {
+        args.path(name).ok_or_else(|| {
+            Error::InvalidArgument(format!("batch runs need --left-dir, --right-dir and --out-dir ({name} missing)"))
+        })
+    };
+    let (left_dir, right_dir, out_dir) = (need("--left-dir")?, need("--right-dir")?, need("--out-dir")?);
+    if !out_dir.is_dir() {
+        return Err(Error::ImageEncode { path: out_dir, reason: "output folder does not exist".into() });
+    }
+    let mut lefts: Vec<PathBuf> = std::fs::read_dir(&left_dir)
+        .map_err(|e| Error::Io { path: left_dir.clone(), source: e })?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file())
+        .collect();
+    lefts.sort();
+    let mut engine = engine(args, KernelSet::Simd)?;
+    let bar = progress_bar(lefts.len() as u64);
+    let mut skipped = Vec::new();
+    let mut done = 0;
+    for left in &lefts {
+        bar.inc(1);
+        let Some(name) = left.file_name() else { continue };
+        let right = right_dir.join(name);
+        let stem = left.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let result = (|| -> Result<()> {
+            if !right.exists() {
+                return Err(Error::InvalidArgument("no right image of that name".into()));
+            }
+            let (l, r) = load_pair(left, &right, engine.max_pixels())?;
+            let disp = engine.infer(&l.view(), &r.view())?;
+            write_kitti_png(&out_dir.join(format!("{stem}.png")), &disp, l.width, l.height)?;
+            write_pfm(&out_dir.join(format!("{stem}.pfm")), &disp, l.width, l.height)?;
+            write_rgb_png(&out_dir.join(format!("{stem}_color.png")), &color_image(&disp, None), l.width, l.height)
+        })();
+        match result {
+            Ok(()) => done += 1,
+            Err(e) => skipped.push(format!("{}: {e}", left.display())),
+        }
+    }
+    bar.finish_and_clear();
+    eprintln!("{done} pairs written to {}, {} skipped", out_dir.display(), skipped.len());
+    for s in &skipped {
+        eprintln!("skipped {s}");
+    }
+    if skipped.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::InvalidArgument(format!("{} of {} pairs skipped", skipped.len(), lefts.len())))
+    }
+}
+
+/// A progress bar on stderr, hidden when stderr is not a terminal.
+fn progress_bar(len: u64) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} pairs, {elapsed} elapsed, ETA {eta}")
+    {
+        bar.set_style(style);
+    }
+    bar
+}
+
+fn eval(words: &[String]) -> Result<()> {
+    let args = Args::parse(words, &["--json", "--csv", "--errors", "--weights", "--threads", "--max-pixels"], &[])?;
+    let [dir] = args.positional.as_slice() else {
+        return Err(Error::InvalidArgument(format!("eval needs one dataset folder\n{USAGE}")));
+    };
+    let dir = PathBuf::from(dir);
+    let samples = fdscs::eval::discover(&dir)?;
+    if samples.is_empty() {
+        return Err(Error::InvalidArgument(format!(
+            "no stereo pairs with ground truth in {} (layouts: KITTI 2015, KITTI 2012, Middlebury, <scene>/left.png right.png disp.png)",
+            dir.display()
+        )));
+    }
+    if let Some(errors) = args.path("--errors") {
+        std::fs::create_dir_all(&errors).map_err(|e| Error::Io { path: errors.clone(), source: e })?;
+    }
+    let mut engine = engine(&args, KernelSet::Simd)?;
+    let bar = progress_bar(samples.len() as u64);
+    let mut rows = Vec::new();
+    let mut total = Scores::default();
+    let mut skipped = 0;
+    for sample in &samples {
+        bar.inc(1);
+        let result = (|| -> Result<(Scores, f64)> {
+            let (l, r) = load_pair(&sample.left, &sample.right, engine.max_pixels())?;
+            let truth = fdscs::eval::load_truth(sample)?;
+            if (truth.width, truth.height) != (l.width, l.height) {
+                return Err(Error::InvalidArgument(format!(
+                    "ground truth is {}x{}, images {}x{}",
+                    truth.width, truth.height, l.width, l.height
+                )));
+            }
+            let start = Instant::now();
+            let disp = engine.infer(&l.view(), &r.view())?;
+            let ms = start.elapsed().as_secs_f64() * 1e3;
+            if let Some(errors) = args.path("--errors") {
+                let stem = sample.name.replace(['/', '\\'], "_");
+                let max = truth.all.iter().copied().filter(|v| v.is_finite()).fold(0.0, f32::max);
+                write_rgb_png(
+                    &errors.join(format!("{stem}_disp_color.png")),
+                    &color_image(&disp, Some(max)),
+                    l.width,
+                    l.height,
+                )?;
+                write_rgb_png(
+                    &errors.join(format!("{stem}_errors.png")),
+                    &fdscs::eval::error_image(&disp, &truth.all),
+                    l.width,
+                    l.height,
+                )?;
+            }
+            Ok((fdscs::eval::score(&disp, &truth), ms))
+        })();
+        match result {
+            Ok((scores, ms)) => {
+                total.add(&scores);
+                rows.push((sample.name.clone(), scores, ms));
+            }
+            Err(e) => {
+                skipped += 1;
+                bar.suspend(|| eprintln!("skipped {}: {e}", sample.name));
+            }
+        }
+    }
+    bar.finish_and_clear();
+    let mean_ms = rows.iter().map(|r| r.2).sum::<f64>() / rows.len().max(1) as f64;
+    print_eval_table(&rows, &total, mean_ms);
+    if let Some(p) = args.path("--json") {
+        write_text(&p, &eval_json(&rows, &total, mean_ms))?;
+    }
+    if let Some(p) = args.path("--csv") {
+        write_text(&p, &eval_csv(&rows, &total, mean_ms))?;
+    }
+    if skipped > 0 {
+        return Err(Error::InvalidArgument(format!("{skipped} of {} samples skipped", samples.len())));
+    }
+    Ok(())
+}
+
+fn write_text(path: &Path, text: &str) -> Result<()> {
+    std::fs::write(path, text).map_err(|e| Error::ImageEncode { path: path.to_path_buf(), reason: e.to_string() })
+}
+
+/// The columns of a result row: (header, value) pairs; `None` prints as empty / null.
+fn eval_columns(s: &Scores, ms: f64) -> Vec<(&'static str, Option<f64>)> {
+    let noc = s.noc.as_ref();
+    vec![
+        ("pixels", Some(s.all.pixels as f64)),
+        ("epe", Some(s.all.epe())),
+        ("out_all_2", Some(s.all.out(2))),
+        ("out_all_3", Some(s.all.out(3))),
+        ("out_all_4", Some(s.all.out(4))),
+        ("out_all_5", Some(s.all.out(5))),
+        ("epe_noc", noc.map(|c| c.epe())),
+        ("out_noc_2", noc.map(|c| c.out(2))),
+        ("out_noc_3", noc.map(|c| c.out(3))),
+        ("out_noc_4", noc.map(|c| c.out(4))),
+        ("out_noc_5", noc.map(|c| c.out(5))),
+        ("d1_all", Some(s.all.d1())),
+        ("d1_noc", noc.map(|c| c.d1())),
+        ("d1_bg", s.bg.as_ref().map(|c| c.d1())),
+        ("d1_fg", s.fg.as_ref().map(|c| c.d1())),
+        ("ms", Some(ms)),
+    ]
+}
+
+fn print_eval_table(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) {
+    let cell = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+    println!(
+        "{:<34} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8}",
+        "sample", "pixels", "EPE", ">2px", ">3px", ">3 noc", "D1-all", "D1-noc", "D1-bg", "D1-fg", "ms"
+    );
+    let line = |name: &str, s: &Scores, ms: f64| {
+        let c: Vec<Option<f64>> = eval_columns(s, ms).into_iter().map(|c| c.1).collect();
+        println!(
+            "{name:<34} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8.1}",
+            s.all.pixels,
+            cell(c[1]),
+            cell(c[2]),
+            cell(c[3]),
+            cell(c[8]),
+            cell(c[11]),
+            cell(c[12]),
+            cell(c[13]),
+            cell(c[14]),
+            ms
+        );
+    };
+    for (name, s, ms) in rows {
+        line(name, s, *ms);
+    }
+    line("all (pixel-pooled)", total, mean_ms);
+}
+
+fn eval_json(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) -> String {
+    let object = |name: &str, s: &Scores, ms: f64| {
+        let fields: Vec<String> = eval_columns(s, ms)
+            .into_iter()
+            .map(|(k, v)| format!("\"{k}\":{}", v.map_or("null".into(), |v| format!("{v}"))))
+            .collect();
+        format!("{{\"name\":{:?},{}}}", name, fields.join(","))
+    };
+    let samples: Vec<String> = rows.iter().map(|(n, s, ms)| object(n, s, *ms)).collect();
+    format!("{{\"samples\":[{}],\"overall\":{}}}\n", samples.join(","), object("all", total, mean_ms))
+}
+
+fn eval_csv(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) -> String {
+    let header: Vec<&str> = eval_columns(total, 0.0).into_iter().map(|c| c.0).collect();
+    let mut out = format!("name,{}\n", header.join(","));
+    let mut line = |name: &str, s: &Scores, ms: f64| {
+        let cells: Vec<String> =
+            eval_columns(s, ms).into_iter().map(|(_, v)| v.map_or(String::new(), |v| format!("{v}"))).collect();
+        out.push_str(&format!("{},{}\n", name.replace(',', ";"), cells.join(",")));
+    };
+    for (n, s, ms) in rows {
+        line(n, s, *ms);
+    }
+    line("all", total, mean_ms);
+    out
 }
 
 /// Peak resident set size of this process, in MB (Linux; 0 elsewhere).

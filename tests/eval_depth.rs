@@ -1,0 +1,300 @@
+//! Evaluation (metrics, dataset layouts, the eval command), batch runs, and
+//! depth / point clouds.
+
+mod common;
+
+use common::*;
+use fdscs::depth::{Camera, depth_map, point_cloud, write_ply};
+use fdscs::eval::{Counts, Truth, discover, score};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("fdscs-eval-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+const NAN: f32 = f32::NAN;
+
+#[test]
+fn counts_match_hand_computed_values() {
+    // errors on pixels with truth: 0.5, 2.5, 4 (4 % of 100: not D1), 4 (200 %: D1), 6 (over 5 px)
+    let truth = [10.0, 10.0, 100.0, 2.0, NAN, 50.0, 0.0];
+    let estimate = [10.5, 12.5, 104.0, 6.0, 7.0, 56.0, 3.0];
+    let c = Counts::over(&estimate, &truth, |_| true);
+    assert_eq!(c.pixels, 5);
+    assert!((c.epe() - 17.0 / 5.0).abs() < 1e-12);
+    assert_eq!(c.over, [4, 3, 1, 1]); // > 2, 3, 4, 5 px
+    assert!((c.out(3) - 60.0).abs() < 1e-12);
+    assert_eq!(c.d1, 2); // the 4 px on 2 (200 %) and the 6 px on 50 (12 %)
+    // Non-occluded and foreground masks select pixels; the 5 % rule uses the truth.
+    let t = Truth {
+        width: 7,
+        height: 1,
+        all: truth.to_vec(),
+        noc: Some(vec![true, true, true, false, true, false, true]),
+        foreground: Some(vec![false, false, true, true, false, false, false]),
+    };
+    let s = score(&estimate, &t);
+    assert_eq!(s.noc.unwrap().pixels, 3);
+    assert_eq!(s.noc.unwrap().d1, 0);
+    assert_eq!((s.fg.unwrap().pixels, s.fg.unwrap().d1), (2, 1));
+    assert_eq!((s.bg.unwrap().pixels, s.bg.unwrap().d1), (3, 1));
+}
+
+fn write_kitti_truth(path: &Path, values: &[f32], w: usize, h: usize) {
+    fdscs::io::write_kitti_png(path, values, w, h).unwrap();
+}
+
+#[test]
+fn the_four_layouts_are_discovered() {
+    let root = temp_dir("layouts");
+    let img = image::RgbImage::from_pixel(40, 40, image::Rgb([1, 2, 3]));
+    let truth = vec![5.0f32; 1600];
+    // KITTI 2015
+    let k15 = root.join("k15");
+    for d in ["image_2", "image_3", "disp_occ_0", "disp_noc_0", "obj_map"] {
+        std::fs::create_dir_all(k15.join(d)).unwrap();
+    }
+    img.save(k15.join("image_2/000001_10.png")).unwrap();
+    img.save(k15.join("image_3/000001_10.png")).unwrap();
+    write_kitti_truth(&k15.join("disp_occ_0/000001_10.png"), &truth, 40, 40);
+    write_kitti_truth(&k15.join("disp_noc_0/000001_10.png"), &truth, 40, 40);
+    image::GrayImage::new(40, 40).save(k15.join("obj_map/000001_10.png")).unwrap();
+    let s = discover(&k15).unwrap();
+    assert_eq!(s.len(), 1);
+    assert_eq!(s[0].name, "000001_10");
+    assert!(s[0].noc.is_some() && s[0].obj_map.is_some());
+    // KITTI 2012
+    let k12 = root.join("k12");
+    for d in ["colored_0", "colored_1", "disp_occ"] {
+        std::fs::create_dir_all(k12.join(d)).unwrap();
+    }
+    img.save(k12.join("colored_0/000002_10.png")).unwrap();
+    img.save(k12.join("colored_1/000002_10.png")).unwrap();
+    write_kitti_truth(&k12.join("disp_occ/000002_10.png"), &truth, 40, 40);
+    let s = discover(&k12).unwrap();
+    assert_eq!((s.len(), s[0].noc.is_none()), (1, true));
+    // Middlebury: scene folders
+    let mb = root.join("mb/Piano");
+    std::fs::create_dir_all(&mb).unwrap();
+    img.save(mb.join("im0.png")).unwrap();
+    img.save(mb.join("im1.png")).unwrap();
+    fdscs::io::write_pfm(&mb.join("disp0GT.pfm"), &truth, 40, 40).unwrap();
+    let s = discover(&root.join("mb")).unwrap();
+    assert_eq!((s.len(), s[0].name.as_str()), (1, "Piano"));
+    let t = fdscs::eval::load_truth(&s[0]).unwrap();
+    assert_eq!((t.width, t.height, t.all[0]), (40, 40, 5.0));
+    // Simple layout, nested
+    let simple = root.join("simple/set/scene");
+    std::fs::create_dir_all(&simple).unwrap();
+    img.save(simple.join("left.png")).unwrap();
+    img.save(simple.join("right.png")).unwrap();
+    write_kitti_truth(&simple.join("disp.png"), &truth, 40, 40);
+    let s = discover(&root.join("simple")).unwrap();
+    assert_eq!((s.len(), s[0].name.as_str()), (1, "set/scene"));
+}
+
+#[test]
+fn eval_scores_the_kitti_pair_like_the_authors_model_and_writes_reports() {
+    let Some(data) = require(shared_dir().join("data")) else { return };
+    let Some(weights) = weights_path() else { return };
+    // Only the KITTI 2015 pair, in the simple layout.
+    let root = temp_dir("kitti");
+    let scene = root.join("kitti2015");
+    std::fs::create_dir_all(&scene).unwrap();
+    for f in ["left.png", "right.png", "disp.png", "noc.png"] {
+        std::fs::copy(data.join("kitti2015/000000").join(f), scene.join(f)).unwrap();
+    }
+    let (json, csv, errors) = (root.join("r.json"), root.join("r.csv"), root.join("errors"));
+    let o = Command::new(env!("CARGO_BIN_EXE_fdscs"))
+        .arg("eval")
+        .arg(&root)
+        .arg("--json")
+        .arg(&json)
+        .arg("--csv")
+        .arg(&csv)
+        .arg("--errors")
+        .arg(&errors)
+        .arg("--weights")
+        .arg(&weights)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&json).unwrap();
+    let field = |key: &str| -> f64 {
+        let at = text.find(&format!("\"{key}\":")).unwrap() + key.len() + 3;
+        text[at..].split([',', '}']).next().unwrap().parse().unwrap()
+    };
+    assert!((field("epe") - 0.575).abs() <= 0.01, "{text}");
+    assert!((field("out_all_3") - 1.11).abs() <= 0.01, "{text}");
+    assert!((field("d1_all") - 1.10).abs() <= 0.01, "{text}");
+    assert!((field("d1_noc") - 0.995).abs() <= 0.01, "{text}");
+    let csv = std::fs::read_to_string(&csv).unwrap();
+    assert!(csv.starts_with("name,pixels,epe,") && csv.lines().count() == 3, "{csv}");
+    assert!(errors.join("kitti2015_errors.png").exists() && errors.join("kitti2015_disp_color.png").exists());
+}
+
+#[test]
+fn eval_of_a_folder_without_samples_fails_clearly() {
+    let root = temp_dir("empty");
+    let o = Command::new(env!("CARGO_BIN_EXE_fdscs")).arg("eval").arg(&root).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("no stereo pairs with ground truth"), "{err}");
+}
+
+#[test]
+fn batch_run_matches_by_name_and_reports_skipped_pairs() {
+    let (Some(a), Some(b)) = (golden_case("min_32x32"), golden_case("narrow_40x101")) else { return };
+    let Some(weights) = weights_path() else { return };
+    let root = temp_dir("batch");
+    let (l, r, o) = (root.join("L"), root.join("R"), root.join("O"));
+    for d in [&l, &r, &o] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    for (name, case) in [("a.png", &a), ("b.png", &b)] {
+        std::fs::copy(case.join("left.png"), l.join(name)).unwrap();
+        std::fs::copy(case.join("right.png"), r.join(name)).unwrap();
+    }
+    std::fs::copy(a.join("left.png"), l.join("c.png")).unwrap(); // no right image
+    std::fs::write(l.join("d.png"), "not an image").unwrap();
+    std::fs::copy(a.join("right.png"), r.join("d.png")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_fdscs"))
+        .args(["run", "--left-dir"])
+        .arg(&l)
+        .arg("--right-dir")
+        .arg(&r)
+        .arg("--out-dir")
+        .arg(&o)
+        .arg("--weights")
+        .arg(&weights)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "skipped pairs make the exit status non-zero");
+    assert!(err.contains("2 pairs written") && err.contains("2 skipped"), "{err}");
+    assert!(err.contains("c.png: no right image") && err.contains("d.png"), "{err}");
+    for f in ["a.png", "a.pfm", "a_color.png", "b.png", "b.pfm", "b_color.png"] {
+        assert!(o.join(f).exists(), "{f}");
+    }
+    // The batch output equals a single run of the same pair.
+    let (disp, _, _) = fdscs::io::read_pfm(&o.join("b.pfm")).unwrap();
+    let (lb, rb) = pair(&b);
+    let single = fdscs::Engine::new(model().unwrap()).unwrap().infer(&lb.view(), &rb.view()).unwrap();
+    assert_eq!(disp, single);
+}
+
+#[test]
+fn depth_and_points_match_hand_computed_values() {
+    let camera = Camera { focal: 700.0, baseline: 0.5, cx: 1.0, cy: 0.5 };
+    // 2×2 image: d = 35 px → Z = 700·0.5/35 = 10 m; d = 0 → invalid; d = 3.5 → 100 m (beyond a 80 m cut)
+    let disp = [35.0, 0.0, 3.5, 70.0];
+    let depth = depth_map(&disp, &camera);
+    assert_eq!(depth, vec![10.0, 0.0, 100.0, 5.0]);
+    let rgb = [10, 20, 30, 0, 0, 0, 1, 2, 3, 200, 100, 50];
+    let points = point_cloud(&disp, &rgb, 2, &camera, 80.0);
+    assert_eq!(points.len(), 2);
+    // pixel (0,0): X = (0 − 1)·10/700, Y = (0 − 0.5)·10/700
+    assert!((points[0].x - (-10.0 / 700.0)).abs() < 1e-7 && (points[0].y - (-5.0 / 700.0)).abs() < 1e-7);
+    assert_eq!((points[0].z, points[0].rgb), (10.0, [10, 20, 30]));
+    // pixel (1,1): X = 0, Y = 0.5·5/700, Z = 5
+    assert_eq!((points[1].x, points[1].z, points[1].rgb), (0.0, 5.0, [200, 100, 50]));
+
+    let dir = temp_dir("ply");
+    for ascii in [true, false] {
+        let path = dir.join(format!("p{ascii}.ply"));
+        write_ply(&path, &points, ascii).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let end = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        let header = std::str::from_utf8(&bytes[..end]).unwrap();
+        assert!(header.contains("element vertex 2"));
+        let parsed: Vec<(f32, f32, f32, [u8; 3])> = if ascii {
+            std::str::from_utf8(&bytes[end..])
+                .unwrap()
+                .lines()
+                .map(|l| {
+                    let v: Vec<&str> = l.split(' ').collect();
+                    (
+                        v[0].parse().unwrap(),
+                        v[1].parse().unwrap(),
+                        v[2].parse().unwrap(),
+                        [v[3].parse().unwrap(), v[4].parse().unwrap(), v[5].parse().unwrap()],
+                    )
+                })
+                .collect()
+        } else {
+            bytes[end..]
+                .chunks_exact(15)
+                .map(|c| {
+                    let f = |i: usize| f32::from_le_bytes(c[i..i + 4].try_into().unwrap());
+                    (f(0), f(4), f(8), [c[12], c[13], c[14]])
+                })
+                .collect()
+        };
+        let expected: Vec<_> = points.iter().map(|p| (p.x, p.y, p.z, p.rgb)).collect();
+        assert_eq!(parsed, expected, "ascii = {ascii}");
+    }
+}
+
+#[test]
+fn kitti_calibration_gives_focal_and_baseline() {
+    let Some(dir) = require(shared_dir().join("data/kitti2015/000000")) else { return };
+    let c = Camera::from_kitti_calib(&dir.join("calib_cam_to_cam.txt")).unwrap();
+    assert!((c.focal - 721.5377).abs() < 1e-9);
+    assert!((c.baseline - (44.85728 + 339.5242) / 721.5377).abs() < 1e-9, "{}", c.baseline);
+    assert!((c.cx - 609.5593).abs() < 1e-9 && (c.cy - 172.854).abs() < 1e-9);
+}
+
+#[test]
+fn run_writes_depth_and_a_point_cloud() {
+    let Some(dir) = require(shared_dir().join("data/kitti2015/000000")) else { return };
+    let Some(weights) = weights_path() else { return };
+    let out = temp_dir("depth");
+    let o = Command::new(env!("CARGO_BIN_EXE_fdscs"))
+        .arg("run")
+        .arg(dir.join("left.png"))
+        .arg(dir.join("right.png"))
+        .arg("-o")
+        .arg(out.join("d.png"))
+        .arg("--pfm")
+        .arg(out.join("d.pfm"))
+        .arg("--depth")
+        .arg(out.join("depth.png"))
+        .arg("--ply")
+        .arg(out.join("cloud.ply"))
+        .arg("--calib")
+        .arg(dir.join("calib_cam_to_cam.txt"))
+        .arg("--weights")
+        .arg(&weights)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (disp, w, _) = fdscs::io::read_pfm(&out.join("d.pfm")).unwrap();
+    let camera = Camera::from_kitti_calib(&dir.join("calib_cam_to_cam.txt")).unwrap();
+    let depth = image::open(out.join("depth.png")).unwrap().to_luma16();
+    let i = 300 * w + 600; // a road pixel
+    let expected_mm = (camera.focal * camera.baseline / disp[i] as f64 * 1000.0).round() as u16;
+    assert_eq!(depth.as_raw()[i], expected_mm);
+    let ply = std::fs::read(out.join("cloud.ply")).unwrap();
+    assert!(ply.starts_with(b"ply\nformat binary_little_endian 1.0\n"));
+    // Missing camera parameters are a clear error.
+    let o = Command::new(env!("CARGO_BIN_EXE_fdscs"))
+        .arg("run")
+        .arg(dir.join("left.png"))
+        .arg(dir.join("right.png"))
+        .arg("-o")
+        .arg(out.join("d.png"))
+        .arg("--depth")
+        .arg(out.join("depth.png"))
+        .arg("--focal")
+        .arg("700")
+        .arg("--weights")
+        .arg(&weights)
+        .output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("give either --calib FILE or both --focal PX and --baseline M")
+    );
+}
