@@ -8,6 +8,7 @@
 
 use crate::microkernel::{TileInput, accumulate, pixels_for};
 use crate::vector::{V, load, store};
+use crate::weights::PANEL_BLOCKS;
 use crate::{ConvWeights, Epilogue, LANES};
 
 fn check(input: &[f32], pixels: usize, w: &ConvWeights, out: &[f32]) {
@@ -62,7 +63,7 @@ fn conv1x1_split(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilog
     let blocks = w.blocks();
     let mut b = 0;
     while b < blocks {
-        let nb = (blocks - b).min(4);
+        let nb = (blocks - b).min(PANEL_BLOCKS);
         match nb {
             4 => split_panel::<{ pixels_for(4) }, 4>(input, pixels, w, b, epilogue, out),
             3 => split_panel::<{ pixels_for(3) }, 3>(input, pixels, w, b, epilogue, out),
@@ -150,7 +151,7 @@ pub(crate) fn for_each_tile(
     let blocks = w.blocks();
     let mut b = 0;
     while b < blocks {
-        let nb = (blocks - b).min(4);
+        let nb = (blocks - b).min(PANEL_BLOCKS);
         match nb {
             4 => blocks_over_pixels::<{ pixels_for(4) }, 4>(input, pixels, w, b, epilogue, &mut emit),
             3 => blocks_over_pixels::<{ pixels_for(3) }, 3>(input, pixels, w, b, epilogue, &mut emit),

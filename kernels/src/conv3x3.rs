@@ -11,6 +11,7 @@
 use crate::conv1x1::{emit_tile, finish};
 use crate::microkernel::{TileInput, accumulate, pixels_for};
 use crate::vector::{V, store};
+use crate::weights::PANEL_BLOCKS;
 use crate::{Concat, ConvWeights, Epilogue, LANES};
 
 fn check(src: &Concat, height: usize, width: usize, w: &ConvWeights, out_rows: &[f32], row0: usize) -> usize {
@@ -84,7 +85,7 @@ pub fn conv3x3(
         };
         let mut b = 0;
         while b < blocks {
-            let nb = (blocks - b).min(4);
+            let nb = (blocks - b).min(PANEL_BLOCKS);
             let row = RowJob { src: &src, height, width, w, y, b0: b, epilogue };
             match nb {
                 4 => row.run::<{ pixels_for(4) }, 4>(&mut emit),
