@@ -58,6 +58,8 @@ pub enum Error {
     InvalidArgument(String),
     /// The GPU backend was requested but this build has no `wgpu` feature.
     GpuNotCompiled,
+    /// No usable GPU adapter, or a GPU operation failed.
+    GpuUnavailable(String),
 }
 
 impl fmt::Display for Error {
@@ -125,6 +127,7 @@ impl fmt::Display for Error {
             }
             InvalidArgument(msg) => write!(f, "{msg}"),
             GpuNotCompiled => write!(f, "the GPU backend needs a build with `--features wgpu`"),
+            GpuUnavailable(why) => write!(f, "GPU backend: {why}"),
         }
     }
 }

@@ -18,6 +18,8 @@ pub mod depth;
 pub mod error;
 pub mod eval;
 pub mod fetch;
+#[cfg(feature = "wgpu")]
+pub mod gpu;
 pub mod io;
 pub mod model;
 pub mod network;
@@ -26,4 +28,4 @@ pub mod weights;
 
 pub use error::{Error, Result, WEIGHTS_SHA256, WEIGHTS_URL};
 pub use model::{LAYERS, LayerSpec, Model, default_weights_path, locate_weights};
-pub use network::{Engine, EngineOptions, Image, KernelSet, MIN_SIDE, Probe, StageTime, validate_pair};
+pub use network::{Backend, Engine, EngineOptions, Image, KernelSet, MIN_SIDE, Probe, StageTime, validate_pair};

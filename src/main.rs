@@ -14,6 +14,8 @@ fdscs — fast deep stereo (FDSCS, Yee & Chakrabarti, WACV 2020) on the CPU
 usage:
   fdscs run LEFT RIGHT -o OUT.png [--pfm OUT.pfm] [--color OUT.png] [--weights FILE] [--threads N] [--max-pixels N]
   fdscs bench LEFT RIGHT | --synthetic WxH  [--runs N] [--threads N] [--json] [--kernels simd|reference] [--weights FILE]
+
+run, bench and eval take --backend cpu|gpu (gpu needs a build with --features wgpu).
   fdscs run --left-dir L --right-dir R --out-dir O [--weights FILE] [--threads N]
   fdscs eval DIR [--json FILE] [--csv FILE] [--errors DIR] [--weights FILE] [--threads N]
   fdscs fetch-weights [--to FILE] [--force]
@@ -141,7 +143,12 @@ fn engine(args: &Args, kernels: KernelSet) -> Result<Engine> {
     let threads = args.number("--threads")?;
     let max_pixels = args.number("--max-pixels")?.unwrap_or(fdscs::network::DEFAULT_MAX_PIXELS);
     let model = Model::load_default(args.path("--weights").as_deref())?;
-    Engine::with_options(model, EngineOptions { threads, kernels, max_pixels })
+    let backend = match args.get("--backend").unwrap_or("cpu") {
+        "cpu" => fdscs::Backend::Cpu,
+        "gpu" => fdscs::Backend::Gpu,
+        other => return Err(Error::InvalidArgument(format!("--backend is cpu or gpu, not {other:?}"))),
+    };
+    Engine::with_options(model, EngineOptions { backend, threads, kernels, max_pixels })
 }
 
 /// Loads a pair (each refused from its header if over `max_pixels`), reporting conversions on stderr.
@@ -165,7 +172,8 @@ fn check_output(path: &Path) -> Result<()> {
     Ok(())
 }
 
-const RUN_OPTIONS: [&str; 15] = [
+const RUN_OPTIONS: [&str; 16] = [
+    "--backend",
     "-o",
     "--pfm",
     "--color",
@@ -332,7 +340,11 @@ fn progress_bar(len: u64) -> indicatif::ProgressBar {
 }
 
 fn eval(words: &[String]) -> Result<()> {
-    let args = Args::parse(words, &["--json", "--csv", "--errors", "--weights", "--threads", "--max-pixels"], &[])?;
+    let args = Args::parse(
+        words,
+        &["--json", "--csv", "--errors", "--weights", "--threads", "--max-pixels", "--backend"],
+        &[],
+    )?;
     let [dir] = args.positional.as_slice() else {
         return Err(Error::InvalidArgument(format!("eval needs one dataset folder\n{USAGE}")));
     };
@@ -509,7 +521,11 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 fn bench(words: &[String]) -> Result<()> {
-    let args = Args::parse(words, &["--runs", "--threads", "--weights", "--kernels", "--synthetic"], &["--json"])?;
+    let args = Args::parse(
+        words,
+        &["--runs", "--threads", "--weights", "--kernels", "--synthetic", "--backend"],
+        &["--json"],
+    )?;
     let runs = args.number("--runs")?.unwrap_or(10);
     if runs == 0 {
         return Err(Error::InvalidArgument("--runs must be at least 1".into()));

@@ -120,9 +120,19 @@ impl Kernels {
     }
 }
 
+/// Where the network runs. `Gpu` needs a build with the `wgpu` feature; without
+/// it, asking for it is the typed error [`Error::GpuNotCompiled`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Backend {
+    #[default]
+    Cpu,
+    Gpu,
+}
+
 /// Options fixed when an engine is built.
 #[derive(Clone, Copy, Debug)]
 pub struct EngineOptions {
+    pub backend: Backend,
     /// Worker threads; `None` = one per available core.
     pub threads: Option<usize>,
     pub kernels: KernelSet,
@@ -132,7 +142,7 @@ pub struct EngineOptions {
 
 impl Default for EngineOptions {
     fn default() -> Self {
-        EngineOptions { threads: None, kernels: KernelSet::Simd, max_pixels: DEFAULT_MAX_PIXELS }
+        EngineOptions { backend: Backend::Cpu, threads: None, kernels: KernelSet::Simd, max_pixels: DEFAULT_MAX_PIXELS }
     }
 }
 
@@ -154,6 +164,8 @@ pub struct Engine {
     max_pixels: usize,
     workspace: Option<Workspace>,
     profile: Vec<StageTime>,
+    #[cfg(feature = "wgpu")]
+    gpu: Option<crate::gpu::GpuEngine>,
 }
 
 /// Per-thread scratch of the fused cost → signature stage.
@@ -244,6 +256,15 @@ impl Engine {
         if options.max_pixels < MIN_SIDE * MIN_SIDE {
             return Err(Error::InvalidArgument(format!("pixel limit {} is below one 32×32 frame", options.max_pixels)));
         }
+        #[cfg(feature = "wgpu")]
+        let gpu = match options.backend {
+            Backend::Gpu => Some(crate::gpu::GpuEngine::new(&model)?),
+            Backend::Cpu => None,
+        };
+        #[cfg(not(feature = "wgpu"))]
+        if options.backend == Backend::Gpu {
+            return Err(Error::GpuNotCompiled);
+        }
         let mut model = model;
         if options.kernels == KernelSet::Simd {
             // The SIMD kernels read only the packed layout: keep one copy of the weights.
@@ -262,11 +283,22 @@ impl Engine {
             max_pixels: options.max_pixels,
             workspace: None,
             profile: Vec::with_capacity(64),
+            #[cfg(feature = "wgpu")]
+            gpu,
         })
     }
 
     pub fn threads(&self) -> usize {
         self.threads
+    }
+
+    /// The GPU adapter this engine runs on, if it runs on one.
+    pub fn gpu_adapter(&self) -> Option<&str> {
+        #[cfg(feature = "wgpu")]
+        if let Some(g) = self.gpu.as_ref() {
+            return Some(g.adapter_name());
+        }
+        None
     }
 
     /// The largest `width × height` this engine accepts.
@@ -309,6 +341,14 @@ impl Engine {
         validate_pair(left, right, self.max_pixels)?;
         if out.len() != left.width * left.height {
             return Err(Error::BadPixelBuffer { expected: left.width * left.height, found: out.len() });
+        }
+        #[cfg(feature = "wgpu")]
+        if let Some(gpu) = self.gpu.as_mut() {
+            let start = Instant::now();
+            gpu.infer_into(left, right, out)?;
+            self.profile.clear();
+            self.profile.push(StageTime { name: "gpu frame", time: start.elapsed(), macs: 25_560_600_000 });
+            return Ok(());
         }
         let reuse = self.workspace.as_ref().is_some_and(|ws| (ws.height, ws.width) == (left.height, left.width));
         if !reuse {

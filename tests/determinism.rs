@@ -44,3 +44,13 @@ fn probing_does_not_change_the_result() {
         );
     }
 }
+
+#[cfg(not(feature = "wgpu"))]
+#[test]
+fn asking_for_the_gpu_without_the_feature_is_a_typed_error() {
+    let Some(model) = model() else { return };
+    let opts = EngineOptions { backend: fdscs::Backend::Gpu, ..Default::default() };
+    let e = Engine::with_options(model, opts).err().expect("no GPU without the feature");
+    assert!(matches!(e, fdscs::Error::GpuNotCompiled), "{e}");
+    assert!(e.to_string().contains("--features wgpu"));
+}
