@@ -107,5 +107,35 @@ fn frame(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, layers, cost, frame);
+/// The full frame on the wgpu backend (`cargo bench --features wgpu --bench layers -- gpu`).
+/// On a machine without a GPU this runs on Mesa's lavapipe: CPU-emulated figures.
+#[cfg(feature = "wgpu")]
+fn gpu_frame(c: &mut Criterion) {
+    let dir = shared().join("data/kitti2015/000000");
+    let (l, r) =
+        (fdscs::io::load_rgb(&dir.join("left.png")).unwrap(), fdscs::io::load_rgb(&dir.join("right.png")).unwrap());
+    let opts = EngineOptions { backend: fdscs::Backend::Gpu, ..Default::default() };
+    let mut engine = match Engine::with_options(model(), opts) {
+        Ok(e) => e,
+        Err(e) => {
+            eprintln!("SKIPPED gpu frame bench: {e}");
+            return;
+        }
+    };
+    eprintln!("GPU adapter: {}", engine.gpu_adapter().unwrap_or("?"));
+    let mut out = vec![0.0; l.width * l.height];
+    let mut group = c.benchmark_group("gpu");
+    group.sample_size(10);
+    group.measurement_time(std::time::Duration::from_secs(30));
+    group.throughput(Throughput::Elements(25_560_600_000));
+    group.bench_function("kitti_375x1242_frame", |b| {
+        b.iter(|| engine.infer_into(&l.view(), &r.view(), &mut out).unwrap())
+    });
+    group.finish();
+}
+
+#[cfg(not(feature = "wgpu"))]
+fn gpu_frame(_: &mut Criterion) {}
+
+criterion_group!(benches, layers, cost, frame, gpu_frame);
 criterion_main!(benches);
