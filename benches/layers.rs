@@ -45,7 +45,7 @@ fn layers(c: &mut Criterion) {
     let mut group = c.benchmark_group("layer");
     group.sample_size(10);
     for spec in LAYERS.iter() {
-        let w = model.layer(spec.name);
+        let w = model.layer(spec.name).unwrap();
         let (h, wd) = layer_size(spec.name);
         let macs = (spec.kernel * spec.kernel * spec.cin * spec.cout * h * wd) as u64;
         group.throughput(Throughput::Elements(macs));

@@ -304,7 +304,7 @@ impl GpuEngine {
         let layers = LAYERS
             .iter()
             .map(|spec| {
-                let w = model.layer(spec.name);
+                let w = model.weights(spec.name);
                 LayerBuffers {
                     weights: gpu.storage_init(spec.name, f32_bytes(&w.hwio)),
                     bias2: gpu.storage_init(spec.name, f32_bytes(&w.bias2)),

@@ -119,8 +119,13 @@ impl Model {
     }
 
     /// Weights of a layer by its table name.
-    pub fn layer(&self, name: &str) -> &ConvWeights {
-        &self.layers[LAYERS.iter().position(|l| l.name == name).expect("layer in the table")]
+    pub fn layer(&self, name: &str) -> Option<&ConvWeights> {
+        LAYERS.iter().position(|l| l.name == name).map(|i| &self.layers[i])
+    }
+
+    /// Weights of a layer the engine names itself (always in the table).
+    pub(crate) fn weights(&self, name: &str) -> &ConvWeights {
+        self.layer(name).expect("the engine only names layers of the table")
     }
 
     /// Frees every layer's HWIO copy, keeping only the packed SIMD layout.

@@ -437,7 +437,7 @@ impl Frame<'_, '_> {
     /// §4–5: cost volume and the four 1×1 signature layers, fused per tile of a row.
     fn signature(&mut self, ws: &mut Workspace) {
         let (h, w) = (ws.h, ws.w);
-        let enc = ["enc0", "enc1", "enc2", "enc3"].map(|n| self.model.layer(n));
+        let enc = ["enc0", "enc1", "enc2", "enc3"].map(|n| self.model.weights(n));
         let macs = enc.iter().map(|l| layer_macs(l, h * w)).sum();
         let (cost, conv) = (self.kernels.cost, self.kernels.conv1x1);
         let p = &ws.plan;
@@ -466,7 +466,7 @@ impl Frame<'_, '_> {
 
     /// A 3×3 layer over row bands in parallel.
     fn conv3x3(&mut self, name: &'static str, src: Concat, height: usize, width: usize, out: &mut [f32]) {
-        let weights = self.model.layer(name);
+        let weights = self.model.weights(name);
         let k = self.kernels.conv3x3;
         let row_len = width * weights.cout;
         // Bands of at least ~0.5 MMAC keep rayon's overhead small on tiny levels.
@@ -509,7 +509,7 @@ impl Frame<'_, '_> {
     /// cenc reads [lrl, signature] without a copy.
     fn context(&mut self, ws: &mut Workspace) {
         let (h, w) = (ws.h, ws.w);
-        let layers = ["cenc", "cenc1", "cenc2"].map(|n| self.model.layer(n));
+        let layers = ["cenc", "cenc1", "cenc2"].map(|n| self.model.weights(n));
         let macs = layers.iter().map(|l| layer_macs(l, h * w)).sum();
         let k = self.kernels.conv3x3;
         let [lrl, signature, context] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, ws.plan.context]);
@@ -552,7 +552,7 @@ impl Frame<'_, '_> {
         let (h, w) = (ws.h, ws.w);
         let (ph, pw) = (padded_len(h), padded_len(w));
         let (pad, k) = (self.kernels.reflect_pad, self.kernels.conv3x3);
-        let (u1u1, u2) = (self.model.layer("u1u1_5"), self.model.layer("u2_5"));
+        let (u1u1, u2) = (self.model.weights("u1u1_5"), self.model.weights("u2_5"));
         let macs = layer_macs(u1u1, ph * pw) + layer_macs(u2, ph * pw);
         let [lrl, context, skip5] = ws.slabs.regions([ws.plan.lrl, ws.plan.context, ws.plan.skip5]);
         let (lrl, context): (&[f32], &[f32]) = (lrl, context);
@@ -622,7 +622,7 @@ impl Frame<'_, '_> {
 
     /// 1×1 to 4n channels + depth_to_space, over row bands of the coarse map.
     fn learned_upsampling(&mut self, name: &'static str, coarse: &[f32], height: usize, width: usize, out: &mut [f32]) {
-        let weights = self.model.layer(name);
+        let weights = self.model.weights(name);
         let k = self.kernels.learned_upsampling;
         let (in_row, out_row) = (width * weights.cin, 4 * width * weights.cout / 4);
         self.timed(name, layer_macs(weights, height * width), || {
@@ -643,7 +643,7 @@ impl Frame<'_, '_> {
         let (pad_top, _) = reflect_pad_amounts(h);
         let (pad_left, _) = reflect_pad_amounts(w);
         let names = ["u1u3_5", "u4_5", "u1u5_5", "out"];
-        let [up_layer, merge, refine, out_layer] = names.map(|n| self.model.layer(n));
+        let [up_layer, merge, refine, out_layer] = names.map(|n| self.model.weights(n));
         let macs = layer_macs(up_layer, ph * pw / 4)
             + layer_macs(merge, ph * pw)
             + layer_macs(refine, ph * pw)

@@ -122,7 +122,7 @@ fn signature_layers_match() {
         let mut input = golden_f32(&dir, "cv");
         let pixels = input.len() / FEATURES;
         for name in ["enc0", "enc1", "enc2", "enc3"] {
-            let layer = model.layer(name);
+            let layer = model.layer(name).unwrap();
             let golden = golden_f32(&dir, name);
             let (mut simd, mut reference) = (vec![0.0; pixels * layer.cout], vec![0.0; pixels * layer.cout]);
             conv1x1(&input, pixels, layer, Epilogue::Relu, &mut simd);
