@@ -226,3 +226,44 @@ impl BandScratch {
         }
     }
 }
+
+/// The rows `rows` of one layer's output, kept at the front of `buf` while a
+/// thread walks down its chunk of rows band by band: rows still needed by the
+/// next band are moved to the front instead of being recomputed.
+pub(crate) struct Window<'a> {
+    buf: &'a mut [f32],
+    row_len: usize,
+    rows: Rows,
+}
+
+impl<'a> Window<'a> {
+    pub fn new(buf: &'a mut [f32], row_len: usize) -> Window<'a> {
+        Window { buf, row_len, rows: Rows { start: 0, end: 0 } }
+    }
+
+    /// Makes the window hold `need` (rows only ever move down): keeps the rows
+    /// already computed, and returns the rows still to compute.
+    pub fn slide(&mut self, need: Rows) -> Rows {
+        if need.start < self.rows.start || need.start >= self.rows.end {
+            self.rows = Rows { start: need.start, end: need.start };
+        } else {
+            let drop = (need.start - self.rows.start) * self.row_len;
+            self.buf.copy_within(drop..self.rows.len() * self.row_len, 0);
+            self.rows.start = need.start;
+        }
+        Rows { start: self.rows.end, end: need.end }
+    }
+
+    /// Room for rows `todo` (which `slide` returned); they count as held afterwards.
+    pub fn append(&mut self, todo: Rows) -> &mut [f32] {
+        let at = (todo.start - self.rows.start) * self.row_len;
+        self.rows.end = todo.end;
+        &mut self.buf[at..at + todo.len() * self.row_len]
+    }
+
+    /// Rows `r` (held by the window).
+    pub fn rows(&self, r: Rows) -> &[f32] {
+        debug_assert!(r.start >= self.rows.start && r.end <= self.rows.end, "rows held");
+        &self.buf[(r.start - self.rows.start) * self.row_len..(r.end - self.rows.start) * self.row_len]
+    }
+}

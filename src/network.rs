@@ -17,7 +17,7 @@
 //! bands only; each output value is computed by the same instructions whatever the
 //! split, so results are bitwise identical for any thread count.
 
-use crate::buffers::{BandScratch, BufferPlan, Rows, Slabs};
+use crate::buffers::{BandScratch, BufferPlan, Rows, Slabs, Window};
 use crate::error::{Error, Result};
 use crate::model::Model;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len};
@@ -40,9 +40,12 @@ pub const DEFAULT_MAX_PIXELS: usize = 4_000_000;
 const SIGNATURE_TILE: usize = 24;
 /// The U-Net's depth.
 const LEVELS: usize = 5;
-/// Output rows a thread produces at once in a streamed chain of 3×3 layers: its
-/// windows stay small while the rows recomputed at band edges stay a few percent.
+/// Output rows a band of the U-Net tail produces at once; its windows recompute
+/// their halo rows, which stays a few percent at this height.
 const BAND_ROWS: usize = 16;
+/// Band height of chains whose windows carry rows between bands (no recompute):
+/// small, so the windows stay in L2.
+const CARRIED_BAND_ROWS: usize = 4;
 
 /// A borrowed 8-bit RGB image, rows top to bottom, `rgb.len() == width * height * 3`.
 #[derive(Clone, Copy, Debug)]
@@ -479,28 +482,28 @@ impl Frame<'_, '_> {
         self.probe(name, Probe::F32(out));
     }
 
-    /// Runs `band` for each band of `band_rows` rows of `out` (rows of `row_len`
-    /// floats) in parallel, each with its thread's [`BandScratch`] (a whole-map
-    /// scratch, allocated here, when probing).
-    fn streamed(
+    /// Runs `task` on chunks of rows of `out` (rows of `row_len` floats), two
+    /// chunks a thread, each with its thread's [`BandScratch`]; while probing, one
+    /// chunk of every row with a whole-map scratch (allocated here).
+    fn chunked(
         &self,
         ws_scratch: &[Mutex<BandScratch>],
         out: &mut [f32],
         row_len: usize,
         map_width: usize,
-        band: impl Fn(usize, &mut [f32], &mut BandScratch) + Sync,
+        task: impl Fn(usize, &mut [f32], &mut BandScratch) + Sync,
     ) {
-        let band_rows = self.band_rows();
         let rows = out.len() / row_len.max(1);
-        if band_rows >= rows {
+        if self.probe.is_some() {
             let mut whole = BandScratch::new(rows, map_width);
-            band(0, out, &mut whole);
+            task(0, out, &mut whole);
             return;
         }
-        out.par_chunks_mut(band_rows * row_len).enumerate().for_each(|(i, out_band)| {
+        let chunk_rows = rows.div_ceil(2 * ws_scratch.len()).max(1);
+        out.par_chunks_mut(chunk_rows * row_len).enumerate().for_each(|(i, chunk)| {
             let slot = rayon::current_thread_index().unwrap_or(0) % ws_scratch.len();
             let mut guard = ws_scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
-            band(i * band_rows, out_band, &mut guard);
+            task(i * chunk_rows, chunk, &mut guard);
         });
     }
 
@@ -515,20 +518,40 @@ impl Frame<'_, '_> {
         let [lrl, signature, context] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, ws.plan.context]);
         let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
         let start = Instant::now();
-        self.streamed(&ws.band_scratch, context, w * 32, w, |y0, out, s| {
-            let rows = Rows { start: y0, end: y0 + out.len() / (w * 32) };
-            let (r1, r2, r3) = (rows.grow(1, h), rows.grow(2, h), rows.grow(3, h));
-            let src = Concat::pair(
-                &lrl[r3.start * w * 3..r3.end * w * 3],
-                3,
-                &signature[r3.start * w * 32..r3.end * w * 32],
-                32,
-            );
-            let cenc = &mut s.first[..r2.len() * w * 32];
-            conv_window(k, layers[0], src, r3, w, cenc, r2);
-            let cenc1 = &mut s.second[..r1.len() * w * 32];
-            conv_window(k, layers[1], Concat::single(cenc, 32), r2, w, cenc1, r1);
-            conv_window(k, layers[2], Concat::single(cenc1, 32), r1, w, out, rows);
+        let band_rows = self.band_rows().min(CARRIED_BAND_ROWS);
+        self.chunked(&ws.band_scratch, context, w * 32, w, |c0, chunk, s| {
+            // Walk down this chunk in small bands; cenc (±2 rows) and cenc1 (±1
+            // row) live in windows that carry their overlapping rows downwards.
+            let c1 = c0 + chunk.len() / (w * 32);
+            let (mut cenc, mut cenc1) = (Window::new(&mut s.first, w * 32), Window::new(&mut s.second, w * 32));
+            for y0 in (c0..c1).step_by(band_rows) {
+                let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
+                let todo = cenc.slide(rows.grow(2, h));
+                if todo.len() > 0 {
+                    let src_rows = todo.grow(1, h);
+                    let (l, sg) = (
+                        &lrl[src_rows.start * w * 3..src_rows.end * w * 3],
+                        &signature[src_rows.start * w * 32..src_rows.end * w * 32],
+                    );
+                    conv_window(k, layers[0], Concat::pair(l, 3, sg, 32), src_rows, w, cenc.append(todo), todo);
+                }
+                let todo = cenc1.slide(rows.grow(1, h));
+                if todo.len() > 0 {
+                    let src_rows = todo.grow(1, h);
+                    conv_window(
+                        k,
+                        layers[1],
+                        Concat::single(cenc.rows(src_rows), 32),
+                        src_rows,
+                        w,
+                        cenc1.append(todo),
+                        todo,
+                    );
+                }
+                let src_rows = rows.grow(1, h);
+                let out = &mut chunk[(rows.start - c0) * w * 32..(rows.end - c0) * w * 32];
+                conv_window(k, layers[2], Concat::single(cenc1.rows(src_rows), 32), src_rows, w, out, rows);
+            }
         });
         self.profile.push(StageTime { name: "context cenc..cenc2", time: start.elapsed(), macs });
         if self.probe.is_some() {
@@ -559,14 +582,34 @@ impl Frame<'_, '_> {
         let probing = self.probe.is_some();
         let mut padded_probe = Vec::new();
         let start = Instant::now();
-        self.streamed(&ws.band_scratch, skip5, pw * 32, pw, |y0, out, s| {
-            let rows = Rows { start: y0, end: y0 + out.len() / (pw * 32) };
-            let (r1, r2) = (rows.grow(1, ph), rows.grow(2, ph));
-            let padded = &mut s.first[..r2.len() * pw * 35];
-            pad(Concat::pair(lrl, 3, context, 32), h, w, padded, r2.start);
-            let first = &mut s.second[..r1.len() * pw * 32];
-            conv_window(k, u1u1, Concat::single(padded, 35), r2, pw, first, r1);
-            conv_window(k, u2, Concat::single(first, 32), r1, pw, out, rows);
+        let band_rows = self.band_rows().min(CARRIED_BAND_ROWS);
+        self.chunked(&ws.band_scratch, skip5, pw * 32, pw, |c0, chunk, s| {
+            // Padded input (±2 rows) and u1u1_5 (±1 row) in windows carried down the chunk.
+            let c1 = c0 + chunk.len() / (pw * 32);
+            let (mut padded, mut first) = (Window::new(&mut s.first, pw * 35), Window::new(&mut s.second, pw * 32));
+            for y0 in (c0..c1).step_by(band_rows) {
+                let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
+                let todo = padded.slide(rows.grow(2, ph));
+                if todo.len() > 0 {
+                    pad(Concat::pair(lrl, 3, context, 32), h, w, padded.append(todo), todo.start);
+                }
+                let todo = first.slide(rows.grow(1, ph));
+                if todo.len() > 0 {
+                    let src_rows = todo.grow(1, ph);
+                    conv_window(
+                        k,
+                        u1u1,
+                        Concat::single(padded.rows(src_rows), 35),
+                        src_rows,
+                        pw,
+                        first.append(todo),
+                        todo,
+                    );
+                }
+                let src_rows = rows.grow(1, ph);
+                let out = &mut chunk[(rows.start - c0) * pw * 32..(rows.end - c0) * pw * 32];
+                conv_window(k, u2, Concat::single(first.rows(src_rows), 32), src_rows, pw, out, rows);
+            }
         });
         self.profile.push(StageTime { name: "pad+u1u1_5+u2_5", time: start.elapsed(), macs });
         if probing {
