@@ -320,6 +320,22 @@ impl GpuEngine {
         self.gpu.adapter_name()
     }
 
+    /// The half-resolution disparity of the last frame (`out_half`), read back
+    /// from the device (allocates; for tests and debugging).
+    pub fn read_half_res(&self) -> Result<Vec<f32>> {
+        let plan = self.plan.as_ref().ok_or_else(|| gpu_err("read_half_res", "no frame has run"))?;
+        let floats = plan.height.div_ceil(2) * plan.width.div_ceil(2);
+        let staging = self.gpu.staging(floats as u64 * 4);
+        let encoder = self.gpu.device.create_command_encoder(&Default::default());
+        let bytes = self.gpu.read(encoder, &plan._buffers[plan.half], &staging, floats as u64 * 4)?;
+        Ok(bytemuck::cast_slice(&bytes).to_vec())
+    }
+
+    /// The shared device, for running single shaders ([`Gpu::run_once`]).
+    pub fn gpu(&self) -> &Gpu {
+        &self.gpu
+    }
+
     fn layer(&self, name: &str) -> &LayerBuffers {
         &self.layers[LAYERS.iter().position(|l| l.name == name).expect("layer")]
     }
@@ -493,34 +509,6 @@ impl GpuEngine {
         let bytes = g.read(encoder, &plan.disparity, &plan.staging, (out.len() * 4) as u64)?;
         out.copy_from_slice(bytemuck::cast_slice(&bytes));
         Ok(())
-    }
-}
-
-impl GpuEngine {
-    /// The half-resolution disparity of the last frame (`out_half`), read back
-    /// from the device (allocates; for tests and debugging).
-    pub fn read_half_res(&self) -> Result<Vec<f32>> {
-        let plan = self.plan.as_ref().ok_or_else(|| gpu_err("read_half_res", "no frame has run"))?;
-        let floats = plan.height.div_ceil(2) * plan.width.div_ceil(2);
-        let staging = self.gpu.staging(floats as u64 * 4);
-        let encoder = self.gpu.device.create_command_encoder(&Default::default());
-        let bytes = self.gpu.read(encoder, &plan._buffers[plan.half], &staging, floats as u64 * 4)?;
-        Ok(bytemuck::cast_slice(&bytes).to_vec())
-    }
-
-    /// Reads back plan buffer `index` (allocation order in `plan`; debugging only).
-    #[doc(hidden)]
-    pub fn debug_read(&self, index: usize, floats: usize) -> Result<Vec<f32>> {
-        let plan = self.plan.as_ref().ok_or_else(|| gpu_err("debug_read", "no frame has run"))?;
-        let staging = self.gpu.staging(floats as u64 * 4);
-        let encoder = self.gpu.device.create_command_encoder(&Default::default());
-        let bytes = self.gpu.read(encoder, &plan._buffers[index], &staging, floats as u64 * 4)?;
-        Ok(bytemuck::cast_slice(&bytes).to_vec())
-    }
-
-    /// The shared device, for running single shaders ([`Gpu::run_once`]).
-    pub fn gpu(&self) -> &Gpu {
-        &self.gpu
     }
 }
 

@@ -50,7 +50,8 @@ pub(crate) fn accumulate<const P: usize, const NB: usize>(
         // SAFETY: `base + p·stride + ci < data.len()` for p < P and ci < channels
         // (asserted above: the last pixel's last channel is in bounds), and
         // `weight_at + (ci·NB + j)·16 + 15 < packed.len()` for j < NB likewise.
-        // Without the per-element bounds checks the loop runs about twice as fast.
+        // Checking once per call instead of per element took the 3×3 kernel from
+        // ~50 to ~73 GMAC/s in cache (docs/PERFORMANCE.md).
         unsafe {
             let wv: [V; NB] =
                 std::array::from_fn(|j| V::from(*(wp.add(weight_at + (ci * NB + j) * LANES) as *const [f32; LANES])));
