@@ -14,6 +14,7 @@
 //!   output value is computed by the same instruction sequence whatever the split,
 //!   so results do not depend on the thread count.
 
+pub mod amx;
 pub mod census;
 pub mod conv1x1;
 pub mod conv3x3;

@@ -1,0 +1,405 @@
+//! bf16 convolutions on AMX tiles (1×1, 3×3, learned upsampling), each with the
+//! signature of its fp32 kernel and a scalar reference that emulates it.
+//!
+//! A tile job computes 32 pixels × 32 output channels (two A blocks × two B
+//! blocks, four accumulators) over `steps` K steps of 32 channels; a 3×3 layer's
+//! steps run tap by tap (dy, then dx), each over the staged channels. The
+//! references sum in that order too, but the tile unit's internal order and
+//! rounding are not documented bit for bit (measured: sequential fp32 sums
+//! differ in the last bits for ~20 % of outputs), so random data compare within
+//! a dot-product bound and multiples of 0.25 compare exactly.
+
+use super::stage::{f32_to_bf16, stage_flat, stage_rows};
+use super::{B_TILE_ELEMENTS, BF16_CHANNELS_PER_STEP, PIXELS_PER_TILE, padded_channels};
+use crate::{Concat, ConvWeights, Epilogue, LANES};
+use std::cell::RefCell;
+
+/// Pixels of one tile job (two A tiles).
+const JOB_PIXELS: usize = 2 * PIXELS_PER_TILE;
+
+impl ConvWeights {
+    /// Packs the bf16 B tiles the AMX kernels read (needs the HWIO layout, so
+    /// call it before [`ConvWeights::drop_reference_layout`]). Layout:
+    /// `[output block][tap][K step][channel pair (16)][output (16)][2]`, the
+    /// "VNNI" pairing `tdpbf16ps` multiplies against one A row.
+    pub fn pack_tiles(&mut self) {
+        assert!(!self.hwio.is_empty(), "pack tiles before dropping the HWIO layout");
+        let (taps, cin, cout) = (self.kh * self.kw, self.cin, self.cout);
+        let steps = padded_channels(cin) / BF16_CHANNELS_PER_STEP;
+        let mut tiles = vec![0u16; self.blocks() * taps * steps * B_TILE_ELEMENTS];
+        for block in 0..self.blocks() {
+            for t in 0..taps {
+                for step in 0..steps {
+                    let tile = ((block * taps + t) * steps + step) * B_TILE_ELEMENTS;
+                    for pair in 0..16 {
+                        for o in 0..LANES {
+                            for j in 0..2 {
+                                let (ci, co) = (step * BF16_CHANNELS_PER_STEP + 2 * pair + j, block * LANES + o);
+                                if ci < cin && co < cout {
+                                    tiles[tile + (pair * LANES + o) * 2 + j] =
+                                        f32_to_bf16(self.hwio[(t * cin + ci) * cout + co]);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        self.tiles = tiles;
+    }
+}
+
+thread_local! {
+    /// Each thread's staged bf16 rows: grown to the largest call once, then reused,
+    /// so a steady-state frame allocates nothing.
+    static STAGED: RefCell<Vec<u16>> = const { RefCell::new(Vec::new()) };
+}
+
+fn with_staged<R>(len: usize, f: impl FnOnce(&mut [u16]) -> R) -> R {
+    STAGED.with(|cell| {
+        let mut staged = cell.borrow_mut();
+        if staged.len() < len {
+            staged.resize(len, 0);
+        }
+        f(&mut staged[..len])
+    })
+}
+
+#[inline(always)]
+fn rounded(x: f32) -> f32 {
+    super::bf16_to_f32(f32_to_bf16(x))
+}
+
+// ---- 1×1 -------------------------------------------------------------------
+
+fn check_1x1(input: &[f32], pixels: usize, w: &ConvWeights, out: &[f32]) {
+    assert_eq!((w.kh, w.kw), (1, 1), "conv1x1 needs a 1×1 kernel");
+    assert_eq!(input.len(), pixels * w.cin, "input size");
+    assert_eq!(out.len(), pixels * w.cout, "output size");
+}
+
+/// Reference of [`conv1x1_bf16`]: inputs and weights rounded to bf16, products
+/// summed in fp32 in increasing channel order.
+pub fn conv1x1_bf16_reference(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
+    check_1x1(input, pixels, w, out);
+    let (cin, cout) = (w.cin, w.cout);
+    for p in 0..pixels {
+        for co in 0..cout {
+            let mut acc = 0.0f32;
+            for ci in 0..cin {
+                acc += rounded(input[p * cin + ci]) * rounded(w.hwio[ci * cout + co]);
+            }
+            out[p * cout + co] = epilogue.apply(acc + w.bias2[co]);
+        }
+    }
+}
+
+/// 1×1 convolution on AMX-BF16 (bias and epilogue fused into the tile store).
+pub fn conv1x1_bf16(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
+    check_1x1(input, pixels, w, out);
+    let cout = w.cout;
+    gemm_1x1(input, pixels, w, epilogue, |p, co, values| {
+        let n = (cout - co).min(LANES);
+        out[p * cout + co..p * cout + co + n].copy_from_slice(&values[..n]);
+    });
+}
+
+/// Stages `pixels × cin` and hands every finished 16-channel group to `emit(pixel, first channel, values)`.
+fn gemm_1x1(
+    input: &[f32],
+    pixels: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    mut emit: impl FnMut(usize, usize, &[f32; 16]),
+) {
+    let padded = padded_channels(w.cin);
+    let pixels_padded = pixels.div_ceil(JOB_PIXELS) * JOB_PIXELS;
+    with_staged(pixels_padded * padded, |staged| {
+        stage_flat(&Concat::single(input, w.cin), pixels, padded, pixels_padded, staged);
+        let steps = padded / BF16_CHANNELS_PER_STEP;
+        let jobs = Jobs { w, steps, a_stride: padded, epilogue };
+        for p0 in (0..pixels).step_by(JOB_PIXELS) {
+            let base = &staged[p0 * padded..(p0 + JOB_PIXELS) * padded];
+            jobs.run(
+                base,
+                |s| s * BF16_CHANNELS_PER_STEP,
+                |p, co, v| {
+                    if p0 + p < pixels {
+                        emit(p0 + p, co, v);
+                    }
+                },
+            );
+        }
+    });
+}
+
+// ---- learned upsampling ----------------------------------------------------
+
+fn check_shuffle(input_rows: &[f32], width: usize, w: &ConvWeights, out_rows: &[f32]) -> usize {
+    assert_eq!((w.kh, w.kw), (1, 1), "learned upsampling uses a 1×1 kernel");
+    assert!(w.cout.is_multiple_of(4), "cout = 4n");
+    let row_len = width * w.cin;
+    assert!(row_len > 0 && input_rows.len().is_multiple_of(row_len), "whole input rows");
+    let rows = input_rows.len() / row_len;
+    assert_eq!(out_rows.len(), rows * width * w.cout, "output size");
+    rows
+}
+
+/// Output offset of channel `co` of input pixel `p` after depth_to_space(2).
+#[inline(always)]
+fn shuffled(p: usize, co: usize, width: usize, n: usize) -> usize {
+    let (y, x) = (p / width, p % width);
+    let (quadrant, c) = (co / n, co % n);
+    ((2 * y + quadrant / 2) * 2 * width + 2 * x + quadrant % 2) * n + c
+}
+
+/// Reference of [`conv1x1_depth_to_space_bf16`].
+pub fn conv1x1_depth_to_space_bf16_reference(
+    input_rows: &[f32],
+    width: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out_rows: &mut [f32],
+) {
+    let rows = check_shuffle(input_rows, width, w, out_rows);
+    let mut q = vec![0.0f32; rows * width * w.cout];
+    conv1x1_bf16_reference(input_rows, rows * width, w, epilogue, &mut q);
+    let (cout, n) = (w.cout, w.cout / 4);
+    for p in 0..rows * width {
+        for co in 0..cout {
+            out_rows[shuffled(p, co, width, n)] = q[p * cout + co];
+        }
+    }
+}
+
+/// Learned upsampling on AMX-BF16: the 1×1 tiles stored straight into the shuffled layout.
+pub fn conv1x1_depth_to_space_bf16(
+    input_rows: &[f32],
+    width: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out_rows: &mut [f32],
+) {
+    let rows = check_shuffle(input_rows, width, w, out_rows);
+    let (cout, n) = (w.cout, w.cout / 4);
+    gemm_1x1(input_rows, rows * width, w, epilogue, |p, co, values| {
+        let lanes = (cout - co).min(LANES);
+        if n % LANES == 0 {
+            let at = shuffled(p, co, width, n);
+            out_rows[at..at + LANES].copy_from_slice(values);
+        } else {
+            for (l, &v) in values.iter().enumerate().take(lanes) {
+                out_rows[shuffled(p, co + l, width, n)] = v;
+            }
+        }
+    });
+}
+
+// ---- 3×3 -------------------------------------------------------------------
+
+fn check_3x3(src: &Concat, height: usize, width: usize, w: &ConvWeights, out_rows: &[f32], row0: usize) -> usize {
+    assert_eq!((w.kh, w.kw), (3, 3), "conv3x3 needs a 3×3 kernel");
+    assert_eq!(src.channels(), w.cin, "input channels");
+    src.assert_pixels(height * width);
+    let row_len = width * w.cout;
+    assert!(row_len > 0 && out_rows.len().is_multiple_of(row_len), "output is whole rows");
+    let rows = out_rows.len() / row_len;
+    assert!(row0 + rows <= height, "rows inside the map");
+    rows
+}
+
+/// Reference of [`conv3x3_bf16`]: the fp32 contract of `conv3x3` with inputs
+/// and weights rounded to bf16, summed in fp32 tap by tap, channel by channel.
+pub fn conv3x3_bf16_reference(
+    src: Concat,
+    height: usize,
+    width: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out_rows: &mut [f32],
+    row0: usize,
+) {
+    let rows = check_3x3(&src, height, width, w, out_rows, row0);
+    let (cin, cout) = (w.cin, w.cout);
+    for r in 0..rows {
+        let y = row0 + r;
+        for x in 0..width {
+            for co in 0..cout {
+                let mut acc = 0.0f32;
+                for t in 0..9 {
+                    let (sy, sx) = ((y + t / 3).wrapping_sub(1), (x + t % 3).wrapping_sub(1));
+                    if sy >= height || sx >= width {
+                        continue;
+                    }
+                    for ci in 0..cin {
+                        acc += rounded(src.at(sy * width + sx, ci)) * rounded(w.hwio[(t * cin + ci) * cout + co]);
+                    }
+                }
+                out_rows[(r * width + x) * cout + co] = epilogue.apply(acc + w.bias2[co]);
+            }
+        }
+    }
+}
+
+/// 3×3 convolution on AMX-BF16: the rows it reads are staged once per call
+/// (so a driver should hand it bands of several rows), then each tap is a
+/// strided tile load; zero padding comes from the staged zero border.
+pub fn conv3x3_bf16(
+    src: Concat,
+    height: usize,
+    width: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out_rows: &mut [f32],
+    row0: usize,
+) {
+    let rows = check_3x3(&src, height, width, w, out_rows, row0);
+    let padded = padded_channels(w.cin);
+    let columns = width.div_ceil(JOB_PIXELS) * JOB_PIXELS + 2;
+    let cout = w.cout;
+    with_staged((rows + 2) * columns * padded, |staged| {
+        stage_rows(&src, height, width, row0, rows, padded, columns, staged);
+        let per_tap = padded / BF16_CHANNELS_PER_STEP;
+        let jobs = Jobs { w, steps: 9 * per_tap, a_stride: padded, epilogue };
+        // Offset of K step s from a job's top-left staged pixel: tap (dy, dx) moves
+        // dy staged rows and dx columns, then the step's 32 channels.
+        let offset = |s: usize| {
+            let (tap, k) = (s / per_tap, s % per_tap);
+            ((tap / 3) * columns + tap % 3) * padded + k * BF16_CHANNELS_PER_STEP
+        };
+        for r in 0..rows {
+            let out_row = &mut out_rows[r * width * cout..(r + 1) * width * cout];
+            for x0 in (0..width).step_by(JOB_PIXELS) {
+                let base = &staged[(r * columns + x0) * padded..((r + 2) * columns + x0 + JOB_PIXELS + 2) * padded];
+                jobs.run(base, offset, |p, co, v| {
+                    let x = x0 + p;
+                    if x < width {
+                        let n = (cout - co).min(LANES);
+                        out_row[x * cout + co..x * cout + co + n].copy_from_slice(&v[..n]);
+                    }
+                });
+            }
+        }
+    });
+}
+
+// ---- the tile job ----------------------------------------------------------
+
+/// What every tile job of one call shares.
+struct Jobs<'a> {
+    w: &'a ConvWeights,
+    /// K steps of 32 channels (taps × steps per tap).
+    steps: usize,
+    /// Staged elements between consecutive pixels (A rows).
+    a_stride: usize,
+    epilogue: Epilogue,
+}
+
+impl Jobs<'_> {
+    /// 32 pixels × all output channels. `a` starts at the job's first pixel and
+    /// `offset(s)` is K step `s`'s offset within it; `emit(pixel in job, first
+    /// channel, 16 finished values)` receives every result.
+    #[inline(always)]
+    fn run(&self, a: &[u16], offset: impl Fn(usize) -> usize, mut emit: impl FnMut(usize, usize, &[f32; 16])) {
+        let w = self.w;
+        assert!(!w.tiles.is_empty(), "AMX kernel without packed tiles (call ConvWeights::pack_tiles)");
+        let blocks = w.blocks();
+        let tiles_per_block = self.steps * B_TILE_ELEMENTS;
+        assert_eq!(w.tiles.len(), blocks * tiles_per_block, "packed tiles match the layer");
+        // Every A row a job reads: the last step's second block's last pixel, 32 channels.
+        let a_end = offset(self.steps - 1) + (JOB_PIXELS - 1) * self.a_stride + BF16_CHANNELS_PER_STEP;
+        assert!(a_end <= a.len(), "staged input covers the job");
+        let _scope = super::tiles::TileScope::begin();
+        let mut acc = [[0.0f32; 256]; 4];
+        for b0 in (0..blocks).step_by(2) {
+            let two = b0 + 1 < blocks;
+            // SAFETY: a live TileScope configures 16 × 64-byte tiles. A loads read
+            // rows `offset(s) + (16·i + r)·a_stride .. + 32` elements, all below
+            // `a_end <= a.len()` (asserted; offsets grow with s); B loads read one
+            // packed 512-element tile at `(b·steps + s)·512`, b < blocks
+            // (length asserted); stores write four 1 KB arrays of `acc`.
+            unsafe {
+                self.accumulate(
+                    a.as_ptr(),
+                    &offset,
+                    w.tiles.as_ptr().add(b0 * tiles_per_block),
+                    tiles_per_block,
+                    two,
+                    &mut acc,
+                )
+            };
+            for (j, block) in [b0, b0 + 1].into_iter().enumerate().take(1 + usize::from(two)) {
+                let co = block * LANES;
+                let bias: [f32; 16] = w.packed_bias2[co..co + LANES].try_into().expect("16 lanes");
+                for half in 0..2 {
+                    let tile = &acc[2 * j + half];
+                    for row in 0..PIXELS_PER_TILE {
+                        let values: [f32; 16] =
+                            std::array::from_fn(|o| self.epilogue.apply(tile[row * LANES + o] + bias[o]));
+                        emit(half * PIXELS_PER_TILE + row, co, &values);
+                    }
+                }
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn accumulate(
+        &self,
+        a: *const u16,
+        offset: &impl Fn(usize) -> usize,
+        b: *const u16,
+        next_block: usize,
+        two_blocks: bool,
+        acc: &mut [[f32; 256]; 4],
+    ) {
+        use super::tiles::tile;
+        let a_bytes = self.a_stride * 2;
+        let second = PIXELS_PER_TILE * self.a_stride;
+        // SAFETY: the caller's contract (see `run`).
+        unsafe {
+            tile!(zero 0);
+            tile!(zero 1);
+            tile!(zero 2);
+            tile!(zero 3);
+            for s in 0..self.steps {
+                let pa = a.add(offset(s));
+                let pb = b.add(s * B_TILE_ELEMENTS);
+                tile!(load 4, pa, a_bytes);
+                tile!(load 5, pa.add(second), a_bytes);
+                tile!(load 6, pb, 64usize);
+                tile!(bf16 0 += 4 * 6);
+                tile!(bf16 1 += 5 * 6);
+                if two_blocks {
+                    tile!(load 7, pb.add(next_block), 64usize);
+                    tile!(bf16 2 += 4 * 7);
+                    tile!(bf16 3 += 5 * 7);
+                }
+            }
+            for (t, out) in acc.iter_mut().enumerate() {
+                let p = out.as_mut_ptr();
+                match t {
+                    0 => tile!(store 0, p, 64usize),
+                    1 => tile!(store 1, p, 64usize),
+                    2 if two_blocks => tile!(store 2, p, 64usize),
+                    3 if two_blocks => tile!(store 3, p, 64usize),
+                    _ => {}
+                }
+            }
+        }
+    }
+
+    #[cfg(not(target_arch = "x86_64"))]
+    unsafe fn accumulate(
+        &self,
+        _a: *const u16,
+        _offset: &impl Fn(usize) -> usize,
+        _b: *const u16,
+        _next_block: usize,
+        _two_blocks: bool,
+        _acc: &mut [[f32; 256]; 4],
+    ) {
+        unreachable!("TileScope::begin refuses to start without AMX")
+    }
+}

@@ -1,0 +1,90 @@
+//! bf16 rounding and the staging of fp32 rows into zero-padded bf16 tile rows.
+
+use crate::Concat;
+
+/// fp32 → bf16, round to nearest even; subnormals become zero (AMX treats bf16
+/// subnormal inputs as zero, so the references see what the tiles see).
+#[inline(always)]
+pub fn f32_to_bf16(x: f32) -> u16 {
+    let bits = x.to_bits();
+    if bits & 0x7f80_0000 == 0 {
+        return ((bits >> 16) & 0x8000) as u16;
+    }
+    let rounded = bits.wrapping_add(0x7fff + ((bits >> 16) & 1));
+    (rounded >> 16) as u16
+}
+
+/// bf16 → fp32 (exact).
+#[inline(always)]
+pub fn bf16_to_f32(h: u16) -> f32 {
+    f32::from_bits(u32::from(h) << 16)
+}
+
+/// Writes pixel `pixel` of `src` as `padded` bf16 channels (zeros past `src.channels()`).
+#[inline(always)]
+pub(crate) fn stage_pixel(src: &Concat, pixel: usize, dst: &mut [u16]) {
+    let (ca, cb) = (src.first_channels, src.second_channels);
+    let (first, rest) = dst.split_at_mut(ca);
+    for (d, &s) in first.iter_mut().zip(&src.first[pixel * ca..(pixel + 1) * ca]) {
+        *d = f32_to_bf16(s);
+    }
+    let (second, zeros) = rest.split_at_mut(cb);
+    for (d, &s) in second.iter_mut().zip(&src.second[pixel * cb..(pixel + 1) * cb]) {
+        *d = f32_to_bf16(s);
+    }
+    zeros.fill(0);
+}
+
+/// Stages `pixels` consecutive pixels of a flat map into `pixels_padded` rows of
+/// `padded` channels; rows past `pixels` are zero.
+pub(crate) fn stage_flat(src: &Concat, pixels: usize, padded: usize, pixels_padded: usize, staged: &mut [u16]) {
+    for p in 0..pixels {
+        stage_pixel(src, p, &mut staged[p * padded..(p + 1) * padded]);
+    }
+    staged[pixels * padded..pixels_padded * padded].fill(0);
+}
+
+/// Stages input rows `row0 − 1 .. row0 + rows + 1` of a `height × width` map as
+/// `rows + 2` staged rows of `columns` pixels: staged column `x + 1` holds pixel
+/// `x`; column 0, columns past `width` and rows outside the map are zero.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn stage_rows(
+    src: &Concat,
+    height: usize,
+    width: usize,
+    row0: usize,
+    rows: usize,
+    padded: usize,
+    columns: usize,
+    staged: &mut [u16],
+) {
+    for r in 0..rows + 2 {
+        let row = &mut staged[r * columns * padded..(r + 1) * columns * padded];
+        let y = (row0 + r).wrapping_sub(1);
+        if y >= height {
+            row.fill(0);
+            continue;
+        }
+        row[..padded].fill(0);
+        for x in 0..width {
+            stage_pixel(src, y * width + x, &mut row[(x + 1) * padded..(x + 2) * padded]);
+        }
+        row[(width + 1) * padded..].fill(0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rounding_is_to_nearest_even() {
+        // 1 + 2^-8 is halfway between two bf16 values: ties go to the even one (1.0).
+        assert_eq!(f32_to_bf16(1.0 + 2f32.powi(-8)), f32_to_bf16(1.0));
+        // 1 + 3·2^-8 is halfway too: the even neighbour is 1 + 2^-6.
+        assert_eq!(bf16_to_f32(f32_to_bf16(1.0 + 3.0 * 2f32.powi(-8))), 1.0 + 2f32.powi(-6));
+        assert_eq!(bf16_to_f32(f32_to_bf16(-2.5)), -2.5);
+        assert_eq!(f32_to_bf16(f32::MIN_POSITIVE / 2.0), 0);
+        assert_eq!(bf16_to_f32(f32_to_bf16(1.0 + 2f32.powi(-9))), 1.0);
+    }
+}

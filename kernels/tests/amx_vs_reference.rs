@@ -1,0 +1,145 @@
+//! The AMX fast-path kernels against their bf16-emulating references, on
+//! random ragged shapes (channels and widths around the 32-channel K step and
+//! the 16-pixel tile). Outputs start as NaN. Multiples of 0.25 are exact in bf16
+//! and keep every sum exact, so those compare bit for bit; random floats compare
+//! within a dot-product bound, tight enough that a kernel which truncated to
+//! bf16 instead of rounding to nearest even would fail.
+//!
+//! Without AMX (CPUID or the kernel's permission) there is nothing to run:
+//! each test says so on stderr and passes; the engine then never selects these kernels.
+
+use fdscs_kernels::amx::conv::{
+    conv1x1_bf16, conv1x1_bf16_reference, conv1x1_depth_to_space_bf16, conv1x1_depth_to_space_bf16_reference,
+    conv3x3_bf16, conv3x3_bf16_reference,
+};
+use fdscs_kernels::{Concat, ConvWeights, Epilogue};
+use proptest::prelude::*;
+
+/// A small deterministic generator (splitmix64), seeded by proptest.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+}
+
+fn rng(seed: u64) -> Rng {
+    Rng(seed)
+}
+
+/// Multiples of 0.25 in [−2, 2]: every product and sum below stays exact in f32.
+fn quarters(rng: &mut Rng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| (rng.below(17) as i32 - 8) as f32 * 0.25).collect()
+}
+
+fn floats(rng: &mut Rng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| (rng.next() >> 40) as f32 / (1u64 << 23) as f32 - 1.0).collect()
+}
+
+/// Exact equality for exact data; otherwise |a−b| ≤ 1e-6·len·(1+|a|).
+fn assert_close(simd: &[f32], reference: &[f32], exact: bool, len: usize) {
+    assert_eq!(simd.len(), reference.len());
+    for (i, (&a, &b)) in simd.iter().zip(reference).enumerate() {
+        assert!(!a.is_nan() && !b.is_nan(), "unwritten element {i}");
+        if exact {
+            assert_eq!(a.to_bits(), b.to_bits(), "element {i}: {a} vs {b}");
+        } else {
+            let tol = 1e-6 * len as f32 * (1.0 + b.abs());
+            assert!((a - b).abs() <= tol, "element {i}: {a} vs {b} (tol {tol})");
+        }
+    }
+}
+
+fn weights(rng: &mut Rng, k: usize, cin: usize, cout: usize, exact: bool) -> ConvWeights {
+    let draw = |rng: &mut Rng, n| {
+        if exact { quarters(rng, n) } else { floats(rng, n) }
+    };
+    let w = draw(rng, k * k * cin * cout);
+    let b = draw(rng, cout);
+    {
+        let mut w = ConvWeights::new(k, k, cin, cout, &w, &b);
+        w.pack_tiles();
+        w
+    }
+}
+
+fn epilogue(i: u8) -> Epilogue {
+    match i % 3 {
+        0 => Epilogue::Relu,
+        1 => Epilogue::Linear,
+        _ => Epilogue::ReluAfterOffset(128.0),
+    }
+}
+
+const EDGE_SIZES: [usize; 11] = [1, 2, 7, 8, 9, 15, 16, 17, 31, 32, 33];
+
+fn amx() -> bool {
+    let ok = fdscs_kernels::amx::available();
+    if !ok {
+        eprintln!("no AMX on this CPU/kernel: the fast-path kernels cannot run here");
+    }
+    ok
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn conv1x1_bf16_matches(pixels in prop::sample::select(EDGE_SIZES.to_vec()),
+                            cin in prop::sample::select(vec![1usize, 2, 16, 31, 32, 33, 48, 64, 96, 192, 384]),
+                            cout in prop::sample::select(vec![1usize, 16, 17, 32, 33, 48, 96, 192]),
+                            exact: bool, epi: u8, seed: u64) {
+        if !amx() { return Ok(()); }
+        let mut r = rng(seed);
+        let w = weights(&mut r, 1, cin, cout, exact);
+        let x = if exact { quarters(&mut r, pixels * cin) } else { floats(&mut r, pixels * cin) };
+        let (mut a, mut b) = (vec![f32::NAN; pixels * cout], vec![f32::NAN; pixels * cout]);
+        conv1x1_bf16(&x, pixels, &w, epilogue(epi), &mut a);
+        conv1x1_bf16_reference(&x, pixels, &w, epilogue(epi), &mut b);
+        assert_close(&a, &b, exact, cin);
+    }
+
+    #[test]
+    fn conv3x3_bf16_matches(height in 1usize..10, width in prop::sample::select(EDGE_SIZES.to_vec()),
+                            ca in prop::sample::select(vec![1usize, 3, 16, 32, 35]),
+                            cb in prop::sample::select(vec![0usize, 1, 16, 32]),
+                            cout in prop::sample::select(vec![1usize, 16, 17, 32, 48, 80]),
+                            exact: bool, epi: u8, seed: u64, band in 0usize..3) {
+        if !amx() { return Ok(()); }
+        let mut r = rng(seed);
+        let w = weights(&mut r, 3, ca + cb, cout, exact);
+        let draw = |r: &mut Rng, n| if exact { quarters(r, n) } else { floats(r, n) };
+        let (first, second) = (draw(&mut r, height * width * ca), draw(&mut r, height * width * cb));
+        let src = Concat::pair(&first, ca, &second, cb);
+        let row0 = band.min(height - 1);
+        let rows = height - row0;
+        let (mut a, mut b) = (vec![f32::NAN; rows * width * cout], vec![f32::NAN; rows * width * cout]);
+        conv3x3_bf16(src, height, width, &w, epilogue(epi), &mut a, row0);
+        conv3x3_bf16_reference(src, height, width, &w, epilogue(epi), &mut b, row0);
+        assert_close(&a, &b, exact, 9 * (ca + cb));
+    }
+
+    #[test]
+    fn learned_upsampling_bf16_matches(rows in 1usize..4, width in prop::sample::select(EDGE_SIZES.to_vec()),
+                                       cin in prop::sample::select(vec![1usize, 17, 32, 48, 64, 96]),
+                                       n in prop::sample::select(vec![1usize, 5, 16, 20, 32, 48, 80]),
+                                       exact: bool, seed: u64) {
+        if !amx() { return Ok(()); }
+        let mut r = rng(seed);
+        let w = weights(&mut r, 1, cin, 4 * n, exact);
+        let x = if exact { quarters(&mut r, rows * width * cin) } else { floats(&mut r, rows * width * cin) };
+        let len = rows * width * 4 * n;
+        let (mut a, mut b) = (vec![f32::NAN; len], vec![f32::NAN; len]);
+        conv1x1_depth_to_space_bf16(&x, width, &w, Epilogue::Relu, &mut a);
+        conv1x1_depth_to_space_bf16_reference(&x, width, &w, Epilogue::Relu, &mut b);
+        assert_close(&a, &b, exact, cin);
+    }
+}
