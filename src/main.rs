@@ -3,7 +3,7 @@
 use fdscs::depth::Camera;
 use fdscs::eval::Scores;
 use fdscs::io::{color_image, load_rgb_limited, write_kitti_png, write_pfm, write_rgb_png};
-use fdscs::{Engine, EngineOptions, Error, KernelSet, Model, Result};
+use fdscs::{Engine, EngineOptions, Error, KernelSet, Model, Precision, Result};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -15,7 +15,8 @@ usage:
   fdscs run LEFT RIGHT -o OUT.png [--pfm OUT.pfm] [--color OUT.png] [--weights FILE] [--threads N] [--max-pixels N]
   fdscs bench LEFT RIGHT | --synthetic WxH  [--runs N] [--threads N] [--json] [--kernels simd|reference] [--weights FILE]
 
-run, bench and eval take --backend cpu|gpu (gpu needs a build with --features wgpu).
+run, bench and eval take --backend cpu|gpu (gpu needs a build with --features wgpu) and
+--precision exact|fast (fast: bf16 on AMX, see docs/PERFORMANCE.md; fp32 without AMX).
   fdscs run --left-dir L --right-dir R --out-dir O [--weights FILE] [--threads N]
   fdscs eval DIR [--json FILE] [--csv FILE] [--errors DIR] [--weights FILE] [--threads N]
   fdscs fetch-weights [--to FILE] [--force]
@@ -148,7 +149,16 @@ fn engine(args: &Args, kernels: KernelSet) -> Result<Engine> {
         "gpu" => fdscs::Backend::Gpu,
         other => return Err(Error::InvalidArgument(format!("--backend is cpu or gpu, not {other:?}"))),
     };
-    Engine::with_options(model, EngineOptions { backend, threads, kernels, max_pixels })
+    let precision = match args.get("--precision").unwrap_or("exact") {
+        "exact" => Precision::Exact,
+        "fast" => Precision::Fast,
+        other => return Err(Error::InvalidArgument(format!("--precision is exact or fast, not {other:?}"))),
+    };
+    let engine = Engine::with_options(model, EngineOptions { backend, threads, kernels, precision, max_pixels })?;
+    if let Some(notice) = engine.notice() {
+        eprintln!("note: {notice}");
+    }
+    Ok(engine)
 }
 
 /// Loads a pair (each refused from its header if over `max_pixels`), reporting conversions on stderr.
@@ -172,7 +182,8 @@ fn check_output(path: &Path) -> Result<()> {
     Ok(())
 }
 
-const RUN_OPTIONS: [&str; 16] = [
+const RUN_OPTIONS: [&str; 17] = [
+    "--precision",
     "--backend",
     "-o",
     "--pfm",
@@ -342,7 +353,7 @@ fn progress_bar(len: u64) -> indicatif::ProgressBar {
 fn eval(words: &[String]) -> Result<()> {
     let args = Args::parse(
         words,
-        &["--json", "--csv", "--errors", "--weights", "--threads", "--max-pixels", "--backend"],
+        &["--json", "--csv", "--errors", "--weights", "--threads", "--max-pixels", "--backend", "--precision"],
         &[],
     )?;
     let [dir] = args.positional.as_slice() else {
@@ -523,7 +534,7 @@ fn median(v: &mut [f64]) -> f64 {
 fn bench(words: &[String]) -> Result<()> {
     let args = Args::parse(
         words,
-        &["--runs", "--threads", "--weights", "--kernels", "--synthetic", "--backend"],
+        &["--runs", "--threads", "--weights", "--kernels", "--synthetic", "--backend", "--precision"],
         &["--json"],
     )?;
     let runs = args.number("--runs")?.unwrap_or(10);

@@ -3,6 +3,7 @@
 use crate::error::{Error, Result};
 use crate::weights::{Tensor, read_npz, read_npz_file};
 use fdscs_kernels::ConvWeights;
+use fdscs_kernels::amx::int8::Enc0Int8;
 use std::path::{Path, PathBuf};
 
 /// One convolution of FDSCS: `name_w` is `[k, k, cin, cout]` (HWIO), `name_b` `[cout]`.
@@ -66,6 +67,8 @@ pub const LAYERS: [LayerSpec; 30] = [
 #[derive(Clone, Debug)]
 pub struct Model {
     layers: Vec<ConvWeights>,
+    /// enc0 quantised for the fast path (built by `prepare_fast`).
+    enc0_int8: Option<Enc0Int8>,
 }
 
 impl Model {
@@ -115,7 +118,7 @@ impl Model {
             }
             layers.push(ConvWeights::new(spec.kernel, spec.kernel, spec.cin, spec.cout, &w.data, &b.data));
         }
-        Ok(Model { layers })
+        Ok(Model { layers, enc0_int8: None })
     }
 
     /// Weights of a layer by its table name.
@@ -129,6 +132,17 @@ impl Model {
     }
 
     /// Frees every layer's HWIO copy, keeping only the packed SIMD layout.
+    /// Packs every layer's bf16 AMX tiles and quantises enc0 for the int8 tiles
+    /// (the fast path), before the HWIO copy goes.
+    pub(crate) fn prepare_fast(&mut self) {
+        self.layers.iter_mut().for_each(ConvWeights::pack_tiles);
+        self.enc0_int8 = Some(Enc0Int8::new(self.weights("enc0")));
+    }
+
+    pub(crate) fn enc0_int8(&self) -> Option<&Enc0Int8> {
+        self.enc0_int8.as_ref()
+    }
+
     pub(crate) fn drop_reference_layout(&mut self) {
         self.layers.iter_mut().for_each(ConvWeights::drop_reference_layout);
     }

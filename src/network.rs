@@ -23,7 +23,10 @@ use crate::model::Model;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len};
 use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
 use fdscs_kernels::{
-    Concat, ConvWeights, Epilogue, census, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle, upsample,
+    Concat, ConvWeights, Epilogue,
+    amx::conv as amx,
+    amx::int8::{self, Enc0Int8},
+    census, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle, upsample,
 };
 use rayon::prelude::*;
 use std::sync::Mutex;
@@ -38,6 +41,8 @@ pub const DEFAULT_MAX_PIXELS: usize = 4_000_000;
 /// chunk of the tile, its partial sums and its weights share L1 (measured ~6 %
 /// faster than 48 on this stage).
 const SIGNATURE_TILE: usize = 24;
+/// The same on the fast path: whole 32-pixel AMX jobs.
+const FAST_SIGNATURE_TILE: usize = 128;
 /// The U-Net's depth.
 const LEVELS: usize = 5;
 /// Output rows a band of the U-Net tail produces at once; its windows recompute
@@ -46,6 +51,9 @@ const BAND_ROWS: usize = 16;
 /// Band height of chains whose windows carry rows between bands (no recompute):
 /// small, so the windows stay in L2.
 const CARRIED_BAND_ROWS: usize = 4;
+/// The same on the fast path, whose kernels stage each call's input rows plus a
+/// halo row each side as bf16: taller bands stage fewer halo rows.
+const FAST_CARRIED_BAND_ROWS: usize = 8;
 
 /// A borrowed 8-bit RGB image, rows top to bottom, `rgb.len() == width * height * 3`.
 #[derive(Clone, Copy, Debug)]
@@ -62,6 +70,18 @@ pub enum KernelSet {
     #[default]
     Simd,
     Reference,
+}
+
+/// Arithmetic of the convolutions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Precision {
+    /// fp32 throughout: the numerical contract of SPEC.md (golden-tested).
+    #[default]
+    Exact,
+    /// AMX: bf16 inputs and weights with fp32 sums for every convolution but
+    /// `out` (fp32). Needs AMX; without it the engine runs `Exact` and says so
+    /// in [`Engine::notice`]. Accuracy against `Exact`: docs/PERFORMANCE.md.
+    Fast,
 }
 
 /// An intermediate tensor handed to a probe (for tests and debugging).
@@ -82,8 +102,12 @@ struct Kernels {
     half_res_yuv: fn(&[u8], usize, usize, &mut [f32], &mut [f32]),
     census: fn(&[f32], usize, usize, &mut [u32], &mut [f32]),
     cost: CostKernel,
-    conv1x1: fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]),
+    conv1x1: Conv1x1Kernel,
+    /// The `out` layer: fp32 in every precision.
+    output_layer: Conv1x1Kernel,
     conv3x3: Conv3x3Kernel,
+    /// The fast path's enc0: raw u8 costs, then the int8 layer (`None`: fp32 costs and `conv1x1`).
+    int8_enc0: Option<(RawCostKernel, Enc0Int8Kernel)>,
     maxpool: fn(&[f32], usize, usize, usize, &mut [f32]),
     learned_upsampling: fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]),
     reflect_pad: fn(Concat, usize, usize, &mut [f32], usize),
@@ -94,15 +118,42 @@ fn census_reference(yuv: &[f32], h: usize, w: usize, codes: &mut [u32], _scratch
     census::census_reference(yuv, h, w, codes)
 }
 
+type Conv1x1Kernel = fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]);
+type RawCostKernel = fn(CostSide, CostSide, usize, usize, usize, &mut [u8], &mut [u32]);
+type Enc0Int8Kernel = fn(&[u8], usize, &Enc0Int8, &mut [f32]);
+
 impl Kernels {
-    fn of(set: KernelSet) -> Kernels {
+    fn of(set: KernelSet, precision: Precision) -> Kernels {
+        let exact = Kernels::exact(set);
+        match (precision, set) {
+            (Precision::Exact, _) => exact,
+            (Precision::Fast, KernelSet::Simd) => Kernels {
+                conv1x1: amx::conv1x1_bf16,
+                conv3x3: amx::conv3x3_bf16,
+                learned_upsampling: amx::conv1x1_depth_to_space_bf16,
+                int8_enc0: Some((int8::raw_costs, int8::enc0_int8)),
+                ..exact
+            },
+            (Precision::Fast, KernelSet::Reference) => Kernels {
+                conv1x1: amx::conv1x1_bf16_reference,
+                conv3x3: amx::conv3x3_bf16_reference,
+                learned_upsampling: amx::conv1x1_depth_to_space_bf16_reference,
+                int8_enc0: Some((int8::raw_costs_reference, int8::enc0_int8_reference)),
+                ..exact
+            },
+        }
+    }
+
+    fn exact(set: KernelSet) -> Kernels {
         match set {
             KernelSet::Simd => Kernels {
                 half_res_yuv: preprocess::half_res_yuv,
                 census: census::census,
                 cost: cost::cost_volume,
                 conv1x1: conv1x1::conv1x1,
+                output_layer: conv1x1::conv1x1,
                 conv3x3: conv3x3::conv3x3,
+                int8_enc0: None,
                 maxpool: pool::maxpool2x2,
                 learned_upsampling: shuffle::conv1x1_depth_to_space,
                 reflect_pad: pad::reflect_pad16,
@@ -113,7 +164,9 @@ impl Kernels {
                 census: census_reference,
                 cost: cost::cost_volume_reference,
                 conv1x1: conv1x1::conv1x1_reference,
+                output_layer: conv1x1::conv1x1_reference,
                 conv3x3: conv3x3::conv3x3_reference,
+                int8_enc0: None,
                 maxpool: pool::maxpool2x2_reference,
                 learned_upsampling: shuffle::conv1x1_depth_to_space_reference,
                 reflect_pad: pad::reflect_pad16_reference,
@@ -139,13 +192,20 @@ pub struct EngineOptions {
     /// Worker threads; `None` = one per available core.
     pub threads: Option<usize>,
     pub kernels: KernelSet,
+    pub precision: Precision,
     /// Largest `width × height` accepted; larger input is an error, not an out-of-memory abort.
     pub max_pixels: usize,
 }
 
 impl Default for EngineOptions {
     fn default() -> Self {
-        EngineOptions { backend: Backend::Cpu, threads: None, kernels: KernelSet::Simd, max_pixels: DEFAULT_MAX_PIXELS }
+        EngineOptions {
+            backend: Backend::Cpu,
+            threads: None,
+            kernels: KernelSet::Simd,
+            precision: Precision::Exact,
+            max_pixels: DEFAULT_MAX_PIXELS,
+        }
     }
 }
 
@@ -162,6 +222,8 @@ pub struct StageTime {
 pub struct Engine {
     model: Model,
     kernels: Kernels,
+    precision: Precision,
+    notice: Option<String>,
     pool: rayon::ThreadPool,
     threads: usize,
     max_pixels: usize,
@@ -174,6 +236,8 @@ pub struct Engine {
 /// Per-thread scratch of the fused cost → signature stage.
 struct SignatureScratch {
     costs: Vec<f32>,
+    /// The fast path's raw u8 costs (whole 32-pixel jobs).
+    raw_costs: Vec<u8>,
     enc0: Vec<f32>,
     enc1: Vec<f32>,
     enc2: Vec<f32>,
@@ -199,10 +263,11 @@ impl Workspace {
         let (h, w) = (height.div_ceil(2), width.div_ceil(2));
         let (plan, slabs) = BufferPlan::new(h, w, padded_len(h), padded_len(w));
         let scratch = || SignatureScratch {
-            costs: vec![0.0; SIGNATURE_TILE * FEATURES],
-            enc0: vec![0.0; SIGNATURE_TILE * 192],
-            enc1: vec![0.0; SIGNATURE_TILE * 96],
-            enc2: vec![0.0; SIGNATURE_TILE * 48],
+            costs: vec![0.0; FAST_SIGNATURE_TILE * FEATURES],
+            raw_costs: vec![0; FAST_SIGNATURE_TILE * FEATURES],
+            enc0: vec![0.0; FAST_SIGNATURE_TILE * 192],
+            enc1: vec![0.0; FAST_SIGNATURE_TILE * 96],
+            enc2: vec![0.0; FAST_SIGNATURE_TILE * 48],
             cost_words: vec![0; cost_scratch_len(w)],
         };
         Workspace {
@@ -268,7 +333,21 @@ impl Engine {
         if options.backend == Backend::Gpu {
             return Err(Error::GpuNotCompiled);
         }
+        let (precision, notice) = match (options.precision, options.backend) {
+            (Precision::Fast, Backend::Gpu) => {
+                return Err(Error::InvalidArgument("the fast precision runs on the CPU backend only".into()));
+            }
+            (Precision::Fast, Backend::Cpu)
+                if options.kernels == KernelSet::Simd && !fdscs_kernels::amx::available() =>
+            {
+                (Precision::Exact, Some("no AMX on this CPU (or the kernel refused it): running fp32".to_string()))
+            }
+            (p, _) => (p, None),
+        };
         let mut model = model;
+        if precision == Precision::Fast {
+            model.prepare_fast();
+        }
         if options.kernels == KernelSet::Simd {
             // The SIMD kernels read only the packed layout: keep one copy of the weights.
             model.drop_reference_layout();
@@ -280,7 +359,9 @@ impl Engine {
             .map_err(|e| Error::InvalidArgument(format!("cannot start {threads} threads: {e}")))?;
         Ok(Engine {
             model,
-            kernels: Kernels::of(options.kernels),
+            kernels: Kernels::of(options.kernels, precision),
+            precision,
+            notice,
             pool,
             threads,
             max_pixels: options.max_pixels,
@@ -293,6 +374,16 @@ impl Engine {
 
     pub fn threads(&self) -> usize {
         self.threads
+    }
+
+    /// The precision this engine runs (`Exact` when `Fast` was asked for without AMX).
+    pub fn precision(&self) -> Precision {
+        self.precision
+    }
+
+    /// Why the engine runs differently from what its options asked, if it does.
+    pub fn notice(&self) -> Option<&str> {
+        self.notice.as_deref()
     }
 
     /// The GPU adapter this engine runs on, if it runs on one.
@@ -361,7 +452,8 @@ impl Engine {
         let mut ws = self.workspace.take().expect("workspace");
         self.profile.clear();
         let Engine { pool, model, kernels, profile, .. } = self;
-        let mut run = Frame { model, kernels, profile, probe };
+        let tuning = Tuning::of(self.precision);
+        let mut run = Frame { model, kernels, tuning, profile, probe };
         pool.install(|| run.frame(&mut ws, left, right, out));
         self.workspace = Some(ws);
         Ok(())
@@ -372,8 +464,35 @@ impl Engine {
 struct Frame<'a, 'p> {
     model: &'a Model,
     kernels: &'a Kernels,
+    tuning: Tuning,
     profile: &'a mut Vec<StageTime>,
     probe: Option<&'a mut ProbeFn<'p>>,
+}
+
+/// Tile and band sizes that suit each precision's kernels (the arithmetic of
+/// an output never depends on them).
+#[derive(Clone, Copy)]
+struct Tuning {
+    signature_tile: usize,
+    carried_band_rows: usize,
+    /// Smallest band of a whole-map 3×3 layer: the fast kernels stage a halo row
+    /// each side of every band, so they get at least this many rows.
+    min_band_rows: usize,
+}
+
+impl Tuning {
+    fn of(precision: Precision) -> Tuning {
+        match precision {
+            Precision::Exact => {
+                Tuning { signature_tile: SIGNATURE_TILE, carried_band_rows: CARRIED_BAND_ROWS, min_band_rows: 1 }
+            }
+            Precision::Fast => Tuning {
+                signature_tile: FAST_SIGNATURE_TILE,
+                carried_band_rows: FAST_CARRIED_BAND_ROWS,
+                min_band_rows: FAST_CARRIED_BAND_ROWS,
+            },
+        }
+    }
 }
 
 /// Multiply-accumulates of a convolution layer over `pixels` output pixels.
@@ -443,21 +562,29 @@ impl Frame<'_, '_> {
         let enc = ["enc0", "enc1", "enc2", "enc3"].map(|n| self.model.weights(n));
         let macs = enc.iter().map(|l| layer_macs(l, h * w)).sum();
         let (cost, conv) = (self.kernels.cost, self.kernels.conv1x1);
+        let int8_enc0 = self.kernels.int8_enc0.zip(self.model.enc0_int8());
         let p = &ws.plan;
         let [yl, yr, cl, cr, signature] = ws.slabs.regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.signature]);
         let (cl, cr) = (bytemuck::cast_slice::<f32, u32>(cl), bytemuck::cast_slice::<f32, u32>(cr));
         let left = CostSide { census: cl, yuv: yl };
         let right = CostSide { census: cr, yuv: yr };
         let scratch = &ws.signature_scratch;
+        let tile = self.tuning.signature_tile;
         self.timed("cost+enc0..enc3", macs, || {
             signature.par_chunks_mut(w * 32).enumerate().for_each(|(y, row)| {
                 let slot = rayon::current_thread_index().unwrap_or(0) % scratch.len();
                 let mut guard = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
                 let s = &mut *guard;
-                for x0 in (0..w).step_by(SIGNATURE_TILE) {
-                    let n = SIGNATURE_TILE.min(w - x0);
-                    cost(left, right, w, y, x0, &mut s.costs[..n * FEATURES], &mut s.cost_words);
-                    conv(&s.costs[..n * FEATURES], n, enc[0], Epilogue::Relu, &mut s.enc0[..n * 192]);
+                for x0 in (0..w).step_by(tile) {
+                    let n = tile.min(w - x0);
+                    if let Some(((raw_costs, enc0_int8), quantised)) = int8_enc0 {
+                        raw_costs(left, right, w, y, x0, &mut s.raw_costs[..n * FEATURES], &mut s.cost_words);
+                        let jobs = n.div_ceil(int8::JOB_PIXELS) * int8::JOB_PIXELS;
+                        enc0_int8(&s.raw_costs[..jobs * FEATURES], n, quantised, &mut s.enc0[..n * 192]);
+                    } else {
+                        cost(left, right, w, y, x0, &mut s.costs[..n * FEATURES], &mut s.cost_words);
+                        conv(&s.costs[..n * FEATURES], n, enc[0], Epilogue::Relu, &mut s.enc0[..n * 192]);
+                    }
                     conv(&s.enc0[..n * 192], n, enc[1], Epilogue::Relu, &mut s.enc1[..n * 96]);
                     conv(&s.enc1[..n * 96], n, enc[2], Epilogue::Relu, &mut s.enc2[..n * 48]);
                     conv(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, &mut row[x0 * 32..(x0 + n) * 32]);
@@ -473,7 +600,8 @@ impl Frame<'_, '_> {
         let k = self.kernels.conv3x3;
         let row_len = width * weights.cout;
         // Bands of at least ~0.5 MMAC keep rayon's overhead small on tiny levels.
-        let band_rows = (500_000 / (row_len * 9 * weights.cin).max(1)).clamp(1, height.max(1));
+        let band_rows =
+            (500_000 / (row_len * 9 * weights.cin).max(1)).max(self.tuning.min_band_rows).clamp(1, height.max(1));
         self.timed(name, layer_macs(weights, height * width), || {
             out.par_chunks_mut(band_rows * row_len).enumerate().for_each(|(band, rows)| {
                 k(src, height, width, weights, Epilogue::Relu, rows, band * band_rows);
@@ -518,7 +646,7 @@ impl Frame<'_, '_> {
         let [lrl, signature, context] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, ws.plan.context]);
         let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
         let start = Instant::now();
-        let band_rows = self.band_rows().min(CARRIED_BAND_ROWS);
+        let band_rows = self.band_rows().min(self.tuning.carried_band_rows);
         self.chunked(&ws.band_scratch, context, w * 32, w, |c0, chunk, s| {
             // Walk down this chunk in small bands; cenc (±2 rows) and cenc1 (±1
             // row) live in windows that carry their overlapping rows downwards.
@@ -582,7 +710,7 @@ impl Frame<'_, '_> {
         let probing = self.probe.is_some();
         let mut padded_probe = Vec::new();
         let start = Instant::now();
-        let band_rows = self.band_rows().min(CARRIED_BAND_ROWS);
+        let band_rows = self.band_rows().min(self.tuning.carried_band_rows);
         self.chunked(&ws.band_scratch, skip5, pw * 32, pw, |c0, chunk, s| {
             // Padded input (±2 rows) and u1u1_5 (±1 row) in windows carried down the chunk.
             let c1 = c0 + chunk.len() / (pw * 32);
@@ -691,7 +819,7 @@ impl Frame<'_, '_> {
             + layer_macs(merge, ph * pw)
             + layer_macs(refine, ph * pw)
             + layer_macs(out_layer, h * w);
-        let (k3, k1, kup) = (self.kernels.conv3x3, self.kernels.conv1x1, self.kernels.learned_upsampling);
+        let (k3, k1, kup) = (self.kernels.conv3x3, self.kernels.output_layer, self.kernels.learned_upsampling);
         let l4 = ws.plan.levels[3];
         let [skip5, up4] = ws.slabs.regions([ws.plan.skip5, l4.up]);
         let (skip5, up4): (&[f32], &[f32]) = (skip5, up4);

@@ -1,10 +1,11 @@
 //! Throughput of the 1×1 and 3×3 SIMD kernels on one core, for tuning.
 //!
-//!   cargo run --release -p fdscs-kernels --example microbench -- CIN1 PIXELS CIN3 COUT3 ROWS
+//!   cargo run --release -p fdscs-kernels --example microbench -- CIN1 PIXELS CIN3 COUT3 ROWS [amx]
 //!
+//! With `amx` as sixth argument it times the bf16 AMX kernels instead.
 //! 1×1: CIN1 → 192 channels on PIXELS pixels (enc0: 384 48, in cache).
 //! 3×3: CIN3 → COUT3 on a ROWS × 624 map (4 rows: in cache; 192: a whole level-5 map).
-use fdscs_kernels::{Concat, ConvWeights, Epilogue, conv1x1, conv3x3};
+use fdscs_kernels::{Concat, ConvWeights, Epilogue, amx, conv1x1, conv3x3};
 use std::time::Instant;
 
 fn arg(i: usize, default: usize) -> usize {
@@ -12,27 +13,39 @@ fn arg(i: usize, default: usize) -> usize {
 }
 
 fn main() {
+    let fast = std::env::args().nth(6).as_deref() == Some("amx");
+    assert!(!fast || amx::available(), "no AMX here");
+    let (k1, k3): (fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]), _) = if fast {
+        (
+            amx::conv::conv1x1_bf16,
+            amx::conv::conv3x3_bf16 as fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [f32], usize),
+        )
+    } else {
+        (conv1x1::conv1x1, conv3x3::conv3x3)
+    };
     let (cin, cout, pixels) = (arg(1, 384), 192, arg(2, 48));
-    let w = ConvWeights::new(1, 1, cin, cout, &vec![0.01; cin * cout], &vec![0.0; cout]);
+    let mut w = ConvWeights::new(1, 1, cin, cout, &vec![0.01; cin * cout], &vec![0.0; cout]);
+    w.pack_tiles();
     let x = vec![0.5f32; pixels * cin];
     let mut out = vec![0.0f32; pixels * cout];
     let reps = 20000;
     let t = Instant::now();
     for _ in 0..reps {
-        conv1x1::conv1x1(&x, pixels, &w, Epilogue::Relu, &mut out);
+        k1(&x, pixels, &w, Epilogue::Relu, &mut out);
         std::hint::black_box(&out);
     }
     let s = t.elapsed().as_secs_f64();
     println!("conv1x1 {cin}->{cout} x{pixels} px: {:.1} GMAC/s", (reps * pixels * cin * cout) as f64 / s / 1e9);
 
     let (cin, cout, h, wd) = (arg(3, 32), arg(4, 32), arg(5, 4), 624);
-    let w = ConvWeights::new(3, 3, cin, cout, &vec![0.01; 9 * cin * cout], &vec![0.0; cout]);
+    let mut w = ConvWeights::new(3, 3, cin, cout, &vec![0.01; 9 * cin * cout], &vec![0.0; cout]);
+    w.pack_tiles();
     let x = vec![0.5f32; h * wd * cin];
     let mut out = vec![0.0f32; h * wd * cout];
     let reps = (1200 / h).max(1);
     let t = Instant::now();
     for _ in 0..reps {
-        conv3x3::conv3x3(Concat::single(&x, cin), h, wd, &w, Epilogue::Relu, &mut out, 0);
+        k3(Concat::single(&x, cin), h, wd, &w, Epilogue::Relu, &mut out, 0);
         std::hint::black_box(&out);
     }
     let s = t.elapsed().as_secs_f64();

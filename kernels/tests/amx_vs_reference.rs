@@ -12,6 +12,9 @@ use fdscs_kernels::amx::conv::{
     conv1x1_bf16, conv1x1_bf16_reference, conv1x1_depth_to_space_bf16, conv1x1_depth_to_space_bf16_reference,
     conv3x3_bf16, conv3x3_bf16_reference,
 };
+use fdscs_kernels::amx::int8::{Enc0Int8, JOB_PIXELS, enc0_int8, enc0_int8_reference, raw_costs, raw_costs_reference};
+use fdscs_kernels::conv1x1::conv1x1_reference;
+use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume_reference};
 use fdscs_kernels::{Concat, ConvWeights, Epilogue};
 use proptest::prelude::*;
 
@@ -28,6 +31,9 @@ impl Rng {
     }
     fn below(&mut self, n: u64) -> u64 {
         self.next() % n
+    }
+    fn u32(&mut self) -> u32 {
+        self.next() as u32
     }
 }
 
@@ -142,4 +148,86 @@ proptest! {
         conv1x1_depth_to_space_bf16_reference(&x, width, &w, Epilogue::Relu, &mut b);
         assert_close(&a, &b, exact, cin);
     }
+
+    #[test]
+    fn raw_costs_are_bit_exact(width in prop::sample::select(vec![1usize, 9, 16, 51, 127, 128, 129, 143, 200]),
+                               x0_frac in 0.0f64..1.0, n in 1usize..40, seed: u64) {
+        let mut r = rng(seed);
+        let sides = random_sides(&mut r, 2, width);
+        let (left, right) = (sides.side(0), sides.side(1));
+        let x0 = ((width as f64 * x0_frac) as usize).min(width - 1);
+        let n = n.min(width - x0);
+        let (mut a, mut b) = (vec![0xA5u8; n * FEATURES], vec![0x5Au8; n * FEATURES]);
+        let mut scratch = vec![0u32; cost_scratch_len(width)];
+        raw_costs(left, right, width, 1, x0, &mut a, &mut scratch);
+        raw_costs_reference(left, right, width, 1, x0, &mut b, &mut scratch);
+        if let Some(i) = (0..a.len()).find(|&i| a[i] != b[i]) {
+            prop_assert!(false, "pixel {} feature {}: {} vs {}", i / FEATURES, i % FEATURES, a[i], b[i]);
+        }
+    }
+
+    #[test]
+    fn enc0_int8_is_bit_exact(pixels in 1usize..70, cout in prop::sample::select(vec![16usize, 32, 48, 192]), seed: u64) {
+        if !amx() { return Ok(()); }
+        let mut r = rng(seed);
+        let w = Enc0Int8::new(&weights(&mut r, 1, FEATURES, cout, false));
+        let raw: Vec<u8> = (0..pixels.div_ceil(JOB_PIXELS) * JOB_PIXELS * FEATURES).map(|_| r.next() as u8).collect();
+        let (mut a, mut b) = (vec![f32::NAN; pixels * cout], vec![f32::NAN; pixels * cout]);
+        enc0_int8(&raw, pixels, &w, &mut a);
+        enc0_int8_reference(&raw, pixels, &w, &mut b);
+        assert_close(&a, &b, true, FEATURES);
+    }
+
+    /// The folding and quantisation are right: int8 enc0 on raw costs tracks
+    /// fp32 enc0 on SPEC's normalised costs within the quantisation error.
+    #[test]
+    fn enc0_int8_tracks_the_fp32_layer(width in 130usize..200, seed: u64) {
+        let mut r = rng(seed);
+        let sides = random_sides(&mut r, 2, width);
+        let (left, right) = (sides.side(0), sides.side(1));
+        let n = JOB_PIXELS;
+        let x0 = width - n;
+        let fp32 = weights(&mut r, 1, FEATURES, 32, false);
+        let w = Enc0Int8::new(&fp32);
+        let mut scratch = vec![0u32; cost_scratch_len(width)];
+        let mut raw = vec![0u8; n * FEATURES];
+        raw_costs_reference(left, right, width, 1, x0, &mut raw, &mut scratch);
+        let mut costs = vec![0.0f32; n * FEATURES];
+        cost_volume_reference(left, right, width, 1, x0, &mut costs, &mut scratch);
+        let (mut quantised, mut exact) = (vec![0.0f32; n * 32], vec![0.0f32; n * 32]);
+        enc0_int8_reference(&raw, n, &w, &mut quantised);
+        conv1x1_reference(&costs, n, &fp32, Epilogue::Relu, &mut exact);
+        let scale = exact.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        for (i, (&q, &e)) in quantised.iter().zip(&exact).enumerate() {
+            prop_assert!((q - e).abs() <= 0.02 * scale, "output {}: {} vs {} (scale {})", i, q, e, scale);
+        }
+    }
+}
+
+/// Census codes (24 set bits at most, as SPEC's 5×5 census) and YUV rows of a
+/// left and a right image, with |ΔU| and |ΔV| inside the fixed quantisation range.
+struct Sides {
+    census: [Vec<u32>; 2],
+    yuv: [Vec<f32>; 2],
+}
+
+impl Sides {
+    fn side(&self, i: usize) -> CostSide<'_> {
+        CostSide { census: &self.census[i], yuv: &self.yuv[i] }
+    }
+}
+
+fn random_sides(r: &mut Rng, height: usize, width: usize) -> Sides {
+    let mut census = || (0..height * width).map(|_| r.u32() & 0x01FF_FFFE).collect::<Vec<u32>>();
+    let census = [census(), census()];
+    let mut yuv = || {
+        (0..height * width * 3)
+            .map(|i| {
+                let unit = (r.next() >> 40) as f32 / (1u64 << 24) as f32;
+                unit * [1.0, 0.45, 0.75][i % 3]
+            })
+            .collect::<Vec<f32>>()
+    };
+    let yuv = [yuv(), yuv()];
+    Sides { census, yuv }
 }

@@ -10,6 +10,7 @@
 //! a dot-product bound and multiples of 0.25 compare exactly.
 
 use super::stage::{f32_to_bf16, stage_flat, stage_rows};
+use super::tiles::TileScope;
 use super::{B_TILE_ELEMENTS, BF16_CHANNELS_PER_STEP, PIXELS_PER_TILE, padded_channels};
 use crate::{Concat, ConvWeights, Epilogue, LANES};
 use std::cell::RefCell;
@@ -70,6 +71,18 @@ fn rounded(x: f32) -> f32 {
     super::bf16_to_f32(f32_to_bf16(x))
 }
 
+/// Stores the first `min(16, room)` of `values` at `at`: a fixed-size copy when
+/// all 16 fit (a variable-length one is a libc call per 64 bytes).
+#[inline(always)]
+fn store16(out: &mut [f32], at: usize, values: &[f32; 16], room: usize) {
+    if room >= LANES {
+        let dst: &mut [f32; 16] = (&mut out[at..at + LANES]).try_into().expect("16 lanes");
+        *dst = *values;
+    } else {
+        out[at..at + room].copy_from_slice(&values[..room]);
+    }
+}
+
 // ---- 1×1 -------------------------------------------------------------------
 
 fn check_1x1(input: &[f32], pixels: usize, w: &ConvWeights, out: &[f32]) {
@@ -99,8 +112,7 @@ pub fn conv1x1_bf16(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epi
     check_1x1(input, pixels, w, out);
     let cout = w.cout;
     gemm_1x1(input, pixels, w, epilogue, |p, co, values| {
-        let n = (cout - co).min(LANES);
-        out[p * cout + co..p * cout + co + n].copy_from_slice(&values[..n]);
+        store16(out, p * cout + co, values, cout - co);
     });
 }
 
@@ -118,18 +130,19 @@ fn gemm_1x1(
         stage_flat(&Concat::single(input, w.cin), pixels, padded, pixels_padded, staged);
         let steps = padded / BF16_CHANNELS_PER_STEP;
         let jobs = Jobs { w, steps, a_stride: padded, epilogue };
-        for p0 in (0..pixels).step_by(JOB_PIXELS) {
-            let base = &staged[p0 * padded..(p0 + JOB_PIXELS) * padded];
-            jobs.run(
-                base,
-                |s| s * BF16_CHANNELS_PER_STEP,
-                |p, co, v| {
-                    if p0 + p < pixels {
-                        emit(p0 + p, co, v);
-                    }
-                },
-            );
-        }
+        let scope = TileScope::begin();
+        jobs.run(
+            &scope,
+            staged,
+            pixels_padded / JOB_PIXELS,
+            |job| job * JOB_PIXELS * padded,
+            |s| s * BF16_CHANNELS_PER_STEP,
+            |job, p, co, v| {
+                if job * JOB_PIXELS + p < pixels {
+                    emit(job * JOB_PIXELS + p, co, v);
+                }
+            },
+        );
     });
 }
 
@@ -186,7 +199,7 @@ pub fn conv1x1_depth_to_space_bf16(
         let lanes = (cout - co).min(LANES);
         if n % LANES == 0 {
             let at = shuffled(p, co, width, n);
-            out_rows[at..at + LANES].copy_from_slice(values);
+            store16(out_rows, at, values, LANES);
         } else {
             for (l, &v) in values.iter().enumerate().take(lanes) {
                 out_rows[shuffled(p, co + l, width, n)] = v;
@@ -267,19 +280,21 @@ pub fn conv3x3_bf16(
             let (tap, k) = (s / per_tap, s % per_tap);
             ((tap / 3) * columns + tap % 3) * padded + k * BF16_CHANNELS_PER_STEP
         };
-        for r in 0..rows {
-            let out_row = &mut out_rows[r * width * cout..(r + 1) * width * cout];
-            for x0 in (0..width).step_by(JOB_PIXELS) {
-                let base = &staged[(r * columns + x0) * padded..((r + 2) * columns + x0 + JOB_PIXELS + 2) * padded];
-                jobs.run(base, offset, |p, co, v| {
-                    let x = x0 + p;
-                    if x < width {
-                        let n = (cout - co).min(LANES);
-                        out_row[x * cout + co..x * cout + co + n].copy_from_slice(&v[..n]);
-                    }
-                });
-            }
-        }
+        let scope = TileScope::begin();
+        let groups = width.div_ceil(JOB_PIXELS);
+        jobs.run(
+            &scope,
+            staged,
+            rows * groups,
+            |job| ((job / groups) * columns + (job % groups) * JOB_PIXELS) * padded,
+            offset,
+            |job, p, co, v| {
+                let (r, x) = (job / groups, (job % groups) * JOB_PIXELS + p);
+                if x < width {
+                    store16(out_rows, (r * width + x) * cout + co, v, cout - co);
+                }
+            },
+        );
     });
 }
 
@@ -296,47 +311,66 @@ struct Jobs<'a> {
 }
 
 impl Jobs<'_> {
-    /// 32 pixels × all output channels. `a` starts at the job's first pixel and
-    /// `offset(s)` is K step `s`'s offset within it; `emit(pixel in job, first
-    /// channel, 16 finished values)` receives every result.
+    /// `jobs` tile jobs of 32 pixels × all output channels. Job `j`'s first
+    /// pixel is at `a[start(j)]` (increasing in `j`) and `offset(s)` is K step
+    /// `s`'s offset from there; `emit(job, pixel in job, first channel, 16
+    /// finished values)` receives every result. Output blocks are the outer loop,
+    /// so a block pair's B tiles stay in L1 across all jobs.
     #[inline(always)]
-    fn run(&self, a: &[u16], offset: impl Fn(usize) -> usize, mut emit: impl FnMut(usize, usize, &[f32; 16])) {
+    fn run(
+        &self,
+        _tiles: &TileScope,
+        a: &[u16],
+        jobs: usize,
+        start: impl Fn(usize) -> usize,
+        offset: impl Fn(usize) -> usize,
+        mut emit: impl FnMut(usize, usize, usize, &[f32; 16]),
+    ) {
         let w = self.w;
         assert!(!w.tiles.is_empty(), "AMX kernel without packed tiles (call ConvWeights::pack_tiles)");
         let blocks = w.blocks();
         let tiles_per_block = self.steps * B_TILE_ELEMENTS;
         assert_eq!(w.tiles.len(), blocks * tiles_per_block, "packed tiles match the layer");
-        // Every A row a job reads: the last step's second block's last pixel, 32 channels.
-        let a_end = offset(self.steps - 1) + (JOB_PIXELS - 1) * self.a_stride + BF16_CHANNELS_PER_STEP;
-        assert!(a_end <= a.len(), "staged input covers the job");
-        let _scope = super::tiles::TileScope::begin();
+        if jobs == 0 {
+            return;
+        }
+        // Every A row the last job reads: its last step's second block's last pixel, 32 channels.
+        let a_end =
+            start(jobs - 1) + offset(self.steps - 1) + (JOB_PIXELS - 1) * self.a_stride + BF16_CHANNELS_PER_STEP;
+        assert!(a_end <= a.len(), "staged input covers the jobs");
         let mut acc = [[0.0f32; 256]; 4];
         for b0 in (0..blocks).step_by(2) {
             let two = b0 + 1 < blocks;
-            // SAFETY: a live TileScope configures 16 × 64-byte tiles. A loads read
-            // rows `offset(s) + (16·i + r)·a_stride .. + 32` elements, all below
-            // `a_end <= a.len()` (asserted; offsets grow with s); B loads read one
-            // packed 512-element tile at `(b·steps + s)·512`, b < blocks
-            // (length asserted); stores write four 1 KB arrays of `acc`.
-            unsafe {
-                self.accumulate(
-                    a.as_ptr(),
-                    &offset,
-                    w.tiles.as_ptr().add(b0 * tiles_per_block),
-                    tiles_per_block,
-                    two,
-                    &mut acc,
-                )
-            };
-            for (j, block) in [b0, b0 + 1].into_iter().enumerate().take(1 + usize::from(two)) {
-                let co = block * LANES;
-                let bias: [f32; 16] = w.packed_bias2[co..co + LANES].try_into().expect("16 lanes");
-                for half in 0..2 {
-                    let tile = &acc[2 * j + half];
-                    for row in 0..PIXELS_PER_TILE {
-                        let values: [f32; 16] =
-                            std::array::from_fn(|o| self.epilogue.apply(tile[row * LANES + o] + bias[o]));
-                        emit(half * PIXELS_PER_TILE + row, co, &values);
+            let bias: [[f32; 16]; 2] = std::array::from_fn(|j| {
+                let co = (b0 + j).min(blocks - 1) * LANES;
+                w.packed_bias2[co..co + LANES].try_into().expect("16 lanes")
+            });
+            for job in 0..jobs {
+                // SAFETY: the live TileScope `_tiles` configures 16 × 64-byte tiles.
+                // A loads read rows `start(job) + offset(s) + (16·i + r)·a_stride .. + 32`
+                // elements, all below `a_end <= a.len()` (asserted for the last job;
+                // starts and offsets increase); B loads read one packed 512-element
+                // tile at `(b·steps + s)·512`, b < blocks (length asserted); stores
+                // write four 1 KB arrays of `acc`.
+                unsafe {
+                    self.accumulate(
+                        a.as_ptr().add(start(job)),
+                        &offset,
+                        w.tiles.as_ptr().add(b0 * tiles_per_block),
+                        tiles_per_block,
+                        two,
+                        &mut acc,
+                    )
+                };
+                for j in 0..1 + usize::from(two) {
+                    let co = (b0 + j) * LANES;
+                    for half in 0..2 {
+                        let tile = &acc[2 * j + half];
+                        for row in 0..PIXELS_PER_TILE {
+                            let values: [f32; 16] =
+                                std::array::from_fn(|o| self.epilogue.apply(tile[row * LANES + o] + bias[j][o]));
+                            emit(job, half * PIXELS_PER_TILE + row, co, &values);
+                        }
                     }
                 }
             }

@@ -17,11 +17,12 @@
 //! Weights are packed once, at load, into B tiles ([`ConvWeights::pack_tiles`]).
 
 pub mod conv;
+pub mod int8;
 mod stage;
 mod tiles;
 
 pub use stage::{bf16_to_f32, f32_to_bf16};
-pub use tiles::available;
+pub use tiles::{DISABLE_ENV, available};
 
 /// Channels per K step of a bf16 tile (32 × 2 bytes = one 64-byte tile row).
 pub const BF16_CHANNELS_PER_STEP: usize = 32;

@@ -7,11 +7,10 @@ use crate::Concat;
 #[inline(always)]
 pub fn f32_to_bf16(x: f32) -> u16 {
     let bits = x.to_bits();
-    if bits & 0x7f80_0000 == 0 {
-        return ((bits >> 16) & 0x8000) as u16;
-    }
-    let rounded = bits.wrapping_add(0x7fff + ((bits >> 16) & 1));
-    (rounded >> 16) as u16
+    let rounded = (bits.wrapping_add(0x7fff + ((bits >> 16) & 1)) >> 16) as u16;
+    let signed_zero = ((bits >> 16) & 0x8000) as u16;
+    // A select, not an early return, so that staging loops vectorise.
+    if bits & 0x7f80_0000 == 0 { signed_zero } else { rounded }
 }
 
 /// bf16 → fp32 (exact).

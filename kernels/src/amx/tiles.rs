@@ -13,17 +13,24 @@ pub const TILE_ROWS: usize = 16;
 /// Bytes of every tile row.
 pub const TILE_ROW_BYTES: usize = 64;
 
-/// Whether AMX-BF16 and AMX-INT8 can run in this process: CPUID says so and the
+/// Whether AMX-BF16 and AMX-INT8 can run in this process: CPUID says so, the
 /// Linux kernel granted the tile-data state (without that grant the first tile
-/// instruction dies of SIGILL). Asked once; later calls are free.
+/// instruction dies of SIGILL), and `FDSCS_NO_AMX` is not set. Asked once;
+/// later calls are free.
 pub fn available() -> bool {
     static AVAILABLE: OnceLock<bool> = OnceLock::new();
     *AVAILABLE.get_or_init(detect)
 }
 
+/// Set to anything but `0` to run as if the CPU had no AMX (checks the fallback).
+pub const DISABLE_ENV: &str = "FDSCS_NO_AMX";
+
 #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
 fn detect() -> bool {
     use std::arch::x86_64::{__cpuid, __cpuid_count};
+    if std::env::var_os(DISABLE_ENV).is_some_and(|v| v != "0") {
+        return false;
+    }
     // SAFETY: CPUID exists on every x86-64 CPU; leaf 7 is asked only when the max
     // leaf allows it. (The intrinsics are safe fns from Rust 1.91, unsafe before.)
     #[allow(unused_unsafe)]

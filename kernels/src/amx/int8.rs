@@ -1,0 +1,375 @@
+//! enc0 on AMX-INT8 over raw costs (the fast path's first signature layer).
+//!
+//! The cost volume is produced as bytes, kind-major per pixel:
+//! `raw[p][k·128 + d]` with `k = 0` the census Hamming count (0..=24, exact),
+//! `k = 1, 2` |ΔU|, |ΔV| quantised as `min(255, round_even(|Δ| / STEP[k]))`.
+//! The fixed steps come from the calibrated maxima in `docs/LOWPREC.md`
+//! (|ΔU| ≤ 0.486, |ΔV| ≤ 0.809 on KITTI 2015 #000000), rounded up to 0.5 and
+//! 0.82 and split in 255 steps; larger differences saturate (they are
+//! non-matches whatever their size). Nothing is derived from the frame.
+//!
+//! SPEC's normalisation `(c − MEAN[k]) · SCALE[k]` is folded into the weights
+//! and bias (exact in real arithmetic): the real weight on raw kind-`k` input
+//! `d` is `E = W[3d+k][o] · SCALE[k] · STEP[k]`, quantised per (output, kind) with
+//! `σ[k][o] = max_d |E| / 127`, and `b' = 2b − Σ W · SCALE · MEAN`. The tiles
+//! sum each kind in its own int32 accumulator (exact), then
+//! `out = relu(b' + σ0·acc0 + σ1·acc1 + σ2·acc2)` in fp32, in that order — so
+//! the reference below is bit-exact to the tiles.
+
+use super::tiles::TileScope;
+use crate::cost::{CostSide, DISPARITIES, FEATURES, MEAN, SCALE, match_columns};
+use crate::{ConvWeights, LANES};
+use wide::{f32x16, u32x16};
+
+/// Quantisation step of each raw cost kind (count, |ΔU|, |ΔV|).
+pub const STEP: [f32; 3] = [1.0, 0.5 / 255.0, 0.82 / 255.0];
+/// Bytes of one K step of an int8 tile row.
+const BYTES_PER_STEP: usize = 64;
+/// K steps per cost kind (128 disparities).
+const STEPS_PER_KIND: usize = DISPARITIES / BYTES_PER_STEP;
+/// Weight-scale groups per cost kind: each group of disparities has its own
+/// scale (and int32 accumulator) per output.
+pub const SCALE_GROUPS_PER_KIND: usize = 2;
+/// Scale groups per output (kind-major, disparities ascending).
+pub const SCALE_GROUPS: usize = 3 * SCALE_GROUPS_PER_KIND;
+const GROUP_DISPARITIES: usize = DISPARITIES / SCALE_GROUPS_PER_KIND;
+const STEPS_PER_GROUP: usize = STEPS_PER_KIND / SCALE_GROUPS_PER_KIND;
+/// Pixels of one tile job (two A tiles).
+pub const JOB_PIXELS: usize = 32;
+
+/// enc0 quantised for the int8 tiles.
+#[derive(Clone, Debug)]
+pub struct Enc0Int8 {
+    pub cout: usize,
+    /// `[kind][d][o]`, the reference layout.
+    pub weights: Vec<i8>,
+    /// `[scale group][o]` (zero-padded to whole blocks).
+    pub scales: Vec<f32>,
+    /// Folded `b'` (zero-padded).
+    pub bias: Vec<f32>,
+    /// B tiles: `[block][step 0..6][K quad (16)][o (16)][4]`.
+    tiles: Vec<i8>,
+}
+
+impl Enc0Int8 {
+    /// Quantises enc0 (`384 → cout`, HWIO still present).
+    pub fn new(enc0: &ConvWeights) -> Enc0Int8 {
+        assert_eq!((enc0.kh, enc0.kw, enc0.cin), (1, 1, FEATURES), "enc0 is a 1×1 layer over the 384 costs");
+        assert!(!enc0.hwio.is_empty(), "quantise before dropping the HWIO layout");
+        let cout = enc0.cout;
+        let padded = cout.div_ceil(LANES) * LANES;
+        let real = |k: usize, d: usize, o: usize| {
+            f64::from(enc0.hwio[(3 * d + k) * cout + o]) * f64::from(SCALE[k]) * f64::from(STEP[k])
+        };
+        let mut weights = vec![0i8; 3 * DISPARITIES * cout];
+        let mut scales = vec![0.0f32; SCALE_GROUPS * padded];
+        let mut bias = vec![0.0f32; padded];
+        for o in 0..cout {
+            let mut fold = f64::from(enc0.bias2[o]);
+            for g in 0..SCALE_GROUPS {
+                let (k, group) = (g / SCALE_GROUPS_PER_KIND, g % SCALE_GROUPS_PER_KIND);
+                let range = group * GROUP_DISPARITIES..(group + 1) * GROUP_DISPARITIES;
+                let max = range.clone().map(|d| real(k, d, o).abs()).fold(0.0, f64::max);
+                let sigma = max / 127.0;
+                scales[g * padded + o] = sigma as f32;
+                for d in range {
+                    let q = if sigma > 0.0 { (real(k, d, o) / sigma).round().clamp(-127.0, 127.0) } else { 0.0 };
+                    weights[(k * DISPARITIES + d) * cout + o] = q as i8;
+                    fold -= f64::from(enc0.hwio[(3 * d + k) * cout + o]) * f64::from(SCALE[k]) * f64::from(MEAN[k]);
+                }
+            }
+            bias[o] = fold as f32;
+        }
+        let blocks = padded / LANES;
+        let steps = 3 * STEPS_PER_KIND;
+        let mut tiles = vec![0i8; blocks * steps * 1024];
+        for b in 0..blocks {
+            for s in 0..steps {
+                let (k, d0) = (s / STEPS_PER_KIND, (s % STEPS_PER_KIND) * BYTES_PER_STEP);
+                for quad in 0..16 {
+                    for l in 0..LANES {
+                        for j in 0..4 {
+                            let o = b * LANES + l;
+                            if o < cout {
+                                tiles[((b * steps + s) * 16 + quad) * 64 + l * 4 + j] =
+                                    weights[(k * DISPARITIES + d0 + 4 * quad + j) * cout + o];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Enc0Int8 { cout, weights, scales, bias, tiles }
+    }
+
+    fn padded(&self) -> usize {
+        self.bias.len()
+    }
+}
+
+// ---- raw costs -------------------------------------------------------------
+
+fn check_costs(left: &CostSide, right: &CostSide, width: usize, y: usize, x0: usize, out: &[u8]) -> usize {
+    assert!(width > 0 && out.len().is_multiple_of(FEATURES), "whole pixels");
+    let n = out.len() / FEATURES;
+    assert!(x0 + n <= width, "tile inside the row");
+    for side in [left, right] {
+        assert!(side.census.len() >= (y + 1) * width && side.yuv.len() == side.census.len() * 3, "inputs cover row y");
+    }
+    n
+}
+
+#[inline(always)]
+fn quantise(delta: f32, kind: usize) -> u8 {
+    (delta * (1.0 / STEP[kind])).round_ties_even().min(255.0) as u8
+}
+
+/// Reference of [`raw_costs`]: the raw costs of pixels `x0 .. x0 + n` of row `y`
+/// (`n = out.len() / 384`), matched as in `cost::cost_volume`.
+pub fn raw_costs_reference(
+    left: CostSide,
+    right: CostSide,
+    width: usize,
+    y: usize,
+    x0: usize,
+    out: &mut [u8],
+    _scratch: &mut [u32],
+) {
+    let n = check_costs(&left, &right, width, y, x0, out);
+    let row = y * width;
+    for p in 0..n {
+        for d in 0..DISPARITIES {
+            let (l, r) = match_columns(x0 + p, d, width);
+            let (l, r) = (row + l, row + r);
+            let dst = &mut out[p * FEATURES..(p + 1) * FEATURES];
+            dst[d] = (left.census[l] ^ right.census[r]).count_ones() as u8;
+            dst[DISPARITIES + d] = quantise((left.yuv[l * 3 + 1] - right.yuv[r * 3 + 1]).abs(), 1);
+            dst[2 * DISPARITIES + d] = quantise((left.yuv[l * 3 + 2] - right.yuv[r * 3 + 2]).abs(), 2);
+        }
+    }
+}
+
+/// SIMD kernel: 16 disparities at once from the right row laid out reversed in
+/// `scratch` (as `cost::cost_volume` does, same scratch size), each kind's 16
+/// bytes stored contiguously.
+pub fn raw_costs(
+    left: CostSide,
+    right: CostSide,
+    width: usize,
+    y: usize,
+    x0: usize,
+    out: &mut [u8],
+    scratch: &mut [u32],
+) {
+    let n = check_costs(&left, &right, width, y, x0, out);
+    assert!(scratch.len() >= crate::cost::cost_scratch_len(width), "scratch size");
+    let row = y * width;
+    let (rev_census, rest) = scratch.split_at_mut(width);
+    let (rev_u, rev_v) = rest.split_at_mut(width);
+    let lo = x0.saturating_sub(DISPARITIES - 1);
+    for rx in lo..x0 + n {
+        let i = width - 1 - rx;
+        rev_census[i] = right.census[row + rx];
+        rev_u[i] = right.yuv[(row + rx) * 3 + 1].to_bits();
+        rev_v[i] = right.yuv[(row + rx) * 3 + 2].to_bits();
+    }
+    let inv = [f32x16::splat(1.0 / STEP[1]), f32x16::splat(1.0 / STEP[2])];
+    let max = wide::i32x16::splat(255);
+    for p in 0..n {
+        let x = x0 + p;
+        let dst = &mut out[p * FEATURES..(p + 1) * FEATURES];
+        let lc = u32x16::splat(left.census[row + x]);
+        let lu = f32x16::splat(left.yuv[(row + x) * 3 + 1]);
+        let lv = f32x16::splat(left.yuv[(row + x) * 3 + 2]);
+        for d0 in (0..DISPARITIES).step_by(16) {
+            if x < d0 + 15 {
+                for d in d0..d0 + 16 {
+                    let (l, r) = match_columns(x, d, width);
+                    let (l, r) = (row + l, row + r);
+                    dst[d] = (left.census[l] ^ right.census[r]).count_ones() as u8;
+                    dst[DISPARITIES + d] = quantise((left.yuv[l * 3 + 1] - right.yuv[r * 3 + 1]).abs(), 1);
+                    dst[2 * DISPARITIES + d] = quantise((left.yuv[l * 3 + 2] - right.yuv[r * 3 + 2]).abs(), 2);
+                }
+                continue;
+            }
+            let at = width - 1 - x + d0;
+            let hamming = (lc ^ load_u32(rev_census, at)).count_ones_lanes();
+            let du = (lu - bytemuck::cast::<u32x16, f32x16>(load_u32(rev_u, at))).abs();
+            let dv = (lv - bytemuck::cast::<u32x16, f32x16>(load_u32(rev_v, at))).abs();
+            // round_int() rounds half to even, as the reference's round_ties_even
+            // (wide's round() rounds half away from zero).
+            let qu = (du * inv[0]).round_int().min(max);
+            let qv = (dv * inv[1]).round_int().min(max);
+            let (h, qu, qv) = (hamming.to_array(), qu.to_array(), qv.to_array());
+            for l in 0..16 {
+                dst[d0 + l] = h[l] as u8;
+                dst[DISPARITIES + d0 + l] = qu[l] as u8;
+                dst[2 * DISPARITIES + d0 + l] = qv[l] as u8;
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn load_u32(s: &[u32], at: usize) -> u32x16 {
+    let a: [u32; 16] = s[at..at + 16].try_into().expect("16 lanes");
+    u32x16::from(a)
+}
+
+/// Per-lane bit count (SWAR), as `cost::cost_volume`.
+trait CountOnes {
+    fn count_ones_lanes(self) -> u32x16;
+}
+
+impl CountOnes for u32x16 {
+    #[inline(always)]
+    fn count_ones_lanes(self) -> u32x16 {
+        let v = self - ((self >> 1) & u32x16::splat(0x5555_5555));
+        let v = (v & u32x16::splat(0x3333_3333)) + ((v >> 2) & u32x16::splat(0x3333_3333));
+        let v = (v + (v >> 4)) & u32x16::splat(0x0F0F_0F0F);
+        (v * u32x16::splat(0x0101_0101)) >> 24
+    }
+}
+
+// ---- enc0 ------------------------------------------------------------------
+
+fn check_enc0(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &[f32]) {
+    assert!(raw.len() >= pixels.div_ceil(JOB_PIXELS) * JOB_PIXELS * FEATURES, "raw costs in whole 32-pixel jobs");
+    assert_eq!(out.len(), pixels * w.cout, "output size");
+}
+
+/// Reference of [`enc0_int8`]: integer sums per kind, then the fp32 combination.
+/// `raw` holds `pixels` rounded up to 32 (the rows past `pixels` are not read).
+pub fn enc0_int8_reference(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
+    check_enc0(raw, pixels, w, out);
+    let (cout, padded) = (w.cout, w.padded());
+    for p in 0..pixels {
+        for o in 0..cout {
+            let mut value = w.bias[o];
+            for g in 0..SCALE_GROUPS {
+                // Group g is raw bytes g·64 .. (kind-major, disparities ascending).
+                let mut acc = 0i32;
+                for i in g * GROUP_DISPARITIES..(g + 1) * GROUP_DISPARITIES {
+                    acc += i32::from(raw[p * FEATURES + i]) * i32::from(w.weights[i * cout + o]);
+                }
+                value += w.scales[g * padded + o] * acc as f32;
+            }
+            out[p * cout + o] = value.max(0.0);
+        }
+    }
+}
+
+/// enc0 on AMX-INT8 (`tdpbusd`, u8 costs × s8 weights), ReLU fused. The raw
+/// costs are the A tiles as they are (384 bytes a pixel), so nothing is staged.
+pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
+    check_enc0(raw, pixels, w, out);
+    let (cout, padded) = (w.cout, w.padded());
+    let blocks = padded / LANES;
+    let steps = 3 * STEPS_PER_KIND;
+    assert_eq!(w.tiles.len(), blocks * steps * 1024, "packed tiles");
+    let jobs = pixels.div_ceil(JOB_PIXELS);
+    let scope = TileScope::begin();
+    let mut acc = [[0i32; 256]; 4];
+    // Tile t (pixel half t % 2, block b0 + t / 2), row r: 16 outputs in one vector.
+    let mut value = [[f32x16::ZERO; 16]; 4];
+    let lanes = |v: &[f32], at: usize| f32x16::from(<[f32; 16]>::try_from(&v[at..at + LANES]).expect("16 lanes"));
+    for b0 in (0..blocks).step_by(2) {
+        let two = b0 + 1 < blocks;
+        let tiles = if two { 4 } else { 2 };
+        for job in 0..jobs {
+            for (t, rows) in value.iter_mut().enumerate().take(tiles) {
+                *rows = [lanes(&w.bias, (b0 + t / 2) * LANES); 16];
+            }
+            for g in 0..SCALE_GROUPS {
+                // SAFETY: the scope configures 16 × 64-byte tiles; A rows are
+                // `raw[(32·job + r)·384 + 64·s ..][..64]`, r < 32, inside `raw`
+                // (checked: whole jobs); B tiles are 1 KB at `((b·6 + s)·1024)`,
+                // b < blocks (length asserted); stores fill `acc`'s 1 KB arrays.
+                unsafe {
+                    accumulate_group(&scope, raw.as_ptr().add(job * JOB_PIXELS * FEATURES), w, b0, two, g, &mut acc)
+                };
+                for (t, rows) in value.iter_mut().enumerate().take(tiles) {
+                    let sigma = lanes(&w.scales, g * padded + (b0 + t / 2) * LANES);
+                    for (r, v) in rows.iter_mut().enumerate() {
+                        let sums: [i32; 16] = acc[t][r * LANES..(r + 1) * LANES].try_into().expect("16 lanes");
+                        // Multiply, then add: two roundings, as the reference.
+                        *v += sigma * f32x16::from_i32x16(wide::i32x16::from(sums));
+                    }
+                }
+            }
+            for (t, rows) in value.iter().enumerate().take(tiles) {
+                let co = (b0 + t / 2) * LANES;
+                let n = (cout - co).min(LANES);
+                for (r, v) in rows.iter().enumerate() {
+                    let p = job * JOB_PIXELS + (t % 2) * 16 + r;
+                    if p < pixels {
+                        let v = v.max(f32x16::ZERO).to_array();
+                        if n == LANES {
+                            let dst: &mut [f32; 16] = (&mut out[p * cout + co..][..LANES]).try_into().expect("16");
+                            *dst = v;
+                        } else {
+                            out[p * cout + co..p * cout + co + n].copy_from_slice(&v[..n]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// One scale group's K steps into four int32 tiles: `acc[2j + half]` = pixels
+/// `16·half ..` × block `b0 + j`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn accumulate_group(
+    _tiles: &TileScope,
+    a: *const u8,
+    w: &Enc0Int8,
+    b0: usize,
+    two: bool,
+    group: usize,
+    acc: &mut [[i32; 256]; 4],
+) {
+    use super::tiles::tile;
+    let steps = 3 * STEPS_PER_KIND;
+    // SAFETY: the caller's contract (see `enc0_int8`).
+    unsafe {
+        let b = w.tiles.as_ptr();
+        tile!(zero 0);
+        tile!(zero 1);
+        tile!(zero 2);
+        tile!(zero 3);
+        for s in group * STEPS_PER_GROUP..(group + 1) * STEPS_PER_GROUP {
+            let pa = a.add(s * BYTES_PER_STEP);
+            tile!(load 4, pa, FEATURES);
+            tile!(load 5, pa.add(16 * FEATURES), FEATURES);
+            tile!(load 6, b.add((b0 * steps + s) * 1024), 64usize);
+            tile!(u8s8 0 += 4 * 6);
+            tile!(u8s8 1 += 5 * 6);
+            if two {
+                tile!(load 7, b.add(((b0 + 1) * steps + s) * 1024), 64usize);
+                tile!(u8s8 2 += 4 * 7);
+                tile!(u8s8 3 += 5 * 7);
+            }
+        }
+        tile!(store 0, acc[0].as_mut_ptr(), 64usize);
+        tile!(store 1, acc[1].as_mut_ptr(), 64usize);
+        if two {
+            tile!(store 2, acc[2].as_mut_ptr(), 64usize);
+            tile!(store 3, acc[3].as_mut_ptr(), 64usize);
+        }
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn accumulate_group(
+    _tiles: &TileScope,
+    _a: *const u8,
+    _w: &Enc0Int8,
+    _b0: usize,
+    _two: bool,
+    _group: usize,
+    _acc: &mut [[i32; 256]; 4],
+) {
+    unreachable!("TileScope::begin refuses to start without AMX")
+}
