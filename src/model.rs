@@ -139,6 +139,21 @@ impl Model {
         self.enc0_int8 = Some(Enc0Int8::new(self.weights("enc0")));
     }
 
+    /// Frees what the fast SIMD path never reads: the fp32 panels of the layers
+    /// that run on tiles, and enc0's bf16 tiles (enc0 runs on int8).
+    pub(crate) fn drop_unused_by_fast_path(&mut self) {
+        for (spec, layer) in LAYERS.iter().zip(self.layers.iter_mut()) {
+            match spec.name {
+                "out" => layer.tiles = Vec::new(),
+                "enc0" => {
+                    layer.tiles = Vec::new();
+                    layer.packed = Vec::new();
+                }
+                _ => layer.packed = Vec::new(),
+            }
+        }
+    }
+
     pub(crate) fn enc0_int8(&self) -> Option<&Enc0Int8> {
         self.enc0_int8.as_ref()
     }

@@ -351,6 +351,10 @@ impl Engine {
         if options.kernels == KernelSet::Simd {
             // The SIMD kernels read only the packed layout: keep one copy of the weights.
             model.drop_reference_layout();
+            if precision == Precision::Fast {
+                // ... and the fast path only the tiles, but for `out` (fp32).
+                model.drop_unused_by_fast_path();
+            }
         }
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -455,6 +459,11 @@ impl Engine {
         let tuning = Tuning::of(self.precision);
         let mut run = Frame { model, kernels, tuning, profile, probe };
         pool.install(|| run.frame(&mut ws, left, right, out));
+        if !reuse && self.precision == Precision::Fast {
+            // The fast kernels' per-thread bf16 staging grew during this first
+            // frame; give every worker the largest, so no later frame allocates.
+            self.pool.broadcast(|_| amx::reserve_staging());
+        }
         self.workspace = Some(ws);
         Ok(())
     }

@@ -4,7 +4,7 @@
 mod common;
 
 use common::*;
-use fdscs::{Engine, EngineOptions};
+use fdscs::{Engine, EngineOptions, Precision};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
@@ -46,14 +46,24 @@ fn the_second_frame_allocates_nothing() {
     };
     let Some(model) = model() else { return };
     let (l, r) = pair(&dir);
-    let mut engine = Engine::with_options(model, EngineOptions { threads: Some(2), ..Default::default() }).unwrap();
-    let mut out = vec![0.0; l.width * l.height];
-    engine.infer_into(&l.view(), &r.view(), &mut out).unwrap();
-    let first = out.clone();
-    ALLOCATIONS.store(0, Ordering::SeqCst);
-    COUNTING.store(true, Ordering::SeqCst);
-    engine.infer_into(&l.view(), &r.view(), &mut out).unwrap();
-    COUNTING.store(false, Ordering::SeqCst);
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0, "allocations in a steady-state frame");
-    assert_eq!(first, out, "the same frame twice gives the same result");
+    // The fast path too where it runs (its kernels stage rows in per-thread buffers).
+    let mut precisions = vec![Precision::Exact];
+    if fdscs_kernels::amx::available() {
+        precisions.push(Precision::Fast);
+    }
+    for precision in precisions {
+        let options = EngineOptions { threads: Some(2), precision, ..Default::default() };
+        let mut engine = Engine::with_options(model.clone(), options).unwrap();
+        let mut out = vec![0.0; l.width * l.height];
+        engine.infer_into(&l.view(), &r.view(), &mut out).unwrap();
+        let first = out.clone();
+        ALLOCATIONS.store(0, Ordering::SeqCst);
+        COUNTING.store(true, Ordering::SeqCst);
+        for _ in 0..3 {
+            engine.infer_into(&l.view(), &r.view(), &mut out).unwrap();
+        }
+        COUNTING.store(false, Ordering::SeqCst);
+        assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0, "{precision:?}: allocations in steady-state frames");
+        assert_eq!(first, out, "{precision:?}: the same frame twice gives the same result");
+    }
 }

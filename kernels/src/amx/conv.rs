@@ -14,6 +14,8 @@ use super::tiles::TileScope;
 use super::{B_TILE_ELEMENTS, BF16_CHANNELS_PER_STEP, PIXELS_PER_TILE, padded_channels};
 use crate::{Concat, ConvWeights, Epilogue, LANES};
 use std::cell::RefCell;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use wide::f32x16;
 
 /// Pixels of one tile job (two A tiles).
 const JOB_PIXELS: usize = 2 * PIXELS_PER_TILE;
@@ -56,7 +58,11 @@ thread_local! {
     static STAGED: RefCell<Vec<u16>> = const { RefCell::new(Vec::new()) };
 }
 
+/// The largest staging any thread has needed so far (elements).
+static STAGED_HIGH_WATER: AtomicUsize = AtomicUsize::new(0);
+
 fn with_staged<R>(len: usize, f: impl FnOnce(&mut [u16]) -> R) -> R {
+    STAGED_HIGH_WATER.fetch_max(len, Ordering::Relaxed);
     STAGED.with(|cell| {
         let mut staged = cell.borrow_mut();
         if staged.len() < len {
@@ -64,6 +70,19 @@ fn with_staged<R>(len: usize, f: impl FnOnce(&mut [u16]) -> R) -> R {
         }
         f(&mut staged[..len])
     })
+}
+
+/// Grows the calling thread's staging to the largest any thread has needed.
+/// A driver calls it on every worker after a first frame, so that a later frame
+/// never allocates, whichever thread runs which band.
+pub fn reserve_staging() {
+    let len = STAGED_HIGH_WATER.load(Ordering::Relaxed);
+    STAGED.with(|cell| {
+        let mut staged = cell.borrow_mut();
+        if staged.len() < len {
+            staged.resize(len, 0);
+        }
+    });
 }
 
 #[inline(always)]
@@ -137,9 +156,10 @@ fn gemm_1x1(
             pixels_padded / JOB_PIXELS,
             |job| job * JOB_PIXELS * padded,
             |s| s * BF16_CHANNELS_PER_STEP,
-            |job, p, co, v| {
-                if job * JOB_PIXELS + p < pixels {
-                    emit(job * JOB_PIXELS + p, co, v);
+            |job, p0, co, tile| {
+                let p0 = job * JOB_PIXELS + p0;
+                for (p, row) in (p0..pixels).zip(tile) {
+                    emit(p, co, row);
                 }
             },
         );
@@ -288,10 +308,11 @@ pub fn conv3x3_bf16(
             rows * groups,
             |job| ((job / groups) * columns + (job % groups) * JOB_PIXELS) * padded,
             offset,
-            |job, p, co, v| {
-                let (r, x) = (job / groups, (job % groups) * JOB_PIXELS + p);
-                if x < width {
-                    store16(out_rows, (r * width + x) * cout + co, v, cout - co);
+            |job, p0, co, tile| {
+                let (r, x0) = (job / groups, (job % groups) * JOB_PIXELS + p0);
+                let base = (r * width + x0) * cout + co;
+                for (i, row) in tile.iter().take(width.saturating_sub(x0)).enumerate() {
+                    store16(out_rows, base + i * cout, row, cout - co);
                 }
             },
         );
@@ -299,6 +320,24 @@ pub fn conv3x3_bf16(
 }
 
 // ---- the tile job ----------------------------------------------------------
+
+/// Bias and epilogue on one stored accumulator tile, in place, a row (16
+/// outputs of one pixel) a vector.
+#[inline(always)]
+fn finish(tile: &mut [f32; 256], bias: f32x16, epilogue: Epilogue) -> &[[f32; 16]; 16] {
+    let rows: &mut [[f32; 16]; 16] = bytemuck::cast_mut(tile);
+    let apply = |f: &dyn Fn(f32x16) -> f32x16, rows: &mut [[f32; 16]; 16]| {
+        for row in rows.iter_mut() {
+            *row = f(f32x16::from(*row) + bias).to_array();
+        }
+    };
+    match epilogue {
+        Epilogue::Relu => apply(&|v| v.max(f32x16::ZERO), rows),
+        Epilogue::Linear => apply(&|v| v, rows),
+        Epilogue::ReluAfterOffset(o) => apply(&|v| (v + f32x16::splat(o)).max(f32x16::ZERO), rows),
+    }
+    rows
+}
 
 /// What every tile job of one call shares.
 struct Jobs<'a> {
@@ -313,8 +352,8 @@ struct Jobs<'a> {
 impl Jobs<'_> {
     /// `jobs` tile jobs of 32 pixels × all output channels. Job `j`'s first
     /// pixel is at `a[start(j)]` (increasing in `j`) and `offset(s)` is K step
-    /// `s`'s offset from there; `emit(job, pixel in job, first channel, 16
-    /// finished values)` receives every result. Output blocks are the outer loop,
+    /// `s`'s offset from there; `emit(job, first pixel in job (0 or 16), first
+    /// channel, 16 pixels × 16 finished values)` receives every result. Output blocks are the outer loop,
     /// so a block pair's B tiles stay in L1 across all jobs.
     #[inline(always)]
     fn run(
@@ -324,7 +363,7 @@ impl Jobs<'_> {
         jobs: usize,
         start: impl Fn(usize) -> usize,
         offset: impl Fn(usize) -> usize,
-        mut emit: impl FnMut(usize, usize, usize, &[f32; 16]),
+        mut emit: impl FnMut(usize, usize, usize, &[[f32; 16]; 16]),
     ) {
         let w = self.w;
         assert!(!w.tiles.is_empty(), "AMX kernel without packed tiles (call ConvWeights::pack_tiles)");
@@ -341,9 +380,9 @@ impl Jobs<'_> {
         let mut acc = [[0.0f32; 256]; 4];
         for b0 in (0..blocks).step_by(2) {
             let two = b0 + 1 < blocks;
-            let bias: [[f32; 16]; 2] = std::array::from_fn(|j| {
+            let bias: [f32x16; 2] = std::array::from_fn(|j| {
                 let co = (b0 + j).min(blocks - 1) * LANES;
-                w.packed_bias2[co..co + LANES].try_into().expect("16 lanes")
+                f32x16::from(<[f32; 16]>::try_from(&w.packed_bias2[co..co + LANES]).expect("16 lanes"))
             });
             for job in 0..jobs {
                 // SAFETY: the live TileScope `_tiles` configures 16 × 64-byte tiles.
@@ -363,14 +402,9 @@ impl Jobs<'_> {
                     )
                 };
                 for j in 0..1 + usize::from(two) {
-                    let co = (b0 + j) * LANES;
                     for half in 0..2 {
-                        let tile = &acc[2 * j + half];
-                        for row in 0..PIXELS_PER_TILE {
-                            let values: [f32; 16] =
-                                std::array::from_fn(|o| self.epilogue.apply(tile[row * LANES + o] + bias[j][o]));
-                            emit(job, half * PIXELS_PER_TILE + row, co, &values);
-                        }
+                        let tile = finish(&mut acc[2 * j + half], bias[j], self.epilogue);
+                        emit(job, half * PIXELS_PER_TILE, (b0 + j) * LANES, tile);
                     }
                 }
             }

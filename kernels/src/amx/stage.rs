@@ -19,6 +19,21 @@ pub fn bf16_to_f32(h: u16) -> f32 {
     f32::from_bits(u32::from(h) << 16)
 }
 
+/// Rounds a run of floats into bf16 (one loop the compiler vectorises).
+#[inline(always)]
+fn round_run(src: &[f32], dst: &mut [u16]) {
+    for (d, &s) in dst.iter_mut().zip(src) {
+        *d = f32_to_bf16(s);
+    }
+}
+
+/// Whether `src` is one map whose pixels already have `padded` channels, so
+/// that consecutive pixels stage as one contiguous run.
+#[inline(always)]
+fn contiguous(src: &Concat, padded: usize) -> bool {
+    src.second_channels == 0 && src.first_channels == padded
+}
+
 /// Writes pixel `pixel` of `src` as `padded` bf16 channels (zeros past `src.channels()`).
 #[inline(always)]
 pub(crate) fn stage_pixel(src: &Concat, pixel: usize, dst: &mut [u16]) {
@@ -37,8 +52,12 @@ pub(crate) fn stage_pixel(src: &Concat, pixel: usize, dst: &mut [u16]) {
 /// Stages `pixels` consecutive pixels of a flat map into `pixels_padded` rows of
 /// `padded` channels; rows past `pixels` are zero.
 pub(crate) fn stage_flat(src: &Concat, pixels: usize, padded: usize, pixels_padded: usize, staged: &mut [u16]) {
-    for p in 0..pixels {
-        stage_pixel(src, p, &mut staged[p * padded..(p + 1) * padded]);
+    if contiguous(src, padded) {
+        round_run(&src.first[..pixels * padded], &mut staged[..pixels * padded]);
+    } else {
+        for p in 0..pixels {
+            stage_pixel(src, p, &mut staged[p * padded..(p + 1) * padded]);
+        }
     }
     staged[pixels * padded..pixels_padded * padded].fill(0);
 }
@@ -65,8 +84,13 @@ pub(crate) fn stage_rows(
             continue;
         }
         row[..padded].fill(0);
-        for x in 0..width {
-            stage_pixel(src, y * width + x, &mut row[(x + 1) * padded..(x + 2) * padded]);
+        if contiguous(src, padded) {
+            let pixels = &src.first[y * width * padded..(y + 1) * width * padded];
+            round_run(pixels, &mut row[padded..(width + 1) * padded]);
+        } else {
+            for x in 0..width {
+                stage_pixel(src, y * width + x, &mut row[(x + 1) * padded..(x + 2) * padded]);
+            }
         }
         row[(width + 1) * padded..].fill(0);
     }

@@ -1,0 +1,204 @@
+//! `Precision::Fast` (enc0 on AMX-INT8, the other convolutions on AMX-BF16):
+//! accuracy against the fp32 path and the ground truth, determinism, the
+//! fallback without AMX, and that the tiles agree with their emulation.
+//!
+//! On a CPU without AMX the accuracy test runs the fast path's references
+//! (`KernelSet::Reference`: the same quantisation and bf16 rounding, emulated in
+//! scalar code), so the arithmetic model is checked on every machine; the tests
+//! that need the tiles themselves say so on stderr and pass.
+
+mod common;
+
+use common::*;
+use fdscs::eval::{Counts, Sample, discover, load_truth, score};
+use fdscs::{Backend, Engine, EngineOptions, Error, KernelSet, Model, Precision};
+use std::process::Command;
+
+fn amx() -> bool {
+    let ok = fdscs_kernels::amx::available();
+    if !ok {
+        eprintln!("no AMX here: the fast path's tiles cannot run (the emulation is tested instead)");
+    }
+    ok
+}
+
+fn engine(model: &Model, precision: Precision, kernels: KernelSet, threads: usize) -> Engine {
+    let options = EngineOptions { precision, kernels, threads: Some(threads), ..Default::default() };
+    let engine = Engine::with_options(model.clone(), options).unwrap();
+    assert_eq!(engine.precision(), precision, "{:?}", engine.notice());
+    engine
+}
+
+/// The fast engine: the tiles where AMX runs, else their scalar emulation.
+fn fast_engine(model: &Model) -> Engine {
+    let kernels = if fdscs_kernels::amx::available() { KernelSet::Simd } else { KernelSet::Reference };
+    engine(model, Precision::Fast, kernels, 2)
+}
+
+fn infer(engine: &mut Engine, sample: &Sample) -> Vec<f32> {
+    let l = fdscs::io::load_rgb(&sample.left).unwrap();
+    let r = fdscs::io::load_rgb(&sample.right).unwrap();
+    engine.infer(&l.view(), &r.view()).unwrap()
+}
+
+/// Percentage of pixels whose disparity moved by more than 3 px.
+fn moved_percent(a: &[f32], b: &[f32]) -> f64 {
+    let moved = a.iter().zip(b).filter(|(x, y)| (*x - *y).abs() > 3.0).count();
+    100.0 * moved as f64 / a.len() as f64
+}
+
+/// Issue acceptance on the KITTI pairs: D1 within +0.05 pp of fp32, EPE within
+/// +0.03 px, fewer than 0.5 % of pixels moving by more than 3 px.
+#[test]
+fn fast_path_keeps_kitti_accuracy() {
+    let Some(model) = model() else { return };
+    let (mut exact, mut fast) = (Engine::new(model.clone()).unwrap(), fast_engine(&model));
+    for set in ["kitti2015", "kitti2012"] {
+        let Some(dir) = require(shared_dir().join("data").join(set)) else { return };
+        for sample in discover(&dir).unwrap() {
+            let truth = load_truth(&sample).unwrap();
+            let (e, f) = (infer(&mut exact, &sample), infer(&mut fast, &sample));
+            let (se, sf) = (score(&e, &truth).all, score(&f, &truth).all);
+            let moved = moved_percent(&f, &e);
+            eprintln!(
+                "{set}/{}: fp32 EPE {:.3} D1 {:.3} | fast EPE {:.3} D1 {:.3} | moved >3px {moved:.3} %",
+                sample.name,
+                se.epe(),
+                se.d1(),
+                sf.epe(),
+                sf.d1()
+            );
+            assert!(sf.d1() <= se.d1() + 0.05, "{set}: D1 {} vs fp32 {}", sf.d1(), se.d1());
+            assert!(sf.epe() <= se.epe() + 0.03, "{set}: EPE {} vs fp32 {}", sf.epe(), se.epe());
+            assert!(moved < 0.5, "{set}: {moved} % of pixels moved by > 3 px");
+        }
+    }
+}
+
+/// Middlebury, pooled over every pair in `../shared/data` (D1 within +0.5 pp of
+/// fp32). Per pair, Tsukuba misses this (docs/PERFORMANCE.md); the emulation
+/// is too slow for these sizes, so this needs the tiles.
+#[test]
+fn fast_path_keeps_middlebury_accuracy_pooled() {
+    let Some(model) = model() else { return };
+    if !amx() {
+        return;
+    }
+    let (mut exact, mut fast) = (Engine::new(model.clone()).unwrap(), fast_engine(&model));
+    let (mut pooled_exact, mut pooled_fast) = (Counts::default(), Counts::default());
+    for set in ["middlebury2001", "middlebury2003", "middlebury2014"] {
+        let Some(dir) = require(shared_dir().join("data").join(set)) else { return };
+        for sample in discover(&dir).unwrap() {
+            let truth = load_truth(&sample).unwrap();
+            let (e, f) = (infer(&mut exact, &sample), infer(&mut fast, &sample));
+            let (se, sf) = (score(&e, &truth).all, score(&f, &truth).all);
+            eprintln!("{set}/{}: D1 fp32 {:.3} fast {:.3}", sample.name, se.d1(), sf.d1());
+            pooled_exact.add(&se);
+            pooled_fast.add(&sf);
+        }
+    }
+    let (e, f) = (pooled_exact.d1(), pooled_fast.d1());
+    eprintln!("Middlebury pooled: D1 fp32 {e:.3} fast {f:.3}");
+    assert!(f <= e + 0.5, "pooled Middlebury D1 {f} vs fp32 {e}");
+}
+
+#[test]
+fn fast_path_is_bitwise_independent_of_threads_and_probing() {
+    let Some(model) = model() else { return };
+    if !amx() {
+        return;
+    }
+    for case in ["synth_37x261", "synth_61x285"] {
+        let Some(dir) = golden_case(case) else { return };
+        let (l, r) = pair(&dir);
+        let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+        let runs: Vec<Vec<u32>> = [1, 2, 3]
+            .map(|threads| {
+                let mut e = engine(&model, Precision::Fast, KernelSet::Simd, threads);
+                bits(&e.infer(&l.view(), &r.view()).unwrap())
+            })
+            .into();
+        assert!(runs[0] == runs[1] && runs[1] == runs[2], "{case}: thread count changed the fast output");
+        let mut e = engine(&model, Precision::Fast, KernelSet::Simd, 2);
+        let mut probed = vec![0.0; l.width * l.height];
+        e.infer_probed(&l.view(), &r.view(), &mut probed, &mut |_, _| {}).unwrap();
+        assert_eq!(bits(&probed), runs[0], "{case}: probing changed the fast output");
+    }
+}
+
+/// The engine on tiles is closer to the engine on the emulating references
+/// than to fp32: they differ only in the tile unit's internal summation order.
+#[test]
+fn fast_tiles_track_their_emulation_through_the_network() {
+    let Some(model) = model() else { return };
+    if !amx() {
+        return;
+    }
+    let Some(dir) = golden_case("synth_61x285") else { return };
+    let (l, r) = pair(&dir);
+    let tiles = engine(&model, Precision::Fast, KernelSet::Simd, 2).infer(&l.view(), &r.view()).unwrap();
+    let emulated = engine(&model, Precision::Fast, KernelSet::Reference, 2).infer(&l.view(), &r.view()).unwrap();
+    let exact = Engine::new(model.clone()).unwrap().infer(&l.view(), &r.view()).unwrap();
+    // Differences come from summation order only, so the emulation models the
+    // tiles much better than fp32 does (measured: median 0.024 px vs 0.074 px).
+    for q in [0.5, 0.9, 0.99] {
+        let (to_emulation, to_fp32) = (quantile_abs_error(&tiles, &emulated, q), quantile_abs_error(&tiles, &exact, q));
+        eprintln!("quantile {q}: tiles vs emulation {to_emulation} px, tiles vs fp32 {to_fp32} px");
+        assert!(
+            to_emulation <= 0.7 * to_fp32,
+            "quantile {q}: {to_emulation} px from the emulation, {to_fp32} from fp32"
+        );
+    }
+    assert!(tiles != exact, "the fast path ran the fp32 kernels");
+}
+
+#[test]
+fn fast_on_the_gpu_backend_is_a_typed_error() {
+    let Some(model) = model() else { return };
+    let options = EngineOptions { precision: Precision::Fast, backend: Backend::Gpu, ..Default::default() };
+    match Engine::with_options(model, options) {
+        Err(Error::InvalidArgument(m)) => assert!(m.contains("CPU"), "{m}"),
+        Err(Error::GpuNotCompiled) if cfg!(not(feature = "wgpu")) => {}
+        other => panic!("expected a typed error, got {:?}", other.err()),
+    }
+}
+
+/// Without AMX (forced with FDSCS_NO_AMX), `--precision fast` runs fp32, says
+/// so in one line, and writes exactly the fp32 result.
+#[test]
+fn fast_falls_back_to_fp32_without_amx() {
+    let (Some(dir), Some(weights)) = (golden_case("synth_37x261"), weights_path()) else { return };
+    let out = std::env::temp_dir().join(format!("fdscs-fallback-{}", std::process::id()));
+    std::fs::create_dir_all(&out).unwrap();
+    let run = |precision: &str, file: &str| {
+        Command::new(env!("CARGO_BIN_EXE_fdscs"))
+            .args(["run"])
+            .arg(dir.join("left.png"))
+            .arg(dir.join("right.png"))
+            .arg("-o")
+            .arg(out.join(format!("{file}.png")))
+            .arg("--pfm")
+            .arg(out.join(format!("{file}.pfm")))
+            .arg("--weights")
+            .arg(&weights)
+            .args(["--precision", precision])
+            .env(fdscs_kernels::amx::DISABLE_ENV, "1")
+            .output()
+            .unwrap()
+    };
+    let fast = run("fast", "fast");
+    let exact = run("exact", "exact");
+    assert!(fast.status.success() && exact.status.success());
+    let notice = String::from_utf8_lossy(&fast.stderr);
+    assert_eq!(notice.lines().filter(|l| l.starts_with("note: ") && l.contains("fp32")).count(), 1, "{notice}");
+    assert!(!String::from_utf8_lossy(&exact.stderr).contains("fp32"), "no notice when fp32 was asked for");
+    let read = |f: &str| std::fs::read(out.join(f)).unwrap();
+    assert_eq!(read("fast.pfm"), read("exact.pfm"), "the fallback is the fp32 path");
+    let bad = Command::new(env!("CARGO_BIN_EXE_fdscs"))
+        .args(["bench", "--synthetic", "64x48", "--precision", "half"])
+        .arg("--weights")
+        .arg(&weights)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("exact or fast"));
+}
