@@ -4,8 +4,9 @@
 # the same pair with the same thread count, so that machine noise hits both.
 #
 #   python3 -m venv .venv-peers && .venv-peers/bin/pip install -r ../shared/peers/requirements.txt
-#   PEERS_PYTHON=.venv-peers/bin/python benches/compare_peers.sh [PAIR_DIR] [ROUNDS]
+#   PEERS_PYTHON=.venv-peers/bin/python [PRECISION=fast] benches/compare_peers.sh [PAIR_DIR] [ROUNDS]
 #
+# PRECISION (exact | fast, default exact) is passed to `fdscs bench --precision`.
 # Prints each round and the ratio of the medians of the per-round medians.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,12 +14,13 @@ shared="${FDSCS_SHARED:-../shared}"
 pair="${1:-$shared/data/kitti2015/000000}"
 rounds="${2:-3}"
 threads="${THREADS:-2}"
+precision="${PRECISION:-exact}"
 py="${PEERS_PYTHON:-python3}"
 weights="${FDSCS_WEIGHTS:-$shared/weights/bn600k.npz}"
 cargo build --release --quiet
 out=$(mktemp -d)
 for r in $(seq "$rounds"); do
-  ./target/release/fdscs bench "$pair/left.png" "$pair/right.png" --runs 10 --threads "$threads" --weights "$weights" --json > "$out/fdscs_$r.json"
+  ./target/release/fdscs bench "$pair/left.png" "$pair/right.png" --runs 10 --threads "$threads" --weights "$weights" --precision "$precision" --json > "$out/fdscs_$r.json"
   "$py" "$shared/peers/peers.py" --left "$pair/left.png" --right "$pair/right.png" --threads "$threads" --runs 10 \
     --only ort-network sgbm-3way --json "$out/peers_$r.json" > /dev/null
 done
@@ -37,4 +39,5 @@ for r in range(1, rounds + 1):
 med = [statistics.median(c) for c in zip(*rows)]
 print(f"median: fdscs frame {med[0]:.1f} ms, network+cost {med[1]:.1f} ms; ORT network {med[2]:.1f} ms; SGBM {med[3]:.1f} ms")
 print(f"ratio ORT network / fdscs network+cost: {med[2] / med[1]:.2f}x; ORT network / fdscs whole frame: {med[2] / med[0]:.2f}x")
+print(f"ratio SGBM 3-way / fdscs whole frame: {med[3] / med[0]:.2f}x")
 PY

@@ -53,7 +53,7 @@ const BAND_ROWS: usize = 16;
 const CARRIED_BAND_ROWS: usize = 4;
 /// The same on the fast path, whose kernels stage each call's input rows plus a
 /// halo row each side as bf16: taller bands stage fewer halo rows.
-const FAST_CARRIED_BAND_ROWS: usize = 8;
+const FAST_CARRIED_BAND_ROWS: usize = 16;
 
 /// A borrowed 8-bit RGB image, rows top to bottom, `rgb.len() == width * height * 3`.
 #[derive(Clone, Copy, Debug)]

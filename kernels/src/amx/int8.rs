@@ -182,31 +182,57 @@ pub fn raw_costs(
         let lu = f32x16::splat(left.yuv[(row + x) * 3 + 1]);
         let lv = f32x16::splat(left.yuv[(row + x) * 3 + 2]);
         for d0 in (0..DISPARITIES).step_by(16) {
-            if x < d0 + 15 {
-                for d in d0..d0 + 16 {
-                    let (l, r) = match_columns(x, d, width);
-                    let (l, r) = (row + l, row + r);
-                    dst[d] = (left.census[l] ^ right.census[r]).count_ones() as u8;
-                    dst[DISPARITIES + d] = quantise((left.yuv[l * 3 + 1] - right.yuv[r * 3 + 1]).abs(), 1);
-                    dst[2 * DISPARITIES + d] = quantise((left.yuv[l * 3 + 2] - right.yuv[r * 3 + 2]).abs(), 2);
-                }
-                continue;
-            }
-            let at = width - 1 - x + d0;
-            let hamming = (lc ^ load_u32(rev_census, at)).count_ones_lanes();
-            let du = (lu - bytemuck::cast::<u32x16, f32x16>(load_u32(rev_u, at))).abs();
-            let dv = (lv - bytemuck::cast::<u32x16, f32x16>(load_u32(rev_v, at))).abs();
+            let (hamming, du, dv) = if x < d0 + 15 {
+                // Some lanes match past the left border (x < d): gather each
+                // lane's pair by the clamp rule, then the same vector arithmetic.
+                let columns: [(usize, usize); 16] = std::array::from_fn(|l| {
+                    let (lx, rx) = match_columns(x, d0 + l, width);
+                    (row + lx, row + rx)
+                });
+                let gather = |f: &dyn Fn(usize, usize) -> u32| u32x16::from(columns.map(|(lp, rp)| f(lp, rp)));
+                let (lc, rc) = (gather(&|lp, _| left.census[lp]), gather(&|_, rp| right.census[rp]));
+                let (lu, ru) =
+                    (gather(&|lp, _| left.yuv[lp * 3 + 1].to_bits()), gather(&|_, rp| right.yuv[rp * 3 + 1].to_bits()));
+                let (lv, rv) =
+                    (gather(&|lp, _| left.yuv[lp * 3 + 2].to_bits()), gather(&|_, rp| right.yuv[rp * 3 + 2].to_bits()));
+                let f = bytemuck::cast::<u32x16, f32x16>;
+                ((lc ^ rc).count_ones_lanes(), (f(lu) - f(ru)).abs(), (f(lv) - f(rv)).abs())
+            } else {
+                let at = width - 1 - x + d0;
+                (
+                    (lc ^ load_u32(rev_census, at)).count_ones_lanes(),
+                    (lu - bytemuck::cast::<u32x16, f32x16>(load_u32(rev_u, at))).abs(),
+                    (lv - bytemuck::cast::<u32x16, f32x16>(load_u32(rev_v, at))).abs(),
+                )
+            };
             // round_int() rounds half to even, as the reference's round_ties_even
             // (wide's round() rounds half away from zero).
             let qu = (du * inv[0]).round_int().min(max);
             let qv = (dv * inv[1]).round_int().min(max);
-            let (h, qu, qv) = (hamming.to_array(), qu.to_array(), qv.to_array());
-            for l in 0..16 {
-                dst[d0 + l] = h[l] as u8;
-                dst[DISPARITIES + d0 + l] = qu[l] as u8;
-                dst[2 * DISPARITIES + d0 + l] = qv[l] as u8;
-            }
+            store_bytes(bytemuck::cast(hamming), &mut dst[d0..d0 + 16]);
+            store_bytes(qu, &mut dst[DISPARITIES + d0..DISPARITIES + d0 + 16]);
+            store_bytes(qv, &mut dst[2 * DISPARITIES + d0..2 * DISPARITIES + d0 + 16]);
         }
+    }
+}
+
+/// Stores 16 lanes, each in 0..=255, as 16 bytes (`vpmovdb` with AVX-512).
+#[inline(always)]
+fn store_bytes(v: wide::i32x16, dst: &mut [u8]) {
+    let dst: &mut [u8; 16] = dst.try_into().expect("16 bytes");
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    {
+        use std::arch::x86_64::{__m128i, __m512i, _mm512_cvtepi32_epi8};
+        // SAFETY: avx512f is enabled at compile time (cfg); i32x16 and __m512i
+        // are both 64 plain bytes, and __m128i and [u8; 16] 16.
+        unsafe {
+            let packed: __m128i = _mm512_cvtepi32_epi8(std::mem::transmute::<wide::i32x16, __m512i>(v));
+            *dst = std::mem::transmute::<__m128i, [u8; 16]>(packed);
+        }
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+    for (d, l) in dst.iter_mut().zip(v.to_array()) {
+        *d = l as u8;
     }
 }
 
@@ -269,47 +295,49 @@ pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
     assert_eq!(w.tiles.len(), blocks * steps * 1024, "packed tiles");
     let jobs = pixels.div_ceil(JOB_PIXELS);
     let scope = TileScope::begin();
-    let mut acc = [[0i32; 256]; 4];
-    // Tile t (pixel half t % 2, block b0 + t / 2), row r: 16 outputs in one vector.
-    let mut value = [[f32x16::ZERO; 16]; 4];
+    // Every group's four int32 tiles of one job (24 KB): the tiles of all six
+    // groups are stored before any is read back, then combined in one sweep.
+    let mut acc = [[[0i32; 256]; 4]; SCALE_GROUPS];
     let lanes = |v: &[f32], at: usize| f32x16::from(<[f32; 16]>::try_from(&v[at..at + LANES]).expect("16 lanes"));
     for b0 in (0..blocks).step_by(2) {
         let two = b0 + 1 < blocks;
         let tiles = if two { 4 } else { 2 };
+        // Bias and group scales of this block pair: tile t covers block b0 + t / 2.
+        let bias: [f32x16; 2] = std::array::from_fn(|j| lanes(&w.bias, (b0 + j).min(blocks - 1) * LANES));
+        let sigma: [[f32x16; SCALE_GROUPS]; 2] = std::array::from_fn(|j| {
+            std::array::from_fn(|g| lanes(&w.scales, g * padded + (b0 + j).min(blocks - 1) * LANES))
+        });
         for job in 0..jobs {
-            for (t, rows) in value.iter_mut().enumerate().take(tiles) {
-                *rows = [lanes(&w.bias, (b0 + t / 2) * LANES); 16];
-            }
-            for g in 0..SCALE_GROUPS {
+            for (g, group) in acc.iter_mut().enumerate() {
                 // SAFETY: the scope configures 16 × 64-byte tiles; A rows are
                 // `raw[(32·job + r)·384 + 64·s ..][..64]`, r < 32, inside `raw`
                 // (checked: whole jobs); B tiles are 1 KB at `((b·6 + s)·1024)`,
-                // b < blocks (length asserted); stores fill `acc`'s 1 KB arrays.
+                // b < blocks (length asserted); stores fill `group`'s 1 KB arrays.
                 unsafe {
-                    accumulate_group(&scope, raw.as_ptr().add(job * JOB_PIXELS * FEATURES), w, b0, two, g, &mut acc)
+                    accumulate_group(&scope, raw.as_ptr().add(job * JOB_PIXELS * FEATURES), w, b0, two, g, group)
                 };
-                for (t, rows) in value.iter_mut().enumerate().take(tiles) {
-                    let sigma = lanes(&w.scales, g * padded + (b0 + t / 2) * LANES);
-                    for (r, v) in rows.iter_mut().enumerate() {
-                        let sums: [i32; 16] = acc[t][r * LANES..(r + 1) * LANES].try_into().expect("16 lanes");
-                        // Multiply, then add: two roundings, as the reference.
-                        *v += sigma * f32x16::from_i32x16(wide::i32x16::from(sums));
-                    }
-                }
             }
-            for (t, rows) in value.iter().enumerate().take(tiles) {
-                let co = (b0 + t / 2) * LANES;
+            for t in 0..tiles {
+                let (j, co) = (t / 2, (b0 + t / 2) * LANES);
                 let n = (cout - co).min(LANES);
-                for (r, v) in rows.iter().enumerate() {
+                for r in 0..16 {
                     let p = job * JOB_PIXELS + (t % 2) * 16 + r;
-                    if p < pixels {
-                        let v = v.max(f32x16::ZERO).to_array();
-                        if n == LANES {
-                            let dst: &mut [f32; 16] = (&mut out[p * cout + co..][..LANES]).try_into().expect("16");
-                            *dst = v;
-                        } else {
-                            out[p * cout + co..p * cout + co + n].copy_from_slice(&v[..n]);
-                        }
+                    if p >= pixels {
+                        break;
+                    }
+                    // b' + σ0·acc0 + σ1·acc1 + …: multiply, then add, in group
+                    // order — the reference's roundings.
+                    let mut v = bias[j];
+                    for (g, group) in acc.iter().enumerate() {
+                        let sums: [i32; 16] = group[t][r * LANES..(r + 1) * LANES].try_into().expect("16 lanes");
+                        v += sigma[j][g] * f32x16::from_i32x16(wide::i32x16::from(sums));
+                    }
+                    let v = v.max(f32x16::ZERO).to_array();
+                    if n == LANES {
+                        let dst: &mut [f32; 16] = (&mut out[p * cout + co..][..LANES]).try_into().expect("16");
+                        *dst = v;
+                    } else {
+                        out[p * cout + co..p * cout + co + n].copy_from_slice(&v[..n]);
                     }
                 }
             }
