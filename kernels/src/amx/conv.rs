@@ -9,7 +9,7 @@
 //! differ in the last bits for ~20 % of outputs), so random data compare within
 //! a dot-product bound and multiples of 0.25 compare exactly.
 
-use super::stage::{f32_to_bf16, stage_flat, stage_rows};
+use super::stage::{f32_to_bf16, stage_flat, stage_head_taps, stage_rows, stage_rows_from};
 use super::tiles::TileScope;
 use super::{B_TILE_ELEMENTS, BF16_CHANNELS_PER_STEP, PIXELS_PER_TILE, padded_channels};
 use crate::{Concat, ConvWeights, Epilogue, LANES};
@@ -23,27 +23,42 @@ const JOB_PIXELS: usize = 2 * PIXELS_PER_TILE;
 impl ConvWeights {
     /// Packs the bf16 B tiles the AMX kernels read (needs the HWIO layout, so
     /// call it before [`ConvWeights::drop_reference_layout`]). Layout:
-    /// `[output block][tap][K step][channel pair (16)][output (16)][2]`, the
-    /// "VNNI" pairing `tdpbf16ps` multiplies against one A row.
+    /// `[output block][K step][channel pair (16)][output (16)][2]`, the "VNNI"
+    /// pairing `tdpbf16ps` multiplies against one A row; K steps run tap by tap,
+    /// 32 input channels each, except for inputs with a head (see [`head_channels`]).
     pub fn pack_tiles(&mut self) {
         assert!(!self.hwio.is_empty(), "pack tiles before dropping the HWIO layout");
         let (taps, cin, cout) = (self.kh * self.kw, self.cin, self.cout);
-        let steps = padded_channels(cin) / BF16_CHANNELS_PER_STEP;
-        let mut tiles = vec![0u16; self.blocks() * taps * steps * B_TILE_ELEMENTS];
+        // Every K step's (tap, input channel) of row i of the step, in kernel order.
+        let rows: Vec<Vec<Option<(usize, usize)>>> = match head_channels(self) {
+            Some(head) => {
+                let head_step = (0..BF16_CHANNELS_PER_STEP).map(|i| (i < 9 * head).then(|| (i / head, i % head)));
+                let body = (0..9).map(|t| (0..BF16_CHANNELS_PER_STEP).map(|i| Some((t, head + i))).collect());
+                std::iter::once(head_step.collect()).chain(body).collect()
+            }
+            None => {
+                let per_tap = padded_channels(cin) / BF16_CHANNELS_PER_STEP;
+                (0..taps * per_tap)
+                    .map(|s| {
+                        let (t, k) = (s / per_tap, s % per_tap);
+                        (0..BF16_CHANNELS_PER_STEP)
+                            .map(|i| Some((t, k * BF16_CHANNELS_PER_STEP + i)).filter(|&(_, ci)| ci < cin))
+                            .collect()
+                    })
+                    .collect()
+            }
+        };
+        let steps = rows.len();
+        let mut tiles = vec![0u16; self.blocks() * steps * B_TILE_ELEMENTS];
         for block in 0..self.blocks() {
-            for t in 0..taps {
-                for step in 0..steps {
-                    let tile = ((block * taps + t) * steps + step) * B_TILE_ELEMENTS;
-                    for pair in 0..16 {
-                        for o in 0..LANES {
-                            for j in 0..2 {
-                                let (ci, co) = (step * BF16_CHANNELS_PER_STEP + 2 * pair + j, block * LANES + o);
-                                if ci < cin && co < cout {
-                                    tiles[tile + (pair * LANES + o) * 2 + j] =
-                                        f32_to_bf16(self.hwio[(t * cin + ci) * cout + co]);
-                                }
-                            }
-                        }
+            for (step, k_rows) in rows.iter().enumerate() {
+                let tile = (block * steps + step) * B_TILE_ELEMENTS;
+                for (i, &tap_channel) in k_rows.iter().enumerate() {
+                    let Some((t, ci)) = tap_channel else { continue };
+                    for o in 0..LANES.min(cout.saturating_sub(block * LANES)) {
+                        let co = block * LANES + o;
+                        tiles[tile + ((i / 2) * LANES + o) * 2 + i % 2] =
+                            f32_to_bf16(self.hwio[(t * cin + ci) * cout + co]);
                     }
                 }
             }
@@ -154,8 +169,7 @@ fn gemm_1x1(
             &scope,
             staged,
             pixels_padded / JOB_PIXELS,
-            |job| job * JOB_PIXELS * padded,
-            |s| s * BF16_CHANNELS_PER_STEP,
+            |job, s| job * JOB_PIXELS * padded + s * BF16_CHANNELS_PER_STEP,
             |job, p0, co, tile| {
                 let p0 = job * JOB_PIXELS + p0;
                 for (p, row) in (p0..pixels).zip(tile) {
@@ -287,36 +301,73 @@ pub fn conv3x3_bf16(
     row0: usize,
 ) {
     let rows = check_3x3(&src, height, width, w, out_rows, row0);
-    let padded = padded_channels(w.cin);
-    let columns = width.div_ceil(JOB_PIXELS) * JOB_PIXELS + 2;
     let cout = w.cout;
+    let groups = width.div_ceil(JOB_PIXELS);
+    let columns = groups * JOB_PIXELS + 2;
+    let emit = |job: usize, p0: usize, co: usize, tile: &[[f32; 16]; 16]| {
+        let (r, x0) = (job / groups, (job % groups) * JOB_PIXELS + p0);
+        let base = (r * width + x0) * cout + co;
+        for (i, row) in tile.iter().take(width.saturating_sub(x0)).enumerate() {
+            store16(out_rows, base + i * cout, row, cout - co);
+        }
+    };
+    // Staged element of job `job`'s first pixel, shifted by `rows_down` staged rows and `right` columns.
+    let body_at = |job: usize, rows_down: usize, right: usize, padded: usize| {
+        ((job / groups + rows_down) * columns + (job % groups) * JOB_PIXELS + right) * padded
+    };
+    if let Some(head) = head_channels(w) {
+        // Step 0: the head channels of all nine taps, im2col'd; steps 1..=9: the 32 body channels, tap by tap.
+        let body_len = (rows + 2) * columns * BF16_CHANNELS_PER_STEP;
+        let taps_len = rows * (columns - 2) * BF16_CHANNELS_PER_STEP;
+        let head_rows_len = (rows + 2) * (width + 2) * head;
+        with_staged(body_len + taps_len + head_rows_len, |staged| {
+            let (body, rest) = staged.split_at_mut(body_len);
+            let (taps, head_rows) = rest.split_at_mut(taps_len);
+            stage_rows_from(&src, head, height, width, row0, rows, columns, body);
+            stage_head_taps(&src, head, height, width, row0, rows, columns - 2, taps, head_rows);
+            let jobs = Jobs { w, steps: 10, a_stride: BF16_CHANNELS_PER_STEP, epilogue };
+            let scope = TileScope::begin();
+            jobs.run(
+                &scope,
+                staged,
+                rows * groups,
+                |job, s| match s {
+                    0 => body_len + job * JOB_PIXELS * BF16_CHANNELS_PER_STEP,
+                    _ => body_at(job, (s - 1) / 3, (s - 1) % 3, BF16_CHANNELS_PER_STEP),
+                },
+                emit,
+            );
+        });
+        return;
+    }
+    let padded = padded_channels(w.cin);
     with_staged((rows + 2) * columns * padded, |staged| {
         stage_rows(&src, height, width, row0, rows, padded, columns, staged);
         let per_tap = padded / BF16_CHANNELS_PER_STEP;
         let jobs = Jobs { w, steps: 9 * per_tap, a_stride: padded, epilogue };
-        // Offset of K step s from a job's top-left staged pixel: tap (dy, dx) moves
-        // dy staged rows and dx columns, then the step's 32 channels.
-        let offset = |s: usize| {
-            let (tap, k) = (s / per_tap, s % per_tap);
-            ((tap / 3) * columns + tap % 3) * padded + k * BF16_CHANNELS_PER_STEP
-        };
         let scope = TileScope::begin();
-        let groups = width.div_ceil(JOB_PIXELS);
+        // K step s: tap (dy, dx) moves dy staged rows and dx columns, then the step's 32 channels.
         jobs.run(
             &scope,
             staged,
             rows * groups,
-            |job| ((job / groups) * columns + (job % groups) * JOB_PIXELS) * padded,
-            offset,
-            |job, p0, co, tile| {
-                let (r, x0) = (job / groups, (job % groups) * JOB_PIXELS + p0);
-                let base = (r * width + x0) * cout + co;
-                for (i, row) in tile.iter().take(width.saturating_sub(x0)).enumerate() {
-                    store16(out_rows, base + i * cout, row, cout - co);
-                }
+            |job, s| {
+                let (tap, k) = (s / per_tap, s % per_tap);
+                body_at(job, tap / 3, tap % 3, padded) + k * BF16_CHANNELS_PER_STEP
             },
+            emit,
         );
     });
+}
+
+/// Channels of a 3×3 layer's input "head" that share one K step across all
+/// nine taps: FDSCS's 35-channel inputs ([lrl, 32 features]) would otherwise
+/// pad every tap to 64 channels; with the 3 lrl channels of the nine taps
+/// packed into one step (27 ≤ 32) a tap takes 1 step, not 2 — 10 steps in all
+/// instead of 18. Applies when `cin` is 32 plus 1 to 3.
+pub(crate) fn head_channels(w: &ConvWeights) -> Option<usize> {
+    let head = w.cin.checked_sub(BF16_CHANNELS_PER_STEP)?;
+    ((w.kh, w.kw) == (3, 3) && (1..=3).contains(&head)).then_some(head)
 }
 
 // ---- the tile job ----------------------------------------------------------
@@ -350,19 +401,19 @@ struct Jobs<'a> {
 }
 
 impl Jobs<'_> {
-    /// `jobs` tile jobs of 32 pixels × all output channels. Job `j`'s first
-    /// pixel is at `a[start(j)]` (increasing in `j`) and `offset(s)` is K step
-    /// `s`'s offset from there; `emit(job, first pixel in job (0 or 16), first
-    /// channel, 16 pixels × 16 finished values)` receives every result. Output blocks are the outer loop,
-    /// so a block pair's B tiles stay in L1 across all jobs.
+    /// `jobs` tile jobs of 32 pixels × all output channels. K step `s` of job
+    /// `j` reads its first pixel's 32 channels at `a[at(j, s)]` and the next
+    /// pixels every `a_stride` elements (`at` increases with `j` for every `s`);
+    /// `emit(job, first pixel in job (0 or 16), first channel, 16 pixels × 16
+    /// finished values)` receives every result. Output blocks are the outer
+    /// loop, so a block pair's B tiles stay in L1 across all jobs.
     #[inline(always)]
     fn run(
         &self,
         _tiles: &TileScope,
         a: &[u16],
         jobs: usize,
-        start: impl Fn(usize) -> usize,
-        offset: impl Fn(usize) -> usize,
+        at: impl Fn(usize, usize) -> usize,
         mut emit: impl FnMut(usize, usize, usize, &[[f32; 16]; 16]),
     ) {
         let w = self.w;
@@ -373,9 +424,9 @@ impl Jobs<'_> {
         if jobs == 0 {
             return;
         }
-        // Every A row the last job reads: its last step's second block's last pixel, 32 channels.
-        let a_end =
-            start(jobs - 1) + offset(self.steps - 1) + (JOB_PIXELS - 1) * self.a_stride + BF16_CHANNELS_PER_STEP;
+        // Every A row the last job reads, at every step: its second block's last pixel, 32 channels.
+        let last_start = (0..self.steps).map(|s| at(jobs - 1, s)).max().unwrap_or(0);
+        let a_end = last_start + (JOB_PIXELS - 1) * self.a_stride + BF16_CHANNELS_PER_STEP;
         assert!(a_end <= a.len(), "staged input covers the jobs");
         let mut acc = [[0.0f32; 256]; 4];
         for b0 in (0..blocks).step_by(2) {
@@ -386,15 +437,15 @@ impl Jobs<'_> {
             });
             for job in 0..jobs {
                 // SAFETY: the live TileScope `_tiles` configures 16 × 64-byte tiles.
-                // A loads read rows `start(job) + offset(s) + (16·i + r)·a_stride .. + 32`
-                // elements, all below `a_end <= a.len()` (asserted for the last job;
-                // starts and offsets increase); B loads read one packed 512-element
+                // A loads read rows `at(job, s) + (16·i + r)·a_stride .. + 32`
+                // elements, all below `a_end <= a.len()` (asserted for the last job,
+                // every step; `at` increases with the job); B loads read one packed 512-element
                 // tile at `(b·steps + s)·512`, b < blocks (length asserted); stores
                 // write four 1 KB arrays of `acc`.
                 unsafe {
                     self.accumulate(
-                        a.as_ptr().add(start(job)),
-                        &offset,
+                        a.as_ptr(),
+                        &|s| at(job, s),
                         w.tiles.as_ptr().add(b0 * tiles_per_block),
                         tiles_per_block,
                         two,

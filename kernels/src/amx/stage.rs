@@ -114,6 +114,97 @@ pub(crate) fn stage_rows(
     }
 }
 
+/// Channels `c0 .. c0 + dst.len()` of pixel `pixel` (possibly across both maps).
+#[inline(always)]
+fn stage_channels(src: &Concat, pixel: usize, c0: usize, dst: &mut [u16]) {
+    let ca = src.first_channels;
+    let n = dst.len();
+    let in_first = ca.saturating_sub(c0).min(n);
+    if in_first > 0 {
+        round_run(&src.first[pixel * ca + c0..pixel * ca + c0 + in_first], dst);
+    }
+    if in_first < n {
+        let (cb, s0) = (src.second_channels, c0 + in_first - ca);
+        round_run(&src.second[pixel * cb + s0..pixel * cb + s0 + n - in_first], &mut dst[in_first..]);
+    }
+}
+
+/// As [`stage_rows`] for the 32 channels after the first `head` (the "body" of
+/// an input with a head), 32 channels a staged pixel.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn stage_rows_from(
+    src: &Concat,
+    head: usize,
+    height: usize,
+    width: usize,
+    row0: usize,
+    rows: usize,
+    columns: usize,
+    staged: &mut [u16],
+) {
+    const BODY: usize = 32;
+    for r in 0..rows + 2 {
+        let row = &mut staged[r * columns * BODY..(r + 1) * columns * BODY];
+        let y = (row0 + r).wrapping_sub(1);
+        if y >= height {
+            row.fill(0);
+            continue;
+        }
+        row[..BODY].fill(0);
+        for x in 0..width {
+            stage_channels(src, y * width + x, head, &mut row[(x + 1) * BODY..(x + 2) * BODY]);
+        }
+        row[(width + 1) * BODY..].fill(0);
+    }
+}
+
+/// The head channels of all nine taps of each output pixel, im2col'd: for
+/// output rows `row0 .. row0 + rows` and `columns` pixels a row, 32 elements a
+/// pixel, element `tap·head + c` = channel `c` at `(y + dy − 1, x + dx − 1)`
+/// (zero outside the map and past `9·head`). The head channels are first staged
+/// as rows with a zero border (`rows_scratch`: `(rows + 2)·(width + 2)·head`),
+/// so that each tap row (dx = 0, 1, 2) is one contiguous run of `3·head`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn stage_head_taps(
+    src: &Concat,
+    head: usize,
+    height: usize,
+    width: usize,
+    row0: usize,
+    rows: usize,
+    columns: usize,
+    staged: &mut [u16],
+    rows_scratch: &mut [u16],
+) {
+    const STEP: usize = 32;
+    let line = (width + 2) * head;
+    for r in 0..rows + 2 {
+        let dst = &mut rows_scratch[r * line..(r + 1) * line];
+        let y = (row0 + r).wrapping_sub(1);
+        dst.fill(0);
+        if y < height {
+            for x in 0..width {
+                stage_channels(src, y * width + x, 0, &mut dst[(x + 1) * head..(x + 2) * head]);
+            }
+        }
+    }
+    let run = 3 * head;
+    for r in 0..rows {
+        for x in 0..width {
+            let dst = &mut staged[(r * columns + x) * STEP..(r * columns + x + 1) * STEP];
+            for dy in 0..3 {
+                let from = &rows_scratch[(r + dy) * line + x * head..][..run];
+                for (d, &v) in dst[dy * run..(dy + 1) * run].iter_mut().zip(from) {
+                    *d = v;
+                }
+            }
+            for d in &mut dst[3 * run..] {
+                *d = 0;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
