@@ -5,9 +5,11 @@
 //!
 //!   cargo bench --bench layers                 # everything
 //!   cargo bench --bench layers -- enc0         # one layer
+//!   cargo bench --bench layers -- fast         # the AMX kernels and fast frames (needs AMX)
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use fdscs::{Engine, EngineOptions, LAYERS, Model};
+use fdscs::{Engine, EngineOptions, LAYERS, Model, Precision};
+use fdscs_kernels::amx;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume};
 use fdscs_kernels::{Concat, Epilogue, conv1x1, conv3x3, shuffle};
 use std::hint::black_box;
@@ -63,6 +65,68 @@ fn layers(c: &mut Criterion) {
     group.finish();
 }
 
+/// The fast path's kernels, layer by layer as `layers` (one thread, whole map):
+/// enc0 on int8 over raw costs, the others on bf16. Skipped without AMX.
+fn fast_layers(c: &mut Criterion) {
+    if !amx::available() {
+        eprintln!("SKIPPED fast_layer benches: no AMX here");
+        return;
+    }
+    let model = model();
+    let mut group = c.benchmark_group("fast_layer");
+    group.sample_size(10);
+    for spec in LAYERS.iter().filter(|s| s.name != "out") {
+        let mut w = model.layer(spec.name).unwrap().clone();
+        w.pack_tiles();
+        let (h, wd) = layer_size(spec.name);
+        let macs = (spec.kernel * spec.kernel * spec.cin * spec.cout * h * wd) as u64;
+        group.throughput(Throughput::Elements(macs));
+        let mut out = vec![0.0f32; h * wd * spec.cout];
+        // The signature layers run on 64-pixel tiles in the engine (their input
+        // never exists whole): time them so, the map's pixels tile by tile.
+        const TILE: usize = 64;
+        let tiles = (h * wd).div_ceil(TILE);
+        if spec.name == "enc0" {
+            let quantised = amx::int8::Enc0Int8::new(&w);
+            let raw: Vec<u8> = activations(TILE * FEATURES).iter().map(|v| (v * 24.0) as u8).collect();
+            group.bench_function(spec.name, |b| {
+                b.iter(|| {
+                    for t in 0..tiles {
+                        amx::int8::enc0_int8(&raw, TILE, &quantised, &mut out[t % 64 * TILE * 192..][..TILE * 192]);
+                    }
+                });
+                black_box(&out);
+            });
+            continue;
+        }
+        if spec.name.starts_with("enc") {
+            let input = activations(TILE * spec.cin);
+            group.bench_function(spec.name, |b| {
+                b.iter(|| {
+                    for t in 0..tiles {
+                        let dst = &mut out[t % 64 * TILE * spec.cout..][..TILE * spec.cout];
+                        amx::conv::conv1x1_bf16(&input, TILE, &w, Epilogue::Relu, dst);
+                    }
+                });
+                black_box(&out);
+            });
+            continue;
+        }
+        let input = activations(h * wd * spec.cin);
+        group.bench_function(spec.name, |b| {
+            b.iter(|| match (spec.kernel, spec.name.starts_with("u1u3")) {
+                (3, _) => {
+                    amx::conv::conv3x3_bf16(Concat::single(&input, spec.cin), h, wd, &w, Epilogue::Relu, &mut out, 0)
+                }
+                (_, true) => amx::conv::conv1x1_depth_to_space_bf16(&input, wd, &w, Epilogue::Relu, &mut out),
+                _ => amx::conv::conv1x1_bf16(&input, h * wd, &w, Epilogue::Relu, &mut out),
+            });
+            black_box(&out);
+        });
+    }
+    group.finish();
+}
+
 /// The cost volume of one KITTI-size half-res frame, tile by tile as the engine runs it.
 fn cost(c: &mut Criterion) {
     let (h, w) = (188, 621);
@@ -96,13 +160,20 @@ fn frame(c: &mut Criterion) {
     let mut group = c.benchmark_group("frame");
     group.sample_size(10);
     group.throughput(Throughput::Elements(25_560_600_000));
-    for threads in [1, 2] {
-        let mut engine =
-            Engine::with_options(model(), EngineOptions { threads: Some(threads), ..Default::default() }).unwrap();
-        let mut out = vec![0.0; l.width * l.height];
-        group.bench_function(format!("kitti_375x1242_{threads}threads"), |b| {
-            b.iter(|| engine.infer_into(&l.view(), &r.view(), &mut out).unwrap());
-        });
+    let precisions: &[(Precision, &str)] = if amx::available() {
+        &[(Precision::Exact, ""), (Precision::Fast, "_fast")]
+    } else {
+        &[(Precision::Exact, "")]
+    };
+    for &(precision, tag) in precisions {
+        for threads in [1, 2] {
+            let options = EngineOptions { threads: Some(threads), precision, ..Default::default() };
+            let mut engine = Engine::with_options(model(), options).unwrap();
+            let mut out = vec![0.0; l.width * l.height];
+            group.bench_function(format!("kitti_375x1242_{threads}threads{tag}"), |b| {
+                b.iter(|| engine.infer_into(&l.view(), &r.view(), &mut out).unwrap());
+            });
+        }
     }
     group.finish();
 }
@@ -137,5 +208,5 @@ fn gpu_frame(c: &mut Criterion) {
 #[cfg(not(feature = "wgpu"))]
 fn gpu_frame(_: &mut Criterion) {}
 
-criterion_group!(benches, layers, cost, frame, gpu_frame);
+criterion_group!(benches, layers, fast_layers, cost, frame, gpu_frame);
 criterion_main!(benches);

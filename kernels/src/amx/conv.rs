@@ -19,6 +19,10 @@ use wide::f32x16;
 
 /// Pixels of one tile job (two A tiles).
 const JOB_PIXELS: usize = 2 * PIXELS_PER_TILE;
+/// Jobs that share one pass over the output blocks: their A rows (≤ 8 × 32
+/// pixels) stay in L1/L2 while every block pair's B tiles are applied, however
+/// large the call (a whole-map enc0 otherwise streams its input once a pair).
+pub(crate) const JOBS_PER_CHUNK: usize = 8;
 
 impl ConvWeights {
     /// Packs the bf16 B tiles the AMX kernels read (needs the HWIO layout, so
@@ -429,33 +433,35 @@ impl Jobs<'_> {
         let a_end = last_start + (JOB_PIXELS - 1) * self.a_stride + BF16_CHANNELS_PER_STEP;
         assert!(a_end <= a.len(), "staged input covers the jobs");
         let mut acc = [[0.0f32; 256]; 4];
-        for b0 in (0..blocks).step_by(2) {
-            let two = b0 + 1 < blocks;
-            let bias: [f32x16; 2] = std::array::from_fn(|j| {
-                let co = (b0 + j).min(blocks - 1) * LANES;
-                f32x16::from(<[f32; 16]>::try_from(&w.packed_bias2[co..co + LANES]).expect("16 lanes"))
-            });
-            for job in 0..jobs {
-                // SAFETY: the live TileScope `_tiles` configures 16 × 64-byte tiles.
-                // A loads read rows `at(job, s) + (16·i + r)·a_stride .. + 32`
-                // elements, all below `a_end <= a.len()` (asserted for the last job,
-                // every step; `at` increases with the job); B loads read one packed 512-element
-                // tile at `(b·steps + s)·512`, b < blocks (length asserted); stores
-                // write four 1 KB arrays of `acc`.
-                unsafe {
-                    self.accumulate(
-                        a.as_ptr(),
-                        &|s| at(job, s),
-                        w.tiles.as_ptr().add(b0 * tiles_per_block),
-                        tiles_per_block,
-                        two,
-                        &mut acc,
-                    )
-                };
-                for j in 0..1 + usize::from(two) {
-                    for half in 0..2 {
-                        let tile = finish(&mut acc[2 * j + half], bias[j], self.epilogue);
-                        emit(job, half * PIXELS_PER_TILE, (b0 + j) * LANES, tile);
+        for chunk in (0..jobs).step_by(JOBS_PER_CHUNK) {
+            for b0 in (0..blocks).step_by(2) {
+                let two = b0 + 1 < blocks;
+                let bias: [f32x16; 2] = std::array::from_fn(|j| {
+                    let co = (b0 + j).min(blocks - 1) * LANES;
+                    f32x16::from(<[f32; 16]>::try_from(&w.packed_bias2[co..co + LANES]).expect("16 lanes"))
+                });
+                for job in chunk..(chunk + JOBS_PER_CHUNK).min(jobs) {
+                    // SAFETY: the live TileScope `_tiles` configures 16 × 64-byte tiles.
+                    // A loads read rows `at(job, s) + (16·i + r)·a_stride .. + 32`
+                    // elements, all below `a_end <= a.len()` (asserted for the last job,
+                    // every step; `at` increases with the job); B loads read one packed 512-element
+                    // tile at `(b·steps + s)·512`, b < blocks (length asserted); stores
+                    // write four 1 KB arrays of `acc`.
+                    unsafe {
+                        self.accumulate(
+                            a.as_ptr(),
+                            &|s| at(job, s),
+                            w.tiles.as_ptr().add(b0 * tiles_per_block),
+                            tiles_per_block,
+                            two,
+                            &mut acc,
+                        )
+                    };
+                    for j in 0..1 + usize::from(two) {
+                        for half in 0..2 {
+                            let tile = finish(&mut acc[2 * j + half], bias[j], self.epilogue);
+                            emit(job, half * PIXELS_PER_TILE, (b0 + j) * LANES, tile);
+                        }
                     }
                 }
             }

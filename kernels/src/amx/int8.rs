@@ -16,6 +16,7 @@
 //! `out = relu(b' + σ0·acc0 + σ1·acc1 + σ2·acc2)` in fp32, in that order — so
 //! the reference below is bit-exact to the tiles.
 
+use super::conv::JOBS_PER_CHUNK;
 use super::tiles::TileScope;
 use crate::cost::{CostSide, DISPARITIES, FEATURES, MEAN, SCALE, match_columns};
 use crate::{ConvWeights, LANES};
@@ -299,45 +300,47 @@ pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
     // groups are stored before any is read back, then combined in one sweep.
     let mut acc = [[[0i32; 256]; 4]; SCALE_GROUPS];
     let lanes = |v: &[f32], at: usize| f32x16::from(<[f32; 16]>::try_from(&v[at..at + LANES]).expect("16 lanes"));
-    for b0 in (0..blocks).step_by(2) {
-        let two = b0 + 1 < blocks;
-        let tiles = if two { 4 } else { 2 };
-        // Bias and group scales of this block pair: tile t covers block b0 + t / 2.
-        let bias: [f32x16; 2] = std::array::from_fn(|j| lanes(&w.bias, (b0 + j).min(blocks - 1) * LANES));
-        let sigma: [[f32x16; SCALE_GROUPS]; 2] = std::array::from_fn(|j| {
-            std::array::from_fn(|g| lanes(&w.scales, g * padded + (b0 + j).min(blocks - 1) * LANES))
-        });
-        for job in 0..jobs {
-            for (g, group) in acc.iter_mut().enumerate() {
-                // SAFETY: the scope configures 16 × 64-byte tiles; A rows are
-                // `raw[(32·job + r)·384 + 64·s ..][..64]`, r < 32, inside `raw`
-                // (checked: whole jobs); B tiles are 1 KB at `((b·6 + s)·1024)`,
-                // b < blocks (length asserted); stores fill `group`'s 1 KB arrays.
-                unsafe {
-                    accumulate_group(&scope, raw.as_ptr().add(job * JOB_PIXELS * FEATURES), w, b0, two, g, group)
-                };
-            }
-            for t in 0..tiles {
-                let (j, co) = (t / 2, (b0 + t / 2) * LANES);
-                let n = (cout - co).min(LANES);
-                for r in 0..16 {
-                    let p = job * JOB_PIXELS + (t % 2) * 16 + r;
-                    if p >= pixels {
-                        break;
-                    }
-                    // b' + σ0·acc0 + σ1·acc1 + …: multiply, then add, in group
-                    // order — the reference's roundings.
-                    let mut v = bias[j];
-                    for (g, group) in acc.iter().enumerate() {
-                        let sums: [i32; 16] = group[t][r * LANES..(r + 1) * LANES].try_into().expect("16 lanes");
-                        v += sigma[j][g] * f32x16::from_i32x16(wide::i32x16::from(sums));
-                    }
-                    let v = v.max(f32x16::ZERO).to_array();
-                    if n == LANES {
-                        let dst: &mut [f32; 16] = (&mut out[p * cout + co..][..LANES]).try_into().expect("16");
-                        *dst = v;
-                    } else {
-                        out[p * cout + co..p * cout + co + n].copy_from_slice(&v[..n]);
+    for chunk in (0..jobs).step_by(JOBS_PER_CHUNK) {
+        for b0 in (0..blocks).step_by(2) {
+            let two = b0 + 1 < blocks;
+            let tiles = if two { 4 } else { 2 };
+            // Bias and group scales of this block pair: tile t covers block b0 + t / 2.
+            let bias: [f32x16; 2] = std::array::from_fn(|j| lanes(&w.bias, (b0 + j).min(blocks - 1) * LANES));
+            let sigma: [[f32x16; SCALE_GROUPS]; 2] = std::array::from_fn(|j| {
+                std::array::from_fn(|g| lanes(&w.scales, g * padded + (b0 + j).min(blocks - 1) * LANES))
+            });
+            for job in chunk..(chunk + JOBS_PER_CHUNK).min(jobs) {
+                for (g, group) in acc.iter_mut().enumerate() {
+                    // SAFETY: the scope configures 16 × 64-byte tiles; A rows are
+                    // `raw[(32·job + r)·384 + 64·s ..][..64]`, r < 32, inside `raw`
+                    // (checked: whole jobs); B tiles are 1 KB at `((b·6 + s)·1024)`,
+                    // b < blocks (length asserted); stores fill `group`'s 1 KB arrays.
+                    unsafe {
+                        accumulate_group(&scope, raw.as_ptr().add(job * JOB_PIXELS * FEATURES), w, b0, two, g, group)
+                    };
+                }
+                for t in 0..tiles {
+                    let (j, co) = (t / 2, (b0 + t / 2) * LANES);
+                    let n = (cout - co).min(LANES);
+                    for r in 0..16 {
+                        let p = job * JOB_PIXELS + (t % 2) * 16 + r;
+                        if p >= pixels {
+                            break;
+                        }
+                        // b' + σ0·acc0 + σ1·acc1 + …: multiply, then add, in group
+                        // order — the reference's roundings.
+                        let mut v = bias[j];
+                        for (g, group) in acc.iter().enumerate() {
+                            let sums: [i32; 16] = group[t][r * LANES..(r + 1) * LANES].try_into().expect("16 lanes");
+                            v += sigma[j][g] * f32x16::from_i32x16(wide::i32x16::from(sums));
+                        }
+                        let v = v.max(f32x16::ZERO).to_array();
+                        if n == LANES {
+                            let dst: &mut [f32; 16] = (&mut out[p * cout + co..][..LANES]).try_into().expect("16");
+                            *dst = v;
+                        } else {
+                            out[p * cout + co..p * cout + co + n].copy_from_slice(&v[..n]);
+                        }
                     }
                 }
             }
