@@ -11,7 +11,7 @@ use crate::vector::{V, load, store};
 use crate::weights::PANEL_BLOCKS;
 use crate::{ConvWeights, Epilogue, LANES};
 
-fn check(input: &[f32], pixels: usize, w: &ConvWeights, out: &[f32]) {
+pub(crate) fn check(input: &[f32], pixels: usize, w: &ConvWeights, out: &[f32]) {
     assert_eq!((w.kh, w.kw), (1, 1), "conv1x1 needs a 1×1 kernel");
     assert_eq!(input.len(), pixels * w.cin, "input size");
     assert_eq!(out.len(), pixels * w.cout, "output size");

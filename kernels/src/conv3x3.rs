@@ -14,7 +14,14 @@ use crate::vector::{V, store};
 use crate::weights::PANEL_BLOCKS;
 use crate::{Concat, ConvWeights, Epilogue, LANES};
 
-fn check(src: &Concat, height: usize, width: usize, w: &ConvWeights, out_rows: &[f32], row0: usize) -> usize {
+pub(crate) fn check(
+    src: &Concat,
+    height: usize,
+    width: usize,
+    w: &ConvWeights,
+    out_rows: &[f32],
+    row0: usize,
+) -> usize {
     assert_eq!((w.kh, w.kw), (3, 3), "conv3x3 needs a 3×3 kernel");
     assert_eq!(src.channels(), w.cin, "input channels");
     src.assert_pixels(height * width);

@@ -30,9 +30,10 @@ pub struct CostSide<'a> {
     pub yuv: &'a [f32],
 }
 
-fn check(left: &CostSide, right: &CostSide, width: usize, y: usize, x0: usize, out: &[f32]) -> usize {
-    assert!(width > 0 && out.len().is_multiple_of(FEATURES), "whole pixels");
-    let n = out.len() / FEATURES;
+/// Checks a tile of `out_len` features (whole pixels) of row `y` from `x0`; returns its pixels.
+pub(crate) fn check(left: &CostSide, right: &CostSide, width: usize, y: usize, x0: usize, out_len: usize) -> usize {
+    assert!(width > 0 && out_len.is_multiple_of(FEATURES), "whole pixels");
+    let n = out_len / FEATURES;
     assert!(x0 + n <= width, "tile inside the row");
     for side in [left, right] {
         assert!(side.census.len() >= (y + 1) * width && side.yuv.len() == side.census.len() * 3, "inputs cover row y");
@@ -70,7 +71,7 @@ pub fn cost_volume_reference(
     out: &mut [f32],
     _scratch: &mut [u32],
 ) {
-    let n = check(&left, &right, width, y, x0, out);
+    let n = check(&left, &right, width, y, x0, out.len());
     for p in 0..n {
         for d in 0..DISPARITIES {
             let (lx, rx) = match_columns(x0 + p, d, width);
@@ -98,19 +99,9 @@ pub fn cost_volume(
     out: &mut [f32],
     scratch: &mut [u32],
 ) {
-    let n = check(&left, &right, width, y, x0, out);
-    assert!(scratch.len() >= cost_scratch_len(width), "scratch size");
+    let n = check(&left, &right, width, y, x0, out.len());
     let row = y * width;
-    let (rev_census, rest) = scratch.split_at_mut(width);
-    let (rev_u, rev_v) = rest.split_at_mut(width);
-    // Only right columns x0+n-1 down to x0-127 are read.
-    let lo = x0.saturating_sub(DISPARITIES - 1);
-    for rx in lo..x0 + n {
-        let i = width - 1 - rx;
-        rev_census[i] = right.census[row + rx];
-        rev_u[i] = right.yuv[(row + rx) * 3 + 1].to_bits();
-        rev_v[i] = right.yuv[(row + rx) * 3 + 2].to_bits();
-    }
+    let [rev_census, rev_u, rev_v] = reversed_right_row(&right, width, y, x0, n, scratch);
     let mean: [V; 3] = std::array::from_fn(|k| V::splat(MEAN[k]));
     let scale: [V; 3] = std::array::from_fn(|k| V::splat(SCALE[k]));
     for p in 0..n {
@@ -147,15 +138,39 @@ pub fn cost_volume(
     }
 }
 
+/// Lays the right row's census, U and V bits out reversed in `scratch`
+/// (`rev[w−1−rx]`, only the columns pixels `x0 .. x0 + n` can match), so that
+/// the 16 right pixels `x−d` of consecutive disparities load as one vector.
+pub(crate) fn reversed_right_row<'s>(
+    right: &CostSide,
+    width: usize,
+    y: usize,
+    x0: usize,
+    n: usize,
+    scratch: &'s mut [u32],
+) -> [&'s [u32]; 3] {
+    assert!(scratch.len() >= cost_scratch_len(width), "scratch size");
+    let row = y * width;
+    let (rev_census, rest) = scratch.split_at_mut(width);
+    let (rev_u, rev_v) = rest.split_at_mut(width);
+    for rx in x0.saturating_sub(DISPARITIES - 1)..x0 + n {
+        let i = width - 1 - rx;
+        rev_census[i] = right.census[row + rx];
+        rev_u[i] = right.yuv[(row + rx) * 3 + 1].to_bits();
+        rev_v[i] = right.yuv[(row + rx) * 3 + 2].to_bits();
+    }
+    [rev_census, &rev_u[..width], &rev_v[..width]]
+}
+
 #[inline(always)]
-fn load_u32(s: &[u32], at: usize) -> u32x16 {
+pub(crate) fn load_u32(s: &[u32], at: usize) -> u32x16 {
     let a: [u32; 16] = s[at..at + 16].try_into().expect("16 lanes");
     u32x16::from(a)
 }
 
 /// Bit count of each lane (SWAR: pairs, nibbles, bytes, then a multiply-sum).
 #[inline(always)]
-fn popcount(v: u32x16) -> u32x16 {
+pub(crate) fn popcount(v: u32x16) -> u32x16 {
     let v = v - ((v >> 1) & u32x16::splat(0x5555_5555));
     let v = (v & u32x16::splat(0x3333_3333)) + ((v >> 2) & u32x16::splat(0x3333_3333));
     let v = (v + (v >> 4)) & u32x16::splat(0x0F0F_0F0F);

@@ -10,7 +10,7 @@ use crate::conv1x1::for_each_tile;
 use crate::vector::store;
 use crate::{ConvWeights, Epilogue, LANES};
 
-fn check(input_rows: &[f32], width: usize, w: &ConvWeights, out_rows: &[f32]) -> (usize, usize) {
+pub(crate) fn check(input_rows: &[f32], width: usize, w: &ConvWeights, out_rows: &[f32]) -> (usize, usize) {
     assert_eq!((w.kh, w.kw), (1, 1), "learned upsampling uses a 1×1 kernel");
     assert!(w.cout.is_multiple_of(4), "cout = 4n");
     let row_len = width * w.cin;
@@ -22,7 +22,7 @@ fn check(input_rows: &[f32], width: usize, w: &ConvWeights, out_rows: &[f32]) ->
 
 /// Output offset of channel `co` of input pixel `p` (pixel index within the rows).
 #[inline(always)]
-fn target(p: usize, co: usize, width: usize, n: usize) -> usize {
+pub(crate) fn target(p: usize, co: usize, width: usize, n: usize) -> usize {
     let (y, x) = (p / width, p % width);
     let (quadrant, c) = (co / n, co % n);
     let (i, j) = (quadrant / 2, quadrant % 2);

@@ -18,74 +18,16 @@ use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume_refe
 use fdscs_kernels::{Concat, ConvWeights, Epilogue};
 use proptest::prelude::*;
 
-/// A small deterministic generator (splitmix64), seeded by proptest.
-struct Rng(u64);
+mod common;
 
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n
-    }
-    fn u32(&mut self) -> u32 {
-        self.next() as u32
-    }
+use common::{EDGE_SIZES, Rng, assert_close, epilogue, floats, quarters, rng, weights};
+
+/// Random weights with their AMX tiles packed.
+fn tiled(rng: &mut Rng, k: usize, cin: usize, cout: usize, exact: bool) -> ConvWeights {
+    let mut w = weights(rng, k, cin, cout, exact);
+    w.pack_tiles();
+    w
 }
-
-fn rng(seed: u64) -> Rng {
-    Rng(seed)
-}
-
-/// Multiples of 0.25 in [−2, 2]: every product and sum below stays exact in f32.
-fn quarters(rng: &mut Rng, n: usize) -> Vec<f32> {
-    (0..n).map(|_| (rng.below(17) as i32 - 8) as f32 * 0.25).collect()
-}
-
-fn floats(rng: &mut Rng, n: usize) -> Vec<f32> {
-    (0..n).map(|_| (rng.next() >> 40) as f32 / (1u64 << 23) as f32 - 1.0).collect()
-}
-
-/// Exact equality for exact data; otherwise |a−b| ≤ 1e-6·len·(1+|a|).
-fn assert_close(simd: &[f32], reference: &[f32], exact: bool, len: usize) {
-    assert_eq!(simd.len(), reference.len());
-    for (i, (&a, &b)) in simd.iter().zip(reference).enumerate() {
-        assert!(!a.is_nan() && !b.is_nan(), "unwritten element {i}");
-        if exact {
-            assert_eq!(a.to_bits(), b.to_bits(), "element {i}: {a} vs {b}");
-        } else {
-            let tol = 1e-6 * len as f32 * (1.0 + b.abs());
-            assert!((a - b).abs() <= tol, "element {i}: {a} vs {b} (tol {tol})");
-        }
-    }
-}
-
-fn weights(rng: &mut Rng, k: usize, cin: usize, cout: usize, exact: bool) -> ConvWeights {
-    let draw = |rng: &mut Rng, n| {
-        if exact { quarters(rng, n) } else { floats(rng, n) }
-    };
-    let w = draw(rng, k * k * cin * cout);
-    let b = draw(rng, cout);
-    {
-        let mut w = ConvWeights::new(k, k, cin, cout, &w, &b);
-        w.pack_tiles();
-        w
-    }
-}
-
-fn epilogue(i: u8) -> Epilogue {
-    match i % 3 {
-        0 => Epilogue::Relu,
-        1 => Epilogue::Linear,
-        _ => Epilogue::ReluAfterOffset(128.0),
-    }
-}
-
-const EDGE_SIZES: [usize; 11] = [1, 2, 7, 8, 9, 15, 16, 17, 31, 32, 33];
 
 fn amx() -> bool {
     let ok = fdscs_kernels::amx::available();
@@ -105,7 +47,7 @@ proptest! {
                             exact: bool, epi: u8, seed: u64) {
         if !amx() { return Ok(()); }
         let mut r = rng(seed);
-        let w = weights(&mut r, 1, cin, cout, exact);
+        let w = tiled(&mut r, 1, cin, cout, exact);
         let x = if exact { quarters(&mut r, pixels * cin) } else { floats(&mut r, pixels * cin) };
         let (mut a, mut b) = (vec![f32::NAN; pixels * cout], vec![f32::NAN; pixels * cout]);
         conv1x1_bf16(&x, pixels, &w, epilogue(epi), &mut a);
@@ -121,7 +63,7 @@ proptest! {
                             exact: bool, epi: u8, seed: u64, band in 0usize..3) {
         if !amx() { return Ok(()); }
         let mut r = rng(seed);
-        let w = weights(&mut r, 3, ca + cb, cout, exact);
+        let w = tiled(&mut r, 3, ca + cb, cout, exact);
         let draw = |r: &mut Rng, n| if exact { quarters(r, n) } else { floats(r, n) };
         let (first, second) = (draw(&mut r, height * width * ca), draw(&mut r, height * width * cb));
         let src = Concat::pair(&first, ca, &second, cb);
@@ -140,7 +82,7 @@ proptest! {
                                        exact: bool, seed: u64) {
         if !amx() { return Ok(()); }
         let mut r = rng(seed);
-        let w = weights(&mut r, 1, cin, 4 * n, exact);
+        let w = tiled(&mut r, 1, cin, 4 * n, exact);
         let x = if exact { quarters(&mut r, rows * width * cin) } else { floats(&mut r, rows * width * cin) };
         let len = rows * width * 4 * n;
         let (mut a, mut b) = (vec![f32::NAN; len], vec![f32::NAN; len]);
@@ -170,7 +112,7 @@ proptest! {
     fn enc0_int8_is_bit_exact(pixels in 1usize..70, cout in prop::sample::select(vec![16usize, 32, 48, 192]), seed: u64) {
         if !amx() { return Ok(()); }
         let mut r = rng(seed);
-        let w = Enc0Int8::new(&weights(&mut r, 1, FEATURES, cout, false));
+        let w = Enc0Int8::new(&tiled(&mut r, 1, FEATURES, cout, false));
         let raw: Vec<u8> = (0..pixels.div_ceil(JOB_PIXELS) * JOB_PIXELS * FEATURES).map(|_| r.next() as u8).collect();
         let (mut a, mut b) = (vec![f32::NAN; pixels * cout], vec![f32::NAN; pixels * cout]);
         enc0_int8(&raw, pixels, &w, &mut a);
@@ -187,7 +129,7 @@ proptest! {
         let (left, right) = (sides.side(0), sides.side(1));
         let n = JOB_PIXELS;
         let x0 = width - n;
-        let fp32 = weights(&mut r, 1, FEATURES, 32, false);
+        let fp32 = tiled(&mut r, 1, FEATURES, 32, false);
         let w = Enc0Int8::new(&fp32);
         let mut scratch = vec![0u32; cost_scratch_len(width)];
         let mut raw = vec![0u8; n * FEATURES];

@@ -15,77 +15,12 @@ use fdscs_kernels::pool::{maxpool2x2, maxpool2x2_reference};
 use fdscs_kernels::preprocess::{half_res_yuv, half_res_yuv_reference};
 use fdscs_kernels::shuffle::{conv1x1_depth_to_space, conv1x1_depth_to_space_reference};
 use fdscs_kernels::upsample::{upsample_select_crop, upsample_select_crop_reference};
-use fdscs_kernels::{Concat, ConvWeights, Epilogue};
+use fdscs_kernels::{Concat, Epilogue};
 use proptest::prelude::*;
 
-/// A small deterministic generator (splitmix64), seeded by proptest.
-struct Rng(u64);
+mod common;
 
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n
-    }
-    fn u32(&mut self) -> u32 {
-        self.next() as u32
-    }
-}
-
-fn rng(seed: u64) -> Rng {
-    Rng(seed)
-}
-
-/// Multiples of 0.25 in [−2, 2]: every product and sum below stays exact in f32.
-fn quarters(rng: &mut Rng, n: usize) -> Vec<f32> {
-    (0..n).map(|_| (rng.below(17) as i32 - 8) as f32 * 0.25).collect()
-}
-
-fn floats(rng: &mut Rng, n: usize) -> Vec<f32> {
-    (0..n).map(|_| (rng.next() >> 40) as f32 / (1u64 << 23) as f32 - 1.0).collect()
-}
-
-fn bytes(rng: &mut Rng, n: usize) -> Vec<u8> {
-    (0..n).map(|_| rng.next() as u8).collect()
-}
-
-/// Exact equality for exact data; otherwise |a−b| ≤ 1e-6·len·(1+|a|).
-fn assert_close(simd: &[f32], reference: &[f32], exact: bool, len: usize) {
-    assert_eq!(simd.len(), reference.len());
-    for (i, (&a, &b)) in simd.iter().zip(reference).enumerate() {
-        assert!(!a.is_nan() && !b.is_nan(), "unwritten element {i}");
-        if exact {
-            assert_eq!(a.to_bits(), b.to_bits(), "element {i}: {a} vs {b}");
-        } else {
-            let tol = 1e-6 * len as f32 * (1.0 + b.abs());
-            assert!((a - b).abs() <= tol, "element {i}: {a} vs {b} (tol {tol})");
-        }
-    }
-}
-
-fn weights(rng: &mut Rng, k: usize, cin: usize, cout: usize, exact: bool) -> ConvWeights {
-    let draw = |rng: &mut Rng, n| {
-        if exact { quarters(rng, n) } else { floats(rng, n) }
-    };
-    let w = draw(rng, k * k * cin * cout);
-    let b = draw(rng, cout);
-    ConvWeights::new(k, k, cin, cout, &w, &b)
-}
-
-fn epilogue(i: u8) -> Epilogue {
-    match i % 3 {
-        0 => Epilogue::Relu,
-        1 => Epilogue::Linear,
-        _ => Epilogue::ReluAfterOffset(128.0),
-    }
-}
-
-const EDGE_SIZES: [usize; 11] = [1, 2, 7, 8, 9, 15, 16, 17, 31, 32, 33];
+use common::{EDGE_SIZES, Rng, assert_close, bytes, epilogue, floats, quarters, rng, weights};
 
 proptest! {
     #![proptest_config(ProptestConfig { cases: 64, failure_persistence: None, ..ProptestConfig::default() })]

@@ -9,7 +9,7 @@
 //! differ in the last bits for ~20 % of outputs), so random data compare within
 //! a dot-product bound and multiples of 0.25 compare exactly.
 
-use super::stage::{f32_to_bf16, stage_flat, stage_head_taps, stage_rows, stage_rows_from};
+use super::stage::{f32_to_bf16, stage_flat, stage_head_taps, stage_rows};
 use super::tiles::TileScope;
 use super::{B_TILE_ELEMENTS, BF16_CHANNELS_PER_STEP, PIXELS_PER_TILE, padded_channels};
 use crate::{Concat, ConvWeights, Epilogue, LANES};
@@ -123,16 +123,10 @@ fn store16(out: &mut [f32], at: usize, values: &[f32; 16], room: usize) {
 
 // ---- 1×1 -------------------------------------------------------------------
 
-fn check_1x1(input: &[f32], pixels: usize, w: &ConvWeights, out: &[f32]) {
-    assert_eq!((w.kh, w.kw), (1, 1), "conv1x1 needs a 1×1 kernel");
-    assert_eq!(input.len(), pixels * w.cin, "input size");
-    assert_eq!(out.len(), pixels * w.cout, "output size");
-}
-
 /// Reference of [`conv1x1_bf16`]: inputs and weights rounded to bf16, products
 /// summed in fp32 in increasing channel order.
 pub fn conv1x1_bf16_reference(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
-    check_1x1(input, pixels, w, out);
+    crate::conv1x1::check(input, pixels, w, out);
     let (cin, cout) = (w.cin, w.cout);
     for p in 0..pixels {
         for co in 0..cout {
@@ -147,7 +141,7 @@ pub fn conv1x1_bf16_reference(input: &[f32], pixels: usize, w: &ConvWeights, epi
 
 /// 1×1 convolution on AMX-BF16 (bias and epilogue fused into the tile store).
 pub fn conv1x1_bf16(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
-    check_1x1(input, pixels, w, out);
+    crate::conv1x1::check(input, pixels, w, out);
     let cout = w.cout;
     gemm_1x1(input, pixels, w, epilogue, |p, co, values| {
         store16(out, p * cout + co, values, cout - co);
@@ -186,24 +180,6 @@ fn gemm_1x1(
 
 // ---- learned upsampling ----------------------------------------------------
 
-fn check_shuffle(input_rows: &[f32], width: usize, w: &ConvWeights, out_rows: &[f32]) -> usize {
-    assert_eq!((w.kh, w.kw), (1, 1), "learned upsampling uses a 1×1 kernel");
-    assert!(w.cout.is_multiple_of(4), "cout = 4n");
-    let row_len = width * w.cin;
-    assert!(row_len > 0 && input_rows.len().is_multiple_of(row_len), "whole input rows");
-    let rows = input_rows.len() / row_len;
-    assert_eq!(out_rows.len(), rows * width * w.cout, "output size");
-    rows
-}
-
-/// Output offset of channel `co` of input pixel `p` after depth_to_space(2).
-#[inline(always)]
-fn shuffled(p: usize, co: usize, width: usize, n: usize) -> usize {
-    let (y, x) = (p / width, p % width);
-    let (quadrant, c) = (co / n, co % n);
-    ((2 * y + quadrant / 2) * 2 * width + 2 * x + quadrant % 2) * n + c
-}
-
 /// Reference of [`conv1x1_depth_to_space_bf16`].
 pub fn conv1x1_depth_to_space_bf16_reference(
     input_rows: &[f32],
@@ -212,13 +188,13 @@ pub fn conv1x1_depth_to_space_bf16_reference(
     epilogue: Epilogue,
     out_rows: &mut [f32],
 ) {
-    let rows = check_shuffle(input_rows, width, w, out_rows);
+    let (rows, _) = crate::shuffle::check(input_rows, width, w, out_rows);
     let mut q = vec![0.0f32; rows * width * w.cout];
     conv1x1_bf16_reference(input_rows, rows * width, w, epilogue, &mut q);
     let (cout, n) = (w.cout, w.cout / 4);
     for p in 0..rows * width {
         for co in 0..cout {
-            out_rows[shuffled(p, co, width, n)] = q[p * cout + co];
+            out_rows[crate::shuffle::target(p, co, width, n)] = q[p * cout + co];
         }
     }
 }
@@ -231,33 +207,22 @@ pub fn conv1x1_depth_to_space_bf16(
     epilogue: Epilogue,
     out_rows: &mut [f32],
 ) {
-    let rows = check_shuffle(input_rows, width, w, out_rows);
+    let (rows, _) = crate::shuffle::check(input_rows, width, w, out_rows);
     let (cout, n) = (w.cout, w.cout / 4);
     gemm_1x1(input_rows, rows * width, w, epilogue, |p, co, values| {
         let lanes = (cout - co).min(LANES);
         if n % LANES == 0 {
-            let at = shuffled(p, co, width, n);
+            let at = crate::shuffle::target(p, co, width, n);
             store16(out_rows, at, values, LANES);
         } else {
             for (l, &v) in values.iter().enumerate().take(lanes) {
-                out_rows[shuffled(p, co + l, width, n)] = v;
+                out_rows[crate::shuffle::target(p, co + l, width, n)] = v;
             }
         }
     });
 }
 
 // ---- 3×3 -------------------------------------------------------------------
-
-fn check_3x3(src: &Concat, height: usize, width: usize, w: &ConvWeights, out_rows: &[f32], row0: usize) -> usize {
-    assert_eq!((w.kh, w.kw), (3, 3), "conv3x3 needs a 3×3 kernel");
-    assert_eq!(src.channels(), w.cin, "input channels");
-    src.assert_pixels(height * width);
-    let row_len = width * w.cout;
-    assert!(row_len > 0 && out_rows.len().is_multiple_of(row_len), "output is whole rows");
-    let rows = out_rows.len() / row_len;
-    assert!(row0 + rows <= height, "rows inside the map");
-    rows
-}
 
 /// Reference of [`conv3x3_bf16`]: the fp32 contract of `conv3x3` with inputs
 /// and weights rounded to bf16, summed in fp32 tap by tap, channel by channel.
@@ -270,7 +235,7 @@ pub fn conv3x3_bf16_reference(
     out_rows: &mut [f32],
     row0: usize,
 ) {
-    let rows = check_3x3(&src, height, width, w, out_rows, row0);
+    let rows = crate::conv3x3::check(&src, height, width, w, out_rows, row0);
     let (cin, cout) = (w.cin, w.cout);
     for r in 0..rows {
         let y = row0 + r;
@@ -304,7 +269,7 @@ pub fn conv3x3_bf16(
     out_rows: &mut [f32],
     row0: usize,
 ) {
-    let rows = check_3x3(&src, height, width, w, out_rows, row0);
+    let rows = crate::conv3x3::check(&src, height, width, w, out_rows, row0);
     let cout = w.cout;
     let groups = width.div_ceil(JOB_PIXELS);
     let columns = groups * JOB_PIXELS + 2;
@@ -327,7 +292,7 @@ pub fn conv3x3_bf16(
         with_staged(body_len + taps_len + head_rows_len, |staged| {
             let (body, rest) = staged.split_at_mut(body_len);
             let (taps, head_rows) = rest.split_at_mut(taps_len);
-            stage_rows_from(&src, head, height, width, row0, rows, columns, body);
+            stage_rows(&src, head, height, width, row0, rows, BF16_CHANNELS_PER_STEP, columns, body);
             stage_head_taps(&src, head, height, width, row0, rows, columns - 2, taps, head_rows);
             let jobs = Jobs { w, steps: 10, a_stride: BF16_CHANNELS_PER_STEP, epilogue };
             let scope = TileScope::begin();
@@ -346,7 +311,7 @@ pub fn conv3x3_bf16(
     }
     let padded = padded_channels(w.cin);
     with_staged((rows + 2) * columns * padded, |staged| {
-        stage_rows(&src, height, width, row0, rows, padded, columns, staged);
+        stage_rows(&src, 0, height, width, row0, rows, padded, columns, staged);
         let per_tap = padded / BF16_CHANNELS_PER_STEP;
         let jobs = Jobs { w, steps: 9 * per_tap, a_stride: padded, epilogue };
         let scope = TileScope::begin();

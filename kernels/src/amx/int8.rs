@@ -18,7 +18,7 @@
 
 use super::conv::JOBS_PER_CHUNK;
 use super::tiles::TileScope;
-use crate::cost::{CostSide, DISPARITIES, FEATURES, MEAN, SCALE, match_columns};
+use crate::cost::{self, CostSide, DISPARITIES, FEATURES, MEAN, SCALE, load_u32, match_columns};
 use crate::{ConvWeights, LANES};
 use wide::{f32x16, u32x16};
 
@@ -110,16 +110,6 @@ impl Enc0Int8 {
 
 // ---- raw costs -------------------------------------------------------------
 
-fn check_costs(left: &CostSide, right: &CostSide, width: usize, y: usize, x0: usize, out: &[u8]) -> usize {
-    assert!(width > 0 && out.len().is_multiple_of(FEATURES), "whole pixels");
-    let n = out.len() / FEATURES;
-    assert!(x0 + n <= width, "tile inside the row");
-    for side in [left, right] {
-        assert!(side.census.len() >= (y + 1) * width && side.yuv.len() == side.census.len() * 3, "inputs cover row y");
-    }
-    n
-}
-
 #[inline(always)]
 fn quantise(delta: f32, kind: usize) -> u8 {
     (delta * (1.0 / STEP[kind])).round_ties_even().min(255.0) as u8
@@ -136,7 +126,7 @@ pub fn raw_costs_reference(
     out: &mut [u8],
     _scratch: &mut [u32],
 ) {
-    let n = check_costs(&left, &right, width, y, x0, out);
+    let n = cost::check(&left, &right, width, y, x0, out.len());
     let row = y * width;
     for p in 0..n {
         for d in 0..DISPARITIES {
@@ -162,18 +152,9 @@ pub fn raw_costs(
     out: &mut [u8],
     scratch: &mut [u32],
 ) {
-    let n = check_costs(&left, &right, width, y, x0, out);
-    assert!(scratch.len() >= crate::cost::cost_scratch_len(width), "scratch size");
+    let n = cost::check(&left, &right, width, y, x0, out.len());
     let row = y * width;
-    let (rev_census, rest) = scratch.split_at_mut(width);
-    let (rev_u, rev_v) = rest.split_at_mut(width);
-    let lo = x0.saturating_sub(DISPARITIES - 1);
-    for rx in lo..x0 + n {
-        let i = width - 1 - rx;
-        rev_census[i] = right.census[row + rx];
-        rev_u[i] = right.yuv[(row + rx) * 3 + 1].to_bits();
-        rev_v[i] = right.yuv[(row + rx) * 3 + 2].to_bits();
-    }
+    let [rev_census, rev_u, rev_v] = cost::reversed_right_row(&right, width, y, x0, n, scratch);
     let inv = [f32x16::splat(1.0 / STEP[1]), f32x16::splat(1.0 / STEP[2])];
     let max = wide::i32x16::splat(255);
     for p in 0..n {
@@ -197,11 +178,11 @@ pub fn raw_costs(
                 let (lv, rv) =
                     (gather(&|lp, _| left.yuv[lp * 3 + 2].to_bits()), gather(&|_, rp| right.yuv[rp * 3 + 2].to_bits()));
                 let f = bytemuck::cast::<u32x16, f32x16>;
-                ((lc ^ rc).count_ones_lanes(), (f(lu) - f(ru)).abs(), (f(lv) - f(rv)).abs())
+                (cost::popcount(lc ^ rc), (f(lu) - f(ru)).abs(), (f(lv) - f(rv)).abs())
             } else {
                 let at = width - 1 - x + d0;
                 (
-                    (lc ^ load_u32(rev_census, at)).count_ones_lanes(),
+                    cost::popcount(lc ^ load_u32(rev_census, at)),
                     (lu - bytemuck::cast::<u32x16, f32x16>(load_u32(rev_u, at))).abs(),
                     (lv - bytemuck::cast::<u32x16, f32x16>(load_u32(rev_v, at))).abs(),
                 )
@@ -234,27 +215,6 @@ fn store_bytes(v: wide::i32x16, dst: &mut [u8]) {
     #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
     for (d, l) in dst.iter_mut().zip(v.to_array()) {
         *d = l as u8;
-    }
-}
-
-#[inline(always)]
-fn load_u32(s: &[u32], at: usize) -> u32x16 {
-    let a: [u32; 16] = s[at..at + 16].try_into().expect("16 lanes");
-    u32x16::from(a)
-}
-
-/// Per-lane bit count (SWAR), as `cost::cost_volume`.
-trait CountOnes {
-    fn count_ones_lanes(self) -> u32x16;
-}
-
-impl CountOnes for u32x16 {
-    #[inline(always)]
-    fn count_ones_lanes(self) -> u32x16 {
-        let v = self - ((self >> 1) & u32x16::splat(0x5555_5555));
-        let v = (v & u32x16::splat(0x3333_3333)) + ((v >> 2) & u32x16::splat(0x3333_3333));
-        let v = (v + (v >> 4)) & u32x16::splat(0x0F0F_0F0F);
-        (v * u32x16::splat(0x0101_0101)) >> 24
     }
 }
 

@@ -49,43 +49,53 @@ pub(crate) fn round_run(src: &[f32], dst: &mut [u16]) {
     }
 }
 
-/// Whether `src` is one map whose pixels already have `padded` channels, so
-/// that consecutive pixels stage as one contiguous run.
+/// Channels `c0 .. c0 + n` of pixel `pixel` (possibly across both maps) into
+/// `dst[..n]`, with `n = min(dst.len(), channels − c0)`; zeros after them.
 #[inline(always)]
-fn contiguous(src: &Concat, padded: usize) -> bool {
-    src.second_channels == 0 && src.first_channels == padded
-}
-
-/// Writes pixel `pixel` of `src` as `padded` bf16 channels (zeros past `src.channels()`).
-#[inline(always)]
-pub(crate) fn stage_pixel(src: &Concat, pixel: usize, dst: &mut [u16]) {
-    let (ca, cb) = (src.first_channels, src.second_channels);
-    round_run(&src.first[pixel * ca..(pixel + 1) * ca], dst);
-    round_run(&src.second[pixel * cb..(pixel + 1) * cb], &mut dst[ca..]);
-    for z in &mut dst[ca + cb..] {
+fn stage_channels(src: &Concat, pixel: usize, c0: usize, dst: &mut [u16]) {
+    let ca = src.first_channels;
+    let n = (src.channels() - c0).min(dst.len());
+    let in_first = ca.saturating_sub(c0).min(n);
+    if in_first > 0 {
+        round_run(&src.first[pixel * ca + c0..pixel * ca + c0 + in_first], dst);
+    }
+    if in_first < n {
+        let (cb, s0) = (src.second_channels, c0 + in_first - ca);
+        round_run(&src.second[pixel * cb + s0..pixel * cb + s0 + n - in_first], &mut dst[in_first..]);
+    }
+    for z in &mut dst[n..] {
         *z = 0;
     }
+}
+
+/// Whether channels `c0 ..` of consecutive pixels of `src` are one contiguous
+/// run of `padded` channels a pixel (one map, nothing skipped or padded).
+#[inline(always)]
+fn contiguous(src: &Concat, c0: usize, padded: usize) -> bool {
+    c0 == 0 && src.second_channels == 0 && src.first_channels == padded
 }
 
 /// Stages `pixels` consecutive pixels of a flat map into `pixels_padded` rows of
 /// `padded` channels; rows past `pixels` are zero.
 pub(crate) fn stage_flat(src: &Concat, pixels: usize, padded: usize, pixels_padded: usize, staged: &mut [u16]) {
-    if contiguous(src, padded) {
+    if contiguous(src, 0, padded) {
         round_run(&src.first[..pixels * padded], &mut staged[..pixels * padded]);
     } else {
         for p in 0..pixels {
-            stage_pixel(src, p, &mut staged[p * padded..(p + 1) * padded]);
+            stage_channels(src, p, 0, &mut staged[p * padded..(p + 1) * padded]);
         }
     }
     staged[pixels * padded..pixels_padded * padded].fill(0);
 }
 
-/// Stages input rows `row0 − 1 .. row0 + rows + 1` of a `height × width` map as
-/// `rows + 2` staged rows of `columns` pixels: staged column `x + 1` holds pixel
-/// `x`; column 0, columns past `width` and rows outside the map are zero.
+/// Stages channels `c0 .. c0 + padded` (zero past the input's) of input rows
+/// `row0 − 1 .. row0 + rows + 1` of a `height × width` map as `rows + 2` staged
+/// rows of `columns` pixels: staged column `x + 1` holds pixel `x`; column 0,
+/// columns past `width` and rows outside the map are zero.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn stage_rows(
     src: &Concat,
+    c0: usize,
     height: usize,
     width: usize,
     row0: usize,
@@ -102,59 +112,15 @@ pub(crate) fn stage_rows(
             continue;
         }
         row[..padded].fill(0);
-        if contiguous(src, padded) {
+        if contiguous(src, c0, padded) {
             let pixels = &src.first[y * width * padded..(y + 1) * width * padded];
             round_run(pixels, &mut row[padded..(width + 1) * padded]);
         } else {
             for x in 0..width {
-                stage_pixel(src, y * width + x, &mut row[(x + 1) * padded..(x + 2) * padded]);
+                stage_channels(src, y * width + x, c0, &mut row[(x + 1) * padded..(x + 2) * padded]);
             }
         }
         row[(width + 1) * padded..].fill(0);
-    }
-}
-
-/// Channels `c0 .. c0 + dst.len()` of pixel `pixel` (possibly across both maps).
-#[inline(always)]
-fn stage_channels(src: &Concat, pixel: usize, c0: usize, dst: &mut [u16]) {
-    let ca = src.first_channels;
-    let n = dst.len();
-    let in_first = ca.saturating_sub(c0).min(n);
-    if in_first > 0 {
-        round_run(&src.first[pixel * ca + c0..pixel * ca + c0 + in_first], dst);
-    }
-    if in_first < n {
-        let (cb, s0) = (src.second_channels, c0 + in_first - ca);
-        round_run(&src.second[pixel * cb + s0..pixel * cb + s0 + n - in_first], &mut dst[in_first..]);
-    }
-}
-
-/// As [`stage_rows`] for the 32 channels after the first `head` (the "body" of
-/// an input with a head), 32 channels a staged pixel.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn stage_rows_from(
-    src: &Concat,
-    head: usize,
-    height: usize,
-    width: usize,
-    row0: usize,
-    rows: usize,
-    columns: usize,
-    staged: &mut [u16],
-) {
-    const BODY: usize = 32;
-    for r in 0..rows + 2 {
-        let row = &mut staged[r * columns * BODY..(r + 1) * columns * BODY];
-        let y = (row0 + r).wrapping_sub(1);
-        if y >= height {
-            row.fill(0);
-            continue;
-        }
-        row[..BODY].fill(0);
-        for x in 0..width {
-            stage_channels(src, y * width + x, head, &mut row[(x + 1) * BODY..(x + 2) * BODY]);
-        }
-        row[(width + 1) * BODY..].fill(0);
     }
 }
 
