@@ -202,3 +202,24 @@ fn fast_falls_back_to_fp32_without_amx() {
         .unwrap();
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("exact or fast"));
 }
+
+/// Tiny and odd sizes (the U-Net's coarsest levels are 1–2 pixels wide, bands
+/// are shorter than the fast path's 8 rows): finite output that tracks fp32.
+#[test]
+fn fast_path_tracks_fp32_on_tiny_and_odd_sizes() {
+    let Some(model) = model() else { return };
+    if !amx() {
+        return;
+    }
+    let mut fast = engine(&model, Precision::Fast, KernelSet::Simd, 2);
+    let mut exact = Engine::new(model.clone()).unwrap();
+    for case in ["min_32x32", "narrow_40x101", "synth_37x261"] {
+        let Some(dir) = golden_case(case) else { return };
+        let (l, r) = pair(&dir);
+        let (f, e) = (fast.infer(&l.view(), &r.view()).unwrap(), exact.infer(&l.view(), &r.view()).unwrap());
+        assert!(f.iter().all(|v| v.is_finite() && *v >= 0.0), "{case}: non-finite fast output");
+        let median = quantile_abs_error(&f, &e, 0.5);
+        eprintln!("{case}: median |fast − fp32| {median} px");
+        assert!(median < 0.25, "{case}: median difference {median} px");
+    }
+}

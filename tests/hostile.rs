@@ -10,7 +10,7 @@ mod common;
 
 use common::*;
 use fdscs::weights::{parse_npy, read_npz};
-use fdscs::{Engine, EngineOptions, Error, Image, Model};
+use fdscs::{Engine, EngineOptions, Error, Image, Model, Precision};
 use proptest::prelude::*;
 use std::path::PathBuf;
 use std::sync::OnceLock;
@@ -101,16 +101,18 @@ proptest! {
 proptest! {
     #![proptest_config(ProptestConfig { cases: cases().min(200), failure_persistence: None, ..ProptestConfig::default() })]
 
-    /// Random sizes (tiny, odd, mismatched), buffer lengths, limits and thread
-    /// counts through the public API: `Ok` with an H×W map, or a typed error.
+    /// Random sizes (tiny, odd, mismatched), buffer lengths, limits, thread
+    /// counts and precisions through the public API: `Ok` with an H×W map, or a
+    /// typed error.
     #[test]
     fn the_public_api_never_panics(lw in 0usize..80, lh in 0usize..80, rw in 0usize..80, rh in 0usize..80,
                                    same in prop::bool::weighted(0.8), short in prop::sample::select(vec![0usize, 0, 0, 1, 2]),
-                                   limit in 0usize..8000, threads in 0usize..4, seed: u64) {
+                                   limit in 0usize..8000, threads in 0usize..4, fast: bool, seed: u64) {
         let (rw, rh) = if same { (lw, lh) } else { (rw, rh) };
         static MODEL: OnceLock<Option<Model>> = OnceLock::new();
         let Some(model) = MODEL.get_or_init(model).clone() else { return Ok(()) };
-        let opts = EngineOptions { threads: Some(threads), max_pixels: limit, ..Default::default() };
+        let precision = if fast { Precision::Fast } else { Precision::Exact };
+        let opts = EngineOptions { threads: Some(threads), max_pixels: limit, precision, ..Default::default() };
         let mut engine = match Engine::with_options(model, opts) {
             Ok(e) => e,
             Err(e) => {
