@@ -12,7 +12,9 @@
 //!  §5    crop + out (1×1) + relu(·+128) → half_disp (h×w)
 //!  §8    nearest / bilinear / select, crop → disparity (H×W)
 //! ```
-//! Every buffer lives in a [`Workspace`] sized once per image size and reused, so a
+//! [`Precision::Fast`] runs the same stages with the AMX entries of the kernel
+//! table (raw u8 costs into an int8 enc0, bf16 convolutions; docs/fast-path.md).
+//! Every buffer lives in a `Workspace` sized once per image size and reused, so a
 //! steady-state frame allocates nothing. Work is split across threads by row
 //! bands only; each output value is computed by the same instructions whatever the
 //! split, so results are bitwise identical for any thread count.
@@ -97,7 +99,7 @@ type CostKernel = fn(CostSide, CostSide, usize, usize, usize, &mut [f32], &mut [
 /// A probe: called with each intermediate tensor's golden-file name.
 pub type ProbeFn<'a> = dyn FnMut(&str, Probe) + Send + 'a;
 
-/// The kernels of one [`KernelSet`], as function pointers (one table a backend).
+/// The kernels of one [`KernelSet`] at one [`Precision`], as function pointers.
 struct Kernels {
     half_res_yuv: fn(&[u8], usize, usize, &mut [f32], &mut [f32]),
     census: fn(&[f32], usize, usize, &mut [u32], &mut [f32]),
