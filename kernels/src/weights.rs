@@ -33,7 +33,7 @@ impl Epilogue {
 /// - `hwio`: `[kh][kw][cin][cout]`, TensorFlow's layout as stored in `bn600k.npz`.
 /// - `bias2`: `2 * b` (SPEC §5: every convolution adds its bias twice).
 /// - `packed`: output channels in blocks of 16 (zero-padded past `cout`), blocks
-///   grouped in panels of up to [`PANEL_BLOCKS`]: `[panel][kh·kw][cin][block in panel][16]`.
+///   grouped in panels of up to `PANEL_BLOCKS` (4): `[panel][kh·kw][cin][block in panel][16]`.
 ///   A micro-kernel tile covers one panel, so its weights are one contiguous,
 ///   prefetch-friendly stream.
 #[derive(Clone, Debug)]
@@ -47,7 +47,7 @@ pub struct ConvWeights {
     pub packed: Vec<f32>,
     /// `bias2` zero-padded to a whole number of blocks.
     pub packed_bias2: Vec<f32>,
-    /// bf16 B tiles of the AMX kernels; empty until [`ConvWeights::pack_tiles`].
+    /// bf16 B tiles of the AMX kernels; empty until `ConvWeights::pack_tiles` (`amx::conv`).
     pub tiles: Vec<u16>,
 }
 

@@ -29,7 +29,7 @@ impl ConvWeights {
     /// call it before [`ConvWeights::drop_reference_layout`]). Layout:
     /// `[output block][K step][channel pair (16)][output (16)][2]`, the "VNNI"
     /// pairing `tdpbf16ps` multiplies against one A row; K steps run tap by tap,
-    /// 32 input channels each, except for inputs with a head (see [`head_channels`]).
+    /// 32 input channels each, except for inputs with a head (see `head_channels`).
     pub fn pack_tiles(&mut self) {
         assert!(!self.hwio.is_empty(), "pack tiles before dropping the HWIO layout");
         let (taps, cin, cout) = (self.kh * self.kw, self.cin, self.cout);

@@ -14,7 +14,7 @@
 //! commute with monotone rounding), so this is the "bf16 activations" model of
 //! `docs/LOWPREC.md` exactly.
 //!
-//! Weights are packed once, at load, into B tiles ([`ConvWeights::pack_tiles`]).
+//! Weights are packed once, at load, into B tiles (`ConvWeights::pack_tiles`, in `conv.rs`).
 
 pub mod conv;
 pub mod int8;
