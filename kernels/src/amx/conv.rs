@@ -310,21 +310,29 @@ pub fn conv3x3_bf16(
         return;
     }
     let padded = padded_channels(w.cin);
-    with_staged((rows + 2) * columns * padded, |staged| {
+    // Jobs of 16 pixels × 2 output rows; an odd last row reads one extra zero row.
+    let (pairs, groups16) = (rows.div_ceil(2), width.div_ceil(PIXELS_PER_TILE));
+    let row_len = columns * padded;
+    with_staged((2 * pairs + 2) * row_len, |staged| {
         stage_rows(&src, 0, height, width, row0, rows, padded, columns, staged);
-        let per_tap = padded / BF16_CHANNELS_PER_STEP;
-        let jobs = Jobs { w, steps: 9 * per_tap, a_stride: padded, epilogue };
+        staged[(rows + 2) * row_len..].fill(0);
+        let jobs = Jobs { w, steps: 9 * (padded / BF16_CHANNELS_PER_STEP), a_stride: padded, epilogue };
         let scope = TileScope::begin();
-        // K step s: tap (dy, dx) moves dy staged rows and dx columns, then the step's 32 channels.
-        jobs.run(
+        jobs.run_row_pairs(
             &scope,
             staged,
-            rows * groups,
-            |job, s| {
-                let (tap, k) = (s / per_tap, s % per_tap);
-                body_at(job, tap / 3, tap % 3, padded) + k * BF16_CHANNELS_PER_STEP
+            pairs * groups16,
+            |job| (2 * (job / groups16) * columns + (job % groups16) * PIXELS_PER_TILE) * padded,
+            row_len,
+            |job, half, co, tile| {
+                let (r, x0) = (2 * (job / groups16) + half, (job % groups16) * PIXELS_PER_TILE);
+                if r < rows {
+                    let base = (r * width + x0) * cout + co;
+                    for (i, row) in tile.iter().take(width - x0).enumerate() {
+                        store16(out_rows, base + i * cout, row, cout - co);
+                    }
+                }
             },
-            emit,
         );
     });
 }
@@ -379,17 +387,12 @@ impl Jobs<'_> {
     #[inline(always)]
     fn run(
         &self,
-        _tiles: &TileScope,
+        tiles: &TileScope,
         a: &[u16],
         jobs: usize,
         at: impl Fn(usize, usize) -> usize,
         mut emit: impl FnMut(usize, usize, usize, &[[f32; 16]; 16]),
     ) {
-        let w = self.w;
-        assert!(!w.tiles.is_empty(), "AMX kernel without packed tiles (call ConvWeights::pack_tiles)");
-        let blocks = w.blocks();
-        let tiles_per_block = self.steps * B_TILE_ELEMENTS;
-        assert_eq!(w.tiles.len(), blocks * tiles_per_block, "packed tiles match the layer");
         if jobs == 0 {
             return;
         }
@@ -397,6 +400,37 @@ impl Jobs<'_> {
         let last_start = (0..self.steps).map(|s| at(jobs - 1, s)).max().unwrap_or(0);
         let a_end = last_start + (JOB_PIXELS - 1) * self.a_stride + BF16_CHANNELS_PER_STEP;
         assert!(a_end <= a.len(), "staged input covers the jobs");
+        let half_pixels = |half: usize| half * PIXELS_PER_TILE;
+        self.run_with(
+            tiles,
+            jobs,
+            |job, b, next_block, two, acc| {
+                // SAFETY: A loads read rows `at(job, s) + (16·i + r)·a_stride .. + 32`
+                // elements, all below `a_end <= a.len()` (asserted for the last job,
+                // every step; `at` increases with the job); `run_with` vouches for B.
+                unsafe { self.accumulate(a.as_ptr(), &|s| at(job, s), b, next_block, two, acc) }
+            },
+            |job, half, co, tile| emit(job, half_pixels(half), co, tile),
+        );
+    }
+
+    /// The frame of every call: chunks of jobs, block pairs, then each job's
+    /// `accumulate(job, B tiles of the pair's first block, elements to the
+    /// second block's, two blocks?, accumulators)` and the epilogue; `emit(job,
+    /// half (accumulator tile 0 or 1 of a block), first channel, tile)`.
+    #[inline(always)]
+    fn run_with(
+        &self,
+        _tiles: &TileScope,
+        jobs: usize,
+        accumulate: impl Fn(usize, *const u16, usize, bool, &mut [[f32; 256]; 4]),
+        mut emit: impl FnMut(usize, usize, usize, &[[f32; 16]; 16]),
+    ) {
+        let w = self.w;
+        assert!(!w.tiles.is_empty(), "AMX kernel without packed tiles (call ConvWeights::pack_tiles)");
+        let blocks = w.blocks();
+        let tiles_per_block = self.steps * B_TILE_ELEMENTS;
+        assert_eq!(w.tiles.len(), blocks * tiles_per_block, "packed tiles match the layer");
         let mut acc = [[0.0f32; 256]; 4];
         for chunk in (0..jobs).step_by(JOBS_PER_CHUNK) {
             for b0 in (0..blocks).step_by(2) {
@@ -405,32 +439,62 @@ impl Jobs<'_> {
                     let co = (b0 + j).min(blocks - 1) * LANES;
                     f32x16::from(<[f32; 16]>::try_from(&w.packed_bias2[co..co + LANES]).expect("16 lanes"))
                 });
+                // B tiles of blocks b0 (and b0 + 1 when `two`): inside `w.tiles` (length asserted).
+                let b = w.tiles[b0 * tiles_per_block..].as_ptr();
                 for job in chunk..(chunk + JOBS_PER_CHUNK).min(jobs) {
-                    // SAFETY: the live TileScope `_tiles` configures 16 × 64-byte tiles.
-                    // A loads read rows `at(job, s) + (16·i + r)·a_stride .. + 32`
-                    // elements, all below `a_end <= a.len()` (asserted for the last job,
-                    // every step; `at` increases with the job); B loads read one packed 512-element
-                    // tile at `(b·steps + s)·512`, b < blocks (length asserted); stores
-                    // write four 1 KB arrays of `acc`.
-                    unsafe {
-                        self.accumulate(
-                            a.as_ptr(),
-                            &|s| at(job, s),
-                            w.tiles.as_ptr().add(b0 * tiles_per_block),
-                            tiles_per_block,
-                            two,
-                            &mut acc,
-                        )
-                    };
+                    // The live TileScope `_tiles` configures the tiles `accumulate` uses.
+                    accumulate(job, b, tiles_per_block, two, &mut acc);
                     for j in 0..1 + usize::from(two) {
                         for half in 0..2 {
                             let tile = finish(&mut acc[2 * j + half], bias[j], self.epilogue);
-                            emit(job, half * PIXELS_PER_TILE, (b0 + j) * LANES, tile);
+                            emit(job, half, (b0 + j) * LANES, tile);
                         }
                     }
                 }
             }
         }
+    }
+
+    /// As [`Jobs::run`] for a 3×3 layer, each job 16 pixels of *two* output
+    /// rows: staged rows `r .. r + 4` feed both rows, so the A tile of tap row
+    /// `dy + 1` of the first output row is reloaded as tap row `dy` of the
+    /// second only once — 4 A loads for 12 multiply-accumulates a (dx, step),
+    /// against 6 with jobs along a row (the tile unit is load-bound here).
+    /// Job `j`'s top-left staged pixel is `a[base(j)]`; staged rows are `row`
+    /// elements apart; `emit(job, output row in pair (0 or 1), channel, tile)`.
+    #[inline(always)]
+    fn run_row_pairs(
+        &self,
+        tiles: &TileScope,
+        a: &[u16],
+        jobs: usize,
+        base: impl Fn(usize) -> usize,
+        row: usize,
+        emit: impl FnMut(usize, usize, usize, &[[f32; 16]; 16]),
+    ) {
+        if jobs == 0 {
+            return;
+        }
+        let per_tap = self.steps / 9;
+        // The last job's furthest A row: staged row r + 3, tap dx = 2, last step, 16th pixel.
+        let a_end = base(jobs - 1)
+            + 3 * row
+            + 2 * self.a_stride
+            + (per_tap - 1) * BF16_CHANNELS_PER_STEP
+            + (PIXELS_PER_TILE - 1) * self.a_stride
+            + BF16_CHANNELS_PER_STEP;
+        assert!(a_end <= a.len(), "staged input covers the row pairs");
+        self.run_with(
+            tiles,
+            jobs,
+            |job, b, next_block, two, acc| {
+                // SAFETY: every A row read is below `a_end <= a.len()` (asserted
+                // for the last job; `base` increases with the job); `run_with`
+                // vouches for B.
+                unsafe { self.accumulate_row_pair(a.as_ptr().add(base(job)), row, per_tap, b, next_block, two, acc) }
+            },
+            emit,
+        );
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -478,6 +542,96 @@ impl Jobs<'_> {
                 }
             }
         }
+    }
+
+    /// Two output rows × 16 pixels: accumulators tmm0/tmm2 (row 0, blocks
+    /// 0/1) and tmm1/tmm3 (row 1); A tiles tmm4/tmm5 alternate between staged
+    /// rows, B tiles tmm6/tmm7. Sums run dx, then the step's channels, then dy.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn accumulate_row_pair(
+        &self,
+        a: *const u16,
+        row: usize,
+        per_tap: usize,
+        b: *const u16,
+        next_block: usize,
+        two_blocks: bool,
+        acc: &mut [[f32; 256]; 4],
+    ) {
+        use super::tiles::tile;
+        let a_bytes = self.a_stride * 2;
+        // SAFETY: the caller's contract (see `run_row_pairs`); B tiles
+        // `((dy·3 + dx)·per_tap + k)·512` are inside the pair's blocks.
+        unsafe {
+            tile!(zero 0);
+            tile!(zero 1);
+            tile!(zero 2);
+            tile!(zero 3);
+            for dx in 0..3 {
+                for k in 0..per_tap {
+                    let pa = a.add(dx * self.a_stride + k * BF16_CHANNELS_PER_STEP);
+                    let pb = |dy: usize| b.add(((dy * 3 + dx) * per_tap + k) * B_TILE_ELEMENTS);
+                    tile!(load 4, pa, a_bytes);
+                    tile!(load 5, pa.add(row), a_bytes);
+                    // dy = 0: row 0 reads staged row 0 (tmm4), row 1 staged row 1 (tmm5).
+                    tile!(load 6, pb(0), 64usize);
+                    tile!(bf16 0 += 4 * 6);
+                    tile!(bf16 1 += 5 * 6);
+                    if two_blocks {
+                        tile!(load 7, pb(0).add(next_block), 64usize);
+                        tile!(bf16 2 += 4 * 7);
+                        tile!(bf16 3 += 5 * 7);
+                    }
+                    // dy = 1: staged rows 1 (tmm5) and 2 (now tmm4).
+                    tile!(load 4, pa.add(2 * row), a_bytes);
+                    tile!(load 6, pb(1), 64usize);
+                    tile!(bf16 0 += 5 * 6);
+                    tile!(bf16 1 += 4 * 6);
+                    if two_blocks {
+                        tile!(load 7, pb(1).add(next_block), 64usize);
+                        tile!(bf16 2 += 5 * 7);
+                        tile!(bf16 3 += 4 * 7);
+                    }
+                    // dy = 2: staged rows 2 (tmm4) and 3 (now tmm5).
+                    tile!(load 5, pa.add(3 * row), a_bytes);
+                    tile!(load 6, pb(2), 64usize);
+                    tile!(bf16 0 += 4 * 6);
+                    tile!(bf16 1 += 5 * 6);
+                    if two_blocks {
+                        tile!(load 7, pb(2).add(next_block), 64usize);
+                        tile!(bf16 2 += 4 * 7);
+                        tile!(bf16 3 += 5 * 7);
+                    }
+                }
+            }
+            for (t, out) in acc.iter_mut().enumerate() {
+                let p = out.as_mut_ptr();
+                match t {
+                    0 => tile!(store 0, p, 64usize),
+                    1 => tile!(store 1, p, 64usize),
+                    2 if two_blocks => tile!(store 2, p, 64usize),
+                    3 if two_blocks => tile!(store 3, p, 64usize),
+                    _ => {}
+                }
+            }
+        }
+    }
+
+    #[cfg(not(target_arch = "x86_64"))]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn accumulate_row_pair(
+        &self,
+        _a: *const u16,
+        _row: usize,
+        _per_tap: usize,
+        _b: *const u16,
+        _next_block: usize,
+        _two_blocks: bool,
+        _acc: &mut [[f32; 256]; 4],
+    ) {
+        unreachable!("TileScope::begin refuses to start without AMX")
     }
 
     #[cfg(not(target_arch = "x86_64"))]
