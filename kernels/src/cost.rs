@@ -168,9 +168,20 @@ pub(crate) fn load_u32(s: &[u32], at: usize) -> u32x16 {
     u32x16::from(a)
 }
 
-/// Bit count of each lane (SWAR: pairs, nibbles, bytes, then a multiply-sum).
+/// Bit count of each lane: `vpopcntd` where the build has AVX512-VPOPCNTDQ,
+/// else SWAR (pairs, nibbles, bytes, then a multiply-sum).
 #[inline(always)]
 pub(crate) fn popcount(v: u32x16) -> u32x16 {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512vpopcntdq"))]
+    {
+        use std::arch::x86_64::{__m512i, _mm512_popcnt_epi32};
+        // SAFETY: the target feature is enabled at compile time (cfg); u32x16 and
+        // __m512i are both 64 plain bytes.
+        return unsafe {
+            std::mem::transmute::<__m512i, u32x16>(_mm512_popcnt_epi32(std::mem::transmute::<u32x16, __m512i>(v)))
+        };
+    }
+    #[allow(unreachable_code)]
     let v = v - ((v >> 1) & u32x16::splat(0x5555_5555));
     let v = (v & u32x16::splat(0x3333_3333)) + ((v >> 2) & u32x16::splat(0x3333_3333));
     let v = (v + (v >> 4)) & u32x16::splat(0x0F0F_0F0F);

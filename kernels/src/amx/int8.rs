@@ -187,15 +187,33 @@ pub fn raw_costs(
                     (lv - bytemuck::cast::<u32x16, f32x16>(load_u32(rev_v, at))).abs(),
                 )
             };
-            // round_int() rounds half to even, as the reference's round_ties_even
-            // (wide's round() rounds half away from zero).
-            let qu = (du * inv[0]).round_int().min(max);
-            let qv = (dv * inv[1]).round_int().min(max);
+            // Half to even, as the reference's round_ties_even (wide's round()
+            // rounds half away from zero).
+            let qu = round_even(du * inv[0]).min(max);
+            let qv = round_even(dv * inv[1]).min(max);
             store_bytes(bytemuck::cast(hamming), &mut dst[d0..d0 + 16]);
             store_bytes(qu, &mut dst[DISPARITIES + d0..DISPARITIES + d0 + 16]);
             store_bytes(qv, &mut dst[2 * DISPARITIES + d0..2 * DISPARITIES + d0 + 16]);
         }
     }
+}
+
+/// Lanes rounded half to even to i32 (inputs here are small and non-negative).
+/// With AVX-512, one `vcvtps2dq` (MXCSR's default rounding, which Rust never
+/// changes); wide's `round_int` adds an overflow fix-up these values never need.
+#[inline(always)]
+fn round_even(v: f32x16) -> wide::i32x16 {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    {
+        use std::arch::x86_64::{__m512, __m512i, _mm512_cvtps_epi32};
+        // SAFETY: avx512f is enabled at compile time (cfg); f32x16/__m512 and
+        // __m512i/i32x16 are both 64 plain bytes.
+        return unsafe {
+            std::mem::transmute::<__m512i, wide::i32x16>(_mm512_cvtps_epi32(std::mem::transmute::<f32x16, __m512>(v)))
+        };
+    }
+    #[allow(unreachable_code)]
+    v.round_int()
 }
 
 /// Stores 16 lanes, each in 0..=255, as 16 bytes (`vpmovdb` with AVX-512).
