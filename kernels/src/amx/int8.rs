@@ -10,11 +10,12 @@
 //!
 //! SPEC's normalisation `(c − MEAN[k]) · SCALE[k]` is folded into the weights
 //! and bias (exact in real arithmetic): the real weight on raw kind-`k` input
-//! `d` is `E = W[3d+k][o] · SCALE[k] · STEP[k]`, quantised per (output, kind) with
-//! `σ[k][o] = max_d |E| / 127`, and `b' = 2b − Σ W · SCALE · MEAN`. The tiles
-//! sum each kind in its own int32 accumulator (exact), then
-//! `out = relu(b' + σ0·acc0 + σ1·acc1 + σ2·acc2)` in fp32, in that order — so
-//! the reference below is bit-exact to the tiles.
+//! `d` is `E = W[3d+k][o] · SCALE[k] · STEP[k]`, quantised per (output, scale
+//! group) — a group is one kind's 64 disparities — with `σ[g][o] = max |E| / 127`
+//! over the group, and `b' = 2b − Σ W · SCALE · MEAN`. The tiles sum each group
+//! in its own int32 accumulator (exact), then
+//! `out = relu(b' + σ0·acc0 + … + σ5·acc5)` in fp32, multiply then add, in
+//! group order — so the reference below is bit-exact to the tiles.
 
 use super::conv::JOBS_PER_CHUNK;
 use super::tiles::TileScope;
