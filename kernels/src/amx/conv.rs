@@ -271,69 +271,62 @@ pub fn conv3x3_bf16(
 ) {
     let rows = crate::conv3x3::check(&src, height, width, w, out_rows, row0);
     let cout = w.cout;
-    let groups = width.div_ceil(JOB_PIXELS);
-    let columns = groups * JOB_PIXELS + 2;
-    let emit = |job: usize, p0: usize, co: usize, tile: &[[f32; 16]; 16]| {
-        let (r, x0) = (job / groups, (job % groups) * JOB_PIXELS + p0);
-        let base = (r * width + x0) * cout + co;
-        for (i, row) in tile.iter().take(width.saturating_sub(x0)).enumerate() {
-            store16(out_rows, base + i * cout, row, cout - co);
+    // Staged columns: the pixels in whole 32-pixel groups, plus a zero column each side.
+    let columns = width.div_ceil(JOB_PIXELS) * JOB_PIXELS + 2;
+    // Jobs of 16 pixels × 2 output rows; an odd last row reads one extra zero row.
+    let (pairs, groups16) = (rows.div_ceil(2), width.div_ceil(PIXELS_PER_TILE));
+    let emit_pair = |job: usize, half: usize, co: usize, tile: &[[f32; 16]; 16]| {
+        let (r, x0) = (2 * (job / groups16) + half, (job % groups16) * PIXELS_PER_TILE);
+        if r < rows {
+            let base = (r * width + x0) * cout + co;
+            for (i, row) in tile.iter().take(width - x0).enumerate() {
+                store16(out_rows, base + i * cout, row, cout - co);
+            }
         }
     };
-    // Staged element of job `job`'s first pixel, shifted by `rows_down` staged rows and `right` columns.
-    let body_at = |job: usize, rows_down: usize, right: usize, padded: usize| {
-        ((job / groups + rows_down) * columns + (job % groups) * JOB_PIXELS + right) * padded
-    };
+    let pair_base =
+        |job: usize, padded: usize| (2 * (job / groups16) * columns + (job % groups16) * PIXELS_PER_TILE) * padded;
     if let Some(head) = head_channels(w) {
         // Step 0: the head channels of all nine taps, im2col'd; steps 1..=9: the 32 body channels, tap by tap.
-        let body_len = (rows + 2) * columns * BF16_CHANNELS_PER_STEP;
-        let taps_len = rows * (columns - 2) * BF16_CHANNELS_PER_STEP;
+        let row_len = columns * BF16_CHANNELS_PER_STEP;
+        let body_len = (2 * pairs + 2) * row_len;
+        let taps_columns = columns - 2;
+        let taps_len = 2 * pairs * taps_columns * BF16_CHANNELS_PER_STEP;
         let head_rows_len = (rows + 2) * (width + 2) * head;
         with_staged(body_len + taps_len + head_rows_len, |staged| {
             let (body, rest) = staged.split_at_mut(body_len);
             let (taps, head_rows) = rest.split_at_mut(taps_len);
             stage_rows(&src, head, height, width, row0, rows, BF16_CHANNELS_PER_STEP, columns, body);
-            stage_head_taps(&src, head, height, width, row0, rows, columns - 2, taps, head_rows);
+            body[(rows + 2) * row_len..].fill(0);
+            stage_head_taps(&src, head, height, width, row0, rows, taps_columns, taps, head_rows);
+            taps[rows * taps_columns * BF16_CHANNELS_PER_STEP..].fill(0);
             let jobs = Jobs { w, steps: 10, a_stride: BF16_CHANNELS_PER_STEP, epilogue };
             let scope = TileScope::begin();
-            jobs.run(
+            let head_at = |job: usize| {
+                body_len
+                    + (2 * (job / groups16) * taps_columns + (job % groups16) * PIXELS_PER_TILE)
+                        * BF16_CHANNELS_PER_STEP
+            };
+            jobs.run_row_pairs(
                 &scope,
                 staged,
-                rows * groups,
-                |job, s| match s {
-                    0 => body_len + job * JOB_PIXELS * BF16_CHANNELS_PER_STEP,
-                    _ => body_at(job, (s - 1) / 3, (s - 1) % 3, BF16_CHANNELS_PER_STEP),
-                },
-                emit,
+                pairs * groups16,
+                |job| pair_base(job, BF16_CHANNELS_PER_STEP),
+                row_len,
+                Some((&head_at, taps_columns * BF16_CHANNELS_PER_STEP)),
+                emit_pair,
             );
         });
         return;
     }
     let padded = padded_channels(w.cin);
-    // Jobs of 16 pixels × 2 output rows; an odd last row reads one extra zero row.
-    let (pairs, groups16) = (rows.div_ceil(2), width.div_ceil(PIXELS_PER_TILE));
     let row_len = columns * padded;
     with_staged((2 * pairs + 2) * row_len, |staged| {
         stage_rows(&src, 0, height, width, row0, rows, padded, columns, staged);
         staged[(rows + 2) * row_len..].fill(0);
         let jobs = Jobs { w, steps: 9 * (padded / BF16_CHANNELS_PER_STEP), a_stride: padded, epilogue };
         let scope = TileScope::begin();
-        jobs.run_row_pairs(
-            &scope,
-            staged,
-            pairs * groups16,
-            |job| (2 * (job / groups16) * columns + (job % groups16) * PIXELS_PER_TILE) * padded,
-            row_len,
-            |job, half, co, tile| {
-                let (r, x0) = (2 * (job / groups16) + half, (job % groups16) * PIXELS_PER_TILE);
-                if r < rows {
-                    let base = (r * width + x0) * cout + co;
-                    for (i, row) in tile.iter().take(width - x0).enumerate() {
-                        store16(out_rows, base + i * cout, row, cout - co);
-                    }
-                }
-            },
-        );
+        jobs.run_row_pairs(&scope, staged, pairs * groups16, |job| pair_base(job, padded), row_len, None, emit_pair);
     });
 }
 
@@ -463,6 +456,7 @@ impl Jobs<'_> {
     /// Job `j`'s top-left staged pixel is `a[base(j)]`; staged rows are `row`
     /// elements apart; `emit(job, output row in pair (0 or 1), channel, tile)`.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn run_row_pairs(
         &self,
         tiles: &TileScope,
@@ -470,12 +464,18 @@ impl Jobs<'_> {
         jobs: usize,
         base: impl Fn(usize) -> usize,
         row: usize,
+        head: Option<(&dyn Fn(usize) -> usize, usize)>,
         emit: impl FnMut(usize, usize, usize, &[[f32; 16]; 16]),
     ) {
         if jobs == 0 {
             return;
         }
-        let per_tap = self.steps / 9;
+        let head_steps = usize::from(head.is_some());
+        let per_tap = (self.steps - head_steps) / 9;
+        if let Some((head_at, head_row)) = head {
+            let end = head_at(jobs - 1) + head_row + (PIXELS_PER_TILE - 1) * self.a_stride + BF16_CHANNELS_PER_STEP;
+            assert!(end <= a.len(), "staged head taps cover the row pairs");
+        }
         // The last job's furthest A row: staged row r + 3, tap dx = 2, last step, 16th pixel.
         let a_end = base(jobs - 1)
             + 3 * row
@@ -491,7 +491,10 @@ impl Jobs<'_> {
                 // SAFETY: every A row read is below `a_end <= a.len()` (asserted
                 // for the last job; `base` increases with the job); `run_with`
                 // vouches for B.
-                unsafe { self.accumulate_row_pair(a.as_ptr().add(base(job)), row, per_tap, b, next_block, two, acc) }
+                unsafe {
+                    let head = head.map(|(at, head_row)| (a.as_ptr().add(at(job)), head_row));
+                    self.accumulate_row_pair(a.as_ptr().add(base(job)), row, head, per_tap, b, next_block, two, acc)
+                }
             },
             emit,
         );
@@ -554,6 +557,7 @@ impl Jobs<'_> {
         &self,
         a: *const u16,
         row: usize,
+        head: Option<(*const u16, usize)>,
         per_tap: usize,
         b: *const u16,
         next_block: usize,
@@ -569,6 +573,20 @@ impl Jobs<'_> {
             tile!(zero 1);
             tile!(zero 2);
             tile!(zero 3);
+            // K step 0 of an input with a head: each output row's own im2col'd tile.
+            if let Some((pa, head_row)) = head {
+                tile!(load 4, pa, a_bytes);
+                tile!(load 5, pa.add(head_row), a_bytes);
+                tile!(load 6, b, 64usize);
+                tile!(bf16 0 += 4 * 6);
+                tile!(bf16 1 += 5 * 6);
+                if two_blocks {
+                    tile!(load 7, b.add(next_block), 64usize);
+                    tile!(bf16 2 += 4 * 7);
+                    tile!(bf16 3 += 5 * 7);
+                }
+            }
+            let b = b.add(usize::from(head.is_some()) * B_TILE_ELEMENTS);
             for dx in 0..3 {
                 for k in 0..per_tap {
                     let pa = a.add(dx * self.a_stride + k * BF16_CHANNELS_PER_STEP);
@@ -625,6 +643,7 @@ impl Jobs<'_> {
         &self,
         _a: *const u16,
         _row: usize,
+        _head: Option<(*const u16, usize)>,
         _per_tap: usize,
         _b: *const u16,
         _next_block: usize,
