@@ -158,6 +158,9 @@ pub fn raw_costs(
     let [rev_census, rev_u, rev_v] = cost::reversed_right_row(&right, width, y, x0, n, scratch);
     let inv = [f32x16::splat(1.0 / STEP[1]), f32x16::splat(1.0 / STEP[2])];
     let max = wide::i32x16::splat(255);
+    // Pixels x < d match left column d with right column 0 (SPEC's clamp); the
+    // left row's U and V of those columns, de-interleaved for vector loads.
+    let border = BorderColumns::new(&left, row, width, x0);
     for p in 0..n {
         let x = x0 + p;
         let dst = &mut out[p * FEATURES..(p + 1) * FEATURES];
@@ -165,7 +168,12 @@ pub fn raw_costs(
         let lu = f32x16::splat(left.yuv[(row + x) * 3 + 1]);
         let lv = f32x16::splat(left.yuv[(row + x) * 3 + 2]);
         for d0 in (0..DISPARITIES).step_by(16) {
-            let (hamming, du, dv) = if x < d0 + 15 {
+            let mixed = x < d0 + 15;
+            let (hamming, du, dv) = if let Some(pairs) = border.lanes(x, d0).filter(|_| mixed) {
+                let [lc, rc, lu, ru, lv, rv] = pairs(&left, &right, row, [rev_census, rev_u, rev_v]);
+                let f = bytemuck::cast::<u32x16, f32x16>;
+                (cost::popcount(lc ^ rc), (f(lu) - f(ru)).abs(), (f(lv) - f(rv)).abs())
+            } else if mixed {
                 // Some lanes match past the left border (x < d): gather each
                 // lane's pair by the clamp rule, then the same vector arithmetic.
                 let columns: [(usize, usize); 16] = std::array::from_fn(|l| {
@@ -196,6 +204,70 @@ pub fn raw_costs(
             store_bytes(qu, &mut dst[DISPARITIES + d0..DISPARITIES + d0 + 16]);
             store_bytes(qv, &mut dst[2 * DISPARITIES + d0..2 * DISPARITIES + d0 + 16]);
         }
+    }
+}
+
+/// The left row's census, U and V of columns `0 .. 144` (what a pixel `x < d`
+/// matches), de-interleaved so that 16 disparities load as vectors.
+struct BorderColumns {
+    u: [f32; DISPARITIES + 16],
+    v: [f32; DISPARITIES + 16],
+    /// Columns filled: `min(width, 144)`, or 0 when the tile starts past them.
+    filled: usize,
+}
+
+impl BorderColumns {
+    fn new(left: &CostSide, row: usize, width: usize, x0: usize) -> BorderColumns {
+        let mut columns = BorderColumns { u: [0.0; DISPARITIES + 16], v: [0.0; DISPARITIES + 16], filled: 0 };
+        if x0 < DISPARITIES + 15 {
+            columns.filled = width.min(DISPARITIES + 16);
+            for c in 0..columns.filled {
+                columns.u[c] = left.yuv[(row + c) * 3 + 1];
+                columns.v[c] = left.yuv[(row + c) * 3 + 2];
+            }
+        }
+        columns
+    }
+
+    /// For pixel `x` and disparities `d0 .. d0 + 16` of a block that crosses the
+    /// border, a function giving the (left, right) census, U and V of every lane:
+    /// lanes `d ≤ x` as usual (right pixel `x − d`, from the reversed row),
+    /// lanes `d > x` left column `d`, right column 0 — SPEC's clamp, valid while
+    /// `d0 + 16 ≤ width` (else `None`: the caller gathers lane by lane).
+    #[allow(clippy::type_complexity)]
+    fn lanes(
+        &self,
+        x: usize,
+        d0: usize,
+    ) -> Option<impl Fn(&CostSide, &CostSide, usize, [&[u32]; 3]) -> [u32x16; 6] + '_> {
+        if d0 + 16 > self.filled {
+            return None;
+        }
+        Some(move |left: &CostSide, right: &CostSide, row: usize, rev: [&[u32]; 3]| {
+            // Lanes 0 .. k match inside the row; their right pixels are rev[at .. at + k].
+            let k = (x + 1).saturating_sub(d0);
+            let inside = |r: &[u32]| {
+                let mut lanes = [0u32; 16];
+                if k > 0 {
+                    let at = r.len() - 1 - x + d0;
+                    lanes[..k].copy_from_slice(&r[at..at + k]);
+                }
+                u32x16::from(lanes)
+            };
+            let lane = u32x16::from(std::array::from_fn::<u32, 16, _>(|l| l as u32));
+            let is_inside = lane.simd_lt(u32x16::splat(k as u32));
+            let pick = |inside: u32x16, border: u32x16| is_inside.select(inside, border);
+            let to_bits = |v: &[f32]| u32x16::from(<[f32; 16]>::try_from(v).expect("16 lanes").map(f32::to_bits));
+            let left_census: [u32; 16] = left.census[row + d0..row + d0 + 16].try_into().expect("16 lanes");
+            [
+                pick(u32x16::splat(left.census[row + x]), u32x16::from(left_census)),
+                pick(inside(rev[0]), u32x16::splat(right.census[row])),
+                pick(u32x16::splat(left.yuv[(row + x) * 3 + 1].to_bits()), to_bits(&self.u[d0..d0 + 16])),
+                pick(inside(rev[1]), u32x16::splat(right.yuv[row * 3 + 1].to_bits())),
+                pick(u32x16::splat(left.yuv[(row + x) * 3 + 2].to_bits()), to_bits(&self.v[d0..d0 + 16])),
+                pick(inside(rev[2]), u32x16::splat(right.yuv[row * 3 + 2].to_bits())),
+            ]
+        })
     }
 }
 
