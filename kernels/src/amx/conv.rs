@@ -104,9 +104,17 @@ pub fn reserve_staging() {
     });
 }
 
-#[inline(always)]
-fn rounded(x: f32) -> f32 {
-    super::bf16_to_f32(f32_to_bf16(x))
+/// `values` rounded to bf16 (for the references; allocates).
+fn rounded_all(values: &[f32]) -> Vec<f32> {
+    values.iter().map(|&x| super::bf16_to_f32(f32_to_bf16(x))).collect()
+}
+
+/// A copy of `w` with its weights rounded to bf16 (the bias stays fp32, as the
+/// kernels add it to the fp32 sums); for the references.
+fn rounded_weights(w: &ConvWeights) -> ConvWeights {
+    assert!(!w.hwio.is_empty(), "the references need the HWIO layout");
+    let bias: Vec<f32> = w.bias2.iter().map(|&b| b / 2.0).collect();
+    ConvWeights::new(w.kh, w.kw, w.cin, w.cout, &rounded_all(&w.hwio), &bias)
 }
 
 /// Stores the first `min(16, room)` of `values` at `at`: a fixed-size copy when
@@ -123,20 +131,11 @@ fn store16(out: &mut [f32], at: usize, values: &[f32; 16], room: usize) {
 
 // ---- 1×1 -------------------------------------------------------------------
 
-/// Reference of [`conv1x1_bf16`]: inputs and weights rounded to bf16, products
-/// summed in fp32 in increasing channel order.
+/// Reference of [`conv1x1_bf16`]: the fp32 reference on inputs and weights
+/// rounded to bf16 (each product is then exact, so the sum rounds as the
+/// tiles' fp32 accumulation does, in increasing channel order).
 pub fn conv1x1_bf16_reference(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
-    crate::conv1x1::check(input, pixels, w, out);
-    let (cin, cout) = (w.cin, w.cout);
-    for p in 0..pixels {
-        for co in 0..cout {
-            let mut acc = 0.0f32;
-            for ci in 0..cin {
-                acc += rounded(input[p * cin + ci]) * rounded(w.hwio[ci * cout + co]);
-            }
-            out[p * cout + co] = epilogue.apply(acc + w.bias2[co]);
-        }
-    }
+    crate::conv1x1::conv1x1_reference(&rounded_all(input), pixels, &rounded_weights(w), epilogue, out);
 }
 
 /// 1×1 convolution on AMX-BF16 (bias and epilogue fused into the tile store).
@@ -180,7 +179,8 @@ fn gemm_1x1(
 
 // ---- learned upsampling ----------------------------------------------------
 
-/// Reference of [`conv1x1_depth_to_space_bf16`].
+/// Reference of [`conv1x1_depth_to_space_bf16`]: the fp32 reference on
+/// inputs and weights rounded to bf16.
 pub fn conv1x1_depth_to_space_bf16_reference(
     input_rows: &[f32],
     width: usize,
@@ -188,15 +188,13 @@ pub fn conv1x1_depth_to_space_bf16_reference(
     epilogue: Epilogue,
     out_rows: &mut [f32],
 ) {
-    let (rows, _) = crate::shuffle::check(input_rows, width, w, out_rows);
-    let mut q = vec![0.0f32; rows * width * w.cout];
-    conv1x1_bf16_reference(input_rows, rows * width, w, epilogue, &mut q);
-    let (cout, n) = (w.cout, w.cout / 4);
-    for p in 0..rows * width {
-        for co in 0..cout {
-            out_rows[crate::shuffle::target(p, co, width, n)] = q[p * cout + co];
-        }
-    }
+    crate::shuffle::conv1x1_depth_to_space_reference(
+        &rounded_all(input_rows),
+        width,
+        &rounded_weights(w),
+        epilogue,
+        out_rows,
+    );
 }
 
 /// Learned upsampling on AMX-BF16: the 1×1 tiles stored straight into the shuffled layout.
@@ -224,8 +222,9 @@ pub fn conv1x1_depth_to_space_bf16(
 
 // ---- 3×3 -------------------------------------------------------------------
 
-/// Reference of [`conv3x3_bf16`]: the fp32 contract of `conv3x3` with inputs
-/// and weights rounded to bf16, summed in fp32 tap by tap, channel by channel.
+/// Reference of [`conv3x3_bf16`]: the fp32 contract of `conv3x3` (its
+/// reference) on inputs and weights rounded to bf16, summed in fp32 tap by tap,
+/// channel by channel.
 pub fn conv3x3_bf16_reference(
     src: Concat,
     height: usize,
@@ -235,26 +234,9 @@ pub fn conv3x3_bf16_reference(
     out_rows: &mut [f32],
     row0: usize,
 ) {
-    let rows = crate::conv3x3::check(&src, height, width, w, out_rows, row0);
-    let (cin, cout) = (w.cin, w.cout);
-    for r in 0..rows {
-        let y = row0 + r;
-        for x in 0..width {
-            for co in 0..cout {
-                let mut acc = 0.0f32;
-                for t in 0..9 {
-                    let (sy, sx) = ((y + t / 3).wrapping_sub(1), (x + t % 3).wrapping_sub(1));
-                    if sy >= height || sx >= width {
-                        continue;
-                    }
-                    for ci in 0..cin {
-                        acc += rounded(src.at(sy * width + sx, ci)) * rounded(w.hwio[(t * cin + ci) * cout + co]);
-                    }
-                }
-                out_rows[(r * width + x) * cout + co] = epilogue.apply(acc + w.bias2[co]);
-            }
-        }
-    }
+    let (first, second) = (rounded_all(src.first), rounded_all(src.second));
+    let src = Concat::pair(&first, src.first_channels, &second, src.second_channels);
+    crate::conv3x3::conv3x3_reference(src, height, width, &rounded_weights(w), epilogue, out_rows, row0);
 }
 
 /// 3×3 convolution on AMX-BF16: the rows it reads are staged once per call
@@ -341,6 +323,48 @@ pub(crate) fn head_channels(w: &ConvWeights) -> Option<usize> {
 }
 
 // ---- the tile job ----------------------------------------------------------
+
+/// One K step's products for all four accumulators: A tiles already in
+/// registers `$first` (accumulators 0, 2) and `$second` (1, 3) times the B tile
+/// of the first block at `$b` (tmm6) and, when `$two`, of the second block at
+/// `$b + $next` (tmm7). Needs a live `TileScope` and in-bounds B tiles.
+#[cfg(target_arch = "x86_64")]
+macro_rules! times_b {
+    ($first:literal, $second:literal, $b:expr, $next:expr, $two:expr) => {{
+        let b = $b;
+        tile!(load 6, b, 64usize);
+        tile!(bf16 0 += $first * 6);
+        tile!(bf16 1 += $second * 6);
+        if $two {
+            tile!(load 7, b.add($next), 64usize);
+            tile!(bf16 2 += $first * 7);
+            tile!(bf16 3 += $second * 7);
+        }
+    }};
+}
+
+/// Stores accumulators tmm0, tmm1 (and tmm2, tmm3 when `two_blocks`) into `acc`.
+///
+/// # Safety
+/// A live `TileScope`, after a job has accumulated into those tiles.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn store_accumulators(acc: &mut [[f32; 256]; 4], two_blocks: bool) {
+    use super::tiles::tile;
+    for (t, out) in acc.iter_mut().enumerate() {
+        let p = out.as_mut_ptr();
+        // SAFETY: each `out` is 1 KB = 16 rows × 64 bytes; the caller holds the scope.
+        unsafe {
+            match t {
+                0 => tile!(store 0, p, 64usize),
+                1 => tile!(store 1, p, 64usize),
+                2 if two_blocks => tile!(store 2, p, 64usize),
+                3 if two_blocks => tile!(store 3, p, 64usize),
+                _ => {}
+            }
+        }
+    }
+}
 
 /// Bias and epilogue on one stored accumulator tile, in place, a row (16
 /// outputs of one pixel) a vector.
@@ -525,25 +549,9 @@ impl Jobs<'_> {
                 let pb = b.add(s * B_TILE_ELEMENTS);
                 tile!(load 4, pa, a_bytes);
                 tile!(load 5, pa.add(second), a_bytes);
-                tile!(load 6, pb, 64usize);
-                tile!(bf16 0 += 4 * 6);
-                tile!(bf16 1 += 5 * 6);
-                if two_blocks {
-                    tile!(load 7, pb.add(next_block), 64usize);
-                    tile!(bf16 2 += 4 * 7);
-                    tile!(bf16 3 += 5 * 7);
-                }
+                times_b!(4, 5, pb, next_block, two_blocks);
             }
-            for (t, out) in acc.iter_mut().enumerate() {
-                let p = out.as_mut_ptr();
-                match t {
-                    0 => tile!(store 0, p, 64usize),
-                    1 => tile!(store 1, p, 64usize),
-                    2 if two_blocks => tile!(store 2, p, 64usize),
-                    3 if two_blocks => tile!(store 3, p, 64usize),
-                    _ => {}
-                }
-            }
+            store_accumulators(acc, two_blocks);
         }
     }
 
@@ -577,14 +585,7 @@ impl Jobs<'_> {
             if let Some((pa, head_row)) = head {
                 tile!(load 4, pa, a_bytes);
                 tile!(load 5, pa.add(head_row), a_bytes);
-                tile!(load 6, b, 64usize);
-                tile!(bf16 0 += 4 * 6);
-                tile!(bf16 1 += 5 * 6);
-                if two_blocks {
-                    tile!(load 7, b.add(next_block), 64usize);
-                    tile!(bf16 2 += 4 * 7);
-                    tile!(bf16 3 += 5 * 7);
-                }
+                times_b!(4, 5, b, next_block, two_blocks);
             }
             let b = b.add(usize::from(head.is_some()) * B_TILE_ELEMENTS);
             for dx in 0..3 {
@@ -594,46 +595,16 @@ impl Jobs<'_> {
                     tile!(load 4, pa, a_bytes);
                     tile!(load 5, pa.add(row), a_bytes);
                     // dy = 0: row 0 reads staged row 0 (tmm4), row 1 staged row 1 (tmm5).
-                    tile!(load 6, pb(0), 64usize);
-                    tile!(bf16 0 += 4 * 6);
-                    tile!(bf16 1 += 5 * 6);
-                    if two_blocks {
-                        tile!(load 7, pb(0).add(next_block), 64usize);
-                        tile!(bf16 2 += 4 * 7);
-                        tile!(bf16 3 += 5 * 7);
-                    }
+                    times_b!(4, 5, pb(0), next_block, two_blocks);
                     // dy = 1: staged rows 1 (tmm5) and 2 (now tmm4).
                     tile!(load 4, pa.add(2 * row), a_bytes);
-                    tile!(load 6, pb(1), 64usize);
-                    tile!(bf16 0 += 5 * 6);
-                    tile!(bf16 1 += 4 * 6);
-                    if two_blocks {
-                        tile!(load 7, pb(1).add(next_block), 64usize);
-                        tile!(bf16 2 += 5 * 7);
-                        tile!(bf16 3 += 4 * 7);
-                    }
+                    times_b!(5, 4, pb(1), next_block, two_blocks);
                     // dy = 2: staged rows 2 (tmm4) and 3 (now tmm5).
                     tile!(load 5, pa.add(3 * row), a_bytes);
-                    tile!(load 6, pb(2), 64usize);
-                    tile!(bf16 0 += 4 * 6);
-                    tile!(bf16 1 += 5 * 6);
-                    if two_blocks {
-                        tile!(load 7, pb(2).add(next_block), 64usize);
-                        tile!(bf16 2 += 4 * 7);
-                        tile!(bf16 3 += 5 * 7);
-                    }
+                    times_b!(4, 5, pb(2), next_block, two_blocks);
                 }
             }
-            for (t, out) in acc.iter_mut().enumerate() {
-                let p = out.as_mut_ptr();
-                match t {
-                    0 => tile!(store 0, p, 64usize),
-                    1 => tile!(store 1, p, 64usize),
-                    2 if two_blocks => tile!(store 2, p, 64usize),
-                    3 if two_blocks => tile!(store 3, p, 64usize),
-                    _ => {}
-                }
-            }
+            store_accumulators(acc, two_blocks);
         }
     }
 
