@@ -21,8 +21,8 @@ pub fn bf16_to_f32(h: u16) -> f32 {
 
 /// Rounds `src` into `dst[..src.len()]` as [`f32_to_bf16`] does. With
 /// AVX512-BF16, 32 values an instruction (`vcvtne2ps2bf16`: the same round to
-/// nearest even and the same flushing of subnormals; measured 2.3× faster
-/// staging than the scalar loop).
+/// nearest even and the same flushing of subnormals), instead of the scalar
+/// rule's compare-and-add per value.
 #[inline(always)]
 pub(crate) fn round_run(src: &[f32], dst: &mut [u16]) {
     let dst = &mut dst[..src.len()];
