@@ -252,24 +252,30 @@ fn run_writes_depth_and_a_point_cloud() {
     let Some(dir) = require(shared_dir().join("data/kitti2015/000000")) else { return };
     let Some(weights) = weights_path() else { return };
     let out = temp_dir("depth");
-    let o = Command::new(env!("CARGO_BIN_EXE_fdscs"))
-        .arg("run")
-        .arg(dir.join("left.png"))
-        .arg(dir.join("right.png"))
-        .arg("-o")
-        .arg(out.join("d.png"))
-        .arg("--pfm")
-        .arg(out.join("d.pfm"))
-        .arg("--depth")
-        .arg(out.join("depth.png"))
-        .arg("--ply")
-        .arg(out.join("cloud.ply"))
-        .arg("--calib")
-        .arg(dir.join("calib_cam_to_cam.txt"))
-        .arg("--weights")
-        .arg(&weights)
-        .output()
-        .unwrap();
+    // `fdscs run` on the pair into `out/d.png` with the depth to `out/depth.png`, plus `extra`.
+    let run = |extra: &[std::ffi::OsString]| {
+        Command::new(env!("CARGO_BIN_EXE_fdscs"))
+            .arg("run")
+            .arg(dir.join("left.png"))
+            .arg(dir.join("right.png"))
+            .arg("-o")
+            .arg(out.join("d.png"))
+            .arg("--depth")
+            .arg(out.join("depth.png"))
+            .arg("--weights")
+            .arg(&weights)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = run(&[
+        "--pfm".into(),
+        out.join("d.pfm").into(),
+        "--ply".into(),
+        out.join("cloud.ply").into(),
+        "--calib".into(),
+        dir.join("calib_cam_to_cam.txt").into(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (disp, w, _) = fdscs::io::read_pfm(&out.join("d.pfm")).unwrap();
     let camera = Camera::from_kitti_calib(&dir.join("calib_cam_to_cam.txt")).unwrap();
@@ -280,20 +286,7 @@ fn run_writes_depth_and_a_point_cloud() {
     let ply = std::fs::read(out.join("cloud.ply")).unwrap();
     assert!(ply.starts_with(b"ply\nformat binary_little_endian 1.0\n"));
     // Missing camera parameters are a clear error.
-    let o = Command::new(env!("CARGO_BIN_EXE_fdscs"))
-        .arg("run")
-        .arg(dir.join("left.png"))
-        .arg(dir.join("right.png"))
-        .arg("-o")
-        .arg(out.join("d.png"))
-        .arg("--depth")
-        .arg(out.join("depth.png"))
-        .arg("--focal")
-        .arg("700")
-        .arg("--weights")
-        .arg(&weights)
-        .output()
-        .unwrap();
+    let o = run(&["--focal".into(), "700".into()]);
     assert!(
         String::from_utf8_lossy(&o.stderr).contains("give either --calib FILE or both --focal PX and --baseline M")
     );
