@@ -25,6 +25,7 @@
 //! time that the regions a stage uses at once are disjoint.
 
 use crate::model::unet_channels;
+use fdscs_kernels::AlignedBuf;
 
 /// Which slab a region lives in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -69,8 +70,8 @@ impl Carver {
 
 /// The two slabs.
 pub(crate) struct Slabs {
-    a: Vec<f32>,
-    b: Vec<f32>,
+    a: AlignedBuf<f32>,
+    b: AlignedBuf<f32>,
 }
 
 impl Slabs {
@@ -184,7 +185,7 @@ impl BufferPlan {
             skip5: Region { slab: Slab::A, start: 0, len: 32 * p },
             levels: [l1, l2, l3, l4],
         };
-        let slabs = Slabs { a: vec![0.0; cap_a], b: vec![0.0; cap_b] };
+        let slabs = Slabs { a: AlignedBuf::zeroed(cap_a), b: AlignedBuf::zeroed(cap_b) };
         (plan, slabs)
     }
 }
@@ -210,9 +211,9 @@ impl Rows {
 
 /// Per-thread windows for a streamed chain: `first` up to 35 channels, the others 32.
 pub(crate) struct BandScratch {
-    pub first: Vec<f32>,
-    pub second: Vec<f32>,
-    pub third: Vec<f32>,
+    pub first: AlignedBuf<f32>,
+    pub second: AlignedBuf<f32>,
+    pub third: AlignedBuf<f32>,
 }
 
 impl BandScratch {
@@ -220,9 +221,9 @@ impl BandScratch {
     /// (`band_rows + 6` rows at most are ever needed, for the tail's upsampled window).
     pub fn new(band_rows: usize, width: usize) -> BandScratch {
         BandScratch {
-            first: vec![0.0; (band_rows + 6) * width * 35],
-            second: vec![0.0; (band_rows + 2) * width * 32],
-            third: vec![0.0; band_rows * width * 32],
+            first: AlignedBuf::zeroed((band_rows + 6) * width * 35),
+            second: AlignedBuf::zeroed((band_rows + 2) * width * 32),
+            third: AlignedBuf::zeroed(band_rows * width * 32),
         }
     }
 }

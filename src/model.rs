@@ -144,9 +144,9 @@ impl Model {
     pub(crate) fn drop_unused_by_fast_path(&mut self) {
         for (spec, layer) in LAYERS.iter().zip(self.layers.iter_mut()) {
             match spec.name {
-                "out" => layer.tiles = Vec::new(),
+                "out" => layer.tiles = fdscs_kernels::AlignedBuf::new(),
                 "enc0" => {
-                    layer.tiles = Vec::new();
+                    layer.tiles = fdscs_kernels::AlignedBuf::new();
                     layer.packed = Vec::new();
                 }
                 _ => layer.packed = Vec::new(),

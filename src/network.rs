@@ -25,7 +25,7 @@ use crate::model::Model;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len};
 use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
 use fdscs_kernels::{
-    Concat, ConvWeights, Epilogue,
+    AlignedBuf, Concat, ConvWeights, Epilogue,
     amx::conv as amx,
     amx::int8::{self, Enc0Int8},
     census, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle, upsample,
@@ -237,12 +237,12 @@ pub struct Engine {
 
 /// Per-thread scratch of the fused cost → signature stage.
 struct SignatureScratch {
-    costs: Vec<f32>,
+    costs: AlignedBuf<f32>,
     /// The fast path's raw u8 costs (whole 32-pixel jobs).
-    raw_costs: Vec<u8>,
-    enc0: Vec<f32>,
-    enc1: Vec<f32>,
-    enc2: Vec<f32>,
+    raw_costs: AlignedBuf<u8>,
+    enc0: AlignedBuf<f32>,
+    enc1: AlignedBuf<f32>,
+    enc2: AlignedBuf<f32>,
     cost_words: Vec<u32>,
 }
 
@@ -265,11 +265,11 @@ impl Workspace {
         let (h, w) = (height.div_ceil(2), width.div_ceil(2));
         let (plan, slabs) = BufferPlan::new(h, w, padded_len(h), padded_len(w));
         let scratch = || SignatureScratch {
-            costs: vec![0.0; FAST_SIGNATURE_TILE * FEATURES],
-            raw_costs: vec![0; FAST_SIGNATURE_TILE * FEATURES],
-            enc0: vec![0.0; FAST_SIGNATURE_TILE * 192],
-            enc1: vec![0.0; FAST_SIGNATURE_TILE * 96],
-            enc2: vec![0.0; FAST_SIGNATURE_TILE * 48],
+            costs: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * FEATURES),
+            raw_costs: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * FEATURES),
+            enc0: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * 192),
+            enc1: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * 96),
+            enc2: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * 48),
             cost_words: vec![0; cost_scratch_len(w)],
         };
         Workspace {

@@ -8,6 +8,8 @@
 use fdscs_kernels::{Concat, ConvWeights, Epilogue, amx, conv1x1, conv3x3};
 use std::time::Instant;
 
+type Conv1x1 = fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]);
+
 fn arg(i: usize, default: usize) -> usize {
     std::env::args().nth(i).map_or(default, |a| a.parse().expect("whole numbers"))
 }
@@ -15,7 +17,7 @@ fn arg(i: usize, default: usize) -> usize {
 fn main() {
     let fast = std::env::args().nth(6).as_deref() == Some("amx");
     assert!(!fast || amx::available(), "no AMX here");
-    let (k1, k3): (fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]), _) = if fast {
+    let (k1, k3): (Conv1x1, _) = if fast {
         (
             amx::conv::conv1x1_bf16,
             amx::conv::conv3x3_bf16 as fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [f32], usize),

@@ -14,6 +14,7 @@
 //!   output value is computed by the same instruction sequence whatever the split,
 //!   so results do not depend on the thread count.
 
+pub mod aligned;
 pub mod amx;
 pub mod census;
 pub mod conv1x1;
@@ -28,6 +29,7 @@ pub mod upsample;
 mod vector;
 mod weights;
 
+pub use aligned::AlignedBuf;
 pub use weights::{ConvWeights, Epilogue, LANES};
 
 /// A channel-concatenated input read from up to two HWC maps without copying:

@@ -48,7 +48,7 @@ pub struct ConvWeights {
     /// `bias2` zero-padded to a whole number of blocks.
     pub packed_bias2: Vec<f32>,
     /// bf16 B tiles of the AMX kernels; empty until `ConvWeights::pack_tiles` (`amx::conv`).
-    pub tiles: Vec<u16>,
+    pub tiles: crate::AlignedBuf<u16>,
 }
 
 impl ConvWeights {
@@ -65,7 +65,8 @@ impl ConvWeights {
         let mut packed_bias2 = vec![0.0f32; blocks * LANES];
         packed_bias2[..cout].copy_from_slice(&bias2);
         let packed = vec![0.0f32; blocks * taps * cin * LANES];
-        let mut weights = ConvWeights { kh, kw, cin, cout, hwio, bias2, packed, packed_bias2, tiles: Vec::new() };
+        let mut weights =
+            ConvWeights { kh, kw, cin, cout, hwio, bias2, packed, packed_bias2, tiles: crate::AlignedBuf::new() };
         for b in 0..blocks {
             for t in 0..taps {
                 for ci in 0..cin {

@@ -12,7 +12,8 @@
 use super::stage::{f32_to_bf16, stage_flat, stage_head_taps, stage_rows};
 use super::tiles::TileScope;
 use super::{B_TILE_ELEMENTS, BF16_CHANNELS_PER_STEP, PIXELS_PER_TILE, padded_channels};
-use crate::{Concat, ConvWeights, Epilogue, LANES};
+use crate::aligned::OnCacheLine;
+use crate::{AlignedBuf, Concat, ConvWeights, Epilogue, LANES};
 use std::cell::RefCell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use wide::f32x16;
@@ -53,7 +54,7 @@ impl ConvWeights {
             }
         };
         let steps = rows.len();
-        let mut tiles = vec![0u16; self.blocks() * steps * B_TILE_ELEMENTS];
+        let mut tiles = AlignedBuf::<u16>::zeroed(self.blocks() * steps * B_TILE_ELEMENTS);
         for block in 0..self.blocks() {
             for (step, k_rows) in rows.iter().enumerate() {
                 let tile = (block * steps + step) * B_TILE_ELEMENTS;
@@ -74,7 +75,7 @@ impl ConvWeights {
 thread_local! {
     /// Each thread's staged bf16 rows: grown to the largest call once, then reused,
     /// so a steady-state frame allocates nothing.
-    static STAGED: RefCell<Vec<u16>> = const { RefCell::new(Vec::new()) };
+    static STAGED: RefCell<AlignedBuf<u16>> = const { RefCell::new(AlignedBuf::new()) };
 }
 
 /// The largest staging any thread has needed so far (elements).
@@ -84,9 +85,7 @@ fn with_staged<R>(len: usize, f: impl FnOnce(&mut [u16]) -> R) -> R {
     STAGED_HIGH_WATER.fetch_max(len, Ordering::Relaxed);
     STAGED.with(|cell| {
         let mut staged = cell.borrow_mut();
-        if staged.len() < len {
-            staged.resize(len, 0);
-        }
+        staged.reset_to_at_least(len);
         f(&mut staged[..len])
     })
 }
@@ -98,9 +97,7 @@ pub fn reserve_staging() {
     let len = STAGED_HIGH_WATER.load(Ordering::Relaxed);
     STAGED.with(|cell| {
         let mut staged = cell.borrow_mut();
-        if staged.len() < len {
-            staged.resize(len, 0);
-        }
+        staged.reset_to_at_least(len);
     });
 }
 
@@ -448,7 +445,7 @@ impl Jobs<'_> {
         let blocks = w.blocks();
         let tiles_per_block = self.steps * B_TILE_ELEMENTS;
         assert_eq!(w.tiles.len(), blocks * tiles_per_block, "packed tiles match the layer");
-        let mut acc = [[0.0f32; 256]; 4];
+        let mut acc = OnCacheLine([[0.0f32; 256]; 4]);
         for chunk in (0..jobs).step_by(JOBS_PER_CHUNK) {
             for b0 in (0..blocks).step_by(2) {
                 let two = b0 + 1 < blocks;
@@ -460,7 +457,8 @@ impl Jobs<'_> {
                 let b = w.tiles[b0 * tiles_per_block..].as_ptr();
                 for job in chunk..(chunk + JOBS_PER_CHUNK).min(jobs) {
                     // The live TileScope `_tiles` configures the tiles `accumulate` uses.
-                    accumulate(job, b, tiles_per_block, two, &mut acc);
+                    let acc = &mut acc.0;
+                    accumulate(job, b, tiles_per_block, two, acc);
                     for j in 0..1 + usize::from(two) {
                         for half in 0..2 {
                             let tile = finish(&mut acc[2 * j + half], bias[j], self.epilogue);

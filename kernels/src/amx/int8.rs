@@ -19,8 +19,9 @@
 
 use super::conv::JOBS_PER_CHUNK;
 use super::tiles::TileScope;
+use crate::aligned::OnCacheLine;
 use crate::cost::{self, CostSide, DISPARITIES, FEATURES, MEAN, SCALE, load_u32, match_columns};
-use crate::{ConvWeights, LANES};
+use crate::{AlignedBuf, ConvWeights, LANES};
 use wide::{f32x16, u32x16};
 
 /// Quantisation step of each raw cost kind (count, |ΔU|, |ΔV|).
@@ -50,7 +51,7 @@ pub struct Enc0Int8 {
     /// Folded `b'` (zero-padded).
     pub bias: Vec<f32>,
     /// B tiles: `[block][step 0..6][K quad (16)][o (16)][4]`.
-    tiles: Vec<i8>,
+    tiles: AlignedBuf<i8>,
 }
 
 impl Enc0Int8 {
@@ -84,7 +85,7 @@ impl Enc0Int8 {
         }
         let blocks = padded / LANES;
         let steps = 3 * STEPS_PER_KIND;
-        let mut tiles = vec![0i8; blocks * steps * 1024];
+        let mut tiles = AlignedBuf::<i8>::zeroed(blocks * steps * 1024);
         for b in 0..blocks {
             for s in 0..steps {
                 let (k, d0) = (s / STEPS_PER_KIND, (s % STEPS_PER_KIND) * BYTES_PER_STEP);
@@ -349,7 +350,7 @@ pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
     let scope = TileScope::begin();
     // Every group's four int32 tiles of one job (24 KB): the tiles of all six
     // groups are stored before any is read back, then combined in one sweep.
-    let mut acc = [[[0i32; 256]; 4]; SCALE_GROUPS];
+    let mut acc = OnCacheLine([[[0i32; 256]; 4]; SCALE_GROUPS]);
     let lanes = |v: &[f32], at: usize| f32x16::from(<[f32; 16]>::try_from(&v[at..at + LANES]).expect("16 lanes"));
     for chunk in (0..jobs).step_by(JOBS_PER_CHUNK) {
         for b0 in (0..blocks).step_by(2) {
@@ -361,7 +362,7 @@ pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
                 std::array::from_fn(|g| lanes(&w.scales, g * padded + (b0 + j).min(blocks - 1) * LANES))
             });
             for job in chunk..(chunk + JOBS_PER_CHUNK).min(jobs) {
-                for (g, group) in acc.iter_mut().enumerate() {
+                for (g, group) in acc.0.iter_mut().enumerate() {
                     // SAFETY: the scope configures 16 × 64-byte tiles; A rows are
                     // `raw[(32·job + r)·384 + 64·s ..][..64]`, r < 32, inside `raw`
                     // (checked: whole jobs); B tiles are 1 KB at `((b·6 + s)·1024)`,
@@ -381,7 +382,7 @@ pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
                         // b' + σ0·acc0 + σ1·acc1 + …: multiply, then add, in group
                         // order — the reference's roundings.
                         let mut v = bias[j];
-                        for (g, group) in acc.iter().enumerate() {
+                        for (g, group) in acc.0.iter().enumerate() {
                             let sums: [i32; 16] = group[t][r * LANES..(r + 1) * LANES].try_into().expect("16 lanes");
                             v += sigma[j][g] * f32x16::from_i32x16(wide::i32x16::from(sums));
                         }
