@@ -150,6 +150,19 @@ fn cost(c: &mut Criterion) {
             black_box(&tile);
         })
     });
+    // The fast path's u8 costs, in its 128-pixel tiles.
+    let mut raw = vec![0u8; 128 * FEATURES];
+    group.bench_function("raw_costs_u8", |b| {
+        b.iter(|| {
+            for y in 0..h {
+                for x0 in (0..w).step_by(128) {
+                    let n = 128.min(w - x0);
+                    amx::int8::raw_costs(left, right, w, y, x0, &mut raw[..n * FEATURES], &mut scratch);
+                }
+            }
+            black_box(&raw);
+        })
+    });
     group.finish();
 }
 

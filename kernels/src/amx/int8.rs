@@ -162,12 +162,32 @@ pub fn raw_costs(
     // Pixels x < d match left column d with right column 0 (SPEC's clamp); the
     // left row's U and V of those columns, de-interleaved for vector loads.
     let border = BorderColumns::new(&left, row, width, x0);
+    let quantised = |du: f32x16, dv: f32x16| (round_even(du * inv[0]).min(max), round_even(dv * inv[1]).min(max));
     for p in 0..n {
         let x = x0 + p;
-        let dst = &mut out[p * FEATURES..(p + 1) * FEATURES];
+        let dst: &mut [u8; FEATURES] = (&mut out[p * FEATURES..(p + 1) * FEATURES]).try_into().expect("one pixel");
         let lc = u32x16::splat(left.census[row + x]);
         let lu = f32x16::splat(left.yuv[(row + x) * 3 + 1]);
         let lv = f32x16::splat(left.yuv[(row + x) * 3 + 2]);
+        if x >= DISPARITIES - 1 {
+            // Every disparity matches inside the row: right pixels x − 127 ..= x
+            // are one run of the reversed row, so the blocks need no branch (and
+            // the fixed lengths let the bounds checks go).
+            let at = width - 1 - x;
+            let run = |r: &[u32]| -> [u32; DISPARITIES] { r[at..at + DISPARITIES].try_into().expect("128 columns") };
+            let (rc, ru, rv) = (run(rev_census), run(rev_u), run(rev_v));
+            let (hamming, rest) = dst.split_at_mut(DISPARITIES);
+            let (qu_out, qv_out) = rest.split_at_mut(DISPARITIES);
+            for d0 in (0..DISPARITIES).step_by(16) {
+                let lanes = |r: &[u32; DISPARITIES]| u32x16::from(<[u32; 16]>::try_from(&r[d0..d0 + 16]).expect("16"));
+                let f = bytemuck::cast::<u32x16, f32x16>;
+                let (qu, qv) = quantised((lu - f(lanes(&ru))).abs(), (lv - f(lanes(&rv))).abs());
+                store_bytes(bytemuck::cast(cost::popcount(lc ^ lanes(&rc))), &mut hamming[d0..d0 + 16]);
+                store_bytes(qu, &mut qu_out[d0..d0 + 16]);
+                store_bytes(qv, &mut qv_out[d0..d0 + 16]);
+            }
+            continue;
+        }
         for d0 in (0..DISPARITIES).step_by(16) {
             let mixed = x < d0 + 15;
             let (hamming, du, dv) = if let Some(pairs) = border.lanes(x, d0).filter(|_| mixed) {
@@ -197,10 +217,7 @@ pub fn raw_costs(
                     (lv - bytemuck::cast::<u32x16, f32x16>(load_u32(rev_v, at))).abs(),
                 )
             };
-            // Half to even, as the reference's round_ties_even (wide's round()
-            // rounds half away from zero).
-            let qu = round_even(du * inv[0]).min(max);
-            let qv = round_even(dv * inv[1]).min(max);
+            let (qu, qv) = quantised(du, dv);
             store_bytes(bytemuck::cast(hamming), &mut dst[d0..d0 + 16]);
             store_bytes(qu, &mut dst[DISPARITIES + d0..DISPARITIES + d0 + 16]);
             store_bytes(qv, &mut dst[2 * DISPARITIES + d0..2 * DISPARITIES + d0 + 16]);
@@ -272,7 +289,8 @@ impl BorderColumns {
     }
 }
 
-/// Lanes rounded half to even to i32 (inputs here are small and non-negative).
+/// Lanes (small and non-negative here) rounded half to even to i32, as the
+/// reference's `round_ties_even` (wide's `round()` rounds half away from zero).
 /// With AVX-512, one `vcvtps2dq` (MXCSR's default rounding, which Rust never
 /// changes); wide's `round_int` adds an overflow fix-up these values never need.
 #[inline(always)]
