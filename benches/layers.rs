@@ -11,7 +11,7 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use fdscs::{Engine, EngineOptions, LAYERS, Model, Precision};
 use fdscs_kernels::amx;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume};
-use fdscs_kernels::{Concat, Epilogue, conv1x1, conv3x3, shuffle};
+use fdscs_kernels::{AlignedBuf, Concat, Epilogue, conv1x1, conv3x3, shuffle};
 use std::hint::black_box;
 use std::path::PathBuf;
 
@@ -28,8 +28,13 @@ fn model() -> Model {
 }
 
 /// Deterministic activations in [0, 1).
-fn activations(n: usize) -> Vec<f32> {
-    (0..n).map(|i| ((i as u32).wrapping_mul(2_654_435_761) >> 8) as f32 / (1u32 << 24) as f32).collect()
+fn activations(n: usize) -> AlignedBuf<f32> {
+    // On a cache line, as the engine's buffers are.
+    let mut values = AlignedBuf::zeroed(n);
+    for (i, v) in values.iter_mut().enumerate() {
+        *v = ((i as u32).wrapping_mul(2_654_435_761) >> 8) as f32 / (1u32 << 24) as f32;
+    }
+    values
 }
 
 /// (height, width) a layer runs at for a 375×1242 frame (MACS.md's "resolution").
@@ -82,13 +87,16 @@ fn fast_layers(c: &mut Criterion) {
         let macs = (spec.kernel * spec.kernel * spec.cin * spec.cout * h * wd) as u64;
         group.throughput(Throughput::Elements(macs));
         let mut out = vec![0.0f32; h * wd * spec.cout];
-        // The signature layers run on 64-pixel tiles in the engine (their input
-        // never exists whole): time them so, the map's pixels tile by tile.
-        const TILE: usize = 64;
+        // The signature layers run on 128-pixel tiles on the fast path (their
+        // input never exists whole): time them so, the map's pixels tile by tile.
+        const TILE: usize = 128;
         let tiles = (h * wd).div_ceil(TILE);
         if spec.name == "enc0" {
             let quantised = amx::int8::Enc0Int8::new(&w);
-            let raw: Vec<u8> = activations(TILE * FEATURES).iter().map(|v| (v * 24.0) as u8).collect();
+            let mut raw = AlignedBuf::<u8>::zeroed(TILE * FEATURES);
+            for (r, v) in raw.iter_mut().zip(activations(TILE * FEATURES).iter()) {
+                *r = (v * 24.0) as u8;
+            }
             group.bench_function(spec.name, |b| {
                 b.iter(|| {
                     for t in 0..tiles {

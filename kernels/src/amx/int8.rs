@@ -17,7 +17,6 @@
 //! `out = relu(b' + σ0·acc0 + … + σ5·acc5)` in fp32, multiply then add, in
 //! group order — so the reference below is bit-exact to the tiles.
 
-use super::conv::JOBS_PER_CHUNK;
 use super::tiles::TileScope;
 use crate::aligned::OnCacheLine;
 use crate::cost::{self, CostSide, DISPARITIES, FEATURES, MEAN, SCALE, load_u32, match_columns};
@@ -330,7 +329,11 @@ fn store_bytes(v: wide::i32x16, dst: &mut [u8]) {
 
 // ---- enc0 ------------------------------------------------------------------
 
+/// Output blocks of 16 the int8 kernel holds sums for (enc0 has 12).
+const MAX_BLOCKS: usize = 16;
+
 fn check_enc0(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &[f32]) {
+    assert!(w.padded() <= MAX_BLOCKS * LANES, "at most {} outputs", MAX_BLOCKS * LANES);
     assert!(raw.len() >= pixels.div_ceil(JOB_PIXELS) * JOB_PIXELS * FEATURES, "raw costs in whole 32-pixel jobs");
     assert_eq!(out.len(), pixels * w.cout, "output size");
 }
@@ -358,6 +361,10 @@ pub fn enc0_int8_reference(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f
 
 /// enc0 on AMX-INT8 (`tdpbusd`, u8 costs × s8 weights), ReLU fused. The raw
 /// costs are the A tiles as they are (384 bytes a pixel), so nothing is staged.
+/// Per 32-pixel job, scale group by group: the group's two A tiles are loaded
+/// once and serve every output block (one K step a group, so reloading them
+/// per block pair cost as many loads as products), and each block's int32
+/// tiles are folded straight into the job's fp32 sums.
 pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
     check_enc0(raw, pixels, w, out);
     let (cout, padded) = (w.cout, w.padded());
@@ -366,65 +373,75 @@ pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
     assert_eq!(w.tiles.len(), blocks * steps * 1024, "packed tiles");
     let jobs = pixels.div_ceil(JOB_PIXELS);
     let scope = TileScope::begin();
-    // Every group's four int32 tiles of one job (24 KB): the tiles of all six
-    // groups are stored before any is read back, then combined in one sweep.
-    let mut acc = OnCacheLine([[[0i32; 256]; 4]; SCALE_GROUPS]);
+    // One block pair's four int32 tiles, and the job's fp32 sums `[block][pixel]`.
+    let mut acc = OnCacheLine([[0i32; 256]; 4]);
+    let mut sums = OnCacheLine([[[0.0f32; LANES]; JOB_PIXELS]; MAX_BLOCKS]);
     let lanes = |v: &[f32], at: usize| f32x16::from(<[f32; 16]>::try_from(&v[at..at + LANES]).expect("16 lanes"));
-    for chunk in (0..jobs).step_by(JOBS_PER_CHUNK) {
-        for b0 in (0..blocks).step_by(2) {
-            let two = b0 + 1 < blocks;
-            let tiles = if two { 4 } else { 2 };
-            // Bias and group scales of this block pair: tile t covers block b0 + t / 2.
-            let bias: [f32x16; 2] = std::array::from_fn(|j| lanes(&w.bias, (b0 + j).min(blocks - 1) * LANES));
-            let sigma: [[f32x16; SCALE_GROUPS]; 2] = std::array::from_fn(|j| {
-                std::array::from_fn(|g| lanes(&w.scales, g * padded + (b0 + j).min(blocks - 1) * LANES))
-            });
-            for job in chunk..(chunk + JOBS_PER_CHUNK).min(jobs) {
-                for (g, group) in acc.0.iter_mut().enumerate() {
-                    // SAFETY: the scope configures 16 × 64-byte tiles; A rows are
-                    // `raw[(32·job + r)·384 + 64·s ..][..64]`, r < 32, inside `raw`
-                    // (checked: whole jobs); B tiles are 1 KB at `((b·6 + s)·1024)`,
-                    // b < blocks (length asserted); stores fill `group`'s 1 KB arrays.
-                    unsafe {
-                        accumulate_group(&scope, raw.as_ptr().add(job * JOB_PIXELS * FEATURES), w, b0, two, g, group)
-                    };
-                }
-                for t in 0..tiles {
-                    let (j, co) = (t / 2, (b0 + t / 2) * LANES);
-                    let n = (cout - co).min(LANES);
-                    for r in 0..16 {
-                        let p = job * JOB_PIXELS + (t % 2) * 16 + r;
-                        if p >= pixels {
-                            break;
-                        }
+    for job in 0..jobs {
+        let a = raw[job * JOB_PIXELS * FEATURES..].as_ptr();
+        let job_pixels = (pixels - job * JOB_PIXELS).min(JOB_PIXELS);
+        for g in 0..SCALE_GROUPS {
+            // SAFETY: the scope configures 16 × 64-byte tiles; A rows are
+            // `raw[(32·job + r)·384 + 64·g ..][..64]`, r < 32, inside `raw` (checked: whole jobs).
+            unsafe { load_group_rows(&scope, a, g) };
+            for b0 in (0..blocks).step_by(2) {
+                let two = b0 + 1 < blocks;
+                // SAFETY: the scope is live and the group's A tiles loaded; B tiles
+                // are 1 KB at `((b·6 + g)·1024)`, b < blocks (length asserted);
+                // the stores fill `acc`'s 1 KB arrays.
+                unsafe { accumulate_blocks(&scope, w, b0, two, g, &mut acc.0) };
+                for (t, tile) in acc.0.iter().enumerate().take(if two { 4 } else { 2 }) {
+                    let (b, half) = (b0 + t / 2, t % 2);
+                    let sigma = lanes(&w.scales, g * padded + b * LANES);
+                    let bias = lanes(&w.bias, b * LANES);
+                    for r in 0..LANES {
+                        let p = half * 16 + r;
+                        let products: [i32; 16] = tile[r * LANES..(r + 1) * LANES].try_into().expect("16 lanes");
                         // b' + σ0·acc0 + σ1·acc1 + …: multiply, then add, in group
                         // order — the reference's roundings.
-                        let mut v = bias[j];
-                        for (g, group) in acc.0.iter().enumerate() {
-                            let sums: [i32; 16] = group[t][r * LANES..(r + 1) * LANES].try_into().expect("16 lanes");
-                            v += sigma[j][g] * f32x16::from_i32x16(wide::i32x16::from(sums));
-                        }
-                        let v = v.max(f32x16::ZERO).to_array();
-                        if n == LANES {
-                            let dst: &mut [f32; 16] = (&mut out[p * cout + co..][..LANES]).try_into().expect("16");
-                            *dst = v;
-                        } else {
-                            out[p * cout + co..p * cout + co + n].copy_from_slice(&v[..n]);
-                        }
+                        let before = if g == 0 { bias } else { f32x16::from(sums.0[b][p]) };
+                        let v = before + sigma * f32x16::from_i32x16(wide::i32x16::from(products));
+                        sums.0[b][p] = v.to_array();
                     }
+                }
+            }
+        }
+        for (b, block) in sums.0.iter().enumerate().take(blocks) {
+            let (co, n) = (b * LANES, (cout - b * LANES).min(LANES));
+            for (i, v) in block.iter().enumerate().take(job_pixels) {
+                let v = f32x16::from(*v).max(f32x16::ZERO).to_array();
+                let p = job * JOB_PIXELS + i;
+                if n == LANES {
+                    let dst: &mut [f32; 16] = (&mut out[p * cout + co..][..LANES]).try_into().expect("16");
+                    *dst = v;
+                } else {
+                    out[p * cout + co..p * cout + co + n].copy_from_slice(&v[..n]);
                 }
             }
         }
     }
 }
 
-/// One scale group's K steps into four int32 tiles: `acc[2j + half]` = pixels
-/// `16·half ..` × block `b0 + j`.
+/// Loads scale group `group`'s A tiles of one job: pixels 0..16 into tmm4,
+/// 16..32 into tmm5.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn accumulate_group(
+unsafe fn load_group_rows(_tiles: &TileScope, a: *const u8, group: usize) {
+    use super::tiles::tile;
+    // SAFETY: the caller's contract (see `enc0_int8`).
+    unsafe {
+        let pa = a.add(group * STEPS_PER_GROUP * BYTES_PER_STEP);
+        tile!(load 4, pa, FEATURES);
+        tile!(load 5, pa.add(16 * FEATURES), FEATURES);
+    }
+}
+
+/// The loaded group times blocks `b0` (and `b0 + 1` when `two`) into four int32
+/// tiles: `acc[2j + half]` = pixels `16·half ..` × block `b0 + j`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn accumulate_blocks(
     _tiles: &TileScope,
-    a: *const u8,
     w: &Enc0Int8,
     b0: usize,
     two: bool,
@@ -436,22 +453,18 @@ unsafe fn accumulate_group(
     // SAFETY: the caller's contract (see `enc0_int8`).
     unsafe {
         let b = w.tiles.as_ptr();
+        let s = group * STEPS_PER_GROUP;
         tile!(zero 0);
         tile!(zero 1);
-        tile!(zero 2);
-        tile!(zero 3);
-        for s in group * STEPS_PER_GROUP..(group + 1) * STEPS_PER_GROUP {
-            let pa = a.add(s * BYTES_PER_STEP);
-            tile!(load 4, pa, FEATURES);
-            tile!(load 5, pa.add(16 * FEATURES), FEATURES);
-            tile!(load 6, b.add((b0 * steps + s) * 1024), 64usize);
-            tile!(u8s8 0 += 4 * 6);
-            tile!(u8s8 1 += 5 * 6);
-            if two {
-                tile!(load 7, b.add(((b0 + 1) * steps + s) * 1024), 64usize);
-                tile!(u8s8 2 += 4 * 7);
-                tile!(u8s8 3 += 5 * 7);
-            }
+        tile!(load 6, b.add((b0 * steps + s) * 1024), 64usize);
+        tile!(u8s8 0 += 4 * 6);
+        tile!(u8s8 1 += 5 * 6);
+        if two {
+            tile!(zero 2);
+            tile!(zero 3);
+            tile!(load 7, b.add(((b0 + 1) * steps + s) * 1024), 64usize);
+            tile!(u8s8 2 += 4 * 7);
+            tile!(u8s8 3 += 5 * 7);
         }
         tile!(store 0, acc[0].as_mut_ptr(), 64usize);
         tile!(store 1, acc[1].as_mut_ptr(), 64usize);
@@ -463,9 +476,13 @@ unsafe fn accumulate_group(
 }
 
 #[cfg(not(target_arch = "x86_64"))]
-unsafe fn accumulate_group(
+unsafe fn load_group_rows(_tiles: &TileScope, _a: *const u8, _group: usize) {
+    unreachable!("TileScope::begin refuses to start without AMX")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn accumulate_blocks(
     _tiles: &TileScope,
-    _a: *const u8,
     _w: &Enc0Int8,
     _b0: usize,
     _two: bool,
