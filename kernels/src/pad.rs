@@ -63,9 +63,33 @@ pub fn reflect_pad16_reference(src: Concat, height: usize, width: usize, out_row
 }
 
 /// Copy kernel: each output pixel is two contiguous slice copies (the two maps'
-/// channels), which compile to vector moves.
+/// channels). For the network's `[lrl, context]` (3 + 32 channels) the copies
+/// have fixed lengths and compile to vector moves; other shapes call `memcpy`
+/// per pixel (measured: 2 % of a fast frame before the fixed-length case).
 pub fn reflect_pad16(src: Concat, height: usize, width: usize, out_rows: &mut [f32], row0: usize) {
     check(&src, height, width, out_rows, row0);
+    match (src.first_channels, src.second_channels) {
+        (3, 32) => pad_rows(&src, height, width, out_rows, row0, copy_fixed::<3>, copy_fixed::<32>),
+        _ => pad_rows(&src, height, width, out_rows, row0, <[f32]>::copy_from_slice, <[f32]>::copy_from_slice),
+    }
+}
+
+#[inline(always)]
+fn copy_fixed<const N: usize>(dst: &mut [f32], src: &[f32]) {
+    let dst: &mut [f32; N] = dst.try_into().expect("N channels");
+    *dst = src.try_into().expect("N channels");
+}
+
+#[inline(always)]
+fn pad_rows(
+    src: &Concat,
+    height: usize,
+    width: usize,
+    out_rows: &mut [f32],
+    row0: usize,
+    copy_first: impl Fn(&mut [f32], &[f32]),
+    copy_second: impl Fn(&mut [f32], &[f32]),
+) {
     let (top, _) = reflect_pad_amounts(height);
     let (left, _) = reflect_pad_amounts(width);
     let pw = padded_len(width);
@@ -74,8 +98,9 @@ pub fn reflect_pad16(src: Concat, height: usize, width: usize, out_rows: &mut [f
         let sy = reflect((row0 + r) as isize - top as isize, height);
         for (x, px) in out_row.chunks_exact_mut(ca + cb).enumerate() {
             let s = sy * width + reflect(x as isize - left as isize, width);
-            px[..ca].copy_from_slice(&src.first[s * ca..(s + 1) * ca]);
-            px[ca..].copy_from_slice(&src.second[s * cb..(s + 1) * cb]);
+            let (first, second) = px.split_at_mut(ca);
+            copy_first(first, &src.first[s * ca..(s + 1) * ca]);
+            copy_second(second, &src.second[s * cb..(s + 1) * cb]);
         }
     }
 }

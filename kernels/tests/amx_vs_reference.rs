@@ -57,7 +57,7 @@ proptest! {
 
     #[test]
     fn conv3x3_bf16_matches(height in 1usize..10, width in prop::sample::select(EDGE_SIZES.to_vec()),
-                            ca in prop::sample::select(vec![1usize, 3, 16, 32, 35]),
+                            ca in prop::sample::select(vec![1usize, 2, 3, 16, 32, 35]),
                             cb in prop::sample::select(vec![0usize, 1, 16, 32]),
                             cout in prop::sample::select(vec![1usize, 16, 17, 32, 48, 80]),
                             exact: bool, epi: u8, seed: u64, band in 0usize..3) {

@@ -85,7 +85,7 @@ proptest! {
     }
 
     #[test]
-    fn reflect_pad_matches(height in 9usize..40, width in 9usize..40, ca in 1usize..5, cb in 0usize..18,
+    fn reflect_pad_matches(height in 9usize..40, width in 9usize..40, ca in 1usize..5, cb in prop_oneof![0usize..18, Just(32usize)],
                            first_row in 0usize..48, band_rows in 1usize..48, seed: u64) {
         let mut r = rng(seed);
         let (first, second) = (floats(&mut r, height * width * ca), floats(&mut r, height * width * cb));

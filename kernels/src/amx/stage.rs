@@ -142,7 +142,6 @@ pub(crate) fn stage_head_taps(
     staged: &mut [u16],
     rows_scratch: &mut [u16],
 ) {
-    const STEP: usize = 32;
     let line = (width + 2) * head;
     for r in 0..rows + 2 {
         let dst = &mut rows_scratch[r * line..(r + 1) * line];
@@ -154,19 +153,38 @@ pub(crate) fn stage_head_taps(
             }
         }
     }
-    let run = 3 * head;
+    // Fixed-length runs (9 elements for FDSCS's 3-channel head) compile to
+    // vector moves; a variable-length copy is a `memcpy` call per tap row.
+    match head {
+        1 => gather_taps::<3>(rows, width, columns, line, staged, rows_scratch),
+        2 => gather_taps::<6>(rows, width, columns, line, staged, rows_scratch),
+        3 => gather_taps::<9>(rows, width, columns, line, staged, rows_scratch),
+        _ => unreachable!("a head is 1 to 3 channels"),
+    }
+}
+
+/// The im2col step of [`stage_head_taps`] for runs of `RUN = 3·head` elements.
+#[inline(always)]
+fn gather_taps<const RUN: usize>(
+    rows: usize,
+    width: usize,
+    columns: usize,
+    line: usize,
+    staged: &mut [u16],
+    rows_scratch: &[u16],
+) {
+    const STEP: usize = 32;
+    let head = RUN / 3;
     for r in 0..rows {
         for x in 0..width {
-            let dst = &mut staged[(r * columns + x) * STEP..(r * columns + x + 1) * STEP];
+            let dst: &mut [u16; STEP] =
+                (&mut staged[(r * columns + x) * STEP..(r * columns + x + 1) * STEP]).try_into().expect("one step");
             for dy in 0..3 {
-                let from = &rows_scratch[(r + dy) * line + x * head..][..run];
-                for (d, &v) in dst[dy * run..(dy + 1) * run].iter_mut().zip(from) {
-                    *d = v;
-                }
+                let from: &[u16; RUN] = rows_scratch[(r + dy) * line + x * head..][..RUN].try_into().expect("a run");
+                let to: &mut [u16; RUN] = (&mut dst[dy * RUN..(dy + 1) * RUN]).try_into().expect("a run");
+                *to = *from;
             }
-            for d in &mut dst[3 * run..] {
-                *d = 0;
-            }
+            dst[3 * RUN..].fill(0);
         }
     }
 }
