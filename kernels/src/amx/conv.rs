@@ -166,9 +166,7 @@ fn gemm_1x1(
             |job, s| job * JOB_PIXELS * padded + s * BF16_CHANNELS_PER_STEP,
             |job, p0, co, tile| {
                 let p0 = job * JOB_PIXELS + p0;
-                for (p, row) in (p0..pixels).zip(tile) {
-                    emit(p, co, row);
-                }
+                tile.for_rows(pixels.saturating_sub(p0), |i, values| emit(p0 + i, co, values));
             },
         );
     });
@@ -254,13 +252,11 @@ pub fn conv3x3_bf16(
     let columns = width.div_ceil(JOB_PIXELS) * JOB_PIXELS + 2;
     // Jobs of 16 pixels × 2 output rows; an odd last row reads one extra zero row.
     let (pairs, groups16) = (rows.div_ceil(2), width.div_ceil(PIXELS_PER_TILE));
-    let emit_pair = |job: usize, half: usize, co: usize, tile: &[[f32; 16]; 16]| {
+    let emit_pair = |job: usize, half: usize, co: usize, tile: &Finished| {
         let (r, x0) = (2 * (job / groups16) + half, (job % groups16) * PIXELS_PER_TILE);
         if r < rows {
             let base = (r * width + x0) * cout + co;
-            for (i, row) in tile.iter().take(width - x0).enumerate() {
-                store16(out_rows, base + i * cout, row, cout - co);
-            }
+            tile.for_rows(width - x0, |i, values| store16(out_rows, base + i * cout, values, cout - co));
         }
     };
     let pair_base =
@@ -363,22 +359,34 @@ unsafe fn store_accumulators(acc: &mut [[f32; 256]; 4], two_blocks: bool) {
     }
 }
 
-/// Bias and epilogue on one stored accumulator tile, in place, a row (16
-/// outputs of one pixel) a vector.
-#[inline(always)]
-fn finish(tile: &mut [f32; 256], bias: f32x16, epilogue: Epilogue) -> &[[f32; 16]; 16] {
-    let rows: &mut [[f32; 16]; 16] = bytemuck::cast_mut(tile);
-    let apply = |f: &dyn Fn(f32x16) -> f32x16, rows: &mut [[f32; 16]; 16]| {
-        for row in rows.iter_mut() {
-            *row = f(f32x16::from(*row) + bias).to_array();
+/// One stored accumulator tile (16 pixels × 16 outputs) whose bias and
+/// epilogue are applied row by row as its consumer stores it: each finished
+/// row goes from registers to its destination, not back through the tile
+/// buffer (`microbench`, one core: a 1×1 192 → 192 layer 286 → 321 GMAC/s).
+#[derive(Clone, Copy)]
+struct Finished<'t> {
+    tile: &'t [[f32; 16]; 16],
+    bias: f32x16,
+    epilogue: Epilogue,
+}
+
+impl Finished<'_> {
+    /// Hands the finished outputs of pixels `0 .. min(n, 16)` to `store(pixel, values)`;
+    /// the epilogue is chosen once, outside the loop.
+    #[inline(always)]
+    fn for_rows(&self, n: usize, mut store: impl FnMut(usize, &[f32; 16])) {
+        #[inline(always)]
+        fn each(t: &Finished, n: usize, f: impl Fn(f32x16) -> f32x16, store: &mut impl FnMut(usize, &[f32; 16])) {
+            for (i, row) in t.tile.iter().take(n).enumerate() {
+                store(i, &f(f32x16::from(*row) + t.bias).to_array());
+            }
         }
-    };
-    match epilogue {
-        Epilogue::Relu => apply(&|v| v.max(f32x16::ZERO), rows),
-        Epilogue::Linear => apply(&|v| v, rows),
-        Epilogue::ReluAfterOffset(o) => apply(&|v| (v + f32x16::splat(o)).max(f32x16::ZERO), rows),
+        match self.epilogue {
+            Epilogue::Relu => each(self, n, |v| v.max(f32x16::ZERO), &mut store),
+            Epilogue::Linear => each(self, n, |v| v, &mut store),
+            Epilogue::ReluAfterOffset(o) => each(self, n, |v| (v + f32x16::splat(o)).max(f32x16::ZERO), &mut store),
+        }
     }
-    rows
 }
 
 /// What every tile job of one call shares.
@@ -405,7 +413,7 @@ impl Jobs<'_> {
         a: &[u16],
         jobs: usize,
         at: impl Fn(usize, usize) -> usize,
-        mut emit: impl FnMut(usize, usize, usize, &[[f32; 16]; 16]),
+        mut emit: impl FnMut(usize, usize, usize, &Finished),
     ) {
         if jobs == 0 {
             return;
@@ -438,7 +446,7 @@ impl Jobs<'_> {
         _tiles: &TileScope,
         jobs: usize,
         accumulate: impl Fn(usize, *const u16, usize, bool, &mut [[f32; 256]; 4]),
-        mut emit: impl FnMut(usize, usize, usize, &[[f32; 16]; 16]),
+        mut emit: impl FnMut(usize, usize, usize, &Finished),
     ) {
         let w = self.w;
         assert!(!w.tiles.is_empty(), "AMX kernel without packed tiles (call ConvWeights::pack_tiles)");
@@ -461,8 +469,12 @@ impl Jobs<'_> {
                     accumulate(job, b, tiles_per_block, two, acc);
                     for j in 0..1 + usize::from(two) {
                         for half in 0..2 {
-                            let tile = finish(&mut acc[2 * j + half], bias[j], self.epilogue);
-                            emit(job, half, (b0 + j) * LANES, tile);
+                            let tile = Finished {
+                                tile: bytemuck::cast_ref(&acc[2 * j + half]),
+                                bias: bias[j],
+                                epilogue: self.epilogue,
+                            };
+                            emit(job, half, (b0 + j) * LANES, &tile);
                         }
                     }
                 }
@@ -487,7 +499,7 @@ impl Jobs<'_> {
         base: impl Fn(usize) -> usize,
         row: usize,
         head: Option<(&dyn Fn(usize) -> usize, usize)>,
-        emit: impl FnMut(usize, usize, usize, &[[f32; 16]; 16]),
+        emit: impl FnMut(usize, usize, usize, &Finished),
     ) {
         if jobs == 0 {
             return;
