@@ -47,15 +47,15 @@ const SIGNATURE_TILE: usize = 24;
 const FAST_SIGNATURE_TILE: usize = 128;
 /// The U-Net's depth.
 const LEVELS: usize = 5;
-/// Output rows a band of the U-Net tail produces at once; its windows recompute
-/// their halo rows, which stays a few percent at this height.
-const BAND_ROWS: usize = 16;
 /// Band height of chains whose windows carry rows between bands (no recompute):
-/// small, so the windows stay in L2.
+/// small, so that a band's windows, staging and output stay in L2. On the fast
+/// path too, although its kernels stage a halo row each side of every call:
+/// 4-row bands ran the context and U-Net-head chains 10–15 % faster than 8 or
+/// 16 (alternating runs); a 3×3 32 → 32 call runs ~425 GMAC/s on 4 or 8 rows
+/// and ~240 on 16 (`microbench`), where its working set leaves L2.
 const CARRIED_BAND_ROWS: usize = 4;
-/// The same on the fast path, whose kernels stage each call's input rows plus a
-/// halo row each side as bf16: taller bands stage fewer halo rows.
-const FAST_CARRIED_BAND_ROWS: usize = 16;
+/// Smallest band of a whole-map 3×3 layer on the fast path (see [`Tuning`]).
+const FAST_MIN_BAND_ROWS: usize = 4;
 
 /// A borrowed 8-bit RGB image, rows top to bottom, `rgb.len() == width * height * 3`.
 #[derive(Clone, Copy, Debug)]
@@ -281,7 +281,9 @@ impl Workspace {
             plan,
             slabs,
             signature_scratch: (0..threads.max(1)).map(|_| Mutex::new(scratch())).collect(),
-            band_scratch: (0..threads.max(1)).map(|_| Mutex::new(BandScratch::new(BAND_ROWS, padded_len(w)))).collect(),
+            band_scratch: (0..threads.max(1))
+                .map(|_| Mutex::new(BandScratch::new(CARRIED_BAND_ROWS, padded_len(w))))
+                .collect(),
         }
     }
 }
@@ -485,7 +487,6 @@ struct Frame<'a, 'p> {
 #[derive(Clone, Copy)]
 struct Tuning {
     signature_tile: usize,
-    carried_band_rows: usize,
     /// Smallest band of a whole-map 3×3 layer: the fast kernels stage a halo row
     /// each side of every band, so they get at least this many rows.
     min_band_rows: usize,
@@ -494,14 +495,8 @@ struct Tuning {
 impl Tuning {
     fn of(precision: Precision) -> Tuning {
         match precision {
-            Precision::Exact => {
-                Tuning { signature_tile: SIGNATURE_TILE, carried_band_rows: CARRIED_BAND_ROWS, min_band_rows: 1 }
-            }
-            Precision::Fast => Tuning {
-                signature_tile: FAST_SIGNATURE_TILE,
-                carried_band_rows: FAST_CARRIED_BAND_ROWS,
-                min_band_rows: FAST_CARRIED_BAND_ROWS,
-            },
+            Precision::Exact => Tuning { signature_tile: SIGNATURE_TILE, min_band_rows: 1 },
+            Precision::Fast => Tuning { signature_tile: FAST_SIGNATURE_TILE, min_band_rows: FAST_MIN_BAND_ROWS },
         }
     }
 }
@@ -529,9 +524,9 @@ impl Frame<'_, '_> {
     }
 
     /// Band height of the streamed chains: whole maps while probing (so every
-    /// tensor exists whole), else [`BAND_ROWS`].
+    /// tensor exists whole), else [`CARRIED_BAND_ROWS`].
     fn band_rows(&self) -> usize {
-        if self.probe.is_some() { usize::MAX / 4 } else { BAND_ROWS }
+        if self.probe.is_some() { usize::MAX / 4 } else { CARRIED_BAND_ROWS }
     }
 
     fn timed<T>(&mut self, name: &'static str, macs: u64, f: impl FnOnce() -> T) -> T {
@@ -657,7 +652,7 @@ impl Frame<'_, '_> {
         let [lrl, signature, context] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, ws.plan.context]);
         let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
         let start = Instant::now();
-        let band_rows = self.band_rows().min(self.tuning.carried_band_rows);
+        let band_rows = self.band_rows();
         self.chunked(&ws.band_scratch, context, w * 32, w, |c0, chunk, s| {
             // Walk down this chunk in small bands; cenc (±2 rows) and cenc1 (±1
             // row) live in windows that carry their overlapping rows downwards.
@@ -721,7 +716,7 @@ impl Frame<'_, '_> {
         let probing = self.probe.is_some();
         let mut padded_probe = Vec::new();
         let start = Instant::now();
-        let band_rows = self.band_rows().min(self.tuning.carried_band_rows);
+        let band_rows = self.band_rows();
         self.chunked(&ws.band_scratch, skip5, pw * 32, pw, |c0, chunk, s| {
             // Padded input (±2 rows) and u1u1_5 (±1 row) in windows carried down the chunk.
             let c1 = c0 + chunk.len() / (pw * 32);
@@ -816,9 +811,10 @@ impl Frame<'_, '_> {
     }
 
     /// Level 5's second half and the output layer, streamed over the rows that
-    /// survive the crop: for each band, the learned upsampling of level 4's
-    /// output (±2 rows), u4_5 on [skip₅, upsampled] (±1 row), u1u5_5, then `out`
-    /// (`relu(conv1x1 + 2b + 128)`) on the cropped columns into the half-res disparity.
+    /// survive the crop in small bands whose windows carry rows downwards: the
+    /// learned upsampling of level 4's output (±2 rows, whole coarse rows), u4_5
+    /// on [skip₅, upsampled] (±1 row), u1u5_5, then `out` (`relu(conv1x1 + 2b +
+    /// 128)`) on the cropped columns into the half-res disparity.
     fn unet_tail(&mut self, ws: &mut Workspace) {
         let (h, w) = (ws.h, ws.w);
         let (ph, pw) = (padded_len(h), padded_len(w));
@@ -834,63 +830,54 @@ impl Frame<'_, '_> {
         let l4 = ws.plan.levels[3];
         let [skip5, up4] = ws.slabs.regions([ws.plan.skip5, l4.up]);
         let (skip5, up4): (&[f32], &[f32]) = (skip5, up4);
-        let probing = self.probe.is_some();
-        // While probing, one band covers the whole padded map so every tensor is whole.
-        let (first_row, last_row) = if probing { (0, ph) } else { (pad_top, pad_top + h) };
-        let half = &mut ws.half_disp;
-        let mut whole = if probing { Some(vec![0.0f32; ph * pw * 32 * 3]) } else { None };
-        let start = Instant::now();
-        let band = |rows: Rows, out_rows: &mut [f32], s: &mut BandScratch, keep: Option<&mut Vec<f32>>| {
-            let (r1, r2) = (rows.grow(1, ph), rows.grow(2, ph));
-            // The coarse rows whose depth_to_space covers r2 (each gives two fine rows).
-            let coarse = Rows { start: r2.start / 2, end: r2.end.div_ceil(2) };
-            let fine = Rows { start: 2 * coarse.start, end: 2 * coarse.end };
-            let n4 = l4.channels;
-            let upsampled = &mut s.first[..fine.len() * pw * 32];
-            kup(
-                &up4[coarse.start * l4.width * n4..coarse.end * l4.width * n4],
-                l4.width,
-                up_layer,
-                Epilogue::Relu,
-                upsampled,
-            );
-            let up = &upsampled[(r2.start - fine.start) * pw * 32..(r2.end - fine.start) * pw * 32];
-            let src = Concat::pair(&skip5[r2.start * pw * 32..r2.end * pw * 32], 32, up, 32);
-            let merged = &mut s.second[..r1.len() * pw * 32];
-            conv_window(k3, merge, src, r2, pw, merged, r1);
-            let refined = &mut s.third[..rows.len() * pw * 32];
-            conv_window(k3, refine, Concat::single(merged, 32), r1, pw, refined, rows);
-            for y in rows.start.max(pad_top)..rows.end.min(pad_top + h) {
-                let at = ((y - rows.start) * pw + pad_left) * 32;
-                let dst = &mut out_rows[(y - pad_top.max(rows.start)) * w..][..w];
-                k1(&refined[at..at + w * 32], w, out_layer, Epilogue::ReluAfterOffset(128.0), dst);
-            }
-            if let Some(keep) = keep {
-                keep[..ph * pw * 32].copy_from_slice(upsampled);
-                keep[ph * pw * 32..2 * ph * pw * 32].copy_from_slice(merged);
-                keep[2 * ph * pw * 32..].copy_from_slice(refined);
+        let band_rows = self.band_rows();
+        // Walks padded rows `span` down band by band; `out_rows` receives the
+        // half-res disparity of the rows of `span` inside the crop.
+        let walk = |span: Rows, out_rows: &mut [f32], s: &mut BandScratch| {
+            let (mut upsampled, mut merged) = (Window::new(&mut s.first, pw * 32), Window::new(&mut s.second, pw * 32));
+            for y0 in (span.start..span.end).step_by(band_rows) {
+                let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
+                // Each coarse row of level 4 gives two fine rows.
+                let r2 = rows.grow(2, ph);
+                let todo = upsampled.slide(Rows { start: r2.start / 2 * 2, end: r2.end.div_ceil(2) * 2 });
+                if todo.len() > 0 {
+                    let coarse = (todo.start / 2 * l4.width * l4.channels)..(todo.end / 2 * l4.width * l4.channels);
+                    kup(&up4[coarse], l4.width, up_layer, Epilogue::Relu, upsampled.append(todo));
+                }
+                let todo = merged.slide(rows.grow(1, ph));
+                if todo.len() > 0 {
+                    let src_rows = todo.grow(1, ph);
+                    let skip = &skip5[src_rows.start * pw * 32..src_rows.end * pw * 32];
+                    let src = Concat::pair(skip, 32, upsampled.rows(src_rows), 32);
+                    conv_window(k3, merge, src, src_rows, pw, merged.append(todo), todo);
+                }
+                let src_rows = rows.grow(1, ph);
+                let refined = &mut s.third[..rows.len() * pw * 32];
+                conv_window(k3, refine, Concat::single(merged.rows(src_rows), 32), src_rows, pw, refined, rows);
+                for y in rows.start.max(pad_top)..rows.end.min(pad_top + h) {
+                    let at = ((y - rows.start) * pw + pad_left) * 32;
+                    let dst = &mut out_rows[(y - span.start.max(pad_top)) * w..][..w];
+                    k1(&refined[at..at + w * 32], w, out_layer, Epilogue::ReluAfterOffset(128.0), dst);
+                }
             }
         };
-        if probing {
+        let start = Instant::now();
+        let half = &mut ws.half_disp;
+        if self.probe.is_some() {
+            // One band over the whole padded map, so that every tensor is whole.
             let mut s = BandScratch::new(ph, pw);
-            band(Rows { start: first_row, end: last_row }, half, &mut s, whole.as_mut());
-        } else {
-            let band_rows = self.band_rows();
-            let scratch = &ws.band_scratch;
-            half.par_chunks_mut(band_rows * w).enumerate().for_each(|(i, out_rows)| {
-                let y0 = first_row + i * band_rows;
-                let rows = Rows { start: y0, end: (y0 + band_rows).min(last_row) };
-                let slot = rayon::current_thread_index().unwrap_or(0) % scratch.len();
-                let mut guard = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
-                band(rows, out_rows, &mut guard, None);
-            });
-        }
-        self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
-        if let Some(maps) = whole {
+            walk(Rows { start: 0, end: ph }, half, &mut s);
+            self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
             let m = ph * pw * 32;
-            self.probe("u1u3_5", Probe::F32(&maps[..m]));
-            self.probe("u4_5", Probe::F32(&maps[m..2 * m]));
-            self.probe("u1u5_5", Probe::F32(&maps[2 * m..]));
+            self.probe("u1u3_5", Probe::F32(&s.first[..m]));
+            self.probe("u4_5", Probe::F32(&s.second[..m]));
+            self.probe("u1u5_5", Probe::F32(&s.third[..m]));
+        } else {
+            self.chunked(&ws.band_scratch, half, w, pw, |c0, chunk, s| {
+                let c1 = c0 + chunk.len() / w;
+                walk(Rows { start: pad_top + c0, end: pad_top + c1 }, chunk, s);
+            });
+            self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
         }
         self.probe("out_half", Probe::F32(&ws.half_disp));
     }
