@@ -13,12 +13,15 @@
 //! | context (streamed)            | A: signature, B: lrl  | B: context (over yuv, census)   |
 //! | U-Net head (streamed)         | B: lrl, context       | A: skip₅ (over signature)       |
 //! | levels 4…1                    | A: skip₅              | B: carved as below              |
-//! | U-Net tail + out (streamed)   | A: skip₅, B: L4 up    | half-res disparity              |
+//! | U-Net tail + out (streamed)   | A: skip₅, B: L4 first | half-res disparity              |
 //!
+//! A level's two 3×3 layers run as a streamed pair (the first one's output only
+//! ever exists as a band window), so `first` holds the level's *output*: the
+//! result of its up path (merge, then refine), read by the level above.
 //! Levels 4…1 in B, in units of P: `[0, 12)` L4 skip, `[12, 24)` L4 first,
 //! `[24, 36)` L4 input then L4 up, and L3, L2, L1 carved from 12·P on (they are
-//! only alive while L4's first and input are dead), L3's up first so that it is
-//! still intact when the learned upsampling reads it into L4's up.
+//! dead by the time L4's output is written). L3's output (`[19, 23)`) lies clear
+//! of L4's up, into which the learned upsampling reads it.
 //!
 //! Every level's maps are in fixed proportion to `P` (sizes are multiples of 16),
 //! so the carving fits for every image size; [`Slabs::regions`] checks at run

@@ -760,28 +760,75 @@ impl Frame<'_, '_> {
         let l4 = levels[3];
         let [skip5, input4] = ws.slabs.regions([ws.plan.skip5, l4.input]);
         self.maxpool(skip5, ph, pw, 32, input4);
+        let scratch = &ws.band_scratch;
         for level in (1..LEVELS).rev() {
             let l = levels[level - 1];
-            let [input, first] = ws.slabs.regions([l.input, l.first]);
-            self.conv3x3(NAMES.first[level], Concat::single(input, l.input_channels), l.height, l.width, first);
-            let [first, skip] = ws.slabs.regions([l.first, l.skip]);
-            self.conv3x3(NAMES.second[level], Concat::single(first, l.channels), l.height, l.width, skip);
+            let [input, skip] = ws.slabs.regions([l.input, l.skip]);
+            let layers = [NAMES.first[level], NAMES.second[level]];
+            let src = Concat::single(input, l.input_channels);
+            self.conv3x3_pair(scratch, layers, NAMES.down_pair[level], src, l.height, l.width, skip);
             if level > 1 {
                 let [skip, next] = ws.slabs.regions([l.skip, levels[level - 2].input]);
                 self.maxpool(skip, l.height, l.width, l.channels, next);
             }
         }
         for level in 2..LEVELS {
+            // A level's output (after its refine layer) is in its `first` region.
             let (lower, l) = (levels[level - 2], levels[level - 1]);
-            let coarse = if level == 2 { lower.skip } else { lower.up };
+            let coarse = if level == 2 { lower.skip } else { lower.first };
             let [coarse, up] = ws.slabs.regions([coarse, l.up]);
             self.learned_upsampling(NAMES.upsample[level], coarse, lower.height, lower.width, up);
-            let [skip, up, first] = ws.slabs.regions([l.skip, l.up, l.first]);
+            let [skip, up, output] = ws.slabs.regions([l.skip, l.up, l.first]);
             let skip_and_up = Concat::pair(skip, l.channels, up, l.channels);
-            self.conv3x3(NAMES.merge[level], skip_and_up, l.height, l.width, first);
-            let [first, up] = ws.slabs.regions([l.first, l.up]);
-            self.conv3x3(NAMES.refine[level], Concat::single(first, l.channels), l.height, l.width, up);
+            let layers = [NAMES.merge[level], NAMES.refine[level]];
+            self.conv3x3_pair(scratch, layers, NAMES.up_pair[level], skip_and_up, l.height, l.width, output);
         }
+    }
+
+    /// Two 3×3 layers streamed over row bands, as the level-5 chains: the first
+    /// on `src` into a window that carries its rows downwards (±1 row), the
+    /// second on that window into `out`, so the intermediate map never exists
+    /// whole and stays in L2. While probing, the two layers run whole, one after
+    /// the other (the same arithmetic), so that both tensors can be probed.
+    #[allow(clippy::too_many_arguments)]
+    fn conv3x3_pair(
+        &mut self,
+        scratch: &[Mutex<BandScratch>],
+        names: [&'static str; 2],
+        profile_name: &'static str,
+        src: Concat,
+        height: usize,
+        width: usize,
+        out: &mut [f32],
+    ) {
+        let [first, second] = names.map(|n| self.model.weights(n));
+        if self.probe.is_some() {
+            let mut whole = vec![0.0; height * width * first.cout];
+            self.conv3x3(names[0], src, height, width, &mut whole);
+            self.conv3x3(names[1], Concat::single(&whole, first.cout), height, width, out);
+            return;
+        }
+        let k = self.kernels.conv3x3;
+        let macs = layer_macs(first, height * width) + layer_macs(second, height * width);
+        let (band_rows, mid) = (self.band_rows(), first.cout);
+        let start = Instant::now();
+        self.chunked(scratch, out, width * second.cout, width, |c0, chunk, s| {
+            let c1 = c0 + chunk.len() / (width * second.cout);
+            let mut window = Window::new(&mut s.second, width * mid);
+            for y0 in (c0..c1).step_by(band_rows) {
+                let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
+                let todo = window.slide(rows.grow(1, height));
+                if todo.len() > 0 {
+                    let src_rows = todo.grow(1, height);
+                    let src = src.pixels(src_rows.start * width..src_rows.end * width);
+                    conv_window(k, first, src, src_rows, width, window.append(todo), todo);
+                }
+                let src_rows = rows.grow(1, height);
+                let dst = &mut chunk[(rows.start - c0) * width * second.cout..(rows.end - c0) * width * second.cout];
+                conv_window(k, second, Concat::single(window.rows(src_rows), mid), src_rows, width, dst, rows);
+            }
+        });
+        self.profile.push(StageTime { name: profile_name, time: start.elapsed(), macs });
     }
 
     /// 2×2 max-pool over bands of output rows in parallel (each band reads its two input rows per output row).
@@ -828,7 +875,7 @@ impl Frame<'_, '_> {
             + layer_macs(out_layer, h * w);
         let (k3, k1, kup) = (self.kernels.conv3x3, self.kernels.output_layer, self.kernels.learned_upsampling);
         let l4 = ws.plan.levels[3];
-        let [skip5, up4] = ws.slabs.regions([ws.plan.skip5, l4.up]);
+        let [skip5, up4] = ws.slabs.regions([ws.plan.skip5, l4.first]);
         let (skip5, up4): (&[f32], &[f32]) = (skip5, up4);
         let band_rows = self.band_rows();
         // Walks padded rows `span` down band by band; `out_rows` receives the
@@ -918,6 +965,9 @@ struct UnetNames {
     upsample: [&'static str; 6],
     merge: [&'static str; 6],
     refine: [&'static str; 6],
+    /// Profile names of the streamed pairs (first + second, merge + refine).
+    down_pair: [&'static str; 6],
+    up_pair: [&'static str; 6],
 }
 
 const NAMES: UnetNames = UnetNames {
@@ -926,4 +976,6 @@ const NAMES: UnetNames = UnetNames {
     upsample: ["", "", "u1u3_2", "u1u3_3", "u1u3_4", "u1u3_5"],
     merge: ["", "", "u4_2", "u4_3", "u4_4", "u4_5"],
     refine: ["", "", "u1u5_2", "u1u5_3", "u1u5_4", "u1u5_5"],
+    down_pair: ["", "u1u1_1+u2_1", "u1u1_2+u2_2", "u1u1_3+u2_3", "u1u1_4+u2_4", ""],
+    up_pair: ["", "", "u4_2+u1u5_2", "u4_3+u1u5_3", "u4_4+u1u5_4", ""],
 };

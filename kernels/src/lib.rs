@@ -54,6 +54,17 @@ impl<'a> Concat<'a> {
         Concat { first, first_channels, second, second_channels }
     }
 
+    /// Pixels `range` of both maps.
+    pub fn pixels(&self, range: std::ops::Range<usize>) -> Concat<'a> {
+        let (a, b) = (self.first_channels, self.second_channels);
+        Concat {
+            first: &self.first[range.start * a..range.end * a],
+            first_channels: a,
+            second: &self.second[range.start * b..range.end * b],
+            second_channels: b,
+        }
+    }
+
     pub fn channels(&self) -> usize {
         self.first_channels + self.second_channels
     }
