@@ -13,15 +13,14 @@
 //! | context (streamed)            | A: signature, B: lrl  | B: context (over yuv, census)   |
 //! | U-Net head (streamed)         | B: lrl, context       | A: skip₅ (over signature)       |
 //! | levels 4…1                    | A: skip₅              | B: carved as below              |
-//! | U-Net tail + out (streamed)   | A: skip₅, B: L4 first | half-res disparity              |
+//! | U-Net tail + out (streamed)   | A: skip₅, B: L4 up    | half-res disparity              |
 //!
-//! A level's two 3×3 layers run as a streamed pair (the first one's output only
-//! ever exists as a band window), so `first` holds the level's *output*: the
-//! result of its up path (merge, then refine), read by the level above.
-//! Levels 4…1 in B, in units of P: `[0, 12)` L4 skip, `[12, 24)` L4 first,
-//! `[24, 36)` L4 input then L4 up, and L3, L2, L1 carved from 12·P on (they are
-//! dead by the time L4's output is written). L3's output (`[19, 23)`) lies clear
-//! of L4's up, into which the learned upsampling reads it.
+//! A level's down pair (two 3×3 layers) and its up path (learned upsampling,
+//! merge, refine) are streamed through band windows, so a level keeps three
+//! maps: its input, its skip and its `up` (the up path's output, read by the
+//! level above). Levels 4…1 in B, in units of P: `[0, 12)` L4 skip, `[24, 36)`
+//! L4 input then L4 up, and L3, L2, L1 carved from 12·P on (all dead but L3's
+//! up by the time L4's up path runs; L3's up, carved first, is `[12, 16)`).
 //!
 //! Every level's maps are in fixed proportion to `P` (sizes are multiples of 16),
 //! so the carving fits for every image size; [`Slabs::regions`] checks at run
@@ -106,7 +105,6 @@ pub(crate) struct LevelPlan {
     pub channels: usize,
     pub input_channels: usize,
     pub input: Region,
-    pub first: Region,
     pub skip: Region,
     pub up: Region,
 }
@@ -145,7 +143,7 @@ impl BufferPlan {
         let lrl = Region { slab: Slab::B, start: 32 * hw, len: 3 * hw };
         assert!(early.next <= context.len && lrl.start + lrl.len <= cap_b, "early regions fit");
 
-        let level = |l: usize, input: Region, first: Region, skip: Region, up: Region| {
+        let level = |l: usize, input: Region, skip: Region, up: Region| {
             let scale = 1 << (5 - l);
             LevelPlan {
                 height: ph / scale,
@@ -153,7 +151,6 @@ impl BufferPlan {
                 channels: unet_channels(l),
                 input_channels: unet_channels(l + 1),
                 input,
-                first,
                 skip,
                 up,
             }
@@ -162,17 +159,16 @@ impl BufferPlan {
         let l4 = {
             let n = unet_channels(4) * px(4); // 12·P
             let skip = Region { slab: Slab::B, start: 0, len: n };
-            let first = Region { slab: Slab::B, start: n, len: n };
             let input = Region { slab: Slab::B, start: 2 * n, len: unet_channels(5) * px(4) };
             let up = Region { slab: Slab::B, start: 2 * n, len: n };
-            level(4, input, first, skip, up)
+            level(4, input, skip, up)
         };
-        let mut lower = Carver::new(Slab::B, l4.first.start, cap_b);
+        let mut lower = Carver::new(Slab::B, l4.skip.len, cap_b);
         let mut carve = |l: usize| {
             let (n, cin) = (unet_channels(l) * px(l), unet_channels(l + 1) * px(l));
             let up = if l > 1 { lower.take(n) } else { Region { slab: Slab::B, start: 0, len: 0 } };
-            let (input, first, skip) = (lower.take(cin), lower.take(n), lower.take(n));
-            level(l, input, first, skip, up)
+            let (input, skip) = (lower.take(cin), lower.take(n));
+            level(l, input, skip, up)
         };
         let (l3, l2, l1) = (carve(3), carve(2), carve(1));
         let plan = BufferPlan {

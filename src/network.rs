@@ -773,15 +773,40 @@ impl Frame<'_, '_> {
             }
         }
         for level in 2..LEVELS {
-            // A level's output (after its refine layer) is in its `first` region.
+            // A level's output (after its refine layer) is in its `up` region.
             let (lower, l) = (levels[level - 2], levels[level - 1]);
-            let coarse = if level == 2 { lower.skip } else { lower.first };
-            let [coarse, up] = ws.slabs.regions([coarse, l.up]);
-            self.learned_upsampling(NAMES.upsample[level], coarse, lower.height, lower.width, up);
-            let [skip, up, output] = ws.slabs.regions([l.skip, l.up, l.first]);
-            let skip_and_up = Concat::pair(skip, l.channels, up, l.channels);
-            let layers = [NAMES.merge[level], NAMES.refine[level]];
-            self.conv3x3_pair(scratch, layers, NAMES.up_pair[level], skip_and_up, l.height, l.width, output);
+            let coarse = if level == 2 { lower.skip } else { lower.up };
+            let [coarse, skip, output] = ws.slabs.regions([coarse, l.skip, l.up]);
+            let layers = [NAMES.upsample[level], NAMES.merge[level], NAMES.refine[level]];
+            let path = UpPath {
+                kernels: self.kernels,
+                layers: layers.map(|n| self.model.weights(n)),
+                coarse,
+                coarse_width: lower.width,
+                skip,
+                height: l.height,
+                width: l.width,
+            };
+            if self.probe.is_some() {
+                // The three layers whole, one after the other, for the probes.
+                let mut up = vec![0.0; l.height * l.width * l.channels];
+                self.learned_upsampling(layers[0], coarse, lower.height, lower.width, &mut up);
+                let skip_and_up = Concat::pair(skip, l.channels, &up, l.channels);
+                self.conv3x3_pair(scratch, [layers[1], layers[2]], "", skip_and_up, l.height, l.width, output);
+                continue;
+            }
+            let [up_layer, merge, refine] = path.layers;
+            let (fine, coarse_pixels) = (l.height * l.width, lower.height * lower.width);
+            let macs = layer_macs(up_layer, coarse_pixels) + layer_macs(merge, fine) + layer_macs(refine, fine);
+            let row_len = l.width * l.channels;
+            let start = Instant::now();
+            self.chunked(scratch, output, row_len, l.width, |c0, chunk, s| {
+                let span = Rows { start: c0, end: c0 + chunk.len() / row_len };
+                path.stream(span, CARRIED_BAND_ROWS, s, |rows, refined| {
+                    chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len].copy_from_slice(refined);
+                });
+            });
+            self.profile.push(StageTime { name: NAMES.up_chain[level], time: start.elapsed(), macs });
         }
     }
 
@@ -873,39 +898,25 @@ impl Frame<'_, '_> {
             + layer_macs(merge, ph * pw)
             + layer_macs(refine, ph * pw)
             + layer_macs(out_layer, h * w);
-        let (k3, k1, kup) = (self.kernels.conv3x3, self.kernels.output_layer, self.kernels.learned_upsampling);
+        let k1 = self.kernels.output_layer;
         let l4 = ws.plan.levels[3];
-        let [skip5, up4] = ws.slabs.regions([ws.plan.skip5, l4.first]);
-        let (skip5, up4): (&[f32], &[f32]) = (skip5, up4);
-        let band_rows = self.band_rows();
-        // Walks padded rows `span` down band by band; `out_rows` receives the
-        // half-res disparity of the rows of `span` inside the crop.
-        let walk = |span: Rows, out_rows: &mut [f32], s: &mut BandScratch| {
-            let (mut upsampled, mut merged) = (Window::new(&mut s.first, pw * 32), Window::new(&mut s.second, pw * 32));
-            for y0 in (span.start..span.end).step_by(band_rows) {
-                let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
-                // Each coarse row of level 4 gives two fine rows.
-                let r2 = rows.grow(2, ph);
-                let todo = upsampled.slide(Rows { start: r2.start / 2 * 2, end: r2.end.div_ceil(2) * 2 });
-                if todo.len() > 0 {
-                    let coarse = (todo.start / 2 * l4.width * l4.channels)..(todo.end / 2 * l4.width * l4.channels);
-                    kup(&up4[coarse], l4.width, up_layer, Epilogue::Relu, upsampled.append(todo));
-                }
-                let todo = merged.slide(rows.grow(1, ph));
-                if todo.len() > 0 {
-                    let src_rows = todo.grow(1, ph);
-                    let skip = &skip5[src_rows.start * pw * 32..src_rows.end * pw * 32];
-                    let src = Concat::pair(skip, 32, upsampled.rows(src_rows), 32);
-                    conv_window(k3, merge, src, src_rows, pw, merged.append(todo), todo);
-                }
-                let src_rows = rows.grow(1, ph);
-                let refined = &mut s.third[..rows.len() * pw * 32];
-                conv_window(k3, refine, Concat::single(merged.rows(src_rows), 32), src_rows, pw, refined, rows);
-                for y in rows.start.max(pad_top)..rows.end.min(pad_top + h) {
-                    let at = ((y - rows.start) * pw + pad_left) * 32;
-                    let dst = &mut out_rows[(y - span.start.max(pad_top)) * w..][..w];
-                    k1(&refined[at..at + w * 32], w, out_layer, Epilogue::ReluAfterOffset(128.0), dst);
-                }
+        let [skip5, up4] = ws.slabs.regions([ws.plan.skip5, l4.up]);
+        let up = UpPath {
+            kernels: self.kernels,
+            layers: [up_layer, merge, refine],
+            coarse: up4,
+            coarse_width: l4.width,
+            skip: skip5,
+            height: ph,
+            width: pw,
+        };
+        // The half-res disparity of the refined rows inside the crop; `out_rows`
+        // starts at padded row `first`.
+        let output_layer = |rows: Rows, refined: &[f32], out_rows: &mut [f32], first: usize| {
+            for y in rows.start.max(pad_top)..rows.end.min(pad_top + h) {
+                let at = ((y - rows.start) * pw + pad_left) * 32;
+                let dst = &mut out_rows[(y - first) * w..][..w];
+                k1(&refined[at..at + w * 32], w, out_layer, Epilogue::ReluAfterOffset(128.0), dst);
             }
         };
         let start = Instant::now();
@@ -913,7 +924,9 @@ impl Frame<'_, '_> {
         if self.probe.is_some() {
             // One band over the whole padded map, so that every tensor is whole.
             let mut s = BandScratch::new(ph, pw);
-            walk(Rows { start: 0, end: ph }, half, &mut s);
+            up.stream(Rows { start: 0, end: ph }, usize::MAX / 4, &mut s, |rows, refined| {
+                output_layer(rows, refined, half, pad_top)
+            });
             self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
             let m = ph * pw * 32;
             self.probe("u1u3_5", Probe::F32(&s.first[..m]));
@@ -921,8 +934,8 @@ impl Frame<'_, '_> {
             self.probe("u1u5_5", Probe::F32(&s.third[..m]));
         } else {
             self.chunked(&ws.band_scratch, half, w, pw, |c0, chunk, s| {
-                let c1 = c0 + chunk.len() / w;
-                walk(Rows { start: pad_top + c0, end: pad_top + c1 }, chunk, s);
+                let span = Rows { start: pad_top + c0, end: pad_top + c0 + chunk.len() / w };
+                up.stream(span, CARRIED_BAND_ROWS, s, |rows, refined| output_layer(rows, refined, chunk, span.start));
             });
             self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
         }
@@ -958,6 +971,56 @@ fn conv_window(
     k(src, src_rows.len(), width, w, Epilogue::Relu, out, out_rows.start - src_rows.start);
 }
 
+/// A level's up path, streamed over rows with carried windows: the learned
+/// upsampling of the output of the level below (whole coarse rows: each gives
+/// two fine rows; ±2 rows), `merge` on [skip, upsampled] (±1 row), then
+/// `refine`. Only the refined rows leave it, band by band.
+struct UpPath<'a> {
+    kernels: &'a Kernels,
+    /// Learned upsampling, merge, refine.
+    layers: [&'a ConvWeights; 3],
+    coarse: &'a [f32],
+    coarse_width: usize,
+    skip: &'a [f32],
+    height: usize,
+    width: usize,
+}
+
+impl UpPath<'_> {
+    /// Walks rows `span` down in bands of `band_rows`, handing each band's
+    /// refined rows to `sink(rows, values)`. Windows: `s.first` (upsampled),
+    /// `s.second` (merged); the refined band in `s.third`.
+    fn stream(&self, span: Rows, band_rows: usize, s: &mut BandScratch, mut sink: impl FnMut(Rows, &[f32])) {
+        let [up_layer, merge, refine] = self.layers;
+        let (height, width, n) = (self.height, self.width, merge.cin / 2);
+        let coarse_row = self.coarse_width * up_layer.cin;
+        let (k3, kup) = (self.kernels.conv3x3, self.kernels.learned_upsampling);
+        let mut upsampled = Window::new(&mut s.first, width * n);
+        let mut merged = Window::new(&mut s.second, width * merge.cout);
+        for y0 in (span.start..span.end).step_by(band_rows) {
+            let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
+            let r2 = rows.grow(2, height);
+            let todo = upsampled.slide(Rows { start: r2.start / 2 * 2, end: r2.end.div_ceil(2) * 2 });
+            if todo.len() > 0 {
+                let coarse = &self.coarse[todo.start / 2 * coarse_row..todo.end / 2 * coarse_row];
+                kup(coarse, self.coarse_width, up_layer, Epilogue::Relu, upsampled.append(todo));
+            }
+            let todo = merged.slide(rows.grow(1, height));
+            if todo.len() > 0 {
+                let src_rows = todo.grow(1, height);
+                let skip = &self.skip[src_rows.start * width * n..src_rows.end * width * n];
+                let src = Concat::pair(skip, n, upsampled.rows(src_rows), n);
+                conv_window(k3, merge, src, src_rows, width, merged.append(todo), todo);
+            }
+            let src_rows = rows.grow(1, height);
+            let refined = &mut s.third[..rows.len() * width * refine.cout];
+            let src = Concat::single(merged.rows(src_rows), merge.cout);
+            conv_window(k3, refine, src, src_rows, width, refined, rows);
+            sink(rows, refined);
+        }
+    }
+}
+
 /// Layer names of the U-Net by role, indexed by level (index 0 unused).
 struct UnetNames {
     first: [&'static str; 6],
@@ -965,9 +1028,10 @@ struct UnetNames {
     upsample: [&'static str; 6],
     merge: [&'static str; 6],
     refine: [&'static str; 6],
-    /// Profile names of the streamed pairs (first + second, merge + refine).
+    /// Profile names of the streamed down pairs (first + second) ...
     down_pair: [&'static str; 6],
-    up_pair: [&'static str; 6],
+    /// ... and of the streamed up paths (learned upsampling, merge, refine).
+    up_chain: [&'static str; 6],
 }
 
 const NAMES: UnetNames = UnetNames {
@@ -977,5 +1041,5 @@ const NAMES: UnetNames = UnetNames {
     merge: ["", "", "u4_2", "u4_3", "u4_4", "u4_5"],
     refine: ["", "", "u1u5_2", "u1u5_3", "u1u5_4", "u1u5_5"],
     down_pair: ["", "u1u1_1+u2_1", "u1u1_2+u2_2", "u1u1_3+u2_3", "u1u1_4+u2_4", ""],
-    up_pair: ["", "", "u4_2+u1u5_2", "u4_3+u1u5_3", "u4_4+u1u5_4", ""],
+    up_chain: ["", "", "u1u3_2+u4_2+u1u5_2", "u1u3_3+u4_3+u1u5_3", "u1u3_4+u4_4+u1u5_4", ""],
 };
