@@ -28,6 +28,26 @@ OUT.png is KITTI's 16-bit format (disparity × 256); --pfm writes float disparit
 calib_cam_to_cam.txt or --focal PX --baseline M. Weights: --weights, then $FDSCS_WEIGHTS,
 then the default location (fdscs fetch-weights puts them there).";
 
+/// `println!` for the CLI's results, except that a closed stdout (`fdscs bench |
+/// head -1`) ends the process quietly instead of panicking, as Unix tools do.
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write;
+        if let Err(e) = writeln!(std::io::stdout(), $($arg)*) {
+            stdout_failed(e);
+        }
+    }};
+}
+
+/// A write to stdout failed: a reader that went away is not an error.
+fn stdout_failed(e: std::io::Error) -> ! {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        std::process::exit(0);
+    }
+    eprintln!("error: cannot write to standard output: {e}");
+    std::process::exit(1);
+}
+
 fn main() -> ExitCode {
     if let Some(missing) = missing_cpu_feature() {
         eprintln!(
@@ -129,11 +149,11 @@ fn dispatch(words: &[String]) -> Result<()> {
         "demo" => demo(rest),
         "eval" => eval(rest),
         "-h" | "--help" | "help" => {
-            println!("{USAGE}");
+            out!("{USAGE}");
             Ok(())
         }
         "-V" | "--version" => {
-            println!("fdscs {}", env!("CARGO_PKG_VERSION"));
+            out!("fdscs {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
         other => Err(Error::InvalidArgument(format!("unknown command {other:?}\n{USAGE}"))),
@@ -462,13 +482,23 @@ fn eval_columns(s: &Scores, ms: f64) -> Vec<(&'static str, Option<f64>)> {
 
 fn print_eval_table(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) {
     let cell = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
-    println!(
+    out!(
         "{:<34} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8}",
-        "sample", "pixels", "EPE", ">2px", ">3px", ">3 noc", "D1-all", "D1-noc", "D1-bg", "D1-fg", "ms"
+        "sample",
+        "pixels",
+        "EPE",
+        ">2px",
+        ">3px",
+        ">3 noc",
+        "D1-all",
+        "D1-noc",
+        "D1-bg",
+        "D1-fg",
+        "ms"
     );
     let line = |name: &str, s: &Scores, ms: f64| {
         let c: Vec<Option<f64>> = eval_columns(s, ms).into_iter().map(|c| c.1).collect();
-        println!(
+        out!(
             "{name:<34} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8.1}",
             s.all.pixels,
             cell(c[1]),
@@ -599,7 +629,7 @@ fn bench(words: &[String]) -> Result<()> {
             .iter()
             .map(|(n, ms, g)| format!("{{\"name\":\"{n}\",\"ms\":{ms:.4},\"gmacs_per_s\":{g:.3}}}"))
             .collect();
-        println!(
+        out!(
             "{{\"width\":{},\"height\":{},\"median_ms\":{med:.3},\"min_ms\":{min:.3},\"max_ms\":{max:.3},\"runs\":{runs},\"threads\":{},\"peak_rss_mb\":{rss:.1},\"layers\":[{}]}}",
             l.width,
             l.height,
@@ -607,16 +637,16 @@ fn bench(words: &[String]) -> Result<()> {
             layer_json.join(",")
         );
     } else {
-        println!(
+        out!(
             "{}x{}, {} threads, {runs} runs: median {med:.1} ms (min {min:.1}, max {max:.1}), peak RSS {rss:.1} MB",
             l.width,
             l.height,
             engine.threads()
         );
-        println!("{:<18} {:>9} {:>9} {:>7}", "stage", "ms", "GMAC/s", "share");
+        out!("{:<18} {:>9} {:>9} {:>7}", "stage", "ms", "GMAC/s", "share");
         let total: f64 = layers.iter().map(|(_, ms, _)| ms).sum();
         for (name, ms, g) in &layers {
-            println!("{name:<18} {ms:>9.2} {g:>9.1} {:>6.1}%", 100.0 * ms / total.max(1e-9));
+            out!("{name:<18} {ms:>9.2} {g:>9.1} {:>6.1}%", 100.0 * ms / total.max(1e-9));
         }
     }
     Ok(())
@@ -697,15 +727,15 @@ fn demo(words: &[String]) -> Result<()> {
     }
     write_kitti_png(&out_dir.join("disparity.png"), &disp, width, height)?;
     write_pfm(&out_dir.join("disparity.pfm"), &disp, width, height)?;
-    println!("synthetic {width}x{height} scene: a wall and four boxes at disparities 12, 28, 46, 64, 90 px");
-    println!("EPE {epe:.3} px, bad-3px {bad3:.2} % (pixels whose match is inside the right image)");
-    println!(
+    out!("synthetic {width}x{height} scene: a wall and four boxes at disparities 12, 28, 46, 64, 90 px");
+    out!("EPE {epe:.3} px, bad-3px {bad3:.2} % (pixels whose match is inside the right image)");
+    out!(
         "frame time: {:.1} ms first (allocates buffers), {:.1} ms steady state, {} threads",
         first.as_secs_f64() * 1e3,
         steady.as_secs_f64() * 1e3,
         engine.threads()
     );
-    println!(
+    out!(
         "wrote {}/{{left,right,disparity_color,truth_color,error}}.png, disparity.png (KITTI 16-bit), disparity.pfm",
         out_dir.display()
     );

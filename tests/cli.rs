@@ -278,3 +278,25 @@ fn demo_offline_without_weights_fails_clearly() {
         .unwrap();
     assert_fails_with(&o, "fetch-weights");
 }
+
+#[test]
+fn a_reader_that_goes_away_ends_the_output_quietly() {
+    // `fdscs bench … | head -1`: stdout closes while the table is being printed.
+    let Some(weights) = weights_path() else {
+        return;
+    };
+    let mut child = fdscs()
+        .args(["bench", "--synthetic", "64x48", "--runs", "1", "--threads", "1", "--weights"])
+        .arg(weights)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Close the read end before the child has loaded its weights, so that its
+    // first write to stdout fails with a broken pipe.
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let err = stderr(&o);
+    assert!(!err.contains("panicked"), "a closed stdout panicked: {err}");
+    assert!(o.status.success(), "status {:?}, stderr: {err}", o.status);
+}
