@@ -22,8 +22,8 @@ use wide::f32x16;
 const JOB_PIXELS: usize = 2 * PIXELS_PER_TILE;
 /// Jobs that share one pass over the output blocks: their A rows (≤ 8 × 32
 /// pixels) stay in L1/L2 while every block pair's B tiles are applied, however
-/// large the call (a whole-map enc0 otherwise streams its input once a pair).
-pub(crate) const JOBS_PER_CHUNK: usize = 8;
+/// large the call (a whole-map 1×1 layer otherwise streams its input once a pair).
+const JOBS_PER_CHUNK: usize = 8;
 
 impl ConvWeights {
     /// Packs the bf16 B tiles the AMX kernels read (needs the HWIO layout, so
