@@ -702,9 +702,10 @@ impl Frame<'_, '_> {
 
     /// §6–7: the U-Net. Level 5's first half (reflect pad, u1u1_5, u2_5) is
     /// streamed band by band into the skip map; levels 4…1 go down (two 3×3
-    /// layers, max-pool) and up (learned upsampling of the level below, 3×3 on
-    /// [skip, upsampled], 3×3) on whole maps; level 5's second half and `out`
-    /// are streamed in [`Frame::unet_tail`].
+    /// layers streamed as a pair, then max-pool) and up ([`UpPath`]: learned
+    /// upsampling of the level below, 3×3 on [skip, upsampled], 3×3, streamed
+    /// into the level's `up` map); level 5's up path and `out` are streamed in
+    /// [`Frame::unet_tail`].
     fn unet(&mut self, ws: &mut Workspace) {
         let (h, w) = (ws.h, ws.w);
         let (ph, pw) = (padded_len(h), padded_len(w));
