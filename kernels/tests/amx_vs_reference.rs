@@ -10,8 +10,10 @@
 
 use fdscs_kernels::amx::conv::{
     conv1x1_bf16, conv1x1_bf16_reference, conv1x1_depth_to_space_bf16, conv1x1_depth_to_space_bf16_reference,
-    conv3x3_bf16, conv3x3_bf16_reference,
+    LayerOut, conv3x3_bf16, conv3x3_bf16_reference, conv3x3_bf16_staged, conv3x3_bf16_staged_reference,
+    conv3x3_bf16_to_staged, conv3x3_bf16_to_staged_reference, staged_row_len,
 };
+use fdscs_kernels::amx::{bf16_to_f32, f32_to_bf16};
 use fdscs_kernels::amx::int8::{Enc0Int8, JOB_PIXELS, enc0_int8, enc0_int8_reference, raw_costs, raw_costs_reference};
 use fdscs_kernels::conv1x1::conv1x1_reference;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume_reference};
@@ -73,6 +75,70 @@ proptest! {
         conv3x3_bf16(src, height, width, &w, epilogue(epi), &mut a, row0);
         conv3x3_bf16_reference(src, height, width, &w, epilogue(epi), &mut b, row0);
         assert_close(&a, &b, exact, 9 * (ca + cb));
+    }
+
+    /// A chain's bf16 link: a layer storing its rows staged, and the next layer
+    /// reading them. Each entry matches its reference, and the pair equals the
+    /// staging kernel bit for bit: rounding at the producer's store is
+    /// rounding at the consumer's staging.
+    #[test]
+    fn staged_links_match(height in 1usize..10, width in prop::sample::select(EDGE_SIZES.to_vec()),
+                          cin in prop::sample::select(vec![1usize, 16, 32, 48, 64]),
+                          cout in prop::sample::select(vec![32usize, 64]),
+                          exact: bool, epi: u8, seed: u64, band in 0usize..3) {
+        if !amx() { return Ok(()); }
+        let mut r = rng(seed);
+        let (first, second) = (tiled(&mut r, 3, cin, cout, exact), tiled(&mut r, 3, cout, 32, exact));
+        let x = if exact { quarters(&mut r, height * width * cin) } else { floats(&mut r, height * width * cin) };
+        let src = Concat::single(&x, cin);
+        // The producer: every row of the map, staged, between a zero row above and
+        // below (as a chain's window holds them at the map's borders) and a spare row.
+        let row_len = staged_row_len(width, cout);
+        let mut link = vec![0x7FC0u16; (height + 3) * row_len];
+        let mut link_ref = vec![0x7FC0u16; height * row_len];
+        link[..row_len].fill(0);
+        link[(height + 1) * row_len..(height + 2) * row_len].fill(0);
+        conv3x3_bf16_to_staged(src, height, width, &first, epilogue(epi), &mut link[row_len..(height + 1) * row_len], 0);
+        conv3x3_bf16_to_staged_reference(src, height, width, &first, epilogue(epi), &mut link_ref, 0);
+        let unstage = |staged: &[u16]| -> Vec<f32> {
+            let per_row = staged_row_len(width, cout) / cout;
+            (0..height * width * cout)
+                .map(|i| {
+                    let (p, c) = (i / cout, i % cout);
+                    bf16_to_f32(staged[((p / width) * per_row + p % width + 1) * cout + c])
+                })
+                .collect()
+        };
+        let (ours, theirs) = (unstage(&link[row_len..(height + 1) * row_len]), unstage(&link_ref));
+        // Rounded to bf16: within the dot bound plus one bf16 step of the value.
+        for (i, (&a, &b)) in ours.iter().zip(&theirs).enumerate() {
+            let tol = if exact { 0.0 } else { 1e-6 * (9 * cin) as f32 * (1.0 + b.abs()) + b.abs() / 128.0 };
+            prop_assert!((a - b).abs() <= tol, "staged output {}: {} vs {}", i, a, b);
+        }
+        // Border columns and zero rows are zero; the stores are the staging kernel's, rounded.
+        let mut fp32 = vec![f32::NAN; height * width * cout];
+        conv3x3_bf16(src, height, width, &first, epilogue(epi), &mut fp32, 0);
+        prop_assert!(ours.iter().zip(&fp32).all(|(&a, &b)| a.to_bits() == bf16_to_f32(f32_to_bf16(b)).to_bits()));
+        for row in link[..(height + 2) * row_len].chunks_exact(row_len) {
+            prop_assert!(row[..cout].iter().chain(&row[(width + 1) * cout..]).all(|&v| v == 0), "zero borders");
+        }
+        // The consumer, over rows row0.. of the map, from the staged link.
+        let row0 = band.min(height - 1);
+        let rows = height - row0;
+        let staged = &link[row0 * row_len..];
+        let (mut a, mut b) = (vec![f32::NAN; rows * width * 32], vec![f32::NAN; rows * width * 32]);
+        conv3x3_bf16_staged(staged, width, &second, epilogue(epi), LayerOut::Map(&mut a));
+        conv3x3_bf16_staged_reference(staged, width, &second, epilogue(epi), LayerOut::Map(&mut b));
+        assert_close(&a, &b, exact, 9 * cout);
+        // ... equal bit for bit to staging the fp32 map, and staged out as the producer is.
+        let mut c = vec![f32::NAN; rows * width * 32];
+        conv3x3_bf16(Concat::single(&fp32, cout), height, width, &second, epilogue(epi), &mut c, row0);
+        prop_assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()), "staged input = staging the map");
+        let mut staged_out = vec![1u16; rows * staged_row_len(width, 32)];
+        conv3x3_bf16_staged(staged, width, &second, epilogue(epi), LayerOut::Staged(&mut staged_out));
+        let mut expected = vec![2u16; rows * staged_row_len(width, 32)];
+        conv3x3_bf16_to_staged(Concat::single(&fp32, cout), height, width, &second, epilogue(epi), &mut expected, row0);
+        prop_assert!(staged_out == expected, "staged in, staged out = the producer on the fp32 map");
     }
 
     #[test]

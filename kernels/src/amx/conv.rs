@@ -9,7 +9,7 @@
 //! differ in the last bits for ~20 % of outputs), so random data compare within
 //! a dot-product bound and multiples of 0.25 compare exactly.
 
-use super::stage::{f32_to_bf16, stage_flat, stage_head_taps, stage_rows};
+use super::stage::{f32_to_bf16, round_run, stage_flat, stage_head_taps, stage_rows};
 use super::tiles::TileScope;
 use super::{B_TILE_ELEMENTS, BF16_CHANNELS_PER_STEP, PIXELS_PER_TILE, padded_channels};
 use crate::aligned::OnCacheLine;
@@ -234,6 +234,58 @@ pub fn conv3x3_bf16_reference(
     crate::conv3x3::conv3x3_reference(src, height, width, &rounded_weights(w), epilogue, out_rows, row0);
 }
 
+/// Reference of [`conv3x3_bf16_to_staged`]: the bf16 reference's rows, rounded
+/// to bf16 and laid out as staged rows.
+pub fn conv3x3_bf16_to_staged_reference(
+    src: Concat,
+    height: usize,
+    width: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out: &mut [u16],
+    row0: usize,
+) {
+    let rows = check_staged_out(width, w, out);
+    let mut map = vec![0.0; rows * width * w.cout];
+    conv3x3_bf16_reference(src, height, width, w, epilogue, &mut map, row0);
+    stage_map(&map, width, w.cout, out);
+}
+
+/// Reference of [`conv3x3_bf16_staged`]: the staged rows back in fp32 (exact)
+/// as a map of `rows + 2` rows, the bf16 reference on its inner rows.
+pub fn conv3x3_bf16_staged_reference(staged: &[u16], width: usize, w: &ConvWeights, epilogue: Epilogue, out: LayerOut) {
+    let rows = check_staged_in(staged, width, w, &out);
+    let (cin, padded, columns) = (w.cin, padded_channels(w.cin), staged_columns(width));
+    let mut map = vec![0.0; (rows + 2) * width * cin];
+    for (p, px) in map.chunks_exact_mut(cin).enumerate() {
+        let at = ((p / width) * columns + p % width + 1) * padded;
+        for (v, &h) in px.iter_mut().zip(&staged[at..at + cin]) {
+            *v = super::bf16_to_f32(h);
+        }
+    }
+    let src = Concat::single(&map, cin);
+    match out {
+        LayerOut::Map(o) => conv3x3_bf16_reference(src, rows + 2, width, w, epilogue, o, 1),
+        LayerOut::Staged(o) => {
+            let mut fp32 = vec![0.0; rows * width * w.cout];
+            conv3x3_bf16_reference(src, rows + 2, width, w, epilogue, &mut fp32, 1);
+            stage_map(&fp32, width, w.cout, o);
+        }
+    }
+}
+
+/// `map` (rows of `width × channels`) rounded to bf16 into staged rows (for the references).
+fn stage_map(map: &[f32], width: usize, channels: usize, out: &mut [u16]) {
+    let (padded, columns) = (padded_channels(channels), staged_columns(width));
+    out.fill(0);
+    for (p, px) in map.chunks_exact(channels).enumerate() {
+        let at = ((p / width) * columns + p % width + 1) * padded;
+        for (d, &v) in out[at..at + channels].iter_mut().zip(px) {
+            *d = f32_to_bf16(v);
+        }
+    }
+}
+
 /// 3×3 convolution on AMX-BF16: the rows it reads are staged once per call
 /// (so a driver should hand it bands of several rows), then each tap is a
 /// strided tile load; zero padding comes from the staged zero border.
@@ -247,18 +299,139 @@ pub fn conv3x3_bf16(
     row0: usize,
 ) {
     let rows = crate::conv3x3::check(&src, height, width, w, out_rows, row0);
-    let cout = w.cout;
-    // Staged columns: the pixels in whole 32-pixel groups, plus a zero column each side.
-    let columns = width.div_ceil(JOB_PIXELS) * JOB_PIXELS + 2;
+    conv3x3_staging(src, height, width, w, epilogue, LayerOut::Map(out_rows), rows, row0);
+}
+
+/// As [`conv3x3_bf16`], but the output rows stay bf16 for the next 3×3 layer of
+/// a chain: they go to `out` in the staged layout that layer's tiles read
+/// ([`staged_row_len`]`(width, cout)` elements a row, border columns zero), so
+/// it needs no staging and its input takes half the bytes. `cout` must be a
+/// whole number of K steps (a multiple of 32).
+pub fn conv3x3_bf16_to_staged(
+    src: Concat,
+    height: usize,
+    width: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out: &mut [u16],
+    row0: usize,
+) {
+    let rows = check_staged_out(width, w, out);
+    assert!(row0 + rows <= height, "rows inside the map");
+    crate::conv3x3::check(&src, height, width, w, &[], 0);
+    conv3x3_staging(src, height, width, w, epilogue, LayerOut::Staged(out), rows, row0);
+}
+
+/// A 3×3 layer whose input is already staged (the output of
+/// [`conv3x3_bf16_to_staged`]): `staged` holds the `rows + 2` map rows around
+/// the output rows, zero rows standing for rows outside the map, plus one more
+/// readable row (any values) when `rows` is odd; output as fp32 rows or staged.
+pub fn conv3x3_bf16_staged(staged: &[u16], width: usize, w: &ConvWeights, epilogue: Epilogue, out: LayerOut) {
+    let rows = check_staged_in(staged, width, w, &out);
+    let padded = padded_channels(w.cin);
+    let (columns, groups16) = (staged_columns(width), width.div_ceil(PIXELS_PER_TILE));
+    let jobs = Jobs { w, steps: 9 * (padded / BF16_CHANNELS_PER_STEP), a_stride: padded, epilogue };
+    let scope = TileScope::begin();
+    let mut out = out;
+    let base = |job: usize| (2 * (job / groups16) * columns + (job % groups16) * PIXELS_PER_TILE) * padded;
+    let emit = row_pair_emitter(&mut out, rows, width, w.cout, groups16);
+    jobs.run_row_pairs(&scope, staged, rows.div_ceil(2) * groups16, base, columns * padded, None, emit);
+}
+
+/// Where a 3×3 layer writes: fp32 rows of the map, or bf16 rows in the staged
+/// layout of the next layer.
+pub enum LayerOut<'a> {
+    Map(&'a mut [f32]),
+    Staged(&'a mut [u16]),
+}
+
+/// Staged pixels a row: the pixels in whole 32-pixel groups, plus a zero column each side.
+fn staged_columns(width: usize) -> usize {
+    width.div_ceil(JOB_PIXELS) * JOB_PIXELS + 2
+}
+
+/// Elements of one staged row of a `width`-pixel, `channels`-channel map
+/// (column `x + 1` holds pixel `x`, channels padded to whole K steps).
+pub fn staged_row_len(width: usize, channels: usize) -> usize {
+    staged_columns(width) * padded_channels(channels)
+}
+
+fn check_staged_out(width: usize, w: &ConvWeights, out: &[u16]) -> usize {
+    assert_eq!((w.kh, w.kw), (3, 3), "a 3×3 kernel");
+    assert_eq!(w.cout % BF16_CHANNELS_PER_STEP, 0, "staged outputs are whole K steps");
+    let row_len = staged_row_len(width, w.cout);
+    assert!(width > 0 && out.len().is_multiple_of(row_len), "output is whole staged rows");
+    out.len() / row_len
+}
+
+fn check_staged_in(staged: &[u16], width: usize, w: &ConvWeights, out: &LayerOut) -> usize {
+    assert!(head_channels(w).is_none() && (w.kh, w.kw) == (3, 3), "a 3×3 layer without a head");
+    let rows = match out {
+        LayerOut::Map(o) => {
+            assert!(width > 0 && o.len().is_multiple_of(width * w.cout), "output is whole rows");
+            o.len() / (width * w.cout)
+        }
+        LayerOut::Staged(o) => check_staged_out(width, w, o),
+    };
+    let needed = (rows + 2 + rows % 2) * staged_row_len(width, w.cin);
+    assert!(staged.len() >= needed, "staged input holds the rows around the output (and a spare for odd rows)");
+    rows
+}
+
+/// The emitter of a row-pair job's finished tiles into `out`: fp32 stores, or
+/// bf16 into the staged layout (whose border columns it zeroes first).
+fn row_pair_emitter<'o>(
+    out: &'o mut LayerOut,
+    rows: usize,
+    width: usize,
+    cout: usize,
+    groups16: usize,
+) -> impl FnMut(usize, usize, usize, &Finished) + 'o {
+    if let LayerOut::Staged(staged) = out {
+        let (columns, padded) = (staged_columns(width), padded_channels(cout));
+        for row in staged.chunks_exact_mut(columns * padded) {
+            row[..padded].fill(0);
+            row[(width + 1) * padded..].fill(0);
+        }
+    }
+    move |job: usize, half: usize, co: usize, tile: &Finished| {
+        let (r, x0) = (2 * (job / groups16) + half, (job % groups16) * PIXELS_PER_TILE);
+        if r >= rows {
+            return;
+        }
+        match out {
+            LayerOut::Map(o) => {
+                let base = (r * width + x0) * cout + co;
+                tile.for_rows(width - x0, |i, values| store16(o, base + i * cout, values, cout - co));
+            }
+            LayerOut::Staged(o) => {
+                let padded = padded_channels(cout);
+                let base = (r * staged_columns(width) + x0 + 1) * padded + co;
+                tile.for_rows(width - x0, |i, values| {
+                    round_run(values, &mut o[base + i * padded..base + i * padded + LANES]);
+                });
+            }
+        }
+    }
+}
+
+/// The staging 3×3 kernel over `rows` output rows, into either output.
+#[allow(clippy::too_many_arguments)]
+fn conv3x3_staging(
+    src: Concat,
+    height: usize,
+    width: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out: LayerOut,
+    rows: usize,
+    row0: usize,
+) {
+    let columns = staged_columns(width);
     // Jobs of 16 pixels × 2 output rows; an odd last row reads one extra zero row.
     let (pairs, groups16) = (rows.div_ceil(2), width.div_ceil(PIXELS_PER_TILE));
-    let emit_pair = |job: usize, half: usize, co: usize, tile: &Finished| {
-        let (r, x0) = (2 * (job / groups16) + half, (job % groups16) * PIXELS_PER_TILE);
-        if r < rows {
-            let base = (r * width + x0) * cout + co;
-            tile.for_rows(width - x0, |i, values| store16(out_rows, base + i * cout, values, cout - co));
-        }
-    };
+    let mut out = out;
+    let emit_pair = row_pair_emitter(&mut out, rows, width, w.cout, groups16);
     let pair_base =
         |job: usize, padded: usize| (2 * (job / groups16) * columns + (job % groups16) * PIXELS_PER_TILE) * padded;
     if let Some(head) = head_channels(w) {

@@ -20,9 +20,10 @@ pub fn bf16_to_f32(h: u16) -> f32 {
 }
 
 /// Rounds `src` into `dst[..src.len()]` as [`f32_to_bf16`] does. With
-/// AVX512-BF16, 32 values an instruction (`vcvtne2ps2bf16`: the same round to
-/// nearest even and the same flushing of subnormals), instead of the scalar
-/// rule's compare-and-add per value.
+/// AVX512-BF16, 32 values an instruction (`vcvtne2ps2bf16`, then one
+/// `vcvtneps2bf16` for a remaining 16: the same round to nearest even and the
+/// same flushing of subnormals), instead of the scalar rule's compare-and-add
+/// per value.
 #[inline(always)]
 pub(crate) fn round_run(src: &[f32], dst: &mut [u16]) {
     let dst = &mut dst[..src.len()];
@@ -43,6 +44,16 @@ pub(crate) fn round_run(src: &[f32], dst: &mut [u16]) {
             }
             done += 32;
         }
+    }
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512bf16"))]
+    if done + 16 <= src.len() {
+        use std::arch::x86_64::{__m256bh, _mm512_cvtneps_pbh, _mm512_loadu_ps};
+        // SAFETY: as above, for src[done..done + 16] and dst[done..done + 16].
+        unsafe {
+            let packed: __m256bh = _mm512_cvtneps_pbh(_mm512_loadu_ps(src.as_ptr().add(done)));
+            std::ptr::write_unaligned(dst.as_mut_ptr().add(done) as *mut __m256bh, packed);
+        }
+        done += 16;
     }
     for (d, &s) in dst[done..].iter_mut().zip(&src[done..]) {
         *d = f32_to_bf16(s);
@@ -223,7 +234,7 @@ mod tests {
             .filter(|v| v.is_finite())
             .collect();
         values.truncate(4000);
-        for len in [0, 1, 31, 32, 33, 64, 95, 4000] {
+        for len in [0, 1, 15, 16, 17, 31, 32, 33, 48, 49, 64, 95, 4000] {
             let mut dst = vec![0xFFFFu16; len];
             round_run(&values[..len], &mut dst);
             for (i, (&d, &v)) in dst.iter().zip(&values).enumerate() {
