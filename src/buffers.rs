@@ -230,14 +230,14 @@ impl BandScratch {
 /// The rows `rows` of one layer's output, kept at the front of `buf` while a
 /// thread walks down its chunk of rows band by band: rows still needed by the
 /// next band are moved to the front instead of being recomputed.
-pub(crate) struct Window<'a> {
-    buf: &'a mut [f32],
+pub(crate) struct Window<'a, T = f32> {
+    buf: &'a mut [T],
     row_len: usize,
     rows: Rows,
 }
 
-impl<'a> Window<'a> {
-    pub fn new(buf: &'a mut [f32], row_len: usize) -> Window<'a> {
+impl<'a, T: Copy> Window<'a, T> {
+    pub fn new(buf: &'a mut [T], row_len: usize) -> Window<'a, T> {
         Window { buf, row_len, rows: Rows { start: 0, end: 0 } }
     }
 
@@ -255,15 +255,25 @@ impl<'a> Window<'a> {
     }
 
     /// Room for rows `todo` (which `slide` returned); they count as held afterwards.
-    pub fn append(&mut self, todo: Rows) -> &mut [f32] {
+    pub fn append(&mut self, todo: Rows) -> &mut [T] {
         let at = (todo.start - self.rows.start) * self.row_len;
         self.rows.end = todo.end;
         &mut self.buf[at..at + todo.len() * self.row_len]
     }
 
+    /// Elements of one row.
+    pub fn row_len(&self) -> usize {
+        self.row_len
+    }
+
     /// Rows `r` (held by the window).
-    pub fn rows(&self, r: Rows) -> &[f32] {
+    pub fn rows(&self, r: Rows) -> &[T] {
+        self.rows_and_spare(r, 0)
+    }
+
+    /// Rows `r` and the `spare` buffer rows after them (whatever they hold).
+    pub fn rows_and_spare(&self, r: Rows, spare: usize) -> &[T] {
         debug_assert!(r.start >= self.rows.start && r.end <= self.rows.end, "rows held");
-        &self.buf[(r.start - self.rows.start) * self.row_len..(r.end - self.rows.start) * self.row_len]
+        &self.buf[(r.start - self.rows.start) * self.row_len..(r.end + spare - self.rows.start) * self.row_len]
     }
 }

@@ -26,7 +26,7 @@ use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len};
 use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
 use fdscs_kernels::{
     AlignedBuf, Concat, ConvWeights, Epilogue,
-    amx::conv as amx,
+    amx::conv::{self as amx, LayerOut},
     amx::int8::{self, Enc0Int8},
     census, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle, upsample,
 };
@@ -108,6 +108,8 @@ struct Kernels {
     /// The `out` layer: fp32 in every precision.
     output_layer: Conv1x1Kernel,
     conv3x3: Conv3x3Kernel,
+    /// The fast path's bf16 links between the 3×3 layers of a chain (`None`: fp32 windows).
+    links: Option<LinkKernels>,
     /// The fast path's enc0: raw u8 costs, then the int8 layer (`None`: fp32 costs and `conv1x1`).
     int8_enc0: Option<(RawCostKernel, Enc0Int8Kernel)>,
     maxpool: fn(&[f32], usize, usize, usize, &mut [f32]),
@@ -121,6 +123,14 @@ fn census_reference(yuv: &[f32], h: usize, w: usize, codes: &mut [u32], _scratch
 }
 
 type Conv1x1Kernel = fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]);
+
+/// The two kernels of a bf16 link: a 3×3 layer storing its rows staged, and a
+/// 3×3 layer reading staged rows (`amx::conv3x3_bf16_to_staged`, `…_staged`).
+#[derive(Clone, Copy)]
+struct LinkKernels {
+    to_staged: fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [u16], usize),
+    from_staged: fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut),
+}
 type RawCostKernel = fn(CostSide, CostSide, usize, usize, usize, &mut [u8], &mut [u32]);
 type Enc0Int8Kernel = fn(&[u8], usize, &Enc0Int8, &mut [f32]);
 
@@ -133,6 +143,10 @@ impl Kernels {
                 conv1x1: amx::conv1x1_bf16,
                 conv3x3: amx::conv3x3_bf16,
                 learned_upsampling: amx::conv1x1_depth_to_space_bf16,
+                links: Some(LinkKernels {
+                    to_staged: amx::conv3x3_bf16_to_staged,
+                    from_staged: amx::conv3x3_bf16_staged,
+                }),
                 int8_enc0: Some((int8::raw_costs, int8::enc0_int8)),
                 ..exact
             },
@@ -140,6 +154,10 @@ impl Kernels {
                 conv1x1: amx::conv1x1_bf16_reference,
                 conv3x3: amx::conv3x3_bf16_reference,
                 learned_upsampling: amx::conv1x1_depth_to_space_bf16_reference,
+                links: Some(LinkKernels {
+                    to_staged: amx::conv3x3_bf16_to_staged_reference,
+                    from_staged: amx::conv3x3_bf16_staged_reference,
+                }),
                 int8_enc0: Some((int8::raw_costs_reference, int8::enc0_int8_reference)),
                 ..exact
             },
@@ -155,6 +173,7 @@ impl Kernels {
                 conv1x1: conv1x1::conv1x1,
                 output_layer: conv1x1::conv1x1,
                 conv3x3: conv3x3::conv3x3,
+                links: None,
                 int8_enc0: None,
                 maxpool: pool::maxpool2x2,
                 learned_upsampling: shuffle::conv1x1_depth_to_space,
@@ -168,6 +187,7 @@ impl Kernels {
                 conv1x1: conv1x1::conv1x1_reference,
                 output_layer: conv1x1::conv1x1_reference,
                 conv3x3: conv3x3::conv3x3_reference,
+                links: None,
                 int8_enc0: None,
                 maxpool: pool::maxpool2x2_reference,
                 learned_upsampling: shuffle::conv1x1_depth_to_space_reference,
@@ -652,39 +672,25 @@ impl Frame<'_, '_> {
         let [lrl, signature, context] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, ws.plan.context]);
         let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
         let start = Instant::now();
-        let band_rows = self.band_rows();
+        let (band_rows, kernels, probing) = (self.band_rows(), self.kernels, self.probe.is_some());
+        let input = Concat::pair(lrl, 3, signature, 32);
         self.chunked(&ws.band_scratch, context, w * 32, w, |c0, chunk, s| {
             // Walk down this chunk in small bands; cenc (±2 rows) and cenc1 (±1
-            // row) live in windows that carry their overlapping rows downwards.
+            // row) live in links that carry their overlapping rows downwards.
             let c1 = c0 + chunk.len() / (w * 32);
-            let (mut cenc, mut cenc1) = (Window::new(&mut s.first, w * 32), Window::new(&mut s.second, w * 32));
+            let held = |halo: usize| (!probing).then_some(band_rows + 2 * halo);
+            let mut cenc = Link::new(kernels, &mut s.first, h, w, 32, held(2));
+            let mut cenc1 = Link::new(kernels, &mut s.second, h, w, 32, held(1));
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                let todo = cenc.slide(rows.grow(2, h));
-                if todo.len() > 0 {
+                cenc.fill(rows.grow(2, h), |todo, out| {
                     let src_rows = todo.grow(1, h);
-                    let (l, sg) = (
-                        &lrl[src_rows.start * w * 3..src_rows.end * w * 3],
-                        &signature[src_rows.start * w * 32..src_rows.end * w * 32],
-                    );
-                    conv_window(k, layers[0], Concat::pair(l, 3, sg, 32), src_rows, w, cenc.append(todo), todo);
-                }
-                let todo = cenc1.slide(rows.grow(1, h));
-                if todo.len() > 0 {
-                    let src_rows = todo.grow(1, h);
-                    conv_window(
-                        k,
-                        layers[1],
-                        Concat::single(cenc.rows(src_rows), 32),
-                        src_rows,
-                        w,
-                        cenc1.append(todo),
-                        todo,
-                    );
-                }
-                let src_rows = rows.grow(1, h);
+                    let src = input.pixels(src_rows.start * w..src_rows.end * w);
+                    conv_into(kernels, layers[0], src, src_rows, w, out, todo);
+                });
+                cenc1.fill(rows.grow(1, h), |todo, out| cenc.feed(kernels, layers[1], todo, w, out));
                 let out = &mut chunk[(rows.start - c0) * w * 32..(rows.end - c0) * w * 32];
-                conv_window(k, layers[2], Concat::single(cenc1.rows(src_rows), 32), src_rows, w, out, rows);
+                cenc1.feed(kernels, layers[2], rows, w, LayerOut::Map(out));
             }
         });
         self.profile.push(StageTime { name: "context cenc..cenc2", time: start.elapsed(), macs });
@@ -718,32 +724,24 @@ impl Frame<'_, '_> {
         let mut padded_probe = Vec::new();
         let start = Instant::now();
         let band_rows = self.band_rows();
+        let kernels = self.kernels;
         self.chunked(&ws.band_scratch, skip5, pw * 32, pw, |c0, chunk, s| {
-            // Padded input (±2 rows) and u1u1_5 (±1 row) in windows carried down the chunk.
+            // Padded input (±2 rows) in a window and u1u1_5 (±1 row) in a link, carried down the chunk.
             let c1 = c0 + chunk.len() / (pw * 32);
-            let (mut padded, mut first) = (Window::new(&mut s.first, pw * 35), Window::new(&mut s.second, pw * 32));
+            let mut padded = Window::new(&mut s.first, pw * 35);
+            let mut first = Link::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2));
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
                 let todo = padded.slide(rows.grow(2, ph));
                 if todo.len() > 0 {
                     pad(Concat::pair(lrl, 3, context, 32), h, w, padded.append(todo), todo.start);
                 }
-                let todo = first.slide(rows.grow(1, ph));
-                if todo.len() > 0 {
+                first.fill(rows.grow(1, ph), |todo, out| {
                     let src_rows = todo.grow(1, ph);
-                    conv_window(
-                        k,
-                        u1u1,
-                        Concat::single(padded.rows(src_rows), 35),
-                        src_rows,
-                        pw,
-                        first.append(todo),
-                        todo,
-                    );
-                }
-                let src_rows = rows.grow(1, ph);
+                    conv_into(kernels, u1u1, Concat::single(padded.rows(src_rows), 35), src_rows, pw, out, todo);
+                });
                 let out = &mut chunk[(rows.start - c0) * pw * 32..(rows.end - c0) * pw * 32];
-                conv_window(k, u2, Concat::single(first.rows(src_rows), 32), src_rows, pw, out, rows);
+                first.feed(kernels, u2, rows, pw, LayerOut::Map(out));
             }
         });
         self.profile.push(StageTime { name: "pad+u1u1_5+u2_5", time: start.elapsed(), macs });
@@ -787,6 +785,7 @@ impl Frame<'_, '_> {
                 skip,
                 height: l.height,
                 width: l.width,
+                probing: false,
             };
             if self.probe.is_some() {
                 // The three layers whole, one after the other, for the probes.
@@ -834,24 +833,22 @@ impl Frame<'_, '_> {
             self.conv3x3(names[1], Concat::single(&whole, first.cout), height, width, out);
             return;
         }
-        let k = self.kernels.conv3x3;
+        let kernels = self.kernels;
         let macs = layer_macs(first, height * width) + layer_macs(second, height * width);
-        let (band_rows, mid) = (self.band_rows(), first.cout);
+        let band_rows = self.band_rows();
         let start = Instant::now();
         self.chunked(scratch, out, width * second.cout, width, |c0, chunk, s| {
             let c1 = c0 + chunk.len() / (width * second.cout);
-            let mut window = Window::new(&mut s.second, width * mid);
+            let mut link = Link::new(kernels, &mut s.second, height, width, first.cout, Some(band_rows + 2));
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                let todo = window.slide(rows.grow(1, height));
-                if todo.len() > 0 {
+                link.fill(rows.grow(1, height), |todo, out| {
                     let src_rows = todo.grow(1, height);
                     let src = src.pixels(src_rows.start * width..src_rows.end * width);
-                    conv_window(k, first, src, src_rows, width, window.append(todo), todo);
-                }
-                let src_rows = rows.grow(1, height);
+                    conv_into(kernels, first, src, src_rows, width, out, todo);
+                });
                 let dst = &mut chunk[(rows.start - c0) * width * second.cout..(rows.end - c0) * width * second.cout];
-                conv_window(k, second, Concat::single(window.rows(src_rows), mid), src_rows, width, dst, rows);
+                link.feed(kernels, second, rows, width, LayerOut::Map(dst));
             }
         });
         self.profile.push(StageTime { name: profile_name, time: start.elapsed(), macs });
@@ -910,6 +907,7 @@ impl Frame<'_, '_> {
             skip: skip5,
             height: ph,
             width: pw,
+            probing: self.probe.is_some(),
         };
         // The half-res disparity of the refined rows inside the crop; `out_rows`
         // starts at padded row `first`.
@@ -985,6 +983,8 @@ struct UpPath<'a> {
     skip: &'a [f32],
     height: usize,
     width: usize,
+    /// Probing: fp32 links, so that the merged map can be read whole.
+    probing: bool,
 }
 
 impl UpPath<'_> {
@@ -995,9 +995,10 @@ impl UpPath<'_> {
         let [up_layer, merge, refine] = self.layers;
         let (height, width, n) = (self.height, self.width, merge.cin / 2);
         let coarse_row = self.coarse_width * up_layer.cin;
-        let (k3, kup) = (self.kernels.conv3x3, self.kernels.learned_upsampling);
+        let (kernels, kup) = (self.kernels, self.kernels.learned_upsampling);
         let mut upsampled = Window::new(&mut s.first, width * n);
-        let mut merged = Window::new(&mut s.second, width * merge.cout);
+        let held = (!self.probing).then_some(band_rows + 2);
+        let mut merged = Link::new(kernels, &mut s.second, height, width, merge.cout, held);
         for y0 in (span.start..span.end).step_by(band_rows) {
             let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
             let r2 = rows.grow(2, height);
@@ -1006,18 +1007,118 @@ impl UpPath<'_> {
                 let coarse = &self.coarse[todo.start / 2 * coarse_row..todo.end / 2 * coarse_row];
                 kup(coarse, self.coarse_width, up_layer, Epilogue::Relu, upsampled.append(todo));
             }
-            let todo = merged.slide(rows.grow(1, height));
-            if todo.len() > 0 {
+            merged.fill(rows.grow(1, height), |todo, out| {
                 let src_rows = todo.grow(1, height);
                 let skip = &self.skip[src_rows.start * width * n..src_rows.end * width * n];
                 let src = Concat::pair(skip, n, upsampled.rows(src_rows), n);
-                conv_window(k3, merge, src, src_rows, width, merged.append(todo), todo);
-            }
-            let src_rows = rows.grow(1, height);
+                conv_into(kernels, merge, src, src_rows, width, out, todo);
+            });
             let refined = &mut s.third[..rows.len() * width * refine.cout];
-            let src = Concat::single(merged.rows(src_rows), merge.cout);
-            conv_window(k3, refine, src, src_rows, width, refined, rows);
+            merged.feed(kernels, refine, rows, width, LayerOut::Map(refined));
             sink(rows, refined);
+        }
+    }
+}
+
+/// A 3×3 layer on rows `src_rows` of a map (see [`conv_window`]) into either
+/// kind of output: fp32 rows, or the staged rows of a bf16 link.
+fn conv_into(k: &Kernels, w: &ConvWeights, src: Concat, src_rows: Rows, width: usize, out: LayerOut, out_rows: Rows) {
+    match out {
+        LayerOut::Map(o) => conv_window(k.conv3x3, w, src, src_rows, width, o, out_rows),
+        LayerOut::Staged(o) => {
+            let to_staged = k.links.expect("staged links need the link kernels").to_staged;
+            to_staged(src, src_rows.len(), width, w, Epilogue::Relu, o, out_rows.start - src_rows.start);
+        }
+    }
+}
+
+/// What one 3×3 layer of a chain hands the next, kept while a thread walks
+/// down its rows band by band: the rows of the layer's output in a `Window`,
+/// as fp32 — or, on the fast path, as bf16 rows in the staged layout the next
+/// layer's tiles read (no staging there, half the bytes), with a zero row
+/// standing for the row above the map and one for the row below it.
+enum Link<'a> {
+    F32 { rows: Window<'a>, channels: usize, height: usize },
+    Staged { rows: Window<'a, u16>, height: usize },
+}
+
+impl<'a> Link<'a> {
+    /// A link for a `height × width × channels` map in `buf`, holding up to
+    /// `held` rows at once (`None`: probing, fp32 so that the map can be read).
+    /// Staged when the kernels have links, the channels are whole K steps and
+    /// `buf` has room for the staged rows (the two zero rows and a spare row
+    /// included: staged rows are padded to 32 pixels, so on narrow maps they
+    /// can take more room than fp32 rows).
+    fn new(
+        k: &Kernels,
+        buf: &'a mut [f32],
+        height: usize,
+        width: usize,
+        channels: usize,
+        held: Option<usize>,
+    ) -> Link<'a> {
+        let row_len = amx::staged_row_len(width, channels);
+        let fits = held.is_some_and(|rows| (rows + 3) * row_len <= 2 * buf.len());
+        if k.links.is_some() && fits && channels.is_multiple_of(fdscs_kernels::amx::BF16_CHANNELS_PER_STEP) {
+            Link::Staged { rows: Window::new(bytemuck::cast_slice_mut(buf), row_len), height }
+        } else {
+            Link::F32 { rows: Window::new(buf, width * channels), channels, height }
+        }
+    }
+
+    /// Makes the link hold map rows `need`; `produce(todo, out)` computes the
+    /// rows `todo` it lacks into `out`.
+    fn fill(&mut self, need: Rows, produce: impl FnOnce(Rows, LayerOut)) {
+        match self {
+            Link::F32 { rows, .. } => {
+                let todo = rows.slide(need);
+                if todo.len() > 0 {
+                    produce(todo, LayerOut::Map(rows.append(todo)));
+                }
+            }
+            Link::Staged { rows, height } => {
+                // Staged row e holds map row e − 1: rows 0 and height + 1 are the zero rows.
+                let h = *height;
+                let start = if need.start == 0 { 0 } else { need.start + 1 };
+                let end = if need.end == h { h + 2 } else { need.end + 1 };
+                let todo = rows.slide(Rows { start, end });
+                if todo.len() == 0 {
+                    return;
+                }
+                let row_len = rows.row_len();
+                let dst = rows.append(todo);
+                if todo.start == 0 {
+                    dst[..row_len].fill(0);
+                }
+                if todo.end == h + 2 {
+                    let last = dst.len() - row_len;
+                    dst[last..].fill(0);
+                }
+                let map = Rows { start: todo.start.max(1) - 1, end: todo.end.min(h + 1) - 1 };
+                if map.len() > 0 {
+                    let at = (map.start + 1 - todo.start) * row_len;
+                    produce(map, LayerOut::Staged(&mut dst[at..at + map.len() * row_len]));
+                }
+            }
+        }
+    }
+
+    /// Runs `w` over the rows around `out_rows` (which the link must hold, grown
+    /// by one each side) into `out`.
+    fn feed(&self, k: &Kernels, w: &ConvWeights, out_rows: Rows, width: usize, out: LayerOut) {
+        match self {
+            Link::F32 { rows, channels, height } => {
+                let src_rows = out_rows.grow(1, *height);
+                conv_into(k, w, Concat::single(rows.rows(src_rows), *channels), src_rows, width, out, out_rows);
+            }
+            Link::Staged { rows, .. } => {
+                // Staged rows out_rows.start ..= out_rows.end + 1 are map rows
+                // out_rows.start − 1 ..= out_rows.end; an odd count reads a spare.
+                let around = Rows { start: out_rows.start, end: out_rows.end + 2 };
+                let staged = rows.rows_and_spare(around, out_rows.len() % 2);
+                let from_staged = k.links.expect("staged links need the link kernels").from_staged;
+                from_staged(staged, width, w, Epilogue::Relu, out);
+            }
         }
     }
 }

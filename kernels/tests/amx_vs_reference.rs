@@ -9,12 +9,12 @@
 //! each test says so on stderr and passes; the engine then never selects these kernels.
 
 use fdscs_kernels::amx::conv::{
-    conv1x1_bf16, conv1x1_bf16_reference, conv1x1_depth_to_space_bf16, conv1x1_depth_to_space_bf16_reference,
-    LayerOut, conv3x3_bf16, conv3x3_bf16_reference, conv3x3_bf16_staged, conv3x3_bf16_staged_reference,
-    conv3x3_bf16_to_staged, conv3x3_bf16_to_staged_reference, staged_row_len,
+    LayerOut, conv1x1_bf16, conv1x1_bf16_reference, conv1x1_depth_to_space_bf16, conv1x1_depth_to_space_bf16_reference,
+    conv3x3_bf16, conv3x3_bf16_reference, conv3x3_bf16_staged, conv3x3_bf16_staged_reference, conv3x3_bf16_to_staged,
+    conv3x3_bf16_to_staged_reference, staged_row_len,
 };
-use fdscs_kernels::amx::{bf16_to_f32, f32_to_bf16};
 use fdscs_kernels::amx::int8::{Enc0Int8, JOB_PIXELS, enc0_int8, enc0_int8_reference, raw_costs, raw_costs_reference};
+use fdscs_kernels::amx::{bf16_to_f32, f32_to_bf16};
 use fdscs_kernels::conv1x1::conv1x1_reference;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume_reference};
 use fdscs_kernels::{Concat, ConvWeights, Epilogue};
