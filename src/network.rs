@@ -1045,10 +1045,10 @@ enum Link<'a> {
 impl<'a> Link<'a> {
     /// A link for a `height × width × channels` map in `buf`, holding up to
     /// `held` rows at once (`None`: probing, fp32 so that the map can be read).
-    /// Staged when the kernels have links, the channels are whole K steps and
-    /// `buf` has room for the staged rows (the two zero rows and a spare row
-    /// included: staged rows are padded to 32 pixels, so on narrow maps they
-    /// can take more room than fp32 rows).
+    /// Staged when the kernels have links and `buf` has room for the staged
+    /// rows (the two zero rows and a spare row included: staged rows are
+    /// padded to 32 pixels and 32 channels, so on narrow maps they can take
+    /// more room than fp32 rows).
     fn new(
         k: &Kernels,
         buf: &'a mut [f32],
@@ -1059,7 +1059,7 @@ impl<'a> Link<'a> {
     ) -> Link<'a> {
         let row_len = amx::staged_row_len(width, channels);
         let fits = held.is_some_and(|rows| (rows + 3) * row_len <= 2 * buf.len());
-        if k.links.is_some() && fits && channels.is_multiple_of(fdscs_kernels::amx::BF16_CHANNELS_PER_STEP) {
+        if k.links.is_some() && fits {
             Link::Staged { rows: Window::new(bytemuck::cast_slice_mut(buf), row_len), height }
         } else {
             Link::F32 { rows: Window::new(buf, width * channels), channels, height }

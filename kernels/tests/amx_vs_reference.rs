@@ -84,7 +84,7 @@ proptest! {
     #[test]
     fn staged_links_match(height in 1usize..10, width in prop::sample::select(EDGE_SIZES.to_vec()),
                           cin in prop::sample::select(vec![1usize, 16, 32, 48, 64]),
-                          cout in prop::sample::select(vec![32usize, 64]),
+                          cout in prop::sample::select(vec![16usize, 32, 48, 64, 80]),
                           exact: bool, epi: u8, seed: u64, band in 0usize..3) {
         if !amx() { return Ok(()); }
         let mut r = rng(seed);
@@ -100,12 +100,13 @@ proptest! {
         link[(height + 1) * row_len..(height + 2) * row_len].fill(0);
         conv3x3_bf16_to_staged(src, height, width, &first, epilogue(epi), &mut link[row_len..(height + 1) * row_len], 0);
         conv3x3_bf16_to_staged_reference(src, height, width, &first, epilogue(epi), &mut link_ref, 0);
+        let padded = cout.div_ceil(32) * 32;
+        let columns = row_len / padded;
         let unstage = |staged: &[u16]| -> Vec<f32> {
-            let per_row = staged_row_len(width, cout) / cout;
             (0..height * width * cout)
                 .map(|i| {
                     let (p, c) = (i / cout, i % cout);
-                    bf16_to_f32(staged[((p / width) * per_row + p % width + 1) * cout + c])
+                    bf16_to_f32(staged[((p / width) * columns + p % width + 1) * padded + c])
                 })
                 .collect()
         };
@@ -120,7 +121,9 @@ proptest! {
         conv3x3_bf16(src, height, width, &first, epilogue(epi), &mut fp32, 0);
         prop_assert!(ours.iter().zip(&fp32).all(|(&a, &b)| a.to_bits() == bf16_to_f32(f32_to_bf16(b)).to_bits()));
         for row in link[..(height + 2) * row_len].chunks_exact(row_len) {
-            prop_assert!(row[..cout].iter().chain(&row[(width + 1) * cout..]).all(|&v| v == 0), "zero borders");
+            prop_assert!(row[..padded].iter().chain(&row[(width + 1) * padded..]).all(|&v| v == 0), "zero borders");
+            let padding = row[padded..(width + 1) * padded].chunks_exact(padded).flat_map(|px| &px[cout..]);
+            prop_assert!(padding.into_iter().all(|&v| v == 0), "zero padding channels");
         }
         // The consumer, over rows row0.. of the map, from the staged link.
         let row0 = band.min(height - 1);

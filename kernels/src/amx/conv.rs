@@ -304,9 +304,9 @@ pub fn conv3x3_bf16(
 
 /// As [`conv3x3_bf16`], but the output rows stay bf16 for the next 3×3 layer of
 /// a chain: they go to `out` in the staged layout that layer's tiles read
-/// ([`staged_row_len`]`(width, cout)` elements a row, border columns zero), so
-/// it needs no staging and its input takes half the bytes. `cout` must be a
-/// whole number of K steps (a multiple of 32).
+/// ([`staged_row_len`]`(width, cout)` elements a row; border columns and the
+/// channels past `cout` zero), so it needs no staging and its input takes half
+/// the bytes.
 pub fn conv3x3_bf16_to_staged(
     src: Concat,
     height: usize,
@@ -358,7 +358,6 @@ pub fn staged_row_len(width: usize, channels: usize) -> usize {
 
 fn check_staged_out(width: usize, w: &ConvWeights, out: &[u16]) -> usize {
     assert_eq!((w.kh, w.kw), (3, 3), "a 3×3 kernel");
-    assert_eq!(w.cout % BF16_CHANNELS_PER_STEP, 0, "staged outputs are whole K steps");
     let row_len = staged_row_len(width, w.cout);
     assert!(width > 0 && out.len().is_multiple_of(row_len), "output is whole staged rows");
     out.len() / row_len
@@ -379,7 +378,8 @@ fn check_staged_in(staged: &[u16], width: usize, w: &ConvWeights, out: &LayerOut
 }
 
 /// The emitter of a row-pair job's finished tiles into `out`: fp32 stores, or
-/// bf16 into the staged layout (whose border columns it zeroes first).
+/// bf16 into the staged layout (whose border columns and padding channels it
+/// zeroes first).
 fn row_pair_emitter<'o>(
     out: &'o mut LayerOut,
     rows: usize,
@@ -392,6 +392,11 @@ fn row_pair_emitter<'o>(
         for row in staged.chunks_exact_mut(columns * padded) {
             row[..padded].fill(0);
             row[(width + 1) * padded..].fill(0);
+            if cout < padded {
+                for pixel in row[padded..(width + 1) * padded].chunks_exact_mut(padded) {
+                    pixel[cout..].fill(0);
+                }
+            }
         }
     }
     move |job: usize, half: usize, co: usize, tile: &Finished| {
