@@ -130,9 +130,12 @@ type Conv1x1Kernel = fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]);
 struct LinkKernels {
     to_staged: fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [u16], usize),
     from_staged: fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut),
+    /// The signature chain's 1×1 layers on staged input (`amx::conv1x1_bf16_staged`).
+    conv1x1_from_staged: fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut),
 }
 type RawCostKernel = fn(CostSide, CostSide, usize, usize, usize, &mut [u8], &mut [u32]);
-type Enc0Int8Kernel = fn(&[u8], usize, &Enc0Int8, &mut [f32]);
+/// enc0 on int8, into enc1's staged bf16 input.
+type Enc0Int8Kernel = fn(&[u8], usize, &Enc0Int8, &mut [u16]);
 
 impl Kernels {
     fn of(set: KernelSet, precision: Precision) -> Kernels {
@@ -146,8 +149,9 @@ impl Kernels {
                 links: Some(LinkKernels {
                     to_staged: amx::conv3x3_bf16_to_staged,
                     from_staged: amx::conv3x3_bf16_staged,
+                    conv1x1_from_staged: amx::conv1x1_bf16_staged,
                 }),
-                int8_enc0: Some((int8::raw_costs, int8::enc0_int8)),
+                int8_enc0: Some((int8::raw_costs, int8::enc0_int8_staged)),
                 ..exact
             },
             (Precision::Fast, KernelSet::Reference) => Kernels {
@@ -157,8 +161,9 @@ impl Kernels {
                 links: Some(LinkKernels {
                     to_staged: amx::conv3x3_bf16_to_staged_reference,
                     from_staged: amx::conv3x3_bf16_staged_reference,
+                    conv1x1_from_staged: amx::conv1x1_bf16_staged_reference,
                 }),
-                int8_enc0: Some((int8::raw_costs_reference, int8::enc0_int8_reference)),
+                int8_enc0: Some((int8::raw_costs_reference, int8::enc0_int8_staged_reference)),
                 ..exact
             },
         }
@@ -588,7 +593,7 @@ impl Frame<'_, '_> {
         let enc = ["enc0", "enc1", "enc2", "enc3"].map(|n| self.model.weights(n));
         let macs = enc.iter().map(|l| layer_macs(l, h * w)).sum();
         let (cost, conv) = (self.kernels.cost, self.kernels.conv1x1);
-        let int8_enc0 = self.kernels.int8_enc0.zip(self.model.enc0_int8());
+        let int8_enc0 = self.kernels.int8_enc0.zip(self.model.enc0_int8()).zip(self.kernels.links);
         let p = &ws.plan;
         let [yl, yr, cl, cr, signature] = ws.slabs.regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.signature]);
         let (cl, cr) = (bytemuck::cast_slice::<f32, u32>(cl), bytemuck::cast_slice::<f32, u32>(cr));
@@ -603,17 +608,29 @@ impl Frame<'_, '_> {
                 let s = &mut *guard;
                 for x0 in (0..w).step_by(tile) {
                     let n = tile.min(w - x0);
-                    if let Some(((raw_costs, enc0_int8), quantised)) = int8_enc0 {
+                    let out = &mut row[x0 * 32..(x0 + n) * 32];
+                    if let Some((((raw_costs, enc0_int8), quantised), links)) = int8_enc0 {
+                        // Fast path: raw u8 costs, int8 enc0, then the bf16 1×1s, each
+                        // layer storing straight into the next one's staged input.
                         raw_costs(left, right, w, y, x0, &mut s.raw_costs[..n * FEATURES], &mut s.cost_words);
                         let jobs = n.div_ceil(int8::JOB_PIXELS) * int8::JOB_PIXELS;
-                        enc0_int8(&s.raw_costs[..jobs * FEATURES], n, quantised, &mut s.enc0[..n * 192]);
+                        fn staged(buf: &mut [f32], pixels: usize, channels: usize) -> &mut [u16] {
+                            &mut bytemuck::cast_slice_mut(buf)[..amx::staged_flat_len(pixels, channels)]
+                        }
+                        let (e0, e1, e2) =
+                            (staged(&mut s.enc0, n, 192), staged(&mut s.enc1, n, 96), staged(&mut s.enc2, n, 48));
+                        enc0_int8(&s.raw_costs[..jobs * FEATURES], n, quantised, e0);
+                        let k = links.conv1x1_from_staged;
+                        k(e0, n, enc[1], Epilogue::Relu, LayerOut::Staged(e1));
+                        k(e1, n, enc[2], Epilogue::Relu, LayerOut::Staged(e2));
+                        k(e2, n, enc[3], Epilogue::Relu, LayerOut::Map(out));
                     } else {
                         cost(left, right, w, y, x0, &mut s.costs[..n * FEATURES], &mut s.cost_words);
                         conv(&s.costs[..n * FEATURES], n, enc[0], Epilogue::Relu, &mut s.enc0[..n * 192]);
+                        conv(&s.enc0[..n * 192], n, enc[1], Epilogue::Relu, &mut s.enc1[..n * 96]);
+                        conv(&s.enc1[..n * 96], n, enc[2], Epilogue::Relu, &mut s.enc2[..n * 48]);
+                        conv(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, out);
                     }
-                    conv(&s.enc0[..n * 192], n, enc[1], Epilogue::Relu, &mut s.enc1[..n * 96]);
-                    conv(&s.enc1[..n * 96], n, enc[2], Epilogue::Relu, &mut s.enc2[..n * 48]);
-                    conv(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, &mut row[x0 * 32..(x0 + n) * 32]);
                 }
             });
         });

@@ -9,11 +9,15 @@
 //! each test says so on stderr and passes; the engine then never selects these kernels.
 
 use fdscs_kernels::amx::conv::{
-    LayerOut, conv1x1_bf16, conv1x1_bf16_reference, conv1x1_depth_to_space_bf16, conv1x1_depth_to_space_bf16_reference,
-    conv3x3_bf16, conv3x3_bf16_reference, conv3x3_bf16_staged, conv3x3_bf16_staged_reference, conv3x3_bf16_to_staged,
-    conv3x3_bf16_to_staged_reference, staged_row_len,
+    LayerOut, conv1x1_bf16, conv1x1_bf16_reference, conv1x1_bf16_staged, conv1x1_bf16_staged_reference,
+    conv1x1_depth_to_space_bf16, conv1x1_depth_to_space_bf16_reference, conv3x3_bf16, conv3x3_bf16_reference,
+    conv3x3_bf16_staged, conv3x3_bf16_staged_reference, conv3x3_bf16_to_staged, conv3x3_bf16_to_staged_reference,
+    staged_flat_len, staged_row_len,
 };
-use fdscs_kernels::amx::int8::{Enc0Int8, JOB_PIXELS, enc0_int8, enc0_int8_reference, raw_costs, raw_costs_reference};
+use fdscs_kernels::amx::int8::{
+    Enc0Int8, JOB_PIXELS, enc0_int8, enc0_int8_reference, enc0_int8_staged, enc0_int8_staged_reference, raw_costs,
+    raw_costs_reference,
+};
 use fdscs_kernels::amx::{bf16_to_f32, f32_to_bf16};
 use fdscs_kernels::conv1x1::conv1x1_reference;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume_reference};
@@ -142,6 +146,62 @@ proptest! {
         let mut expected = vec![2u16; rows * staged_row_len(width, 32)];
         conv3x3_bf16_to_staged(Concat::single(&fp32, cout), height, width, &second, epilogue(epi), &mut expected, row0);
         prop_assert!(staged_out == expected, "staged in, staged out = the producer on the fp32 map");
+    }
+
+    /// The signature chain's bf16 links: enc0 on int8 and the 1×1 layers
+    /// storing straight into the next layer's staged input.
+    #[test]
+    fn staged_1x1_links_match(pixels in 1usize..70, cin in prop::sample::select(vec![16usize, 32, 48, 96, 192]),
+                              cout in prop::sample::select(vec![16usize, 32, 48, 96]),
+                              exact: bool, epi: u8, seed: u64) {
+        if !amx() { return Ok(()); }
+        let mut r = rng(seed);
+        let w = tiled(&mut r, 1, cin, cout, exact);
+        let x = if exact { quarters(&mut r, pixels * cin) } else { floats(&mut r, pixels * cin) };
+        let padded = cin.div_ceil(32) * 32;
+        // The input as the previous layer would have stored it (NaN past the pixels: dropped).
+        let mut staged = vec![0x7FC0u16; staged_flat_len(pixels, cin)];
+        for p in 0..pixels {
+            for c in 0..padded {
+                staged[p * padded + c] = if c < cin { f32_to_bf16(x[p * cin + c]) } else { 0 };
+            }
+        }
+        let (mut a, mut b) = (vec![f32::NAN; pixels * cout], vec![f32::NAN; pixels * cout]);
+        conv1x1_bf16_staged(&staged, pixels, &w, epilogue(epi), LayerOut::Map(&mut a));
+        conv1x1_bf16_staged_reference(&staged, pixels, &w, epilogue(epi), LayerOut::Map(&mut b));
+        assert_close(&a, &b, exact, cin);
+        // Bit for bit the staging kernel's, and a staged output is its rounding.
+        let mut c = vec![f32::NAN; pixels * cout];
+        conv1x1_bf16(&x, pixels, &w, epilogue(epi), &mut c);
+        prop_assert!(a.iter().zip(&c).all(|(p, q)| p.to_bits() == q.to_bits()), "staged input = staging");
+        let mut out = vec![0x7FC0u16; staged_flat_len(pixels, cout)];
+        conv1x1_bf16_staged(&staged, pixels, &w, epilogue(epi), LayerOut::Staged(&mut out));
+        let op = cout.div_ceil(32) * 32;
+        for (i, &v) in out.iter().enumerate() {
+            let (p, ch) = (i / op, i % op);
+            let want = if p < pixels && ch < cout { f32_to_bf16(c[p * cout + ch]) } else { 0 };
+            prop_assert_eq!(v, want, "staged output element {}", i);
+        }
+        let mut out_ref = vec![1u16; staged_flat_len(pixels, cout)];
+        conv1x1_bf16_staged_reference(&staged, pixels, &w, epilogue(epi), LayerOut::Staged(&mut out_ref));
+        for (i, (&p, &q)) in out.iter().zip(&out_ref).enumerate() {
+            let (p, q) = (bf16_to_f32(p), bf16_to_f32(q));
+            let tol = if exact { 0.0 } else { 1e-6 * cin as f32 * (1.0 + q.abs()) + q.abs() / 128.0 };
+            prop_assert!((p - q).abs() <= tol, "staged output {}: {} vs {}", i, p, q);
+        }
+    }
+
+    #[test]
+    fn enc0_int8_staged_is_bit_exact(pixels in 1usize..70, cout in prop::sample::select(vec![16usize, 48, 192]),
+                                     seed: u64) {
+        if !amx() { return Ok(()); }
+        let mut r = rng(seed);
+        let w = Enc0Int8::new(&tiled(&mut r, 1, FEATURES, cout, false));
+        let raw: Vec<u8> = (0..pixels.div_ceil(JOB_PIXELS) * JOB_PIXELS * FEATURES).map(|_| r.next() as u8).collect();
+        let (mut a, mut b) = (vec![0x7FC0u16; staged_flat_len(pixels, cout)], vec![1u16; staged_flat_len(pixels, cout)]);
+        enc0_int8_staged(&raw, pixels, &w, &mut a);
+        enc0_int8_staged_reference(&raw, pixels, &w, &mut b);
+        prop_assert!(a == b, "staged enc0 differs from its reference");
     }
 
     #[test]

@@ -144,9 +144,101 @@ pub fn conv1x1_bf16(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epi
     });
 }
 
+/// Elements of a 1×1 layer's staged input: `pixels` rounded up to whole
+/// 32-pixel jobs, each pixel `channels` padded to whole K steps.
+pub fn staged_flat_len(pixels: usize, channels: usize) -> usize {
+    pixels.div_ceil(JOB_PIXELS) * JOB_PIXELS * padded_channels(channels)
+}
+
+/// A 1×1 layer of a chain (the signature layers) on input already staged as
+/// [`conv1x1_bf16`] stages it (see [`staged_flat_len`]; pixels past `pixels`
+/// may hold anything finite or not, their outputs are dropped), into fp32
+/// pixels or, with [`LayerOut::Staged`], straight into the staged input of the
+/// next 1×1 layer (padding channels and pixels zero).
+pub fn conv1x1_bf16_staged(staged: &[u16], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: LayerOut) {
+    assert_eq!((w.kh, w.kw), (1, 1), "a 1×1 kernel");
+    assert!(staged.len() >= staged_flat_len(pixels, w.cin), "staged input covers whole jobs");
+    let cout = w.cout;
+    match out {
+        LayerOut::Map(o) => {
+            assert_eq!(o.len(), pixels * cout, "output size");
+            gemm_1x1_staged(staged, pixels, w, epilogue, |p, co, values| store16(o, p * cout + co, values, cout - co));
+        }
+        LayerOut::Staged(o) => {
+            let padded = padded_channels(cout);
+            assert_eq!(o.len(), staged_flat_len(pixels, cout), "staged output size");
+            zero_flat_padding(o, pixels, cout);
+            gemm_1x1_staged(staged, pixels, w, epilogue, |p, co, values| {
+                let n = (cout - co).min(LANES);
+                round_run(&values[..n], &mut o[p * padded + co..p * padded + co + n]);
+            });
+        }
+    }
+}
+
+/// Zeroes what a staged 1×1 input holds beyond `pixels × channels`: the
+/// padding channels of every pixel and the pixels past `pixels`.
+pub(crate) fn zero_flat_padding(staged: &mut [u16], pixels: usize, channels: usize) {
+    let padded = padded_channels(channels);
+    if channels < padded {
+        for pixel in staged[..pixels * padded].chunks_exact_mut(padded) {
+            pixel[channels..].fill(0);
+        }
+    }
+    staged[pixels * padded..].fill(0);
+}
+
+/// Reference of [`conv1x1_bf16_staged`]: the staged input back in fp32
+/// (exact), the bf16 reference, and for a staged output its rounding.
+pub fn conv1x1_bf16_staged_reference(
+    staged: &[u16],
+    pixels: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out: LayerOut,
+) {
+    let (cin, padded) = (w.cin, padded_channels(w.cin));
+    let input: Vec<f32> = (0..pixels * cin).map(|i| super::bf16_to_f32(staged[(i / cin) * padded + i % cin])).collect();
+    match out {
+        LayerOut::Map(o) => conv1x1_bf16_reference(&input, pixels, w, epilogue, o),
+        LayerOut::Staged(o) => {
+            let mut fp32 = vec![0.0; pixels * w.cout];
+            conv1x1_bf16_reference(&input, pixels, w, epilogue, &mut fp32);
+            stage_flat_reference(&fp32, pixels, w.cout, o);
+        }
+    }
+}
+
+/// `values` (`pixels × channels`) rounded to bf16 into a staged 1×1 input (for the references).
+pub(crate) fn stage_flat_reference(values: &[f32], pixels: usize, channels: usize, out: &mut [u16]) {
+    let padded = padded_channels(channels);
+    out.fill(0);
+    for p in 0..pixels {
+        for c in 0..channels {
+            out[p * padded + c] = f32_to_bf16(values[p * channels + c]);
+        }
+    }
+}
+
 /// Stages `pixels × cin` and hands every finished 16-channel group to `emit(pixel, first channel, values)`.
 fn gemm_1x1(
     input: &[f32],
+    pixels: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    emit: impl FnMut(usize, usize, &[f32; 16]),
+) {
+    let padded = padded_channels(w.cin);
+    let pixels_padded = pixels.div_ceil(JOB_PIXELS) * JOB_PIXELS;
+    with_staged(pixels_padded * padded, |staged| {
+        stage_flat(&Concat::single(input, w.cin), pixels, padded, pixels_padded, staged);
+        gemm_1x1_staged(staged, pixels, w, epilogue, emit);
+    });
+}
+
+/// The tile jobs of a 1×1 layer on a staged input.
+fn gemm_1x1_staged(
+    staged: &[u16],
     pixels: usize,
     w: &ConvWeights,
     epilogue: Epilogue,
@@ -154,22 +246,19 @@ fn gemm_1x1(
 ) {
     let padded = padded_channels(w.cin);
     let pixels_padded = pixels.div_ceil(JOB_PIXELS) * JOB_PIXELS;
-    with_staged(pixels_padded * padded, |staged| {
-        stage_flat(&Concat::single(input, w.cin), pixels, padded, pixels_padded, staged);
-        let steps = padded / BF16_CHANNELS_PER_STEP;
-        let jobs = Jobs { w, steps, a_stride: padded, epilogue };
-        let scope = TileScope::begin();
-        jobs.run(
-            &scope,
-            staged,
-            pixels_padded / JOB_PIXELS,
-            |job, s| job * JOB_PIXELS * padded + s * BF16_CHANNELS_PER_STEP,
-            |job, p0, co, tile| {
-                let p0 = job * JOB_PIXELS + p0;
-                tile.for_rows(pixels.saturating_sub(p0), |i, values| emit(p0 + i, co, values));
-            },
-        );
-    });
+    let steps = padded / BF16_CHANNELS_PER_STEP;
+    let jobs = Jobs { w, steps, a_stride: padded, epilogue };
+    let scope = TileScope::begin();
+    jobs.run(
+        &scope,
+        staged,
+        pixels_padded / JOB_PIXELS,
+        |job, s| job * JOB_PIXELS * padded + s * BF16_CHANNELS_PER_STEP,
+        |job, p0, co, tile| {
+            let p0 = job * JOB_PIXELS + p0;
+            tile.for_rows(pixels.saturating_sub(p0), |i, values| emit(p0 + i, co, values));
+        },
+    );
 }
 
 // ---- learned upsampling ----------------------------------------------------

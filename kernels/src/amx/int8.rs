@@ -17,6 +17,7 @@
 //! `out = relu(b' + σ0·acc0 + … + σ5·acc5)` in fp32, multiply then add, in
 //! group order — so the reference below is bit-exact to the tiles.
 
+use super::stage::round_run;
 use super::tiles::TileScope;
 use crate::aligned::OnCacheLine;
 use crate::cost::{self, CostSide, DISPARITIES, FEATURES, MEAN, SCALE, load_u32, match_columns};
@@ -332,16 +333,17 @@ fn store_bytes(v: wide::i32x16, dst: &mut [u8]) {
 /// Output blocks of 16 the int8 kernel holds sums for (enc0 has 12).
 const MAX_BLOCKS: usize = 16;
 
-fn check_enc0(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &[f32]) {
+fn check_enc0(raw: &[u8], pixels: usize, w: &Enc0Int8, out_len: usize) {
     assert!(w.padded() <= MAX_BLOCKS * LANES, "at most {} outputs", MAX_BLOCKS * LANES);
     assert!(raw.len() >= pixels.div_ceil(JOB_PIXELS) * JOB_PIXELS * FEATURES, "raw costs in whole 32-pixel jobs");
-    assert_eq!(out.len(), pixels * w.cout, "output size");
+    assert!(out_len >= pixels * w.cout, "output size");
 }
 
 /// Reference of [`enc0_int8`]: integer sums per kind, then the fp32 combination.
 /// `raw` holds `pixels` rounded up to 32 (the rows past `pixels` are not read).
 pub fn enc0_int8_reference(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-    check_enc0(raw, pixels, w, out);
+    check_enc0(raw, pixels, w, out.len());
+    assert_eq!(out.len(), pixels * w.cout, "output size");
     let (cout, padded) = (w.cout, w.padded());
     for p in 0..pixels {
         for o in 0..cout {
@@ -366,8 +368,44 @@ pub fn enc0_int8_reference(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f
 /// per block pair cost as many loads as products), and each block's int32
 /// tiles are folded straight into the job's fp32 sums.
 pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-    check_enc0(raw, pixels, w, out);
-    let (cout, padded) = (w.cout, w.padded());
+    check_enc0(raw, pixels, w, out.len());
+    let cout = w.cout;
+    enc0_tiles(raw, pixels, w, |p, co, v| {
+        let n = (cout - co).min(LANES);
+        if n == LANES {
+            let dst: &mut [f32; 16] = (&mut out[p * cout + co..][..LANES]).try_into().expect("16");
+            *dst = *v;
+        } else {
+            out[p * cout + co..p * cout + co + n].copy_from_slice(&v[..n]);
+        }
+    });
+}
+
+/// As [`enc0_int8`], into the staged input of enc1 (bf16, see
+/// [`super::conv::staged_flat_len`]; padding channels and pixels zero).
+pub fn enc0_int8_staged(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [u16]) {
+    let cout = w.cout;
+    check_enc0(raw, pixels, w, out.len() / super::padded_channels(cout) * cout);
+    assert_eq!(out.len(), super::conv::staged_flat_len(pixels, cout), "staged output size");
+    super::conv::zero_flat_padding(out, pixels, cout);
+    let padded = super::padded_channels(cout);
+    enc0_tiles(raw, pixels, w, |p, co, v| {
+        let n = (cout - co).min(LANES);
+        round_run(&v[..n], &mut out[p * padded + co..p * padded + co + n]);
+    });
+}
+
+/// Reference of [`enc0_int8_staged`]: the reference's outputs rounded to bf16.
+pub fn enc0_int8_staged_reference(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [u16]) {
+    let mut fp32 = vec![0.0; pixels * w.cout];
+    enc0_int8_reference(raw, pixels, w, &mut fp32);
+    super::conv::stage_flat_reference(&fp32, pixels, w.cout, out);
+}
+
+/// The tiles of [`enc0_int8`], each finished (ReLU'd) 16-output group of a
+/// pixel handed to `store(pixel, first output, values)`.
+fn enc0_tiles(raw: &[u8], pixels: usize, w: &Enc0Int8, mut store: impl FnMut(usize, usize, &[f32; 16])) {
+    let padded = w.padded();
     let blocks = padded / LANES;
     let steps = 3 * STEPS_PER_KIND;
     assert_eq!(w.tiles.len(), blocks * steps * 1024, "packed tiles");
@@ -407,16 +445,8 @@ pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
             }
         }
         for (b, block) in sums.0.iter().enumerate().take(blocks) {
-            let (co, n) = (b * LANES, (cout - b * LANES).min(LANES));
             for (i, v) in block.iter().enumerate().take(job_pixels) {
-                let v = f32x16::from(*v).max(f32x16::ZERO).to_array();
-                let p = job * JOB_PIXELS + i;
-                if n == LANES {
-                    let dst: &mut [f32; 16] = (&mut out[p * cout + co..][..LANES]).try_into().expect("16");
-                    *dst = v;
-                } else {
-                    out[p * cout + co..p * cout + co + n].copy_from_slice(&v[..n]);
-                }
+                store(job * JOB_PIXELS + i, b * LANES, &f32x16::from(*v).max(f32x16::ZERO).to_array());
             }
         }
     }
