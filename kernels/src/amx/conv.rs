@@ -427,8 +427,9 @@ pub fn conv3x3_bf16_staged(staged: &[u16], width: usize, w: &ConvWeights, epilog
     jobs.run_row_pairs(&scope, staged, rows.div_ceil(2) * groups16, base, columns * padded, None, emit);
 }
 
-/// Where a 3×3 layer writes: fp32 rows of the map, or bf16 rows in the staged
-/// layout of the next layer.
+/// Where a layer of a chain writes: fp32 values of the map, or bf16 in the
+/// staged layout the next layer reads — staged rows ([`staged_row_len`]) after
+/// a 3×3 layer, pixel rows of padded channels ([`staged_flat_len`]) after a 1×1.
 pub enum LayerOut<'a> {
     Map(&'a mut [f32]),
     Staged(&'a mut [u16]),
