@@ -197,26 +197,53 @@ pub fn conv1x1_bf16_staged_reference(
     epilogue: Epilogue,
     out: LayerOut,
 ) {
-    let (cin, padded) = (w.cin, padded_channels(w.cin));
-    let input: Vec<f32> = (0..pixels * cin).map(|i| super::bf16_to_f32(staged[(i / cin) * padded + i % cin])).collect();
+    let input = StagedLayout::Flat.unstage(staged, pixels, w.cin);
     match out {
         LayerOut::Map(o) => conv1x1_bf16_reference(&input, pixels, w, epilogue, o),
         LayerOut::Staged(o) => {
             let mut fp32 = vec![0.0; pixels * w.cout];
             conv1x1_bf16_reference(&input, pixels, w, epilogue, &mut fp32);
-            stage_flat_reference(&fp32, pixels, w.cout, o);
+            StagedLayout::Flat.stage(&fp32, w.cout, o);
         }
     }
 }
 
-/// `values` (`pixels × channels`) rounded to bf16 into a staged 1×1 input (for the references).
-pub(crate) fn stage_flat_reference(values: &[f32], pixels: usize, channels: usize, out: &mut [u16]) {
-    let padded = padded_channels(channels);
-    out.fill(0);
-    for p in 0..pixels {
-        for c in 0..channels {
-            out[p * padded + c] = f32_to_bf16(values[p * channels + c]);
+/// The references' view of a staged bf16 buffer.
+#[derive(Clone, Copy)]
+pub(crate) enum StagedLayout {
+    /// A 3×3 layer's staged rows of `width` pixels (a zero column each side).
+    Rows { width: usize },
+    /// A 1×1 layer's staged pixels, one after the other.
+    Flat,
+}
+
+impl StagedLayout {
+    /// Where pixel `p` starts, pixels `padded` elements apart.
+    fn at(self, p: usize, padded: usize) -> usize {
+        match self {
+            StagedLayout::Rows { width } => ((p / width) * staged_columns(width) + p % width + 1) * padded,
+            StagedLayout::Flat => p * padded,
         }
+    }
+
+    /// `values` (`channels` a pixel) rounded to bf16 into `out`, zero elsewhere.
+    pub(crate) fn stage(self, values: &[f32], channels: usize, out: &mut [u16]) {
+        let padded = padded_channels(channels);
+        out.fill(0);
+        for (p, pixel) in values.chunks_exact(channels).enumerate() {
+            let at = self.at(p, padded);
+            for (d, &v) in out[at..at + channels].iter_mut().zip(pixel) {
+                *d = f32_to_bf16(v);
+            }
+        }
+    }
+
+    /// The first `pixels` pixels of `staged` back in fp32 (exact).
+    fn unstage(self, staged: &[u16], pixels: usize, channels: usize) -> Vec<f32> {
+        let padded = padded_channels(channels);
+        (0..pixels * channels)
+            .map(|i| super::bf16_to_f32(staged[self.at(i / channels, padded) + i % channels]))
+            .collect()
     }
 }
 
@@ -337,40 +364,22 @@ pub fn conv3x3_bf16_to_staged_reference(
     let rows = check_staged_out(width, w, out);
     let mut map = vec![0.0; rows * width * w.cout];
     conv3x3_bf16_reference(src, height, width, w, epilogue, &mut map, row0);
-    stage_map(&map, width, w.cout, out);
+    StagedLayout::Rows { width }.stage(&map, w.cout, out);
 }
 
 /// Reference of [`conv3x3_bf16_staged`]: the staged rows back in fp32 (exact)
 /// as a map of `rows + 2` rows, the bf16 reference on its inner rows.
 pub fn conv3x3_bf16_staged_reference(staged: &[u16], width: usize, w: &ConvWeights, epilogue: Epilogue, out: LayerOut) {
     let rows = check_staged_in(staged, width, w, &out);
-    let (cin, padded, columns) = (w.cin, padded_channels(w.cin), staged_columns(width));
-    let mut map = vec![0.0; (rows + 2) * width * cin];
-    for (p, px) in map.chunks_exact_mut(cin).enumerate() {
-        let at = ((p / width) * columns + p % width + 1) * padded;
-        for (v, &h) in px.iter_mut().zip(&staged[at..at + cin]) {
-            *v = super::bf16_to_f32(h);
-        }
-    }
-    let src = Concat::single(&map, cin);
+    let layout = StagedLayout::Rows { width };
+    let map = layout.unstage(staged, (rows + 2) * width, w.cin);
+    let src = Concat::single(&map, w.cin);
     match out {
         LayerOut::Map(o) => conv3x3_bf16_reference(src, rows + 2, width, w, epilogue, o, 1),
         LayerOut::Staged(o) => {
             let mut fp32 = vec![0.0; rows * width * w.cout];
             conv3x3_bf16_reference(src, rows + 2, width, w, epilogue, &mut fp32, 1);
-            stage_map(&fp32, width, w.cout, o);
-        }
-    }
-}
-
-/// `map` (rows of `width × channels`) rounded to bf16 into staged rows (for the references).
-fn stage_map(map: &[f32], width: usize, channels: usize, out: &mut [u16]) {
-    let (padded, columns) = (padded_channels(channels), staged_columns(width));
-    out.fill(0);
-    for (p, px) in map.chunks_exact(channels).enumerate() {
-        let at = ((p / width) * columns + p % width + 1) * padded;
-        for (d, &v) in out[at..at + channels].iter_mut().zip(px) {
-            *d = f32_to_bf16(v);
+            layout.stage(&fp32, w.cout, o);
         }
     }
 }
@@ -407,6 +416,7 @@ pub fn conv3x3_bf16_to_staged(
 ) {
     let rows = check_staged_out(width, w, out);
     assert!(row0 + rows <= height, "rows inside the map");
+    // The input's shapes (no fp32 output rows to check).
     crate::conv3x3::check(&src, height, width, w, &[], 0);
     conv3x3_staging(src, height, width, w, epilogue, LayerOut::Staged(out), rows, row0);
 }
@@ -415,13 +425,12 @@ pub fn conv3x3_bf16_to_staged(
 /// [`conv3x3_bf16_to_staged`]): `staged` holds the `rows + 2` map rows around
 /// the output rows, zero rows standing for rows outside the map, plus one more
 /// readable row (any values) when `rows` is odd; output as fp32 rows or staged.
-pub fn conv3x3_bf16_staged(staged: &[u16], width: usize, w: &ConvWeights, epilogue: Epilogue, out: LayerOut) {
+pub fn conv3x3_bf16_staged(staged: &[u16], width: usize, w: &ConvWeights, epilogue: Epilogue, mut out: LayerOut) {
     let rows = check_staged_in(staged, width, w, &out);
     let padded = padded_channels(w.cin);
     let (columns, groups16) = (staged_columns(width), width.div_ceil(PIXELS_PER_TILE));
     let jobs = Jobs { w, steps: 9 * (padded / BF16_CHANNELS_PER_STEP), a_stride: padded, epilogue };
     let scope = TileScope::begin();
-    let mut out = out;
     let base = |job: usize| (2 * (job / groups16) * columns + (job % groups16) * PIXELS_PER_TILE) * padded;
     let emit = row_pair_emitter(&mut out, rows, width, w.cout, groups16);
     jobs.run_row_pairs(&scope, staged, rows.div_ceil(2) * groups16, base, columns * padded, None, emit);
@@ -518,14 +527,13 @@ fn conv3x3_staging(
     width: usize,
     w: &ConvWeights,
     epilogue: Epilogue,
-    out: LayerOut,
+    mut out: LayerOut,
     rows: usize,
     row0: usize,
 ) {
     let columns = staged_columns(width);
     // Jobs of 16 pixels × 2 output rows; an odd last row reads one extra zero row.
     let (pairs, groups16) = (rows.div_ceil(2), width.div_ceil(PIXELS_PER_TILE));
-    let mut out = out;
     let emit_pair = row_pair_emitter(&mut out, rows, width, w.cout, groups16);
     let pair_base =
         |job: usize, padded: usize| (2 * (job / groups16) * columns + (job % groups16) * PIXELS_PER_TILE) * padded;

@@ -333,16 +333,15 @@ fn store_bytes(v: wide::i32x16, dst: &mut [u8]) {
 /// Output blocks of 16 the int8 kernel holds sums for (enc0 has 12).
 const MAX_BLOCKS: usize = 16;
 
-fn check_enc0(raw: &[u8], pixels: usize, w: &Enc0Int8, out_len: usize) {
+fn check_enc0(raw: &[u8], pixels: usize, w: &Enc0Int8) {
     assert!(w.padded() <= MAX_BLOCKS * LANES, "at most {} outputs", MAX_BLOCKS * LANES);
     assert!(raw.len() >= pixels.div_ceil(JOB_PIXELS) * JOB_PIXELS * FEATURES, "raw costs in whole 32-pixel jobs");
-    assert!(out_len >= pixels * w.cout, "output size");
 }
 
 /// Reference of [`enc0_int8`]: integer sums per kind, then the fp32 combination.
 /// `raw` holds `pixels` rounded up to 32 (the rows past `pixels` are not read).
 pub fn enc0_int8_reference(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-    check_enc0(raw, pixels, w, out.len());
+    check_enc0(raw, pixels, w);
     assert_eq!(out.len(), pixels * w.cout, "output size");
     let (cout, padded) = (w.cout, w.padded());
     for p in 0..pixels {
@@ -368,7 +367,8 @@ pub fn enc0_int8_reference(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f
 /// per block pair cost as many loads as products), and each block's int32
 /// tiles are folded straight into the job's fp32 sums.
 pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-    check_enc0(raw, pixels, w, out.len());
+    check_enc0(raw, pixels, w);
+    assert_eq!(out.len(), pixels * w.cout, "output size");
     let cout = w.cout;
     enc0_tiles(raw, pixels, w, |p, co, v| {
         let n = (cout - co).min(LANES);
@@ -385,7 +385,7 @@ pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
 /// [`super::conv::staged_flat_len`]; padding channels and pixels zero).
 pub fn enc0_int8_staged(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [u16]) {
     let cout = w.cout;
-    check_enc0(raw, pixels, w, out.len() / super::padded_channels(cout) * cout);
+    check_enc0(raw, pixels, w);
     assert_eq!(out.len(), super::conv::staged_flat_len(pixels, cout), "staged output size");
     super::conv::zero_flat_padding(out, pixels, cout);
     let padded = super::padded_channels(cout);
@@ -399,7 +399,7 @@ pub fn enc0_int8_staged(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [u16]
 pub fn enc0_int8_staged_reference(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [u16]) {
     let mut fp32 = vec![0.0; pixels * w.cout];
     enc0_int8_reference(raw, pixels, w, &mut fp32);
-    super::conv::stage_flat_reference(&fp32, pixels, w.cout, out);
+    super::conv::StagedLayout::Flat.stage(&fp32, w.cout, out);
 }
 
 /// The tiles of [`enc0_int8`], each finished (ReLU'd) 16-output group of a
