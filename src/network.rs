@@ -794,6 +794,14 @@ impl Frame<'_, '_> {
             let coarse = if level == 2 { lower.skip } else { lower.up };
             let [coarse, skip, output] = ws.slabs.regions([coarse, l.skip, l.up]);
             let layers = [NAMES.upsample[level], NAMES.merge[level], NAMES.refine[level]];
+            if self.probe.is_some() {
+                // The three layers whole, one after the other, for the probes.
+                let mut up = vec![0.0; l.height * l.width * l.channels];
+                self.learned_upsampling(layers[0], coarse, lower.height, lower.width, &mut up);
+                let skip_and_up = Concat::pair(skip, l.channels, &up, l.channels);
+                self.conv3x3_pair(scratch, [layers[1], layers[2]], "", skip_and_up, l.height, l.width, output);
+                continue;
+            }
             let path = UpPath {
                 kernels: self.kernels,
                 layers: layers.map(|n| self.model.weights(n)),
@@ -804,14 +812,6 @@ impl Frame<'_, '_> {
                 width: l.width,
                 probing: false,
             };
-            if self.probe.is_some() {
-                // The three layers whole, one after the other, for the probes.
-                let mut up = vec![0.0; l.height * l.width * l.channels];
-                self.learned_upsampling(layers[0], coarse, lower.height, lower.width, &mut up);
-                let skip_and_up = Concat::pair(skip, l.channels, &up, l.channels);
-                self.conv3x3_pair(scratch, [layers[1], layers[2]], "", skip_and_up, l.height, l.width, output);
-                continue;
-            }
             let [up_layer, merge, refine] = path.layers;
             let (fine, coarse_pixels) = (l.height * l.width, lower.height * lower.width);
             let macs = layer_macs(up_layer, coarse_pixels) + layer_macs(merge, fine) + layer_macs(refine, fine);
@@ -819,9 +819,7 @@ impl Frame<'_, '_> {
             let start = Instant::now();
             self.chunked(scratch, output, row_len, l.width, |c0, chunk, s| {
                 let span = Rows { start: c0, end: c0 + chunk.len() / row_len };
-                path.stream(span, CARRIED_BAND_ROWS, s, |rows, refined| {
-                    chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len].copy_from_slice(refined);
-                });
+                path.stream(span, CARRIED_BAND_ROWS, s, Some(chunk), |_, _| {});
             });
             self.profile.push(StageTime { name: NAMES.up_chain[level], time: start.elapsed(), macs });
         }
@@ -940,7 +938,7 @@ impl Frame<'_, '_> {
         if self.probe.is_some() {
             // One band over the whole padded map, so that every tensor is whole.
             let mut s = BandScratch::new(ph, pw);
-            up.stream(Rows { start: 0, end: ph }, usize::MAX / 4, &mut s, |rows, refined| {
+            up.stream(Rows { start: 0, end: ph }, usize::MAX / 4, &mut s, None, |rows, refined| {
                 output_layer(rows, refined, half, pad_top)
             });
             self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
@@ -951,7 +949,9 @@ impl Frame<'_, '_> {
         } else {
             self.chunked(&ws.band_scratch, half, w, pw, |c0, chunk, s| {
                 let span = Rows { start: pad_top + c0, end: pad_top + c0 + chunk.len() / w };
-                up.stream(span, CARRIED_BAND_ROWS, s, |rows, refined| output_layer(rows, refined, chunk, span.start));
+                up.stream(span, CARRIED_BAND_ROWS, s, None, |rows, refined| {
+                    output_layer(rows, refined, chunk, span.start)
+                });
             });
             self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
         }
@@ -1006,9 +1006,17 @@ struct UpPath<'a> {
 
 impl UpPath<'_> {
     /// Walks rows `span` down in bands of `band_rows`, handing each band's
-    /// refined rows to `sink(rows, values)`. Windows: `s.first` (upsampled),
-    /// `s.second` (merged); the refined band in `s.third`.
-    fn stream(&self, span: Rows, band_rows: usize, s: &mut BandScratch, mut sink: impl FnMut(Rows, &[f32])) {
+    /// refined rows to `sink(rows, values)`. The refined rows go to `out` (the
+    /// rows of `span` of the level's output map) when given, else to `s.third`.
+    /// Windows: `s.first` (upsampled), `s.second` (merged).
+    fn stream(
+        &self,
+        span: Rows,
+        band_rows: usize,
+        s: &mut BandScratch,
+        mut out: Option<&mut [f32]>,
+        mut sink: impl FnMut(Rows, &[f32]),
+    ) {
         let [up_layer, merge, refine] = self.layers;
         let (height, width, n) = (self.height, self.width, merge.cin / 2);
         let coarse_row = self.coarse_width * up_layer.cin;
@@ -1030,7 +1038,11 @@ impl UpPath<'_> {
                 let src = Concat::pair(skip, n, upsampled.rows(src_rows), n);
                 conv_into(kernels, merge, src, src_rows, width, out, todo);
             });
-            let refined = &mut s.third[..rows.len() * width * refine.cout];
+            let row_len = width * refine.cout;
+            let refined = match out.as_deref_mut() {
+                Some(map) => &mut map[(rows.start - span.start) * row_len..(rows.end - span.start) * row_len],
+                None => &mut s.third[..rows.len() * row_len],
+            };
             merged.feed(kernels, refine, rows, width, LayerOut::Map(refined));
             sink(rows, refined);
         }
