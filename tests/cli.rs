@@ -300,3 +300,14 @@ fn a_reader_that_goes_away_ends_the_output_quietly() {
     assert!(!err.contains("panicked"), "a closed stdout panicked: {err}");
     assert!(o.status.success(), "status {:?}, stderr: {err}", o.status);
 }
+
+#[test]
+fn a_failing_stdout_is_a_one_line_error() {
+    // /dev/full takes every write with ENOSPC (Linux).
+    let Ok(full) = std::fs::OpenOptions::new().write(true).open("/dev/full") else {
+        eprintln!("no /dev/full here: nothing to check");
+        return;
+    };
+    let o = fdscs().arg("--version").stdout(full).output().unwrap();
+    assert_fails_with(&o, "cannot write to standard output");
+}
