@@ -159,7 +159,7 @@ fn cost(c: &mut Criterion) {
         })
     });
     // The fast path's u8 costs, in its 128-pixel tiles.
-    let mut raw = vec![0u8; 128 * FEATURES];
+    let mut raw = AlignedBuf::<u8>::zeroed(128 * FEATURES);
     group.bench_function("raw_costs_u8", |b| {
         b.iter(|| {
             for y in 0..h {
