@@ -2,7 +2,8 @@
 //!
 //!   cargo run --release -p fdscs-kernels --example microbench -- CIN1 PIXELS CIN3 COUT3 ROWS [amx]
 //!
-//! With `amx` as sixth argument it times the bf16 AMX kernels instead.
+//! With `amx` as sixth argument it times the bf16 AMX kernels instead, and
+//! enc0 on int8 tiles (128-pixel tiles, as the fast path runs it).
 //! 1×1: CIN1 → 192 channels on PIXELS pixels (enc0: 384 48, in cache).
 //! 3×3: CIN3 → COUT3 on a ROWS × 624 map (4 rows: in cache; 192: a whole level-5 map).
 use fdscs_kernels::{Concat, ConvWeights, Epilogue, amx, conv1x1, conv3x3};
@@ -38,6 +39,9 @@ fn main() {
     }
     let s = t.elapsed().as_secs_f64();
     println!("conv1x1 {cin}->{cout} x{pixels} px: {:.1} GMAC/s", (reps * pixels * cin * cout) as f64 / s / 1e9);
+    if fast {
+        enc0_int8(&w);
+    }
 
     let (cin, cout, h, wd) = (arg(3, 32), arg(4, 32), arg(5, 4), 624);
     let mut w = ConvWeights::new(3, 3, cin, cout, &vec![0.01; 9 * cin * cout], &vec![0.0; cout]);
@@ -52,4 +56,34 @@ fn main() {
     }
     let s = t.elapsed().as_secs_f64();
     println!("conv3x3 {cin}->{cout} {h}x{wd}: {:.1} GMAC/s", (reps * h * wd * 9 * cin * cout) as f64 / s / 1e9);
+}
+
+/// enc0 on int8 tiles over 128 raw-cost pixels: the median of 15 rounds, per 32-pixel job.
+fn enc0_int8(w: &ConvWeights) {
+    const TILE: usize = 128;
+    let quantised = amx::int8::Enc0Int8::new(w);
+    let mut raw = fdscs_kernels::AlignedBuf::<u8>::zeroed(TILE * 384);
+    for (i, r) in raw.iter_mut().enumerate() {
+        *r = (i * 7 % 25) as u8;
+    }
+    let mut out = vec![0.0f32; TILE * w.cout];
+    let reps = 2000;
+    let mut rounds: Vec<f64> = (0..15)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..reps {
+                amx::int8::enc0_int8(&raw, TILE, &quantised, &mut out);
+                std::hint::black_box(&out);
+            }
+            t.elapsed().as_secs_f64() / (reps * TILE / amx::int8::JOB_PIXELS) as f64 * 1e9
+        })
+        .collect();
+    rounds.sort_by(f64::total_cmp);
+    let ops = (amx::int8::JOB_PIXELS * 384 * w.cout) as f64;
+    println!(
+        "enc0 int8 384->{}: {:.0} ns a 32-pixel job (median of 15 rounds), {:.0} GOP/s",
+        w.cout,
+        rounds[7],
+        ops / rounds[7]
+    );
 }

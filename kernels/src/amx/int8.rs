@@ -10,12 +10,22 @@
 //!
 //! SPEC's normalisation `(c − MEAN[k]) · SCALE[k]` is folded into the weights
 //! and bias (exact in real arithmetic): the real weight on raw kind-`k` input
-//! `d` is `E = W[3d+k][o] · SCALE[k] · STEP[k]`, quantised per (output, scale
-//! group) — a group is one kind's 64 disparities — with `σ[g][o] = max |E| / 127`
-//! over the group, and `b' = 2b − Σ W · SCALE · MEAN`. The tiles sum each group
-//! in its own int32 accumulator (exact), then
-//! `out = relu(b' + σ0·acc0 + … + σ5·acc5)` in fp32, multiply then add, in
-//! group order — so the reference below is bit-exact to the tiles.
+//! `d` is `E = W[3d+k][o] · SCALE[k] · STEP[k]`, and `b' = 2b − Σ W · SCALE · MEAN`.
+//! Each output has one scale `σ[o] = max |E| / 16319` and 15-bit integer
+//! weights `q = round(E / σ)`, split in two int8 limbs `q = 128·hi + lo`
+//! (`hi` in −127..=127, `lo` in −64..=63). The tiles sum each limb over all 384
+//! inputs in its own int32 accumulator (exact), then
+//! `out = relu(b' + σ · f32(128·acc_hi + acc_lo))` in fp32, multiply then add —
+//! so the reference below is bit-exact to the tiles. (`|128·acc_hi + acc_lo|
+//! ≤ (128·24 + 256·255) · 16319 < 2³¹`: no overflow.)
+//!
+//! Why two limbs and not int8 weights with finer scales: a 7-bit weight needs
+//! its own scale per (output, kind, 64 disparities) to keep the small kinds,
+//! and every scale group is an accumulator the tiles must store and fold after
+//! a single 64-byte K step — the kernel was bound by those stores and folds.
+//! Two limbs cost twice the products but let all six K steps accumulate in the
+//! tiles (1.4× faster), and 15 bits an output are finer than 7 bits a group for
+//! every group within 2⁸ of its output's largest weight.
 
 use super::stage::round_run;
 use super::tiles::TileScope;
@@ -30,13 +40,12 @@ pub const STEP: [f32; 3] = [1.0, 0.5 / 255.0, 0.82 / 255.0];
 const BYTES_PER_STEP: usize = 64;
 /// K steps per cost kind (128 disparities).
 const STEPS_PER_KIND: usize = DISPARITIES / BYTES_PER_STEP;
-/// Weight-scale groups per cost kind: each group of disparities has its own
-/// scale (and int32 accumulator) per output.
-pub const SCALE_GROUPS_PER_KIND: usize = 2;
-/// Scale groups per output (kind-major, disparities ascending).
-pub const SCALE_GROUPS: usize = 3 * SCALE_GROUPS_PER_KIND;
-const GROUP_DISPARITIES: usize = DISPARITIES / SCALE_GROUPS_PER_KIND;
-const STEPS_PER_GROUP: usize = STEPS_PER_KIND / SCALE_GROUPS_PER_KIND;
+/// K steps of the whole layer (384 bytes a pixel).
+const STEPS: usize = 3 * STEPS_PER_KIND;
+/// The largest integer weight: `hi = (q + 64) div 128` stays within ±127.
+const MAX_WEIGHT: f64 = 16319.0;
+/// Bytes of one B tile (16 K quads × 16 outputs × 4).
+const B_TILE: usize = 1024;
 /// Pixels of one tile job (two A tiles).
 pub const JOB_PIXELS: usize = 32;
 
@@ -44,13 +53,15 @@ pub const JOB_PIXELS: usize = 32;
 #[derive(Clone, Debug)]
 pub struct Enc0Int8 {
     pub cout: usize,
-    /// `[kind][d][o]`, the reference layout.
-    pub weights: Vec<i8>,
-    /// `[scale group][o]` (zero-padded to whole blocks).
+    /// High limbs `[kind][d][o]`, the reference layout.
+    pub high: Vec<i8>,
+    /// Low limbs, same layout.
+    pub low: Vec<i8>,
+    /// `σ[o]` (zero-padded to whole blocks).
     pub scales: Vec<f32>,
     /// Folded `b'` (zero-padded).
     pub bias: Vec<f32>,
-    /// B tiles: `[block][step 0..6][K quad (16)][o (16)][4]`.
+    /// B tiles: `[block][step 0..6][limb: high, low][K quad (16)][o (16)][4]`.
     tiles: AlignedBuf<i8>,
 }
 
@@ -64,45 +75,48 @@ impl Enc0Int8 {
         let real = |k: usize, d: usize, o: usize| {
             f64::from(enc0.hwio[(3 * d + k) * cout + o]) * f64::from(SCALE[k]) * f64::from(STEP[k])
         };
-        let mut weights = vec![0i8; 3 * DISPARITIES * cout];
-        let mut scales = vec![0.0f32; SCALE_GROUPS * padded];
+        let mut high = vec![0i8; 3 * DISPARITIES * cout];
+        let mut low = vec![0i8; 3 * DISPARITIES * cout];
+        let mut scales = vec![0.0f32; padded];
         let mut bias = vec![0.0f32; padded];
+        let inputs = || (0..3).flat_map(|k| (0..DISPARITIES).map(move |d| (k, d)));
         for o in 0..cout {
+            let max = inputs().map(|(k, d)| real(k, d, o).abs()).fold(0.0, f64::max);
+            let sigma = max / MAX_WEIGHT;
+            scales[o] = sigma as f32;
             let mut fold = f64::from(enc0.bias2[o]);
-            for g in 0..SCALE_GROUPS {
-                let (k, group) = (g / SCALE_GROUPS_PER_KIND, g % SCALE_GROUPS_PER_KIND);
-                let range = group * GROUP_DISPARITIES..(group + 1) * GROUP_DISPARITIES;
-                let max = range.clone().map(|d| real(k, d, o).abs()).fold(0.0, f64::max);
-                let sigma = max / 127.0;
-                scales[g * padded + o] = sigma as f32;
-                for d in range {
-                    let q = if sigma > 0.0 { (real(k, d, o) / sigma).round().clamp(-127.0, 127.0) } else { 0.0 };
-                    weights[(k * DISPARITIES + d) * cout + o] = q as i8;
-                    fold -= f64::from(enc0.hwio[(3 * d + k) * cout + o]) * f64::from(SCALE[k]) * f64::from(MEAN[k]);
-                }
+            for (k, d) in inputs() {
+                let q = if sigma > 0.0 { (real(k, d, o) / sigma).round().clamp(-MAX_WEIGHT, MAX_WEIGHT) } else { 0.0 };
+                let q = q as i32;
+                let hi = (q + 64).div_euclid(128);
+                high[(k * DISPARITIES + d) * cout + o] = hi as i8;
+                low[(k * DISPARITIES + d) * cout + o] = (q - 128 * hi) as i8;
+                fold -= f64::from(enc0.hwio[(3 * d + k) * cout + o]) * f64::from(SCALE[k]) * f64::from(MEAN[k]);
             }
             bias[o] = fold as f32;
         }
         let blocks = padded / LANES;
-        let steps = 3 * STEPS_PER_KIND;
-        let mut tiles = AlignedBuf::<i8>::zeroed(blocks * steps * 1024);
+        let mut tiles = AlignedBuf::<i8>::zeroed(blocks * STEPS * 2 * B_TILE);
         for b in 0..blocks {
-            for s in 0..steps {
+            for s in 0..STEPS {
                 let (k, d0) = (s / STEPS_PER_KIND, (s % STEPS_PER_KIND) * BYTES_PER_STEP);
-                for quad in 0..16 {
-                    for l in 0..LANES {
-                        for j in 0..4 {
-                            let o = b * LANES + l;
-                            if o < cout {
-                                tiles[((b * steps + s) * 16 + quad) * 64 + l * 4 + j] =
-                                    weights[(k * DISPARITIES + d0 + 4 * quad + j) * cout + o];
+                for (limb, weights) in [&high, &low].into_iter().enumerate() {
+                    let tile = ((b * STEPS + s) * 2 + limb) * B_TILE;
+                    for quad in 0..16 {
+                        for l in 0..LANES {
+                            for j in 0..4 {
+                                let o = b * LANES + l;
+                                if o < cout {
+                                    tiles[tile + quad * 64 + l * 4 + j] =
+                                        weights[(k * DISPARITIES + d0 + 4 * quad + j) * cout + o];
+                                }
                             }
                         }
                     }
                 }
             }
         }
-        Enc0Int8 { cout, weights, scales, bias, tiles }
+        Enc0Int8 { cout, high, low, scales, bias, tiles }
     }
 
     fn padded(&self) -> usize {
@@ -330,31 +344,25 @@ fn store_bytes(v: wide::i32x16, dst: &mut [u8]) {
 
 // ---- enc0 ------------------------------------------------------------------
 
-/// Output blocks of 16 the int8 kernel holds sums for (enc0 has 12).
-const MAX_BLOCKS: usize = 16;
-
-fn check_enc0(raw: &[u8], pixels: usize, w: &Enc0Int8) {
-    assert!(w.padded() <= MAX_BLOCKS * LANES, "at most {} outputs", MAX_BLOCKS * LANES);
+fn check_enc0(raw: &[u8], pixels: usize) {
     assert!(raw.len() >= pixels.div_ceil(JOB_PIXELS) * JOB_PIXELS * FEATURES, "raw costs in whole 32-pixel jobs");
 }
 
-/// Reference of [`enc0_int8`]: integer sums per kind, then the fp32 combination.
+/// Reference of [`enc0_int8`]: integer sums per limb, then the fp32 combination.
 /// `raw` holds `pixels` rounded up to 32 (the rows past `pixels` are not read).
 pub fn enc0_int8_reference(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-    check_enc0(raw, pixels, w);
+    check_enc0(raw, pixels);
     assert_eq!(out.len(), pixels * w.cout, "output size");
-    let (cout, padded) = (w.cout, w.padded());
+    let cout = w.cout;
     for p in 0..pixels {
         for o in 0..cout {
-            let mut value = w.bias[o];
-            for g in 0..SCALE_GROUPS {
-                // Group g is raw bytes g·64 .. (kind-major, disparities ascending).
-                let mut acc = 0i32;
-                for i in g * GROUP_DISPARITIES..(g + 1) * GROUP_DISPARITIES {
-                    acc += i32::from(raw[p * FEATURES + i]) * i32::from(w.weights[i * cout + o]);
-                }
-                value += w.scales[g * padded + o] * acc as f32;
+            let (mut hi, mut lo) = (0i32, 0i32);
+            for i in 0..FEATURES {
+                let x = i32::from(raw[p * FEATURES + i]);
+                hi += x * i32::from(w.high[i * cout + o]);
+                lo += x * i32::from(w.low[i * cout + o]);
             }
+            let value = w.bias[o] + w.scales[o] * (128 * hi + lo) as f32;
             out[p * cout + o] = value.max(0.0);
         }
     }
@@ -362,12 +370,10 @@ pub fn enc0_int8_reference(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f
 
 /// enc0 on AMX-INT8 (`tdpbusd`, u8 costs × s8 weights), ReLU fused. The raw
 /// costs are the A tiles as they are (384 bytes a pixel), so nothing is staged.
-/// Per 32-pixel job, scale group by group: the group's two A tiles are loaded
-/// once and serve every output block (one K step a group, so reloading them
-/// per block pair cost as many loads as products), and each block's int32
-/// tiles are folded straight into the job's fp32 sums.
+/// Per 32-pixel job and output block, four int32 tiles (two pixel halves × two
+/// limbs) accumulate all six K steps, then are combined, scaled and stored.
 pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-    check_enc0(raw, pixels, w);
+    check_enc0(raw, pixels);
     assert_eq!(out.len(), pixels * w.cout, "output size");
     let cout = w.cout;
     enc0_tiles(raw, pixels, w, |p, co, v| {
@@ -385,7 +391,7 @@ pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
 /// [`super::conv::staged_flat_len`]; padding channels and pixels zero).
 pub fn enc0_int8_staged(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [u16]) {
     let cout = w.cout;
-    check_enc0(raw, pixels, w);
+    check_enc0(raw, pixels);
     assert_eq!(out.len(), super::conv::staged_flat_len(pixels, cout), "staged output size");
     super::conv::zero_flat_padding(out, pixels, cout);
     let padded = super::padded_channels(cout);
@@ -405,119 +411,69 @@ pub fn enc0_int8_staged_reference(raw: &[u8], pixels: usize, w: &Enc0Int8, out: 
 /// The tiles of [`enc0_int8`], each finished (ReLU'd) 16-output group of a
 /// pixel handed to `store(pixel, first output, values)`.
 fn enc0_tiles(raw: &[u8], pixels: usize, w: &Enc0Int8, mut store: impl FnMut(usize, usize, &[f32; 16])) {
-    let padded = w.padded();
-    let blocks = padded / LANES;
-    let steps = 3 * STEPS_PER_KIND;
-    assert_eq!(w.tiles.len(), blocks * steps * 1024, "packed tiles");
+    let blocks = w.padded() / LANES;
+    assert_eq!(w.tiles.len(), blocks * STEPS * 2 * B_TILE, "packed tiles");
     let jobs = pixels.div_ceil(JOB_PIXELS);
     let scope = TileScope::begin();
-    // One block pair's four int32 tiles, and the job's fp32 sums `[block][pixel]`.
+    // One block's int32 tiles: [high, low] × [pixels 0..16, 16..32].
     let mut acc = OnCacheLine([[0i32; 256]; 4]);
-    let mut sums = OnCacheLine([[[0.0f32; LANES]; JOB_PIXELS]; MAX_BLOCKS]);
     let lanes = |v: &[f32], at: usize| f32x16::from(<[f32; 16]>::try_from(&v[at..at + LANES]).expect("16 lanes"));
     for job in 0..jobs {
         let a = raw[job * JOB_PIXELS * FEATURES..].as_ptr();
         let job_pixels = (pixels - job * JOB_PIXELS).min(JOB_PIXELS);
-        for g in 0..SCALE_GROUPS {
+        for b in 0..blocks {
             // SAFETY: the scope configures 16 × 64-byte tiles; A rows are
-            // `raw[(32·job + r)·384 + 64·g ..][..64]`, r < 32, inside `raw` (checked: whole jobs).
-            unsafe { load_group_rows(&scope, a, g) };
-            for b0 in (0..blocks).step_by(2) {
-                let two = b0 + 1 < blocks;
-                // SAFETY: the scope is live and the group's A tiles loaded; B tiles
-                // are 1 KB at `((b·6 + g)·1024)`, b < blocks (length asserted);
-                // the stores fill `acc`'s 1 KB arrays.
-                unsafe { accumulate_blocks(&scope, w, b0, two, g, &mut acc.0) };
-                for (t, tile) in acc.0.iter().enumerate().take(if two { 4 } else { 2 }) {
-                    let (b, half) = (b0 + t / 2, t % 2);
-                    let sigma = lanes(&w.scales, g * padded + b * LANES);
-                    let bias = lanes(&w.bias, b * LANES);
-                    for r in 0..LANES {
-                        let p = half * 16 + r;
-                        let products: [i32; 16] = tile[r * LANES..(r + 1) * LANES].try_into().expect("16 lanes");
-                        // b' + σ0·acc0 + σ1·acc1 + …: multiply, then add, in group
-                        // order — the reference's roundings.
-                        let before = if g == 0 { bias } else { f32x16::from(sums.0[b][p]) };
-                        let v = before + sigma * f32x16::from_i32x16(wide::i32x16::from(products));
-                        sums.0[b][p] = v.to_array();
-                    }
-                }
-            }
-        }
-        for (b, block) in sums.0.iter().enumerate().take(blocks) {
-            for (i, v) in block.iter().enumerate().take(job_pixels) {
-                store(job * JOB_PIXELS + i, b * LANES, &f32x16::from(*v).max(f32x16::ZERO).to_array());
+            // `raw[(32·job + r)·384 + 64·s ..][..64]`, r < 32, s < 6, inside `raw`
+            // (checked: whole jobs); B tiles are 1 KB at `((b·6 + s)·2 + limb)·1024`,
+            // b < blocks (length asserted); the stores fill `acc`'s 1 KB arrays.
+            unsafe { accumulate_block(&scope, a, w, b, &mut acc.0) };
+            let sigma = lanes(&w.scales, b * LANES);
+            let bias = lanes(&w.bias, b * LANES);
+            for p in 0..job_pixels {
+                let (half, r) = (p / 16, p % 16);
+                let row =
+                    |t: &[i32; 256]| wide::i32x16::from(<[i32; 16]>::try_from(&t[r * LANES..][..LANES]).expect("16"));
+                let sum = (row(&acc.0[half]) << 7) + row(&acc.0[2 + half]);
+                // b' + σ·acc: multiply, then add — the reference's roundings.
+                let v = bias + sigma * f32x16::from_i32x16(sum);
+                store(job * JOB_PIXELS + p, b * LANES, &v.max(f32x16::ZERO).to_array());
             }
         }
     }
 }
 
-/// Loads scale group `group`'s A tiles of one job: pixels 0..16 into tmm4,
-/// 16..32 into tmm5.
+/// Output block `b` of one job: tiles 0, 1 (high limb) and 2, 3 (low limb)
+/// over pixels 0..16 and 16..32, all six K steps (A in tiles 4, 5; B in 6, 7).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn load_group_rows(_tiles: &TileScope, a: *const u8, group: usize) {
+unsafe fn accumulate_block(_tiles: &TileScope, a: *const u8, w: &Enc0Int8, b: usize, acc: &mut [[i32; 256]; 4]) {
     use super::tiles::tile;
-    // SAFETY: the caller's contract (see `enc0_int8`).
+    // SAFETY: the caller's contract (see `enc0_tiles`).
     unsafe {
-        let pa = a.add(group * STEPS_PER_GROUP * BYTES_PER_STEP);
-        tile!(load 4, pa, FEATURES);
-        tile!(load 5, pa.add(16 * FEATURES), FEATURES);
-    }
-}
-
-/// The loaded group times blocks `b0` (and `b0 + 1` when `two`) into four int32
-/// tiles: `acc[2j + half]` = pixels `16·half ..` × block `b0 + j`.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-unsafe fn accumulate_blocks(
-    _tiles: &TileScope,
-    w: &Enc0Int8,
-    b0: usize,
-    two: bool,
-    group: usize,
-    acc: &mut [[i32; 256]; 4],
-) {
-    use super::tiles::tile;
-    let steps = 3 * STEPS_PER_KIND;
-    // SAFETY: the caller's contract (see `enc0_int8`).
-    unsafe {
-        let b = w.tiles.as_ptr();
-        let s = group * STEPS_PER_GROUP;
+        let bt = w.tiles.as_ptr().add(b * STEPS * 2 * B_TILE);
         tile!(zero 0);
         tile!(zero 1);
-        tile!(load 6, b.add((b0 * steps + s) * 1024), 64usize);
-        tile!(u8s8 0 += 4 * 6);
-        tile!(u8s8 1 += 5 * 6);
-        if two {
-            tile!(zero 2);
-            tile!(zero 3);
-            tile!(load 7, b.add(((b0 + 1) * steps + s) * 1024), 64usize);
+        tile!(zero 2);
+        tile!(zero 3);
+        for s in 0..STEPS {
+            let pa = a.add(s * BYTES_PER_STEP);
+            tile!(load 4, pa, FEATURES);
+            tile!(load 5, pa.add(16 * FEATURES), FEATURES);
+            tile!(load 6, bt.add(s * 2 * B_TILE), 64usize);
+            tile!(load 7, bt.add((s * 2 + 1) * B_TILE), 64usize);
+            tile!(u8s8 0 += 4 * 6);
+            tile!(u8s8 1 += 5 * 6);
             tile!(u8s8 2 += 4 * 7);
             tile!(u8s8 3 += 5 * 7);
         }
         tile!(store 0, acc[0].as_mut_ptr(), 64usize);
         tile!(store 1, acc[1].as_mut_ptr(), 64usize);
-        if two {
-            tile!(store 2, acc[2].as_mut_ptr(), 64usize);
-            tile!(store 3, acc[3].as_mut_ptr(), 64usize);
-        }
+        tile!(store 2, acc[2].as_mut_ptr(), 64usize);
+        tile!(store 3, acc[3].as_mut_ptr(), 64usize);
     }
 }
 
 #[cfg(not(target_arch = "x86_64"))]
-unsafe fn load_group_rows(_tiles: &TileScope, _a: *const u8, _group: usize) {
-    unreachable!("TileScope::begin refuses to start without AMX")
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-unsafe fn accumulate_blocks(
-    _tiles: &TileScope,
-    _w: &Enc0Int8,
-    _b0: usize,
-    _two: bool,
-    _group: usize,
-    _acc: &mut [[i32; 256]; 4],
-) {
+unsafe fn accumulate_block(_tiles: &TileScope, _a: *const u8, _w: &Enc0Int8, _b: usize, _acc: &mut [[i32; 256]; 4]) {
     unreachable!("TileScope::begin refuses to start without AMX")
 }
