@@ -14,6 +14,7 @@
 //! ```
 
 mod buffers;
+pub mod calibration;
 pub mod depth;
 pub mod error;
 pub mod eval;

@@ -1,5 +1,6 @@
 //! The network's layer table and the loaded model.
 
+use crate::calibration::InputMeans;
 use crate::error::{Error, Result};
 use crate::weights::{Tensor, read_npz, read_npz_file};
 use fdscs_kernels::ConvWeights;
@@ -134,7 +135,14 @@ impl Model {
     /// Frees every layer's HWIO copy, keeping only the packed SIMD layout.
     /// Packs every layer's bf16 AMX tiles and quantises enc0 for the int8 tiles
     /// (the fast path), before the HWIO copy goes.
-    pub(crate) fn prepare_fast(&mut self) {
+    /// The calibrated bf16 layers' weights are first rounded to bf16 so that
+    /// their errors cancel on the calibration's input means (`calibration.rs`).
+    pub(crate) fn prepare_fast(&mut self, means: &InputMeans) {
+        for (spec, layer) in LAYERS.iter().zip(self.layers.iter_mut()) {
+            if let Some(m) = means.of(spec.name) {
+                layer.round_to_bf16_balanced(m);
+            }
+        }
         self.layers.iter_mut().for_each(ConvWeights::pack_tiles);
         self.enc0_int8 = Some(Enc0Int8::new(self.weights("enc0")));
     }

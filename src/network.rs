@@ -340,6 +340,22 @@ impl Engine {
     }
 
     pub fn with_options(model: Model, options: EngineOptions) -> Result<Engine> {
+        Engine::build(model, options, false)
+    }
+
+    /// The fast path's calibration engine: exact, SIMD kernels, the model's
+    /// HWIO layout kept so that [`Engine::into_model`] gives it back whole.
+    pub(crate) fn for_calibration(model: Model, threads: usize) -> Result<Engine> {
+        let options = EngineOptions { threads: Some(threads), ..EngineOptions::default() };
+        Engine::build(model, options, true)
+    }
+
+    /// The engine's model (with both layouts when built by [`Engine::for_calibration`]).
+    pub(crate) fn into_model(self) -> Model {
+        self.model
+    }
+
+    fn build(model: Model, options: EngineOptions, keep_reference_layout: bool) -> Result<Engine> {
         let threads = match options.threads {
             Some(0) => {
                 return Err(Error::InvalidArgument("thread count must be at least 1".into()));
@@ -375,9 +391,11 @@ impl Engine {
         };
         let mut model = model;
         if precision == Precision::Fast {
-            model.prepare_fast();
+            let (means, calibrated) = crate::calibration::InputMeans::measure(model, threads)?;
+            model = calibrated;
+            model.prepare_fast(&means);
         }
-        if options.kernels == KernelSet::Simd {
+        if options.kernels == KernelSet::Simd && !keep_reference_layout {
             // The SIMD kernels read only the packed layout: keep one copy of the weights.
             model.drop_reference_layout();
             if precision == Precision::Fast {

@@ -11,7 +11,7 @@ mod common;
 
 use common::*;
 use fdscs::eval::{Counts, Sample, discover, load_truth, score};
-use fdscs::{Backend, Engine, EngineOptions, Error, KernelSet, Model, Precision};
+use fdscs::{Backend, Engine, EngineOptions, Error, KernelSet, Model, Precision, Probe};
 use std::process::Command;
 
 fn amx() -> bool {
@@ -75,11 +75,12 @@ fn fast_path_keeps_kitti_accuracy() {
     }
 }
 
-/// Middlebury, pooled over every pair in `../shared/data` (D1 within +0.5 pp of
-/// fp32). Per pair, Tsukuba misses this (docs/PERFORMANCE.md); the emulation
-/// is too slow for these sizes, so this needs the tiles.
+/// Middlebury, every pair in `../shared/data`: D1 within +0.5 pp of fp32 per
+/// pair and pooled. (Tsukuba, the network's worst case, is the tight one: one
+/// int8 limb for enc0 and no bias correction gave +1.54 pp there; the emulation
+/// is too slow for these sizes, so this needs the tiles.)
 #[test]
-fn fast_path_keeps_middlebury_accuracy_pooled() {
+fn fast_path_keeps_middlebury_accuracy() {
     let Some(model) = model() else { return };
     if !amx() {
         return;
@@ -93,6 +94,7 @@ fn fast_path_keeps_middlebury_accuracy_pooled() {
             let (e, f) = (infer(&mut exact, &sample), infer(&mut fast, &sample));
             let (se, sf) = (score(&e, &truth).all, score(&f, &truth).all);
             eprintln!("{set}/{}: D1 fp32 {:.3} fast {:.3}", sample.name, se.d1(), sf.d1());
+            assert!(sf.d1() <= se.d1() + 0.5, "{set}/{}: D1 {} vs fp32 {}", sample.name, sf.d1(), se.d1());
             pooled_exact.add(&se);
             pooled_fast.add(&sf);
         }
@@ -127,7 +129,12 @@ fn fast_path_is_bitwise_independent_of_threads_and_probing() {
 }
 
 /// The engine on tiles is closer to the engine on the emulating references
-/// than to fp32: they differ only in the tile unit's internal summation order.
+/// than to fp32: they differ only in the tile unit's internal summation order,
+/// while fp32 differs by the bf16 and int8 roundings. Compared on the probed
+/// maps of the signature, context and U-Net head (measured: 1e-7…1e-6 from the
+/// emulation, 1e-2…4e-4 from fp32, mean |Δ|). Deeper in, max-pool choices and
+/// ReLU edges make both differences chaotic (u1u5_5: 0.015 vs 0.022), and the
+/// final disparity now tracks fp32 too closely for a margin.
 #[test]
 fn fast_tiles_track_their_emulation_through_the_network() {
     let Some(model) = model() else { return };
@@ -136,22 +143,31 @@ fn fast_tiles_track_their_emulation_through_the_network() {
     }
     let Some(dir) = golden_case("synth_61x285") else { return };
     let (l, r) = pair(&dir);
-    let tiles = engine(&model, Precision::Fast, KernelSet::Simd, 2).infer(&l.view(), &r.view()).unwrap();
-    let emulated = engine(&model, Precision::Fast, KernelSet::Reference, 2).infer(&l.view(), &r.view()).unwrap();
-    let exact = Engine::new(model.clone()).unwrap().infer(&l.view(), &r.view()).unwrap();
-    // Differences come from summation order only, so the emulation models the
-    // tiles much better than fp32 does (measured: median 0.022 px vs 0.074 px).
-    // The far tail (~1 % of this synthetic pair's pixels sit where any change of
-    // the last bits flips the match) is chaotic for both, so only the bulk is compared.
-    for q in [0.5, 0.9] {
-        let (to_emulation, to_fp32) = (quantile_abs_error(&tiles, &emulated, q), quantile_abs_error(&tiles, &exact, q));
-        eprintln!("quantile {q}: tiles vs emulation {to_emulation} px, tiles vs fp32 {to_fp32} px");
-        assert!(
-            to_emulation <= 0.7 * to_fp32,
-            "quantile {q}: {to_emulation} px from the emulation, {to_fp32} from fp32"
-        );
+    let maps = |precision, kernels| {
+        let mut e = engine(&model, precision, kernels, 2);
+        let mut seen = std::collections::HashMap::new();
+        let mut out = vec![0.0; l.width * l.height];
+        e.infer_probed(&l.view(), &r.view(), &mut out, &mut |name, t| {
+            if let (true, Probe::F32(v)) = (["enc3", "cenc2", "u2_5", "u1u5_5"].contains(&name), t) {
+                seen.insert(name.to_string(), v.to_vec());
+            }
+        })
+        .unwrap();
+        seen
+    };
+    let tiles = maps(Precision::Fast, KernelSet::Simd);
+    let emulated = maps(Precision::Fast, KernelSet::Reference);
+    let exact = maps(Precision::Exact, KernelSet::Simd);
+    for name in ["enc3", "cenc2", "u2_5"] {
+        let (t, e, x) = (&tiles[name], &emulated[name], &exact[name]);
+        // Means, not medians: most ReLU outputs are zero in all three.
+        let mean_abs =
+            |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(a, b)| (a - b).abs() as f64).sum::<f64>() / a.len() as f64;
+        let (to_emulation, to_fp32) = (mean_abs(t, e), mean_abs(t, x));
+        eprintln!("{name}: mean |tiles − emulation| {to_emulation:e}, |tiles − fp32| {to_fp32:e}");
+        assert!(to_emulation <= 0.01 * to_fp32, "{name}: {to_emulation} from the emulation, {to_fp32} from fp32");
     }
-    assert!(tiles != exact, "the fast path ran the fp32 kernels");
+    assert!(tiles["u1u5_5"] != exact["u1u5_5"], "the fast path ran the fp32 kernels");
 }
 
 #[test]
@@ -206,7 +222,9 @@ fn fast_falls_back_to_fp32_without_amx() {
 }
 
 /// Tiny and odd sizes (the U-Net's coarsest levels are 1–2 pixels wide, bands
-/// are shorter than the fast path's 8 rows): finite output that tracks fp32.
+/// are shorter than the fast path's bands): finite output that tracks fp32
+/// (median |Δ| 0.03–0.05 px; a bias correction of the rounded weights instead
+/// of balanced rounding gave 0.39 px on 32×32, where borders dominate).
 #[test]
 fn fast_path_tracks_fp32_on_tiny_and_odd_sizes() {
     let Some(model) = model() else { return };
@@ -222,6 +240,6 @@ fn fast_path_tracks_fp32_on_tiny_and_odd_sizes() {
         assert!(f.iter().all(|v| v.is_finite() && *v >= 0.0), "{case}: non-finite fast output");
         let median = quantile_abs_error(&f, &e, 0.5);
         eprintln!("{case}: median |fast − fp32| {median} px");
-        assert!(median < 0.25, "{case}: median difference {median} px");
+        assert!(median < 0.1, "{case}: median difference {median} px");
     }
 }

@@ -44,6 +44,41 @@ fn amx() -> bool {
 }
 
 proptest! {
+    #![proptest_config(ProptestConfig { cases: 32, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// Balanced rounding (pure arithmetic, runs without AMX): every weight
+    /// becomes a bf16 value within one bf16 step of itself, and each tap's
+    /// mean shift `Σ_ci (bf16(w) − w)·mean[ci]` stays within the largest single
+    /// step `ulp(w)·|mean|` of its channels — where round-to-nearest drifts.
+    #[test]
+    fn balanced_bf16_rounding_cancels_each_taps_mean_shift(
+        k in prop::sample::select(vec![1usize, 3]), cin in 1usize..70,
+        cout in prop::sample::select(vec![1usize, 16, 17, 32]), seed: u64) {
+        let mut r = rng(seed);
+        let original = weights(&mut r, k, cin, cout, false);
+        // ReLU-like means: non-negative, some channels dead.
+        let means: Vec<f64> = (0..cin).map(|_| if r.below(5) == 0 { 0.0 } else { r.below(1000) as f64 / 250.0 }).collect();
+        let mut w = original.clone();
+        w.round_to_bf16_balanced(&means);
+        let step = |v: f32| f64::from(v.abs()) * 2f64.powi(-7);
+        for co in 0..cout {
+            for t in 0..k * k {
+                let (mut shift, mut bound) = (0.0f64, 0.0f64);
+                for (ci, &m) in means.iter().enumerate() {
+                    let at = (t * cin + ci) * cout + co;
+                    let (before, after) = (original.hwio[at], w.hwio[at]);
+                    prop_assert_eq!(bf16_to_f32(f32_to_bf16(after)), after, "a bf16 value");
+                    prop_assert!(f64::from((after - before).abs()) <= step(before), "within one step");
+                    shift += (f64::from(after) - f64::from(before)) * m;
+                    bound = bound.max(step(before) * m);
+                }
+                prop_assert!(shift.abs() <= bound * 1.0001 + 1e-12, "tap {} of output {}: shift {} > {}", t, co, shift, bound);
+            }
+        }
+    }
+}
+
+proptest! {
     #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
 
     #[test]

@@ -26,6 +26,50 @@ const JOB_PIXELS: usize = 2 * PIXELS_PER_TILE;
 const JOBS_PER_CHUNK: usize = 8;
 
 impl ConvWeights {
+    /// Rounds the weights to bf16 so that, tap by tap, their rounding errors
+    /// cancel on inputs with channel means `input_means`: for each output and
+    /// tap, `Σ_ci (bf16(w) − w) · mean[ci]` stays within one rounding step of
+    /// zero, each weight going to whichever of its two bf16 neighbours keeps
+    /// the running sum nearer zero (so it moves by under one bf16 step, not
+    /// half a step as round-to-nearest).
+    ///
+    /// Why: round-to-nearest changes each weight by up to 2⁻⁹ of itself, the
+    /// same change at every pixel, so on ReLU features (all ≥ 0, means far from
+    /// 0) a layer's outputs shift coherently, and the shifts of thirty layers
+    /// add up (the fast path's drift from fp32, docs/fast-path.md); the
+    /// rounding of the activations is noise that later layers average away.
+    /// Balancing each tap on its own (not only the whole kernel, as a bias
+    /// correction would) keeps border pixels, where zero padding drops taps,
+    /// balanced too. The HWIO copy then holds bf16 values, so the tiles
+    /// (packed from it by [`ConvWeights::pack_tiles`], call it after this) and
+    /// the references round nothing further.
+    pub fn round_to_bf16_balanced(&mut self, input_means: &[f64]) {
+        assert!(!self.hwio.is_empty(), "round before dropping the HWIO layout");
+        assert_eq!(input_means.len(), self.cin, "one mean per input channel");
+        let (taps, cin, cout) = (self.kh * self.kw, self.cin, self.cout);
+        for co in 0..cout {
+            for t in 0..taps {
+                let mut residual = 0.0f64;
+                for (ci, &mean) in input_means.iter().enumerate() {
+                    let at = (t * cin + ci) * cout + co;
+                    let w = self.hwio[at];
+                    let nearest = super::bf16_to_f32(f32_to_bf16(w));
+                    let other = other_bf16_neighbour(w, nearest);
+                    let error = |v: f32| (f64::from(v) - f64::from(w)) * mean;
+                    let pick = if (residual + error(other)).abs() < (residual + error(nearest)).abs() {
+                        other
+                    } else {
+                        nearest
+                    };
+                    residual += error(pick);
+                    self.hwio[at] = pick;
+                }
+            }
+        }
+        let packed = ConvWeights::new(self.kh, self.kw, cin, cout, &self.hwio, &vec![0.0; cout]).packed;
+        self.packed = packed;
+    }
+
     /// Packs the bf16 B tiles the AMX kernels read (needs the HWIO layout, so
     /// call it before [`ConvWeights::drop_reference_layout`]). Layout:
     /// `[output block][K step][channel pair (16)][output (16)][2]`, the "VNNI"
@@ -70,6 +114,20 @@ impl ConvWeights {
         }
         self.tiles = tiles;
     }
+}
+
+/// The bf16 value on the other side of `w` from its nearest bf16 `nearest`
+/// (`nearest` itself when `w` is a bf16 value, zero, or not finite).
+fn other_bf16_neighbour(w: f32, nearest: f32) -> f32 {
+    if nearest == w || nearest == 0.0 || !w.is_finite() {
+        return nearest;
+    }
+    let bits = f32_to_bf16(nearest);
+    // One bf16 step away from `nearest`, towards `w`: the magnitude grows when
+    // `w` is farther from zero than `nearest`, else shrinks.
+    let step = if w.abs() > nearest.abs() { bits + 1 } else { bits - 1 };
+    let other = super::bf16_to_f32(step);
+    if other.is_finite() { other } else { nearest }
 }
 
 thread_local! {

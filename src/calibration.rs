@@ -1,0 +1,152 @@
+//! The fast path's calibration: the mean of every input channel of every bf16
+//! 3×3 and learned-upsampling layer, measured by running the exact (fp32)
+//! network once on the project's own synthetic scene (`scene::demo_layers` at
+//! [`WIDTH`] × [`HEIGHT`]) when a fast engine is built. The means decide how
+//! those layers' weights round to bf16 (`ConvWeights::round_to_bf16_balanced`,
+//! docs/fast-path.md).
+//!
+//! The calibration input is fixed and recorded in the repository (the scene
+//! generator), so the correction depends on the weights alone, never on the
+//! frames being processed. It runs once per engine (~70 ms, one exact frame at
+//! 320×128 plus the engine's set-up), on the model itself, so it holds no second
+//! copy of the weights.
+
+use crate::error::Result;
+use crate::model::{LAYERS, Model};
+use crate::network::{Engine, Probe};
+use crate::scene;
+use fdscs_kernels::pad::padded_len;
+use std::collections::HashMap;
+
+/// Size of the calibration scene (full resolution): small enough to add only
+/// ~70 ms to building a fast engine; means from it, from a 624×188 render and
+/// from KITTI 2015 #000000 served Middlebury Tsukuba alike (docs/fast-path.md).
+pub const WIDTH: usize = 320;
+pub const HEIGHT: usize = 128;
+
+/// Output channels at U-Net level `level` (5: the full padded map).
+fn level_channels(level: usize) -> usize {
+    32 + 16 * (5 - level)
+}
+
+/// Per-channel means of the inputs of the layers named in `layers_needing_means`.
+pub struct InputMeans(HashMap<&'static str, Vec<f64>>);
+
+impl InputMeans {
+    /// Runs the exact network on the calibration scene with `threads` threads,
+    /// and gives the model back.
+    pub fn measure(model: Model, threads: usize) -> Result<(InputMeans, Model)> {
+        let mut engine = Engine::for_calibration(model, threads)?;
+        let scene = scene::render(WIDTH, HEIGHT, &scene::demo_layers(WIDTH, HEIGHT));
+        let view = |rgb| crate::Image { width: WIDTH, height: HEIGHT, rgb };
+        let (pw, ph) = (padded_len(WIDTH.div_ceil(2)), padded_len(HEIGHT.div_ceil(2)));
+        // Channel means of every probed tensor we need, and of the max-pooled
+        // maps (the inputs of u1u1_4 … u1u1_1), which are not probed.
+        let mut tensor_means: HashMap<String, Vec<f64>> = HashMap::new();
+        let mut out = vec![0.0; WIDTH * HEIGHT];
+        let mut probe = |name: &str, tensor: Probe| {
+            let Probe::F32(values) = tensor else { return };
+            let Some(channels) = probed_channels(name) else { return };
+            tensor_means.insert(name.to_string(), channel_means(values, channels));
+            if let Some(level) = name.strip_prefix("u2_").and_then(|l| l.parse::<usize>().ok()).filter(|&l| l > 1) {
+                let (height, width) = (ph >> (5 - level), pw >> (5 - level));
+                let mut pooled = vec![0.0; height / 2 * (width / 2) * channels];
+                fdscs_kernels::pool::maxpool2x2(values, height, width, channels, &mut pooled);
+                tensor_means.insert(format!("pool_{}", level - 1), channel_means(&pooled, channels));
+            }
+        };
+        engine.infer_probed(&view(&scene.left), &view(&scene.right), &mut out, &mut probe)?;
+        let model = engine.into_model();
+        let mut means = HashMap::new();
+        for layer in layers_needing_means() {
+            let sources = input_tensors(layer);
+            let mean: Vec<f64> = sources
+                .iter()
+                .flat_map(|s| {
+                    tensor_means.get(s.as_str()).expect("the exact engine probes every calibrated input").iter()
+                })
+                .copied()
+                .collect();
+            means.insert(layer, mean);
+        }
+        Ok((InputMeans(means), model))
+    }
+
+    /// The means of `layer`'s input channels, if it is calibrated.
+    pub fn of(&self, layer: &str) -> Option<&[f64]> {
+        self.0.get(layer).map(Vec::as_slice)
+    }
+}
+
+/// The bf16 layers whose inputs the probes show: every 3×3 layer and the
+/// learned upsamplings. (enc1–enc3 run inside the fused signature stage, whose
+/// intermediate maps are never whole; `out` stays fp32; enc0 is int8.)
+fn layers_needing_means() -> impl Iterator<Item = &'static str> {
+    LAYERS.iter().filter(|l| l.kernel == 3 || l.name.starts_with("u1u3")).map(|l| l.name)
+}
+
+/// The probed tensors a layer reads, in channel order.
+fn input_tensors(layer: &str) -> Vec<String> {
+    let (stem, level) = layer.rsplit_once('_').map_or((layer, 0), |(s, l)| (s, l.parse().unwrap_or(0)));
+    match (stem, level) {
+        ("cenc", _) => vec!["lrl".into(), "enc3".into()],
+        ("cenc1", _) => vec!["cenc".into()],
+        ("cenc2", _) => vec!["cenc1".into()],
+        ("u1u1", 5) => vec!["unet_in_padded".into()],
+        ("u1u1", l) => vec![format!("pool_{l}")],
+        ("u2", l) => vec![format!("u1u1_{l}")],
+        // A level's output: u2_1 at the bottom, else its refine layer.
+        ("u1u3", 2) => vec!["u2_1".into()],
+        ("u1u3", l) => vec![format!("u1u5_{}", l - 1)],
+        ("u4", l) => vec![format!("u2_{l}"), format!("u1u3_{l}")],
+        ("u1u5", l) => vec![format!("u4_{l}")],
+        _ => unreachable!("{layer} is not a calibrated layer"),
+    }
+}
+
+/// Channels of a probed tensor the calibration reads (`None`: not needed).
+fn probed_channels(name: &str) -> Option<usize> {
+    match name {
+        "lrl" => Some(3),
+        "enc3" | "cenc" | "cenc1" | "cenc2" => Some(32),
+        "unet_in_padded" => Some(35),
+        _ => {
+            let (stem, level) = name.rsplit_once('_')?;
+            let level: usize = level.parse().ok()?;
+            // u1u3_L is probed after depth_to_space: n channels at level L.
+            matches!(stem, "u1u1" | "u2" | "u4" | "u1u5" | "u1u3").then(|| level_channels(level))
+        }
+    }
+}
+
+fn channel_means(values: &[f32], channels: usize) -> Vec<f64> {
+    let mut sums = vec![0.0f64; channels];
+    for pixel in values.chunks_exact(channels) {
+        for (s, &v) in sums.iter_mut().zip(pixel) {
+            *s += f64::from(v);
+        }
+    }
+    let pixels = (values.len() / channels).max(1) as f64;
+    sums.iter().map(|s| s / pixels).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_calibrated_layer_reads_tensors_of_its_width() {
+        for layer in layers_needing_means() {
+            let spec = LAYERS.iter().find(|l| l.name == layer).unwrap();
+            let channels: usize = input_tensors(layer)
+                .iter()
+                .map(|t| match t.strip_prefix("pool_") {
+                    // The pooled map of level l is u2 of level l + 1.
+                    Some(l) => level_channels(l.parse::<usize>().unwrap() + 1),
+                    None => probed_channels(t).unwrap(),
+                })
+                .sum();
+            assert_eq!(channels, spec.cin, "{layer}");
+        }
+    }
+}
