@@ -79,18 +79,27 @@ fn stage_channels(src: &Concat, pixel: usize, c0: usize, dst: &mut [u16]) {
     }
 }
 
-/// Whether channels `c0 ..` of consecutive pixels of `src` are one contiguous
-/// run of `padded` channels a pixel (one map, nothing skipped or padded).
+/// The map whose rows are channels `c0 .. c0 + padded` of `src`'s pixels,
+/// back to back (nothing skipped or padded), with its channel count: the first
+/// map when it is all of them, or the second when `c0` skips exactly the first
+/// (the body of a `[lrl, features]` input).
 #[inline(always)]
-fn contiguous(src: &Concat, c0: usize, padded: usize) -> bool {
-    c0 == 0 && src.second_channels == 0 && src.first_channels == padded
+fn contiguous<'a>(src: &Concat<'a>, c0: usize, padded: usize) -> Option<&'a [f32]> {
+    let (a, b) = (src.first_channels, src.second_channels);
+    if c0 == 0 && b == 0 && a == padded {
+        Some(src.first)
+    } else if c0 == a && b == padded {
+        Some(src.second)
+    } else {
+        None
+    }
 }
 
 /// Stages `pixels` consecutive pixels of a flat map into `pixels_padded` rows of
 /// `padded` channels; rows past `pixels` are zero.
 pub(crate) fn stage_flat(src: &Concat, pixels: usize, padded: usize, pixels_padded: usize, staged: &mut [u16]) {
-    if contiguous(src, 0, padded) {
-        round_run(&src.first[..pixels * padded], &mut staged[..pixels * padded]);
+    if let Some(map) = contiguous(src, 0, padded) {
+        round_run(&map[..pixels * padded], &mut staged[..pixels * padded]);
     } else {
         for p in 0..pixels {
             stage_channels(src, p, 0, &mut staged[p * padded..(p + 1) * padded]);
@@ -123,8 +132,8 @@ pub(crate) fn stage_rows(
             continue;
         }
         row[..padded].fill(0);
-        if contiguous(src, c0, padded) {
-            let pixels = &src.first[y * width * padded..(y + 1) * width * padded];
+        if let Some(map) = contiguous(src, c0, padded) {
+            let pixels = &map[y * width * padded..(y + 1) * width * padded];
             round_run(pixels, &mut row[padded..(width + 1) * padded]);
         } else {
             for x in 0..width {
