@@ -79,10 +79,35 @@ fn stage_channels(src: &Concat, pixel: usize, c0: usize, dst: &mut [u16]) {
     }
 }
 
+/// Pixels `first .. first + count` of `src`, channels `c0 ..` (as
+/// [`stage_channels`] stages one), into `dst` (`count` × `padded`). The split
+/// between the two maps is the same for every pixel, so it is worked out once;
+/// and the padding channels, when there are any, are zeroed with one fill of
+/// the whole run instead of a short fill a pixel (a `memset` call each).
+#[inline(always)]
+fn stage_pixels(src: &Concat, c0: usize, first: usize, count: usize, padded: usize, dst: &mut [u16]) {
+    let (ca, cb) = (src.first_channels, src.second_channels);
+    let n = (src.channels() - c0).min(padded);
+    let in_first = ca.saturating_sub(c0).min(n);
+    let second_from = (c0 + in_first).saturating_sub(ca);
+    if n < padded {
+        dst.fill(0);
+    }
+    for (i, px) in dst.chunks_exact_mut(padded).take(count).enumerate() {
+        let p = first + i;
+        if in_first > 0 {
+            round_run(&src.first[p * ca + c0..][..in_first], px);
+        }
+        if in_first < n {
+            round_run(&src.second[p * cb + second_from..][..n - in_first], &mut px[in_first..]);
+        }
+    }
+}
+
 /// The map whose rows are channels `c0 .. c0 + padded` of `src`'s pixels,
-/// back to back (nothing skipped or padded), with its channel count: the first
-/// map when it is all of them, or the second when `c0` skips exactly the first
-/// (the body of a `[lrl, features]` input).
+/// back to back (nothing skipped or padded): the first map when it is all of
+/// them, or the second when `c0` skips exactly the first (the body of a
+/// `[lrl, features]` input).
 #[inline(always)]
 fn contiguous<'a>(src: &Concat<'a>, c0: usize, padded: usize) -> Option<&'a [f32]> {
     let (a, b) = (src.first_channels, src.second_channels);
@@ -101,9 +126,7 @@ pub(crate) fn stage_flat(src: &Concat, pixels: usize, padded: usize, pixels_padd
     if let Some(map) = contiguous(src, 0, padded) {
         round_run(&map[..pixels * padded], &mut staged[..pixels * padded]);
     } else {
-        for p in 0..pixels {
-            stage_channels(src, p, 0, &mut staged[p * padded..(p + 1) * padded]);
-        }
+        stage_pixels(src, 0, 0, pixels, padded, &mut staged[..pixels * padded]);
     }
     staged[pixels * padded..pixels_padded * padded].fill(0);
 }
@@ -136,9 +159,7 @@ pub(crate) fn stage_rows(
             let pixels = &map[y * width * padded..(y + 1) * width * padded];
             round_run(pixels, &mut row[padded..(width + 1) * padded]);
         } else {
-            for x in 0..width {
-                stage_channels(src, y * width + x, c0, &mut row[(x + 1) * padded..(x + 2) * padded]);
-            }
+            stage_pixels(src, c0, y * width, width, padded, &mut row[padded..(width + 1) * padded]);
         }
         row[(width + 1) * padded..].fill(0);
     }
