@@ -7,8 +7,8 @@
 //!
 //! The calibration input is fixed and recorded in the repository (the scene
 //! generator), so the correction depends on the weights alone, never on the
-//! frames being processed. It runs once per engine (~70 ms, one exact frame at
-//! 320×128 plus the engine's set-up), on the model itself, so it holds no second
+//! frames being processed. It runs once per engine (~40 ms: one exact frame at
+//! 160×64 plus the engine's set-up), on the model itself, so it holds no second
 //! copy of the weights.
 
 use crate::error::Result;
@@ -18,11 +18,13 @@ use crate::scene;
 use fdscs_kernels::pad::padded_len;
 use std::collections::HashMap;
 
-/// Size of the calibration scene (full resolution): small enough to add only
-/// ~70 ms to building a fast engine; means from it, from a 624×188 render and
-/// from KITTI 2015 #000000 served Middlebury Tsukuba alike (docs/fast-path.md).
-pub const WIDTH: usize = 320;
-pub const HEIGHT: usize = 128;
+/// Size of the calibration scene (full resolution). Small, for load time and
+/// memory; the means it gives served as well as larger inputs: Middlebury
+/// Tsukuba fast-path D1 21.54 % with this scene, 21.66 % with 320×128 (fp32:
+/// 21.86 %), and in an earlier bias-correction variant 320×128, 624×188 and
+/// KITTI 2015 #000000 alike (docs/fast-path.md).
+pub const WIDTH: usize = 160;
+pub const HEIGHT: usize = 64;
 
 /// Output channels at U-Net level `level` (5: the full padded map).
 fn level_channels(level: usize) -> usize {
