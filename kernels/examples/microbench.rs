@@ -41,6 +41,7 @@ fn main() {
     println!("conv1x1 {cin}->{cout} x{pixels} px: {:.1} GMAC/s", (reps * pixels * cin * cout) as f64 / s / 1e9);
     if fast {
         enc0_int8(&w);
+        signature_chain();
     }
 
     let (cin, cout, h, wd) = (arg(3, 32), arg(4, 32), arg(5, 4), 624);
@@ -86,4 +87,36 @@ fn enc0_int8(w: &ConvWeights) {
         rounds[7],
         ops / rounds[7]
     );
+}
+
+/// enc1 → enc2 → enc3 on staged bf16 links over 128 pixels, as the fast
+/// path's signature stage runs them: the median of 15 rounds.
+fn signature_chain() {
+    use amx::conv::{LayerOut, conv1x1_bf16_staged, staged_flat_len};
+    const TILE: usize = 128;
+    let layer = |cin: usize, cout: usize| {
+        let mut w = ConvWeights::new(1, 1, cin, cout, &vec![0.01; cin * cout], &vec![0.0; cout]);
+        w.pack_tiles();
+        w
+    };
+    let (e1, e2, e3) = (layer(192, 96), layer(96, 48), layer(48, 32));
+    let input = vec![0x3f00u16; staged_flat_len(TILE, 192)];
+    let (mut s1, mut s2) = (vec![0u16; staged_flat_len(TILE, 96)], vec![0u16; staged_flat_len(TILE, 48)]);
+    let mut out = vec![0.0f32; TILE * 32];
+    let reps = 2000;
+    let mut rounds: Vec<f64> = (0..15)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..reps {
+                conv1x1_bf16_staged(&input, TILE, &e1, Epilogue::Relu, LayerOut::Staged(&mut s1));
+                conv1x1_bf16_staged(&s1, TILE, &e2, Epilogue::Relu, LayerOut::Staged(&mut s2));
+                conv1x1_bf16_staged(&s2, TILE, &e3, Epilogue::Relu, LayerOut::Map(&mut out));
+                std::hint::black_box(&out);
+            }
+            t.elapsed().as_secs_f64() / reps as f64 * 1e9
+        })
+        .collect();
+    rounds.sort_by(f64::total_cmp);
+    let macs = (TILE * (192 * 96 + 96 * 48 + 48 * 32)) as f64;
+    println!("enc1..enc3 bf16 on {TILE} px: {:.0} ns (median of 15 rounds), {:.0} GMAC/s", rounds[7], macs / rounds[7]);
 }
