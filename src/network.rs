@@ -391,7 +391,9 @@ impl Engine {
         };
         let mut model = model;
         if precision == Precision::Fast {
-            let (means, calibrated) = crate::calibration::InputMeans::measure(model, threads)?;
+            // The means do not depend on the thread count; a few threads suffice
+            // for the small calibration frame.
+            let (means, calibrated) = crate::calibration::InputMeans::measure(model, threads.min(4))?;
             model = calibrated;
             model.prepare_fast(&means);
         }
