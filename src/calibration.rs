@@ -12,10 +12,9 @@
 //! copy of the weights.
 
 use crate::error::Result;
-use crate::model::{LAYERS, Model};
+use crate::model::{LAYERS, Model, unet_channels};
 use crate::network::{Engine, Probe};
 use crate::scene;
-use fdscs_kernels::pad::padded_len;
 use std::collections::HashMap;
 
 /// Size of the calibration scene (full resolution). Small, for load time and
@@ -25,11 +24,6 @@ use std::collections::HashMap;
 /// KITTI 2015 #000000 alike (docs/fast-path.md).
 pub const WIDTH: usize = 160;
 pub const HEIGHT: usize = 64;
-
-/// Output channels at U-Net level `level` (5: the full padded map).
-fn level_channels(level: usize) -> usize {
-    32 + 16 * (5 - level)
-}
 
 /// Per-channel means of the inputs of the layers named in `layers_needing_means`.
 pub struct InputMeans(HashMap<&'static str, Vec<f64>>);
@@ -41,20 +35,11 @@ impl InputMeans {
         let mut engine = Engine::for_calibration(model, threads)?;
         let scene = scene::render(WIDTH, HEIGHT, &scene::demo_layers(WIDTH, HEIGHT));
         let view = |rgb| crate::Image { width: WIDTH, height: HEIGHT, rgb };
-        let (pw, ph) = (padded_len(WIDTH.div_ceil(2)), padded_len(HEIGHT.div_ceil(2)));
-        // Channel means of every probed tensor we need, and of the max-pooled
-        // maps (the inputs of u1u1_4 … u1u1_1), which are not probed.
         let mut tensor_means: HashMap<String, Vec<f64>> = HashMap::new();
         let mut out = vec![0.0; WIDTH * HEIGHT];
         let mut probe = |name: &str, tensor: Probe| {
-            let Probe::F32(values) = tensor else { return };
-            let Some(channels) = probed_channels(name) else { return };
-            tensor_means.insert(name.to_string(), channel_means(values, channels));
-            if let Some(level) = name.strip_prefix("u2_").and_then(|l| l.parse::<usize>().ok()).filter(|&l| l > 1) {
-                let (height, width) = (ph >> (5 - level), pw >> (5 - level));
-                let mut pooled = vec![0.0; height / 2 * (width / 2) * channels];
-                fdscs_kernels::pool::maxpool2x2(values, height, width, channels, &mut pooled);
-                tensor_means.insert(format!("pool_{}", level - 1), channel_means(&pooled, channels));
+            if let (Probe::F32(values), Some(channels)) = (tensor, probed_channels(name)) {
+                tensor_means.insert(name.to_string(), channel_means(values, channels));
             }
         };
         engine.infer_probed(&view(&scene.left), &view(&scene.right), &mut out, &mut probe)?;
@@ -115,8 +100,13 @@ fn probed_channels(name: &str) -> Option<usize> {
         _ => {
             let (stem, level) = name.rsplit_once('_')?;
             let level: usize = level.parse().ok()?;
-            // u1u3_L is probed after depth_to_space: n channels at level L.
-            matches!(stem, "u1u1" | "u2" | "u4" | "u1u5" | "u1u3").then(|| level_channels(level))
+            match stem {
+                // u1u3_L is probed after depth_to_space: n channels at level L.
+                "u1u1" | "u2" | "u4" | "u1u5" | "u1u3" => Some(unet_channels(level)),
+                // pool_L, the input of level L, is level L + 1's skip map pooled.
+                "pool" => Some(unet_channels(level + 1)),
+                _ => None,
+            }
         }
     }
 }
@@ -140,14 +130,7 @@ mod tests {
     fn every_calibrated_layer_reads_tensors_of_its_width() {
         for layer in layers_needing_means() {
             let spec = LAYERS.iter().find(|l| l.name == layer).unwrap();
-            let channels: usize = input_tensors(layer)
-                .iter()
-                .map(|t| match t.strip_prefix("pool_") {
-                    // The pooled map of level l is u2 of level l + 1.
-                    Some(l) => level_channels(l.parse::<usize>().unwrap() + 1),
-                    None => probed_channels(t).unwrap(),
-                })
-                .sum();
+            let channels: usize = input_tensors(layer).iter().map(|t| probed_channels(t).unwrap()).sum();
             assert_eq!(channels, spec.cin, "{layer}");
         }
     }

@@ -132,11 +132,10 @@ impl Model {
         self.layer(name).expect("the engine only names layers of the table")
     }
 
-    /// Frees every layer's HWIO copy, keeping only the packed SIMD layout.
     /// Packs every layer's bf16 AMX tiles and quantises enc0 for the int8 tiles
-    /// (the fast path), before the HWIO copy goes.
-    /// The calibrated bf16 layers' weights are first rounded to bf16 so that
-    /// their errors cancel on the calibration's input means (`calibration.rs`).
+    /// (the fast path), before the HWIO copy goes. The calibrated bf16 layers'
+    /// weights are first rounded to bf16 so that their errors cancel on the
+    /// calibration's input means (`calibration.rs`).
     pub(crate) fn prepare_fast(&mut self, means: &InputMeans) {
         for (spec, layer) in LAYERS.iter().zip(self.layers.iter_mut()) {
             if let Some(m) = means.of(spec.name) {
@@ -166,6 +165,7 @@ impl Model {
         self.enc0_int8.as_ref()
     }
 
+    /// Frees every layer's HWIO copy, keeping only the packed SIMD layout.
     pub(crate) fn drop_reference_layout(&mut self) {
         self.layers.iter_mut().for_each(ConvWeights::drop_reference_layout);
     }

@@ -795,7 +795,7 @@ impl Frame<'_, '_> {
         let levels = ws.plan.levels;
         let l4 = levels[3];
         let [skip5, input4] = ws.slabs.regions([ws.plan.skip5, l4.input]);
-        self.maxpool(skip5, ph, pw, 32, input4);
+        self.maxpool(NAMES.pooled[4], skip5, ph, pw, 32, input4);
         let scratch = &ws.band_scratch;
         for level in (1..LEVELS).rev() {
             let l = levels[level - 1];
@@ -805,7 +805,7 @@ impl Frame<'_, '_> {
             self.conv3x3_pair(scratch, layers, NAMES.down_pair[level], src, l.height, l.width, skip);
             if level > 1 {
                 let [skip, next] = ws.slabs.regions([l.skip, levels[level - 2].input]);
-                self.maxpool(skip, l.height, l.width, l.channels, next);
+                self.maxpool(NAMES.pooled[level - 1], skip, l.height, l.width, l.channels, next);
             }
         }
         for level in 2..LEVELS {
@@ -890,7 +890,9 @@ impl Frame<'_, '_> {
     }
 
     /// 2×2 max-pool over bands of output rows in parallel (each band reads its two input rows per output row).
-    fn maxpool(&mut self, input: &[f32], height: usize, width: usize, channels: usize, out: &mut [f32]) {
+    /// 2×2 max-pool of a level's skip map into the input of the level below,
+    /// probed as `name`.
+    fn maxpool(&mut self, name: &str, input: &[f32], height: usize, width: usize, channels: usize, out: &mut [f32]) {
         let k = self.kernels.maxpool;
         let (in_row, out_row) = (width * channels, (width / 2) * channels);
         let band = 8;
@@ -900,6 +902,7 @@ impl Frame<'_, '_> {
                 |(rows_in, rows_out)| k(rows_in, rows_out.len() / out_row.max(1) * 2, width, channels, rows_out),
             );
         });
+        self.probe(name, Probe::F32(out));
     }
 
     /// 1×1 to 4n channels + depth_to_space, over row bands of the coarse map.
@@ -1183,6 +1186,8 @@ struct UnetNames {
     down_pair: [&'static str; 6],
     /// ... and of the streamed up paths (learned upsampling, merge, refine).
     up_chain: [&'static str; 6],
+    /// Probe names of the max-pooled maps, by the level they are the input of.
+    pooled: [&'static str; 6],
 }
 
 const NAMES: UnetNames = UnetNames {
@@ -1193,4 +1198,5 @@ const NAMES: UnetNames = UnetNames {
     refine: ["", "", "u1u5_2", "u1u5_3", "u1u5_4", "u1u5_5"],
     down_pair: ["", "u1u1_1+u2_1", "u1u1_2+u2_2", "u1u1_3+u2_3", "u1u1_4+u2_4", ""],
     up_chain: ["", "", "u1u3_2+u4_2+u1u5_2", "u1u3_3+u4_3+u1u5_3", "u1u3_4+u4_4+u1u5_4", ""],
+    pooled: ["", "pool_1", "pool_2", "pool_3", "pool_4", ""],
 };

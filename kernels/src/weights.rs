@@ -67,20 +67,27 @@ impl ConvWeights {
         let packed = vec![0.0f32; blocks * taps * cin * LANES];
         let mut weights =
             ConvWeights { kh, kw, cin, cout, hwio, bias2, packed, packed_bias2, tiles: crate::AlignedBuf::new() };
-        for b in 0..blocks {
+        weights.pack_panels();
+        weights
+    }
+
+    /// Fills `packed` from `hwio` (at construction, and again when the fast
+    /// path rewrites `hwio` with its rounded weights).
+    pub(crate) fn pack_panels(&mut self) {
+        let (taps, cin, cout) = (self.kh * self.kw, self.cin, self.cout);
+        for b in 0..self.blocks() {
             for t in 0..taps {
                 for ci in 0..cin {
-                    let at = weights.packed_at(b, t, ci);
+                    let at = self.packed_at(b, t, ci);
                     for l in 0..LANES {
                         let co = b * LANES + l;
                         if co < cout {
-                            weights.packed[at + l] = weights.hwio[(t * cin + ci) * cout + co];
+                            self.packed[at + l] = self.hwio[(t * cin + ci) * cout + co];
                         }
                     }
                 }
             }
         }
-        weights
     }
 
     /// Frees the HWIO copy (3.8 MB for FDSCS) when only SIMD kernels will run;

@@ -66,8 +66,7 @@ impl ConvWeights {
                 }
             }
         }
-        let packed = ConvWeights::new(self.kh, self.kw, cin, cout, &self.hwio, &vec![0.0; cout]).packed;
-        self.packed = packed;
+        self.pack_panels();
     }
 
     /// Packs the bf16 B tiles the AMX kernels read (needs the HWIO layout, so
