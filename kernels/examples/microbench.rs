@@ -68,25 +68,13 @@ fn enc0_int8(w: &ConvWeights) {
         *r = (i * 7 % 25) as u8;
     }
     let mut out = vec![0.0f32; TILE * w.cout];
-    let reps = 2000;
-    let mut rounds: Vec<f64> = (0..15)
-        .map(|_| {
-            let t = Instant::now();
-            for _ in 0..reps {
-                amx::int8::enc0_int8(&raw, TILE, &quantised, &mut out);
-                std::hint::black_box(&out);
-            }
-            t.elapsed().as_secs_f64() / (reps * TILE / amx::int8::JOB_PIXELS) as f64 * 1e9
-        })
-        .collect();
-    rounds.sort_by(f64::total_cmp);
+    let per_call = median_ns(|| {
+        amx::int8::enc0_int8(&raw, TILE, &quantised, &mut out);
+        std::hint::black_box(&out);
+    });
+    let job = per_call / (TILE / amx::int8::JOB_PIXELS) as f64;
     let ops = (amx::int8::JOB_PIXELS * 384 * w.cout) as f64;
-    println!(
-        "enc0 int8 384->{}: {:.0} ns a 32-pixel job (median of 15 rounds), {:.0} GOP/s",
-        w.cout,
-        rounds[7],
-        ops / rounds[7]
-    );
+    println!("enc0 int8 384->{}: {:.0} ns a 32-pixel job (median of 15 rounds), {:.0} GOP/s", w.cout, job, ops / job);
 }
 
 /// enc1 → enc2 → enc3 on staged bf16 links over 128 pixels, as the fast
@@ -103,20 +91,29 @@ fn signature_chain() {
     let input = vec![0x3f00u16; staged_flat_len(TILE, 192)];
     let (mut s1, mut s2) = (vec![0u16; staged_flat_len(TILE, 96)], vec![0u16; staged_flat_len(TILE, 48)]);
     let mut out = vec![0.0f32; TILE * 32];
-    let reps = 2000;
+    let ns = median_ns(|| {
+        conv1x1_bf16_staged(&input, TILE, &e1, Epilogue::Relu, LayerOut::Staged(&mut s1));
+        conv1x1_bf16_staged(&s1, TILE, &e2, Epilogue::Relu, LayerOut::Staged(&mut s2));
+        conv1x1_bf16_staged(&s2, TILE, &e3, Epilogue::Relu, LayerOut::Map(&mut out));
+        std::hint::black_box(&out);
+    });
+    let macs = (TILE * (192 * 96 + 96 * 48 + 48 * 32)) as f64;
+    println!("enc1..enc3 bf16 on {TILE} px: {ns:.0} ns (median of 15 rounds), {:.0} GMAC/s", macs / ns);
+}
+
+/// Nanoseconds a call of `f`: the median of 15 rounds of 2000 calls (on a
+/// shared VM a single long timing mostly measures the neighbours).
+fn median_ns(mut f: impl FnMut()) -> f64 {
+    const REPS: usize = 2000;
     let mut rounds: Vec<f64> = (0..15)
         .map(|_| {
             let t = Instant::now();
-            for _ in 0..reps {
-                conv1x1_bf16_staged(&input, TILE, &e1, Epilogue::Relu, LayerOut::Staged(&mut s1));
-                conv1x1_bf16_staged(&s1, TILE, &e2, Epilogue::Relu, LayerOut::Staged(&mut s2));
-                conv1x1_bf16_staged(&s2, TILE, &e3, Epilogue::Relu, LayerOut::Map(&mut out));
-                std::hint::black_box(&out);
+            for _ in 0..REPS {
+                f();
             }
-            t.elapsed().as_secs_f64() / reps as f64 * 1e9
+            t.elapsed().as_secs_f64() / REPS as f64 * 1e9
         })
         .collect();
     rounds.sort_by(f64::total_cmp);
-    let macs = (TILE * (192 * 96 + 96 * 48 + 48 * 32)) as f64;
-    println!("enc1..enc3 bf16 on {TILE} px: {:.0} ns (median of 15 rounds), {:.0} GMAC/s", rounds[7], macs / rounds[7]);
+    rounds[7]
 }
