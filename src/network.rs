@@ -684,18 +684,48 @@ impl Frame<'_, '_> {
         map_width: usize,
         task: impl Fn(usize, &mut [f32], &mut BandScratch) + Sync,
     ) {
+        self.chunked_pooled(ws_scratch, out, row_len, map_width, None, |c0, chunk, _, s| task(c0, chunk, s));
+    }
+
+    /// As [`Frame::chunked`], with `pooled` — the 2×2 max-pool of `out`: half
+    /// the rows, each half as long — split alongside: chunks of whole row
+    /// pairs, each task given its chunk's pooled rows, so that a band can be
+    /// pooled while it is still in cache.
+    fn chunked_pooled(
+        &self,
+        ws_scratch: &[Mutex<BandScratch>],
+        out: &mut [f32],
+        row_len: usize,
+        map_width: usize,
+        pooled: Option<&mut [f32]>,
+        task: impl Fn(usize, &mut [f32], Option<&mut [f32]>, &mut BandScratch) + Sync,
+    ) {
         let rows = out.len() / row_len.max(1);
+        if let Some(p) = &pooled {
+            assert!(rows.is_multiple_of(2) && p.len() == rows / 2 * (row_len / 2), "a pooled map of whole row pairs");
+        }
         if self.probe.is_some() {
             let mut whole = BandScratch::new(rows, map_width);
-            task(0, out, &mut whole);
+            task(0, out, pooled, &mut whole);
             return;
         }
-        let chunk_rows = rows.div_ceil(2 * ws_scratch.len()).max(1);
-        out.par_chunks_mut(chunk_rows * row_len).enumerate().for_each(|(i, chunk)| {
+        let mut chunk_rows = rows.div_ceil(2 * ws_scratch.len()).max(1);
+        if pooled.is_some() {
+            chunk_rows = chunk_rows.next_multiple_of(2);
+        }
+        let run = |i: usize, chunk: &mut [f32], pooled: Option<&mut [f32]>| {
             let slot = rayon::current_thread_index().unwrap_or(0) % ws_scratch.len();
             let mut guard = ws_scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
-            task(i * chunk_rows, chunk, &mut guard);
-        });
+            task(i * chunk_rows, chunk, pooled, &mut guard);
+        };
+        let chunks = out.par_chunks_mut(chunk_rows * row_len);
+        match pooled {
+            Some(p) => chunks
+                .zip(p.par_chunks_mut(chunk_rows / 2 * (row_len / 2)))
+                .enumerate()
+                .for_each(|(i, (chunk, p))| run(i, chunk, Some(p))),
+            None => chunks.enumerate().for_each(|(i, chunk)| run(i, chunk, None)),
+        }
     }
 
     /// §5: the three context layers, streamed: each band of context rows computes
@@ -755,16 +785,19 @@ impl Frame<'_, '_> {
         let (pad, k) = (self.kernels.reflect_pad, self.kernels.conv3x3);
         let (u1u1, u2) = (self.model.weights("u1u1_5"), self.model.weights("u2_5"));
         let macs = layer_macs(u1u1, ph * pw) + layer_macs(u2, ph * pw);
-        let [lrl, context, skip5] = ws.slabs.regions([ws.plan.lrl, ws.plan.context, ws.plan.skip5]);
+        let levels = ws.plan.levels;
+        let [lrl, context, skip5, input4] =
+            ws.slabs.regions([ws.plan.lrl, ws.plan.context, ws.plan.skip5, levels[3].input]);
         let (lrl, context): (&[f32], &[f32]) = (lrl, context);
         let probing = self.probe.is_some();
         let mut padded_probe = Vec::new();
         let start = Instant::now();
         let band_rows = self.band_rows();
         let kernels = self.kernels;
-        self.chunked(&ws.band_scratch, skip5, pw * 32, pw, |c0, chunk, s| {
+        let row_len = pw * 32;
+        self.chunked_pooled(&ws.band_scratch, skip5, row_len, pw, Some(input4), |c0, chunk, mut pooled, s| {
             // Padded input (±2 rows) in a window and u1u1_5 (±1 row) in a link, carried down the chunk.
-            let c1 = c0 + chunk.len() / (pw * 32);
+            let c1 = c0 + chunk.len() / row_len;
             let mut padded = Window::new(&mut s.first, pw * 35);
             let mut first = Link::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2));
             for y0 in (c0..c1).step_by(band_rows) {
@@ -777,11 +810,12 @@ impl Frame<'_, '_> {
                     let src_rows = todo.grow(1, ph);
                     conv_into(kernels, u1u1, Concat::single(padded.rows(src_rows), 35), src_rows, pw, out, todo);
                 });
-                let out = &mut chunk[(rows.start - c0) * pw * 32..(rows.end - c0) * pw * 32];
+                let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
                 first.feed(kernels, u2, rows, pw, LayerOut::Map(out));
+                pool_band(kernels, out, rows, c0, pw, 32, pooled.as_deref_mut());
             }
         });
-        self.profile.push(StageTime { name: "pad+u1u1_5+u2_5", time: start.elapsed(), macs });
+        self.profile.push(StageTime { name: "pad+u1u1_5+u2_5+pool", time: start.elapsed(), macs });
         if probing {
             padded_probe.resize(ph * pw * 35, 0.0);
             pad(Concat::pair(lrl, 3, context, 32), h, w, &mut padded_probe, 0);
@@ -791,21 +825,22 @@ impl Frame<'_, '_> {
             self.probe("u1u1_5", Probe::F32(&first));
             self.probe("u2_5", Probe::F32(skip5));
         }
+        self.probe(NAMES.pooled[4], Probe::F32(input4));
 
-        let levels = ws.plan.levels;
-        let l4 = levels[3];
-        let [skip5, input4] = ws.slabs.regions([ws.plan.skip5, l4.input]);
-        self.maxpool(NAMES.pooled[4], skip5, ph, pw, 32, input4);
         let scratch = &ws.band_scratch;
         for level in (1..LEVELS).rev() {
             let l = levels[level - 1];
-            let [input, skip] = ws.slabs.regions([l.input, l.skip]);
             let layers = [NAMES.first[level], NAMES.second[level]];
-            let src = Concat::single(input, l.input_channels);
-            self.conv3x3_pair(scratch, layers, NAMES.down_pair[level], src, l.height, l.width, skip);
             if level > 1 {
-                let [skip, next] = ws.slabs.regions([l.skip, levels[level - 2].input]);
-                self.maxpool(NAMES.pooled[level - 1], skip, l.height, l.width, l.channels, next);
+                // The pooled skip map is the input of the level below.
+                let [input, skip, next] = ws.slabs.regions([l.input, l.skip, levels[level - 2].input]);
+                let src = Concat::single(input, l.input_channels);
+                self.conv3x3_pair(scratch, layers, NAMES.down_pair[level], src, l.height, l.width, skip, Some(next));
+                self.probe(NAMES.pooled[level - 1], Probe::F32(next));
+            } else {
+                let [input, skip] = ws.slabs.regions([l.input, l.skip]);
+                let src = Concat::single(input, l.input_channels);
+                self.conv3x3_pair(scratch, layers, NAMES.down_pair[level], src, l.height, l.width, skip, None);
             }
         }
         for level in 2..LEVELS {
@@ -819,7 +854,7 @@ impl Frame<'_, '_> {
                 let mut up = vec![0.0; l.height * l.width * l.channels];
                 self.learned_upsampling(layers[0], coarse, lower.height, lower.width, &mut up);
                 let skip_and_up = Concat::pair(skip, l.channels, &up, l.channels);
-                self.conv3x3_pair(scratch, [layers[1], layers[2]], "", skip_and_up, l.height, l.width, output);
+                self.conv3x3_pair(scratch, [layers[1], layers[2]], "", skip_and_up, l.height, l.width, output, None);
                 continue;
             }
             let path = UpPath {
@@ -847,9 +882,11 @@ impl Frame<'_, '_> {
 
     /// Two 3×3 layers streamed over row bands, as the level-5 chains: the first
     /// on `src` into a window that carries its rows downwards (±1 row), the
-    /// second on that window into `out`, so the intermediate map never exists
-    /// whole and stays in L2. While probing, the two layers run whole, one after
-    /// the other (the same arithmetic), so that both tensors can be probed.
+    /// second on that window into `out` — and, given `pooled`, each band's 2×2
+    /// max-pool into it while the band is in cache — so that the intermediate
+    /// map never exists whole and stays in L2. While probing, the two layers
+    /// run whole, one after the other (the same arithmetic), so that both
+    /// tensors can be probed.
     #[allow(clippy::too_many_arguments)]
     fn conv3x3_pair(
         &mut self,
@@ -860,20 +897,23 @@ impl Frame<'_, '_> {
         height: usize,
         width: usize,
         out: &mut [f32],
+        pooled: Option<&mut [f32]>,
     ) {
         let [first, second] = names.map(|n| self.model.weights(n));
+        let kernels = self.kernels;
         if self.probe.is_some() {
             let mut whole = vec![0.0; height * width * first.cout];
             self.conv3x3(names[0], src, height, width, &mut whole);
             self.conv3x3(names[1], Concat::single(&whole, first.cout), height, width, out);
+            pool_band(kernels, out, Rows { start: 0, end: height }, 0, width, second.cout, pooled);
             return;
         }
-        let kernels = self.kernels;
         let macs = layer_macs(first, height * width) + layer_macs(second, height * width);
         let band_rows = self.band_rows();
+        let row_len = width * second.cout;
         let start = Instant::now();
-        self.chunked(scratch, out, width * second.cout, width, |c0, chunk, s| {
-            let c1 = c0 + chunk.len() / (width * second.cout);
+        self.chunked_pooled(scratch, out, row_len, width, pooled, |c0, chunk, mut pooled, s| {
+            let c1 = c0 + chunk.len() / row_len;
             let mut link = Link::new(kernels, &mut s.second, height, width, first.cout, Some(band_rows + 2));
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
@@ -882,27 +922,12 @@ impl Frame<'_, '_> {
                     let src = src.pixels(src_rows.start * width..src_rows.end * width);
                     conv_into(kernels, first, src, src_rows, width, out, todo);
                 });
-                let dst = &mut chunk[(rows.start - c0) * width * second.cout..(rows.end - c0) * width * second.cout];
+                let dst = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
                 link.feed(kernels, second, rows, width, LayerOut::Map(dst));
+                pool_band(kernels, dst, rows, c0, width, second.cout, pooled.as_deref_mut());
             }
         });
         self.profile.push(StageTime { name: profile_name, time: start.elapsed(), macs });
-    }
-
-    /// 2×2 max-pool over bands of output rows in parallel (each band reads its two input rows per output row).
-    /// 2×2 max-pool of a level's skip map into the input of the level below,
-    /// probed as `name`.
-    fn maxpool(&mut self, name: &str, input: &[f32], height: usize, width: usize, channels: usize, out: &mut [f32]) {
-        let k = self.kernels.maxpool;
-        let (in_row, out_row) = (width * channels, (width / 2) * channels);
-        let band = 8;
-        assert!(height.is_multiple_of(2) && out.len() == (height / 2) * out_row, "U-Net maps have even heights");
-        self.timed("maxpool", 0, || {
-            input.par_chunks(2 * band * in_row).zip(out.par_chunks_mut(band * out_row)).for_each(
-                |(rows_in, rows_out)| k(rows_in, rows_out.len() / out_row.max(1) * 2, width, channels, rows_out),
-            );
-        });
-        self.probe(name, Probe::F32(out));
     }
 
     /// 1×1 to 4n channels + depth_to_space, over row bands of the coarse map.
@@ -987,6 +1012,26 @@ impl Frame<'_, '_> {
         let (h, w, height, width) = (ws.h, ws.w, ws.height, ws.width);
         let half = &ws.half_disp;
         self.timed("upsample", 0, || k(half, h, w, height, width, out));
+    }
+}
+
+/// The 2×2 max-pool of the rows `rows` of a map (`band`: those rows, `width ×
+/// channels` each; `rows.start` even) into `pooled` — the pooled rows of the
+/// chunk that starts at map row `c0` (even) — when given.
+fn pool_band(
+    k: &Kernels,
+    band: &[f32],
+    rows: Rows,
+    c0: usize,
+    width: usize,
+    channels: usize,
+    pooled: Option<&mut [f32]>,
+) {
+    if let Some(p) = pooled {
+        debug_assert!(rows.start.is_multiple_of(2) && c0.is_multiple_of(2) && rows.len().is_multiple_of(2));
+        let pooled_row = width / 2 * channels;
+        let at = (rows.start - c0) / 2 * pooled_row;
+        (k.maxpool)(band, rows.len(), width, channels, &mut p[at..at + rows.len() / 2 * pooled_row]);
     }
 }
 
@@ -1182,7 +1227,7 @@ struct UnetNames {
     upsample: [&'static str; 6],
     merge: [&'static str; 6],
     refine: [&'static str; 6],
-    /// Profile names of the streamed down pairs (first + second) ...
+    /// Profile names of the streamed down pairs (first + second, and the max-pool below level 1) ...
     down_pair: [&'static str; 6],
     /// ... and of the streamed up paths (learned upsampling, merge, refine).
     up_chain: [&'static str; 6],
@@ -1196,7 +1241,7 @@ const NAMES: UnetNames = UnetNames {
     upsample: ["", "", "u1u3_2", "u1u3_3", "u1u3_4", "u1u3_5"],
     merge: ["", "", "u4_2", "u4_3", "u4_4", "u4_5"],
     refine: ["", "", "u1u5_2", "u1u5_3", "u1u5_4", "u1u5_5"],
-    down_pair: ["", "u1u1_1+u2_1", "u1u1_2+u2_2", "u1u1_3+u2_3", "u1u1_4+u2_4", ""],
+    down_pair: ["", "u1u1_1+u2_1", "u1u1_2+u2_2+pool", "u1u1_3+u2_3+pool", "u1u1_4+u2_4+pool", ""],
     up_chain: ["", "", "u1u3_2+u4_2+u1u5_2", "u1u3_3+u4_3+u1u5_3", "u1u3_4+u4_4+u1u5_4", ""],
     pooled: ["", "pool_1", "pool_2", "pool_3", "pool_4", ""],
 };
