@@ -212,21 +212,29 @@ impl Rows {
     }
 }
 
-/// Per-thread windows for a streamed chain: `first` up to 35 channels, the others 32.
+/// Per-thread windows for a streamed chain: `first` up to 35 channels (or, on
+/// the fast path's up paths, the staged rows of a merge layer's 64-channel
+/// input), the others 32; `up_pair` the two fine rows of one learned-upsampled
+/// coarse row.
 pub(crate) struct BandScratch {
     pub first: AlignedBuf<f32>,
     pub second: AlignedBuf<f32>,
     pub third: AlignedBuf<f32>,
+    pub up_pair: AlignedBuf<f32>,
 }
 
 impl BandScratch {
     /// Windows for bands of `band_rows` output rows of maps `width` wide
-    /// (`band_rows + 6` rows at most are ever needed, for the tail's upsampled window).
+    /// (`band_rows + 6` rows at most are ever needed, for the tail's upsampled
+    /// window; a staged merge input holds `band_rows + 4` rows, two zero rows
+    /// and a spare, of bf16 pairs).
     pub fn new(band_rows: usize, width: usize) -> BandScratch {
+        let staged_merge = ((band_rows + 7) * fdscs_kernels::amx::conv::staged_row_len(width, 64)).div_ceil(2);
         BandScratch {
-            first: AlignedBuf::zeroed((band_rows + 6) * width * 35),
+            first: AlignedBuf::zeroed(((band_rows + 6) * width * 35).max(staged_merge)),
             second: AlignedBuf::zeroed((band_rows + 2) * width * 32),
             third: AlignedBuf::zeroed(band_rows * width * 32),
+            up_pair: AlignedBuf::zeroed(2 * width * 32),
         }
     }
 }

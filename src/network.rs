@@ -132,6 +132,8 @@ struct LinkKernels {
     from_staged: fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut),
     /// The signature chain's 1×1 layers on staged input (`amx::conv1x1_bf16_staged`).
     conv1x1_from_staged: fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut),
+    /// One row of fp32 maps into one staged row (`fdscs_kernels::amx::stage_row`).
+    stage_row: fn(Concat, usize, &mut [u16]),
 }
 type RawCostKernel = fn(CostSide, CostSide, usize, usize, usize, &mut [u8], &mut [u32]);
 /// enc0 on int8, into enc1's staged bf16 input.
@@ -150,6 +152,7 @@ impl Kernels {
                     to_staged: amx::conv3x3_bf16_to_staged,
                     from_staged: amx::conv3x3_bf16_staged,
                     conv1x1_from_staged: amx::conv1x1_bf16_staged,
+                    stage_row: fdscs_kernels::amx::stage_row,
                 }),
                 int8_enc0: Some((int8::raw_costs, int8::enc0_int8_staged)),
                 ..exact
@@ -162,6 +165,7 @@ impl Kernels {
                     to_staged: amx::conv3x3_bf16_to_staged_reference,
                     from_staged: amx::conv3x3_bf16_staged_reference,
                     conv1x1_from_staged: amx::conv1x1_bf16_staged_reference,
+                    stage_row: fdscs_kernels::amx::stage_row_reference,
                 }),
                 int8_enc0: Some((int8::raw_costs_reference, int8::enc0_int8_staged_reference)),
                 ..exact
@@ -1085,6 +1089,9 @@ impl UpPath<'_> {
         mut out: Option<&mut [f32]>,
         mut sink: impl FnMut(Rows, &[f32]),
     ) {
+        if self.kernels.links.is_some() && !self.probing {
+            return self.stream_staged(span, band_rows, s, out, sink);
+        }
         let [up_layer, merge, refine] = self.layers;
         let (height, width, n) = (self.height, self.width, merge.cin / 2);
         let coarse_row = self.coarse_width * up_layer.cin;
@@ -1110,6 +1117,74 @@ impl UpPath<'_> {
             let refined = match out.as_deref_mut() {
                 Some(map) => &mut map[(rows.start - span.start) * row_len..(rows.end - span.start) * row_len],
                 None => &mut s.third[..rows.len() * row_len],
+            };
+            merged.feed(kernels, refine, rows, width, LayerOut::Map(refined));
+            sink(rows, refined);
+        }
+    }
+
+    /// [`UpPath::stream`] on the fast path: the merge layer's input rows
+    /// `[skip, upsampled]` are staged once each, as they enter a link of their
+    /// own (`s.first`) that carries them down the bands — where staging the
+    /// fp32 rows inside every merge call staged each row 1.5 times (the halo
+    /// rows of 4-row bands) and the upsampled rows went through fp32 maps. Each
+    /// coarse row is upsampled once into `s.up_pair`, its two fine rows staged
+    /// as they are needed. The same arithmetic: each value rounded to bf16 once,
+    /// where the merge kernel would have rounded it.
+    fn stream_staged(
+        &self,
+        span: Rows,
+        band_rows: usize,
+        s: &mut BandScratch,
+        mut out: Option<&mut [f32]>,
+        mut sink: impl FnMut(Rows, &[f32]),
+    ) {
+        let [up_layer, merge, refine] = self.layers;
+        let (height, width, n) = (self.height, self.width, merge.cin / 2);
+        let coarse_row = self.coarse_width * up_layer.cin;
+        let (kernels, kup) = (self.kernels, self.kernels.learned_upsampling);
+        let stage_row = kernels.links.expect("the staged up path runs with links").stage_row;
+        let BandScratch { first, second, third, up_pair } = s;
+        let up_pair = &mut up_pair[..2 * width * n];
+        let mut upsampled_coarse_row = None;
+        let mut merge_in = Link::new(kernels, first, height, width, 2 * n, Some(band_rows + 4));
+        let mut merged = Link::new(kernels, second, height, width, merge.cout, Some(band_rows + 2));
+        for y0 in (span.start..span.end).step_by(band_rows) {
+            let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
+            merge_in.fill(rows.grow(2, height), |todo, dst| {
+                let row_len = match &dst {
+                    LayerOut::Staged(_) => amx::staged_row_len(width, 2 * n),
+                    LayerOut::Map(_) => width * 2 * n,
+                };
+                let mut dst = dst;
+                for (i, y) in (todo.start..todo.end).enumerate() {
+                    if upsampled_coarse_row != Some(y / 2) {
+                        let coarse = &self.coarse[y / 2 * coarse_row..(y / 2 + 1) * coarse_row];
+                        kup(coarse, self.coarse_width, up_layer, Epilogue::Relu, up_pair);
+                        upsampled_coarse_row = Some(y / 2);
+                    }
+                    let up = &up_pair[(y % 2) * width * n..(y % 2 + 1) * width * n];
+                    let skip = &self.skip[y * width * n..(y + 1) * width * n];
+                    match &mut dst {
+                        LayerOut::Staged(o) => {
+                            stage_row(Concat::pair(skip, n, up, n), width, &mut o[i * row_len..(i + 1) * row_len])
+                        }
+                        LayerOut::Map(o) => {
+                            // A link too narrow to stage holds fp32 rows: the pairs side by side.
+                            let o = &mut o[i * row_len..(i + 1) * row_len];
+                            for (x, pixel) in o.chunks_exact_mut(2 * n).enumerate() {
+                                pixel[..n].copy_from_slice(&skip[x * n..(x + 1) * n]);
+                                pixel[n..].copy_from_slice(&up[x * n..(x + 1) * n]);
+                            }
+                        }
+                    }
+                }
+            });
+            merged.fill(rows.grow(1, height), |todo, dst| merge_in.feed(kernels, merge, todo, width, dst));
+            let row_len = width * refine.cout;
+            let refined = match out.as_deref_mut() {
+                Some(map) => &mut map[(rows.start - span.start) * row_len..(rows.end - span.start) * row_len],
+                None => &mut third[..rows.len() * row_len],
             };
             merged.feed(kernels, refine, rows, width, LayerOut::Map(refined));
             sink(rows, refined);

@@ -110,7 +110,8 @@ fn fast_path_is_bitwise_independent_of_threads_and_probing() {
     if !amx() {
         return;
     }
-    for case in ["synth_37x261", "synth_61x285"] {
+    // min_32x32: maps so narrow that the up paths' staged links fall back to fp32 rows.
+    for case in ["synth_37x261", "synth_61x285", "min_32x32"] {
         let Some(dir) = golden_case(case) else { return };
         let (l, r) = pair(&dir);
         let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();

@@ -18,7 +18,7 @@ use fdscs_kernels::amx::int8::{
     Enc0Int8, JOB_PIXELS, enc0_int8, enc0_int8_reference, enc0_int8_staged, enc0_int8_staged_reference, raw_costs,
     raw_costs_reference,
 };
-use fdscs_kernels::amx::{bf16_to_f32, f32_to_bf16};
+use fdscs_kernels::amx::{bf16_to_f32, f32_to_bf16, stage_row, stage_row_reference};
 use fdscs_kernels::conv1x1::conv1x1_reference;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume_reference};
 use fdscs_kernels::{Concat, ConvWeights, Epilogue};
@@ -80,6 +80,23 @@ proptest! {
 
 proptest! {
     #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// Staging one row from two maps (pure conversion, runs without AMX): bit
+    /// for bit the reference's layout and rounding, every element written
+    /// (the output starts as bf16 NaNs), on channel splits around the K step.
+    #[test]
+    fn stage_row_is_bit_exact(width in prop::sample::select(EDGE_SIZES.to_vec()),
+                              first in prop::sample::select(vec![1usize, 3, 16, 31, 32, 33, 48]),
+                              second in prop::sample::select(vec![0usize, 1, 16, 31, 32, 33, 48]), seed: u64) {
+        let mut r = rng(seed);
+        let (a, b) = (floats(&mut r, width * first), floats(&mut r, width * second));
+        let src = Concat::pair(&a, first, &b, second);
+        let len = staged_row_len(width, first + second);
+        let (mut got, mut want) = (vec![0x7fc0u16; len], vec![0x7fc0u16; len]);
+        stage_row(src, width, &mut got);
+        stage_row_reference(src, width, &mut want);
+        prop_assert_eq!(got, want);
+    }
 
     #[test]
     fn conv1x1_bf16_matches(pixels in prop::sample::select(EDGE_SIZES.to_vec()),

@@ -21,7 +21,7 @@ pub mod int8;
 mod stage;
 mod tiles;
 
-pub use stage::{bf16_to_f32, f32_to_bf16};
+pub use stage::{bf16_to_f32, f32_to_bf16, stage_row, stage_row_reference};
 pub use tiles::{DISABLE_ENV, available};
 
 /// Channels per K step of a bf16 tile (32 × 2 bytes = one 64-byte tile row).

@@ -152,17 +152,52 @@ pub(crate) fn stage_rows(
         let y = (row0 + r).wrapping_sub(1);
         if y >= height {
             row.fill(0);
-            continue;
-        }
-        row[..padded].fill(0);
-        if let Some(map) = contiguous(src, c0, padded) {
-            let pixels = &map[y * width * padded..(y + 1) * width * padded];
-            round_run(pixels, &mut row[padded..(width + 1) * padded]);
         } else {
-            stage_pixels(src, c0, y * width, width, padded, &mut row[padded..(width + 1) * padded]);
+            stage_one_row(src, c0, y, width, padded, row);
         }
-        row[(width + 1) * padded..].fill(0);
     }
+}
+
+/// Channels `c0 .. c0 + padded` of map row `y` of `src` as one staged row
+/// (`row`: whole columns of `padded` elements): column `x + 1` holds pixel
+/// `x`; column 0 and the columns past `width` are zero.
+#[inline(always)]
+fn stage_one_row(src: &Concat, c0: usize, y: usize, width: usize, padded: usize, row: &mut [u16]) {
+    row[..padded].fill(0);
+    if let Some(map) = contiguous(src, c0, padded) {
+        let pixels = &map[y * width * padded..(y + 1) * width * padded];
+        round_run(pixels, &mut row[padded..(width + 1) * padded]);
+    } else {
+        stage_pixels(src, c0, y * width, width, padded, &mut row[padded..(width + 1) * padded]);
+    }
+    row[(width + 1) * padded..].fill(0);
+}
+
+/// Stages one row of `width` pixels — all of `src`, whose maps hold just that
+/// row — into `out`, one staged row as a 3×3 layer's tiles read it
+/// ([`super::conv::staged_row_len`]`(width, src.channels())` elements; column
+/// `x + 1` holds pixel `x`, rounded to bf16; the border columns and the
+/// channels past `src.channels()` zero). For inputs a driver assembles row by
+/// row, e.g. a merge layer's `[skip, upsampled]`.
+pub fn stage_row(src: Concat, width: usize, out: &mut [u16]) {
+    let padded = super::padded_channels(src.channels());
+    assert_eq!(src.first.len(), width * src.first_channels, "first map: one row");
+    assert_eq!(src.second.len(), width * src.second_channels, "second map: one row");
+    assert_eq!(out.len(), super::conv::staged_row_len(width, src.channels()), "one staged row");
+    stage_one_row(&src, 0, 0, width, padded, out);
+}
+
+/// Reference of [`stage_row`]: each value rounded alone, at its layout position.
+pub fn stage_row_reference(src: Concat, width: usize, out: &mut [u16]) {
+    let channels = src.channels();
+    let values: Vec<f32> = (0..width * channels)
+        .map(|i| {
+            let (p, c) = (i / channels, i % channels);
+            let (ca, cb) = (src.first_channels, src.second_channels);
+            if c < ca { src.first[p * ca + c] } else { src.second[p * cb + c - ca] }
+        })
+        .collect();
+    super::conv::StagedLayout::Rows { width }.stage(&values, channels, out);
 }
 
 /// The head channels of all nine taps of each output pixel, im2col'd: for
