@@ -222,8 +222,26 @@ pub(crate) fn stage_head_taps(
     for r in 0..rows + 2 {
         let dst = &mut rows_scratch[r * line..(r + 1) * line];
         let y = (row0 + r).wrapping_sub(1);
-        dst.fill(0);
-        if y < height {
+        if y >= height {
+            dst.fill(0);
+        } else if src.first_channels == head {
+            // The head is the whole first map (FDSCS's lrl): one run a row.
+            dst[..head].fill(0);
+            round_run(&src.first[y * width * head..(y + 1) * width * head], &mut dst[head..(width + 1) * head]);
+            dst[(width + 1) * head..].fill(0);
+        } else if head < src.first_channels {
+            // A prefix of each pixel of the first map (a padded [lrl, context] window).
+            let ca = src.first_channels;
+            dst[..head].fill(0);
+            let pixels = &src.first[y * width * ca..(y + 1) * width * ca];
+            for (px, from) in dst[head..(width + 1) * head].chunks_exact_mut(head).zip(pixels.chunks_exact(ca)) {
+                for (d, &v) in px.iter_mut().zip(from) {
+                    *d = f32_to_bf16(v);
+                }
+            }
+            dst[(width + 1) * head..].fill(0);
+        } else {
+            dst.fill(0);
             for x in 0..width {
                 stage_channels(src, y * width + x, 0, &mut dst[(x + 1) * head..(x + 2) * head]);
             }
