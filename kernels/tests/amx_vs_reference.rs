@@ -140,7 +140,7 @@ proptest! {
     #[test]
     fn staged_links_match(height in 1usize..10, width in prop::sample::select(EDGE_SIZES.to_vec()),
                           cin in prop::sample::select(vec![1usize, 16, 32, 48, 64]),
-                          cout in prop::sample::select(vec![16usize, 32, 48, 64, 80]),
+                          cout in prop::sample::select(vec![16usize, 17, 32, 40, 48, 64, 80]),
                           exact: bool, epi: u8, seed: u64, band in 0usize..3) {
         if !amx() { return Ok(()); }
         let mut r = rng(seed);
@@ -204,7 +204,7 @@ proptest! {
     /// storing straight into the next layer's staged input.
     #[test]
     fn staged_1x1_links_match(pixels in 1usize..70, cin in prop::sample::select(vec![16usize, 32, 48, 96, 192]),
-                              cout in prop::sample::select(vec![16usize, 32, 48, 96]),
+                              cout in prop::sample::select(vec![16usize, 17, 32, 33, 48, 96]),
                               exact: bool, epi: u8, seed: u64) {
         if !amx() { return Ok(()); }
         let mut r = rng(seed);

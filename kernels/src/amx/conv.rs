@@ -225,9 +225,22 @@ pub fn conv1x1_bf16_staged(staged: &[u16], pixels: usize, w: &ConvWeights, epilo
             let padded = padded_channels(cout);
             assert_eq!(o.len(), staged_flat_len(pixels, cout), "staged output size");
             zero_flat_padding(o, pixels, cout);
-            gemm_1x1_staged(staged, pixels, w, epilogue, |p, co, values| {
-                let n = (cout - co).min(LANES);
-                round_run(&values[..n], &mut o[p * padded + co..p * padded + co + n]);
+            gemm_1x1_tiles(staged, pixels, w, epilogue, |p0, co, n, tiles| match tiles {
+                // Two whole blocks: each pixel's 32 channels rounded and stored at once.
+                [a, b] if cout - co >= 2 * LANES => Finished::for_row_pairs([a, b], n, |i, low, high| {
+                    let at = (p0 + i) * padded + co;
+                    store_bf16_pair(low, high, &mut o[at..at + 2 * LANES]);
+                }),
+                _ => {
+                    for (j, tile) in tiles.iter().enumerate() {
+                        let c = co + j * LANES;
+                        let lanes = (cout - c).min(LANES);
+                        tile.for_rows(n, |i, values| {
+                            let at = (p0 + i) * padded + c;
+                            round_run(&values[..lanes], &mut o[at..at + lanes]);
+                        });
+                    }
+                }
             });
         }
     }
@@ -320,13 +333,31 @@ fn gemm_1x1(
     });
 }
 
-/// The tile jobs of a 1×1 layer on a staged input.
+/// The tile jobs of a 1×1 layer on a staged input, every finished 16-channel
+/// group handed to `emit(pixel, first channel, values)`.
 fn gemm_1x1_staged(
     staged: &[u16],
     pixels: usize,
     w: &ConvWeights,
     epilogue: Epilogue,
     mut emit: impl FnMut(usize, usize, &[f32; 16]),
+) {
+    gemm_1x1_tiles(staged, pixels, w, epilogue, |p0, co, n, tiles| {
+        for (j, tile) in tiles.iter().enumerate() {
+            tile.for_rows(n, |i, values| emit(p0 + i, co + j * LANES, values));
+        }
+    });
+}
+
+/// The tile jobs of a 1×1 layer on a staged input, the finished tiles of each
+/// block pair handed over together: `emit(first pixel, first channel, pixels
+/// to keep (≤ 16), the one or two blocks' tiles)`.
+fn gemm_1x1_tiles(
+    staged: &[u16],
+    pixels: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    mut emit: impl FnMut(usize, usize, usize, &[Finished]),
 ) {
     let padded = padded_channels(w.cin);
     let pixels_padded = pixels.div_ceil(JOB_PIXELS) * JOB_PIXELS;
@@ -338,9 +369,9 @@ fn gemm_1x1_staged(
         staged,
         pixels_padded / JOB_PIXELS,
         |job, s| job * JOB_PIXELS * padded + s * BF16_CHANNELS_PER_STEP,
-        |job, p0, co, tile| {
+        |job, p0, co, tiles| {
             let p0 = job * JOB_PIXELS + p0;
-            tile.for_rows(pixels.saturating_sub(p0), |i, values| emit(p0 + i, co, values));
+            emit(p0, co, pixels.saturating_sub(p0).min(PIXELS_PER_TILE), tiles);
         },
     );
 }
@@ -542,7 +573,7 @@ fn row_pair_emitter<'o>(
     width: usize,
     cout: usize,
     groups16: usize,
-) -> impl FnMut(usize, usize, usize, &Finished) + 'o {
+) -> impl FnMut(usize, usize, usize, &[Finished]) + 'o {
     if let LayerOut::Staged(staged) = out {
         let (columns, padded) = (staged_columns(width), padded_channels(cout));
         for row in staged.chunks_exact_mut(columns * padded) {
@@ -555,22 +586,39 @@ fn row_pair_emitter<'o>(
             }
         }
     }
-    move |job: usize, half: usize, co: usize, tile: &Finished| {
+    move |job: usize, half: usize, co: usize, tiles: &[Finished]| {
         let (r, x0) = (2 * (job / groups16) + half, (job % groups16) * PIXELS_PER_TILE);
         if r >= rows {
             return;
         }
         match out {
             LayerOut::Map(o) => {
-                let base = (r * width + x0) * cout + co;
-                tile.for_rows(width - x0, |i, values| store16(o, base + i * cout, values, cout - co));
+                for (j, tile) in tiles.iter().enumerate() {
+                    let c = co + j * LANES;
+                    let base = (r * width + x0) * cout + c;
+                    tile.for_rows(width - x0, |i, values| store16(o, base + i * cout, values, cout - c));
+                }
             }
             LayerOut::Staged(o) => {
                 let padded = padded_channels(cout);
                 let base = (r * staged_columns(width) + x0 + 1) * padded + co;
-                tile.for_rows(width - x0, |i, values| {
-                    round_run(values, &mut o[base + i * padded..base + i * padded + LANES]);
-                });
+                match tiles {
+                    // Two whole blocks: each pixel's 32 channels rounded and stored at once.
+                    [a, b] if cout - co >= 2 * LANES => Finished::for_row_pairs([a, b], width - x0, |i, low, high| {
+                        let at = base + i * padded;
+                        store_bf16_pair(low, high, &mut o[at..at + 2 * LANES]);
+                    }),
+                    _ => {
+                        for (j, tile) in tiles.iter().enumerate() {
+                            // Only the layer's channels: the padding ones stay zero.
+                            let lanes = (cout - co - j * LANES).min(LANES);
+                            tile.for_rows(width - x0, |i, values| {
+                                let at = base + j * LANES + i * padded;
+                                round_run(&values[..lanes], &mut o[at..at + lanes]);
+                            });
+                        }
+                    }
+                }
             }
         }
     }
@@ -720,6 +768,55 @@ impl Finished<'_> {
             Epilogue::ReluAfterOffset(o) => each(self, n, |v| (v + f32x16::splat(o)).max(f32x16::ZERO), &mut store),
         }
     }
+
+    /// As [`Finished::for_rows`] for the tiles of two adjacent output blocks
+    /// (same pixels, same epilogue): `store(pixel, first block's 16 values,
+    /// second block's)`, so that a consumer can round the 32 channels to bf16
+    /// with one `vcvtne2ps2bf16` and one 64-byte store.
+    #[inline(always)]
+    fn for_row_pairs(pair: [&Finished; 2], n: usize, mut store: impl FnMut(usize, f32x16, f32x16)) {
+        #[inline(always)]
+        fn each(
+            pair: [&Finished; 2],
+            n: usize,
+            f: impl Fn(f32x16) -> f32x16,
+            store: &mut impl FnMut(usize, f32x16, f32x16),
+        ) {
+            let [a, b] = pair;
+            for (i, (ra, rb)) in a.tile.iter().zip(b.tile.iter()).take(n).enumerate() {
+                store(i, f(f32x16::from(*ra) + a.bias), f(f32x16::from(*rb) + b.bias));
+            }
+        }
+        match pair[0].epilogue {
+            Epilogue::Relu => each(pair, n, |v| v.max(f32x16::ZERO), &mut store),
+            Epilogue::Linear => each(pair, n, |v| v, &mut store),
+            Epilogue::ReluAfterOffset(o) => each(pair, n, |v| (v + f32x16::splat(o)).max(f32x16::ZERO), &mut store),
+        }
+    }
+}
+
+/// 32 values rounded to bf16 (as [`f32_to_bf16`] does) into `dst`: `low` the
+/// first 16, `high` the next; one `vcvtne2ps2bf16` with AVX512-BF16.
+#[inline(always)]
+fn store_bf16_pair(low: f32x16, high: f32x16, dst: &mut [u16]) {
+    let dst: &mut [u16; 32] = dst.try_into().expect("32 channels");
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512bf16"))]
+    {
+        use std::arch::x86_64::{__m512, __m512bh, _mm512_cvtne2ps_pbh};
+        // SAFETY: the target feature is enabled at compile time (cfg); f32x16 and
+        // __m512 are both 64 plain bytes, and __m512bh and [u16; 32] too.
+        unsafe {
+            let packed: __m512bh = _mm512_cvtne2ps_pbh(
+                std::mem::transmute::<f32x16, __m512>(high),
+                std::mem::transmute::<f32x16, __m512>(low),
+            );
+            *dst = std::mem::transmute::<__m512bh, [u16; 32]>(packed);
+        }
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512bf16")))]
+    for (d, v) in dst.iter_mut().zip(low.to_array().into_iter().chain(high.to_array())) {
+        *d = f32_to_bf16(v);
+    }
 }
 
 /// What every tile job of one call shares.
@@ -746,7 +843,7 @@ impl Jobs<'_> {
         a: &[u16],
         jobs: usize,
         at: impl Fn(usize, usize) -> usize,
-        mut emit: impl FnMut(usize, usize, usize, &Finished),
+        mut emit: impl FnMut(usize, usize, usize, &[Finished]),
     ) {
         if jobs == 0 {
             return;
@@ -765,21 +862,22 @@ impl Jobs<'_> {
                 // every step; `at` increases with the job); `run_with` vouches for B.
                 unsafe { self.accumulate(a.as_ptr(), &|s| at(job, s), b, next_block, two, acc) }
             },
-            |job, half, co, tile| emit(job, half_pixels(half), co, tile),
+            |job, half, co, tiles| emit(job, half_pixels(half), co, tiles),
         );
     }
 
     /// The frame of every call: chunks of jobs, block pairs, then each job's
     /// `accumulate(job, B tiles of the pair's first block, elements to the
     /// second block's, two blocks?, accumulators)` and the epilogue; `emit(job,
-    /// half (accumulator tile 0 or 1 of a block), first channel, tile)`.
+    /// half (accumulator tile 0 or 1 of a block), first channel, the tiles of
+    /// the pair's one or two blocks)`.
     #[inline(always)]
     fn run_with(
         &self,
         _tiles: &TileScope,
         jobs: usize,
         accumulate: impl Fn(usize, *const u16, usize, bool, &mut [[f32; 256]; 4]),
-        mut emit: impl FnMut(usize, usize, usize, &Finished),
+        mut emit: impl FnMut(usize, usize, usize, &[Finished]),
     ) {
         let w = self.w;
         assert!(!w.tiles.is_empty(), "AMX kernel without packed tiles (call ConvWeights::pack_tiles)");
@@ -800,15 +898,13 @@ impl Jobs<'_> {
                     // The live TileScope `_tiles` configures the tiles `accumulate` uses.
                     let acc = &mut acc.0;
                     accumulate(job, b, tiles_per_block, two, acc);
-                    for j in 0..1 + usize::from(two) {
-                        for half in 0..2 {
-                            let tile = Finished {
-                                tile: bytemuck::cast_ref(&acc[2 * j + half]),
-                                bias: bias[j],
-                                epilogue: self.epilogue,
-                            };
-                            emit(job, half, (b0 + j) * LANES, &tile);
-                        }
+                    for half in 0..2 {
+                        let tiles: [Finished; 2] = std::array::from_fn(|j| Finished {
+                            tile: bytemuck::cast_ref(&acc[2 * j + half]),
+                            bias: bias[j],
+                            epilogue: self.epilogue,
+                        });
+                        emit(job, half, b0 * LANES, &tiles[..1 + usize::from(two)]);
                     }
                 }
             }
@@ -821,7 +917,8 @@ impl Jobs<'_> {
     /// second only once — 4 A loads for 12 multiply-accumulates a (dx, step),
     /// against 6 with jobs along a row (the tile unit is load-bound here).
     /// Job `j`'s top-left staged pixel is `a[base(j)]`; staged rows are `row`
-    /// elements apart; `emit(job, output row in pair (0 or 1), channel, tile)`.
+    /// elements apart; `emit(job, output row in pair (0 or 1), first channel,
+    /// the tiles of the pair's one or two blocks)`.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn run_row_pairs(
@@ -832,7 +929,7 @@ impl Jobs<'_> {
         base: impl Fn(usize) -> usize,
         row: usize,
         head: Option<(&dyn Fn(usize) -> usize, usize)>,
-        emit: impl FnMut(usize, usize, usize, &Finished),
+        emit: impl FnMut(usize, usize, usize, &[Finished]),
     ) {
         if jobs == 0 {
             return;
