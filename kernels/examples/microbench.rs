@@ -59,7 +59,7 @@ fn main() {
     println!("conv3x3 {cin}->{cout} {h}x{wd}: {:.1} GMAC/s", (reps * h * wd * 9 * cin * cout) as f64 / s / 1e9);
 }
 
-/// enc0 on int8 tiles over 128 raw-cost pixels: the median of 15 rounds, per 32-pixel job.
+/// enc0 on int8 tiles over 128 raw-cost pixels into enc1's staged input: the median of 15 rounds, per 32-pixel job.
 fn enc0_int8(w: &ConvWeights) {
     const TILE: usize = 128;
     let quantised = amx::int8::Enc0Int8::new(w);
@@ -67,9 +67,10 @@ fn enc0_int8(w: &ConvWeights) {
     for (i, r) in raw.iter_mut().enumerate() {
         *r = (i * 7 % 25) as u8;
     }
-    let mut out = vec![0.0f32; TILE * w.cout];
+    // Into enc1's staged input, as the fast path runs it.
+    let mut out = vec![0u16; amx::conv::staged_flat_len(TILE, w.cout)];
     let per_call = median_ns(|| {
-        amx::int8::enc0_int8(&raw, TILE, &quantised, &mut out);
+        amx::int8::enc0_int8_staged(&raw, TILE, &quantised, &mut out);
         std::hint::black_box(&out);
     });
     let job = per_call / (TILE / amx::int8::JOB_PIXELS) as f64;

@@ -244,7 +244,7 @@ proptest! {
     }
 
     #[test]
-    fn enc0_int8_staged_is_bit_exact(pixels in 1usize..70, cout in prop::sample::select(vec![16usize, 48, 192]),
+    fn enc0_int8_staged_is_bit_exact(pixels in 1usize..70, cout in prop::sample::select(vec![16usize, 17, 33, 40, 48, 192]),
                                      seed: u64) {
         if !amx() { return Ok(()); }
         let mut r = rng(seed);
@@ -290,7 +290,7 @@ proptest! {
     }
 
     #[test]
-    fn enc0_int8_is_bit_exact(pixels in 1usize..70, cout in prop::sample::select(vec![16usize, 32, 48, 192]), seed: u64) {
+    fn enc0_int8_is_bit_exact(pixels in 1usize..70, cout in prop::sample::select(vec![16usize, 17, 32, 33, 48, 192]), seed: u64) {
         if !amx() { return Ok(()); }
         let mut r = rng(seed);
         let w = Enc0Int8::new(&tiled(&mut r, 1, FEATURES, cout, false));

@@ -9,7 +9,7 @@
 //! differ in the last bits for ~20 % of outputs), so random data compare within
 //! a dot-product bound and multiples of 0.25 compare exactly.
 
-use super::stage::{f32_to_bf16, round_run, stage_flat, stage_head_taps, stage_rows};
+use super::stage::{f32_to_bf16, round_pair, round_run, stage_flat, stage_head_taps, stage_rows};
 use super::tiles::TileScope;
 use super::{B_TILE_ELEMENTS, BF16_CHANNELS_PER_STEP, PIXELS_PER_TILE, padded_channels};
 use crate::aligned::OnCacheLine;
@@ -229,7 +229,7 @@ pub fn conv1x1_bf16_staged(staged: &[u16], pixels: usize, w: &ConvWeights, epilo
                 // Two whole blocks: each pixel's 32 channels rounded and stored at once.
                 [a, b] if cout - co >= 2 * LANES => Finished::for_row_pairs([a, b], n, |i, low, high| {
                     let at = (p0 + i) * padded + co;
-                    store_bf16_pair(low, high, &mut o[at..at + 2 * LANES]);
+                    round_pair(low, high, &mut o[at..at + 2 * LANES]);
                 }),
                 _ => {
                     for (j, tile) in tiles.iter().enumerate() {
@@ -606,7 +606,7 @@ fn row_pair_emitter<'o>(
                     // Two whole blocks: each pixel's 32 channels rounded and stored at once.
                     [a, b] if cout - co >= 2 * LANES => Finished::for_row_pairs([a, b], width - x0, |i, low, high| {
                         let at = base + i * padded;
-                        store_bf16_pair(low, high, &mut o[at..at + 2 * LANES]);
+                        round_pair(low, high, &mut o[at..at + 2 * LANES]);
                     }),
                     _ => {
                         for (j, tile) in tiles.iter().enumerate() {
@@ -792,30 +792,6 @@ impl Finished<'_> {
             Epilogue::Linear => each(pair, n, |v| v, &mut store),
             Epilogue::ReluAfterOffset(o) => each(pair, n, |v| (v + f32x16::splat(o)).max(f32x16::ZERO), &mut store),
         }
-    }
-}
-
-/// 32 values rounded to bf16 (as [`f32_to_bf16`] does) into `dst`: `low` the
-/// first 16, `high` the next; one `vcvtne2ps2bf16` with AVX512-BF16.
-#[inline(always)]
-fn store_bf16_pair(low: f32x16, high: f32x16, dst: &mut [u16]) {
-    let dst: &mut [u16; 32] = dst.try_into().expect("32 channels");
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512bf16"))]
-    {
-        use std::arch::x86_64::{__m512, __m512bh, _mm512_cvtne2ps_pbh};
-        // SAFETY: the target feature is enabled at compile time (cfg); f32x16 and
-        // __m512 are both 64 plain bytes, and __m512bh and [u16; 32] too.
-        unsafe {
-            let packed: __m512bh = _mm512_cvtne2ps_pbh(
-                std::mem::transmute::<f32x16, __m512>(high),
-                std::mem::transmute::<f32x16, __m512>(low),
-            );
-            *dst = std::mem::transmute::<__m512bh, [u16; 32]>(packed);
-        }
-    }
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512bf16")))]
-    for (d, v) in dst.iter_mut().zip(low.to_array().into_iter().chain(high.to_array())) {
-        *d = f32_to_bf16(v);
     }
 }
 

@@ -1,6 +1,7 @@
 //! bf16 rounding and the staging of fp32 rows into zero-padded bf16 tile rows.
 
 use crate::Concat;
+use wide::f32x16;
 
 /// fp32 → bf16, round to nearest even; subnormals become zero (AMX treats bf16
 /// subnormal inputs as zero, so the references see what the tiles see).
@@ -57,6 +58,30 @@ pub(crate) fn round_run(src: &[f32], dst: &mut [u16]) {
     }
     for (d, &s) in dst[done..].iter_mut().zip(&src[done..]) {
         *d = f32_to_bf16(s);
+    }
+}
+
+/// 32 values rounded to bf16 (as [`f32_to_bf16`] does) into `dst`: `low` the
+/// first 16, `high` the next; one `vcvtne2ps2bf16` with AVX512-BF16.
+#[inline(always)]
+pub(crate) fn round_pair(low: f32x16, high: f32x16, dst: &mut [u16]) {
+    let dst: &mut [u16; 32] = dst.try_into().expect("32 channels");
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512bf16"))]
+    {
+        use std::arch::x86_64::{__m512, __m512bh, _mm512_cvtne2ps_pbh};
+        // SAFETY: the target feature is enabled at compile time (cfg); f32x16 and
+        // __m512 are both 64 plain bytes, and __m512bh and [u16; 32] too.
+        unsafe {
+            let packed: __m512bh = _mm512_cvtne2ps_pbh(
+                std::mem::transmute::<f32x16, __m512>(high),
+                std::mem::transmute::<f32x16, __m512>(low),
+            );
+            *dst = std::mem::transmute::<__m512bh, [u16; 32]>(packed);
+        }
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512bf16")))]
+    for (d, v) in dst.iter_mut().zip(low.to_array().into_iter().chain(high.to_array())) {
+        *d = f32_to_bf16(v);
     }
 }
 
