@@ -134,6 +134,10 @@ struct LinkKernels {
     conv1x1_from_staged: fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut),
     /// One row of fp32 maps into one staged row (`fdscs_kernels::amx::stage_row`).
     stage_row: fn(Concat, usize, &mut [u16]),
+    /// The same with the first map already bf16 (`…::stage_row_bf16_f32`).
+    stage_row_bf16_f32: StageRowBf16F32,
+    /// fp32 rows rounded to bf16 (`…::round_to_bf16`).
+    round_to_bf16: fn(&[f32], &mut [u16]),
 }
 type RawCostKernel = fn(CostSide, CostSide, usize, usize, usize, &mut [u8], &mut [u32]);
 /// enc0 on int8, into enc1's staged bf16 input.
@@ -153,6 +157,8 @@ impl Kernels {
                     from_staged: amx::conv3x3_bf16_staged,
                     conv1x1_from_staged: amx::conv1x1_bf16_staged,
                     stage_row: fdscs_kernels::amx::stage_row,
+                    stage_row_bf16_f32: fdscs_kernels::amx::stage_row_bf16_f32,
+                    round_to_bf16: fdscs_kernels::amx::round_to_bf16,
                 }),
                 int8_enc0: Some((int8::raw_costs, int8::enc0_int8_staged)),
                 ..exact
@@ -166,6 +172,8 @@ impl Kernels {
                     from_staged: amx::conv3x3_bf16_staged_reference,
                     conv1x1_from_staged: amx::conv1x1_bf16_staged_reference,
                     stage_row: fdscs_kernels::amx::stage_row_reference,
+                    stage_row_bf16_f32: fdscs_kernels::amx::stage_row_bf16_f32_reference,
+                    round_to_bf16: fdscs_kernels::amx::round_to_bf16_reference,
                 }),
                 int8_enc0: Some((int8::raw_costs_reference, int8::enc0_int8_staged_reference)),
                 ..exact
@@ -815,8 +823,22 @@ impl Frame<'_, '_> {
                     conv_into(kernels, u1u1, Concat::single(padded.rows(src_rows), 35), src_rows, pw, out, todo);
                 });
                 let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
-                first.feed(kernels, u2, rows, pw, LayerOut::Map(out));
-                pool_band(kernels, out, rows, c0, pw, 32, pooled.as_deref_mut());
+                match kernels.links.filter(|_| !probing) {
+                    // Fast path: the band in cache for the pool, skip₅ stored as bf16
+                    // (each row in the first half of its fp32 slot; `SkipRows`).
+                    Some(links) => {
+                        let band = &mut s.third[..rows.len() * row_len];
+                        first.feed(kernels, u2, rows, pw, LayerOut::Map(band));
+                        pool_band(kernels, band, rows, c0, pw, 32, pooled.as_deref_mut());
+                        for (slot, row) in out.chunks_exact_mut(row_len).zip(band.chunks_exact(row_len)) {
+                            (links.round_to_bf16)(row, &mut bytemuck::cast_slice_mut(slot)[..row_len]);
+                        }
+                    }
+                    None => {
+                        first.feed(kernels, u2, rows, pw, LayerOut::Map(out));
+                        pool_band(kernels, out, rows, c0, pw, 32, pooled.as_deref_mut());
+                    }
+                }
             }
         });
         self.profile.push(StageTime { name: "pad+u1u1_5+u2_5+pool", time: start.elapsed(), macs });
@@ -870,6 +892,7 @@ impl Frame<'_, '_> {
                 height: l.height,
                 width: l.width,
                 probing: false,
+                skip_bf16: false,
             };
             let [up_layer, merge, refine] = path.layers;
             let (fine, coarse_pixels) = (l.height * l.width, lower.height * lower.width);
@@ -975,6 +998,8 @@ impl Frame<'_, '_> {
             height: ph,
             width: pw,
             probing: self.probe.is_some(),
+            // As the head stored it (`Frame::unet`).
+            skip_bf16: self.kernels.links.is_some() && self.probe.is_none(),
         };
         // The half-res disparity of the refined rows inside the crop; `out_rows`
         // starts at padded row `first`.
@@ -1039,6 +1064,10 @@ fn pool_band(
     }
 }
 
+/// Signature of `fdscs_kernels::amx::stage_row_bf16_f32`: (bf16 map, its
+/// channels, fp32 map, its channels, width, staged row).
+type StageRowBf16F32 = fn(&[u16], usize, &[f32], usize, usize, &mut [u16]);
+
 /// Signature of the 3×3 kernels.
 type Conv3x3Kernel = fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [f32], usize);
 
@@ -1074,6 +1103,9 @@ struct UpPath<'a> {
     width: usize,
     /// Probing: fp32 links, so that the merged map can be read whole.
     probing: bool,
+    /// `skip` holds each row as bf16 in the first half of its fp32 slot (level
+    /// 5 on the fast path, see [`Frame::unet`]); read by the staged path only.
+    skip_bf16: bool,
 }
 
 impl UpPath<'_> {
@@ -1092,6 +1124,7 @@ impl UpPath<'_> {
         if self.kernels.links.is_some() && !self.probing {
             return self.stream_staged(span, band_rows, s, out, sink);
         }
+        assert!(!self.skip_bf16, "a bf16 skip map is read by the staged path");
         let [up_layer, merge, refine] = self.layers;
         let (height, width, n) = (self.height, self.width, merge.cin / 2);
         let coarse_row = self.coarse_width * up_layer.cin;
@@ -1143,7 +1176,7 @@ impl UpPath<'_> {
         let (height, width, n) = (self.height, self.width, merge.cin / 2);
         let coarse_row = self.coarse_width * up_layer.cin;
         let (kernels, kup) = (self.kernels, self.kernels.learned_upsampling);
-        let stage_row = kernels.links.expect("the staged up path runs with links").stage_row;
+        let links = kernels.links.expect("the staged up path runs with links");
         let BandScratch { first, second, third, up_pair } = s;
         let up_pair = &mut up_pair[..2 * width * n];
         let mut upsampled_coarse_row = None;
@@ -1167,11 +1200,19 @@ impl UpPath<'_> {
                     let skip = &self.skip[y * width * n..(y + 1) * width * n];
                     match &mut dst {
                         LayerOut::Staged(o) => {
-                            stage_row(Concat::pair(skip, n, up, n), width, &mut o[i * row_len..(i + 1) * row_len])
+                            let o = &mut o[i * row_len..(i + 1) * row_len];
+                            if self.skip_bf16 {
+                                let skip = &bytemuck::cast_slice::<f32, u16>(skip)[..width * n];
+                                (links.stage_row_bf16_f32)(skip, n, up, n, width, o);
+                            } else {
+                                (links.stage_row)(Concat::pair(skip, n, up, n), width, o);
+                            }
                         }
                         LayerOut::Map(o) => {
                             // A link too narrow to stage holds fp32 rows: the pairs side by side.
                             let o = &mut o[i * row_len..(i + 1) * row_len];
+                            // (Level 5's link always stages: `BandScratch` sizes it so.)
+                            assert!(!self.skip_bf16, "a bf16 skip map meets a staged merge link");
                             for (x, pixel) in o.chunks_exact_mut(2 * n).enumerate() {
                                 pixel[..n].copy_from_slice(&skip[x * n..(x + 1) * n]);
                                 pixel[n..].copy_from_slice(&up[x * n..(x + 1) * n]);

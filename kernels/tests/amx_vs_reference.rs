@@ -18,7 +18,10 @@ use fdscs_kernels::amx::int8::{
     Enc0Int8, JOB_PIXELS, enc0_int8, enc0_int8_reference, enc0_int8_staged, enc0_int8_staged_reference, raw_costs,
     raw_costs_reference,
 };
-use fdscs_kernels::amx::{bf16_to_f32, f32_to_bf16, stage_row, stage_row_reference};
+use fdscs_kernels::amx::{
+    bf16_to_f32, f32_to_bf16, round_to_bf16, round_to_bf16_reference, stage_row, stage_row_bf16_f32,
+    stage_row_bf16_f32_reference, stage_row_reference,
+};
 use fdscs_kernels::conv1x1::conv1x1_reference;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume_reference};
 use fdscs_kernels::{Concat, ConvWeights, Epilogue};
@@ -84,6 +87,40 @@ proptest! {
     /// Staging one row from two maps (pure conversion, runs without AMX): bit
     /// for bit the reference's layout and rounding, every element written
     /// (the output starts as bf16 NaNs), on channel splits around the K step.
+    /// Rounding a run to bf16: bit for bit the scalar rule, on lengths around
+    /// the 32- and 16-value vector steps, ties and subnormals included.
+    #[test]
+    fn round_to_bf16_is_bit_exact(len in 0usize..100, seed: u64) {
+        let mut r = rng(seed);
+        let mut x = floats(&mut r, len);
+        for (i, v) in x.iter_mut().enumerate() {
+            match i % 7 {
+                0 => *v = 1.0 + 2f32.powi(-8) * (i % 3) as f32, // ties and near-ties
+                1 => *v = f32::from_bits(0x0000_1234 + i as u32), // subnormal
+                _ => {}
+            }
+        }
+        let (mut got, mut want) = (vec![0x7fc0u16; len], vec![0x7fc0u16; len]);
+        round_to_bf16(&x, &mut got);
+        round_to_bf16_reference(&x, &mut want);
+        prop_assert_eq!(got, want);
+    }
+
+    /// The same with the first map already bf16 (copied, not re-rounded).
+    #[test]
+    fn stage_row_bf16_f32_is_bit_exact(width in prop::sample::select(EDGE_SIZES.to_vec()),
+                                       first in prop::sample::select(vec![1usize, 16, 31, 32, 48]),
+                                       second in prop::sample::select(vec![1usize, 16, 31, 32, 33]), seed: u64) {
+        let mut r = rng(seed);
+        let a: Vec<u16> = floats(&mut r, width * first).into_iter().map(f32_to_bf16).collect();
+        let b = floats(&mut r, width * second);
+        let len = staged_row_len(width, first + second);
+        let (mut got, mut want) = (vec![0x7fc0u16; len], vec![0x7fc0u16; len]);
+        stage_row_bf16_f32(&a, first, &b, second, width, &mut got);
+        stage_row_bf16_f32_reference(&a, first, &b, second, width, &mut want);
+        prop_assert_eq!(got, want);
+    }
+
     #[test]
     fn stage_row_is_bit_exact(width in prop::sample::select(EDGE_SIZES.to_vec()),
                               first in prop::sample::select(vec![1usize, 3, 16, 31, 32, 33, 48]),

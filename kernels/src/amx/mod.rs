@@ -21,7 +21,10 @@ pub mod int8;
 mod stage;
 mod tiles;
 
-pub use stage::{bf16_to_f32, f32_to_bf16, stage_row, stage_row_reference};
+pub use stage::{
+    bf16_to_f32, f32_to_bf16, round_to_bf16, round_to_bf16_reference, stage_row, stage_row_bf16_f32,
+    stage_row_bf16_f32_reference, stage_row_reference,
+};
 pub use tiles::{DISABLE_ENV, available};
 
 /// Channels per K step of a bf16 tile (32 × 2 bytes = one 64-byte tile row).

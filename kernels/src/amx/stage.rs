@@ -85,6 +85,21 @@ pub(crate) fn round_pair(low: f32x16, high: f32x16, dst: &mut [u16]) {
     }
 }
 
+/// `src` rounded to bf16 into `dst` (equal lengths), as [`f32_to_bf16`] rounds
+/// each value: 32 values an instruction with AVX512-BF16.
+pub fn round_to_bf16(src: &[f32], dst: &mut [u16]) {
+    assert_eq!(src.len(), dst.len(), "one bf16 value a float");
+    round_run(src, dst);
+}
+
+/// Reference of [`round_to_bf16`]: value by value.
+pub fn round_to_bf16_reference(src: &[f32], dst: &mut [u16]) {
+    assert_eq!(src.len(), dst.len(), "one bf16 value a float");
+    for (d, &v) in dst.iter_mut().zip(src) {
+        *d = f32_to_bf16(v);
+    }
+}
+
 /// Channels `c0 .. c0 + n` of pixel `pixel` (possibly across both maps) into
 /// `dst[..n]`, with `n = min(dst.len(), channels − c0)`; zeros after them.
 #[inline(always)]
@@ -223,6 +238,51 @@ pub fn stage_row_reference(src: Concat, width: usize, out: &mut [u16]) {
         })
         .collect();
     super::conv::StagedLayout::Rows { width }.stage(&values, channels, out);
+}
+
+/// As [`stage_row`] for a row whose first map is already bf16 (`first`,
+/// `first_channels` a pixel, copied as it is) and whose second is fp32
+/// (rounded): e.g. a merge layer's `[skip, upsampled]` when the skip map was
+/// stored as bf16.
+pub fn stage_row_bf16_f32(
+    first: &[u16],
+    first_channels: usize,
+    second: &[f32],
+    second_channels: usize,
+    width: usize,
+    out: &mut [u16],
+) {
+    let (ca, cb) = (first_channels, second_channels);
+    let padded = super::padded_channels(ca + cb);
+    assert_eq!(first.len(), width * ca, "first map: one row");
+    assert_eq!(second.len(), width * cb, "second map: one row");
+    assert_eq!(out.len(), super::conv::staged_row_len(width, ca + cb), "one staged row");
+    out[..padded].fill(0);
+    let pixels = &mut out[padded..(width + 1) * padded];
+    if ca + cb < padded {
+        pixels.fill(0);
+    }
+    for ((px, a), b) in
+        pixels.chunks_exact_mut(padded).zip(first.chunks_exact(ca.max(1))).zip(second.chunks_exact(cb.max(1)))
+    {
+        px[..ca].copy_from_slice(&a[..ca]);
+        round_run(&b[..cb], &mut px[ca..ca + cb]);
+    }
+    out[(width + 1) * padded..].fill(0);
+}
+
+/// Reference of [`stage_row_bf16_f32`]: the bf16 map widened (exactly), then
+/// [`stage_row_reference`].
+pub fn stage_row_bf16_f32_reference(
+    first: &[u16],
+    first_channels: usize,
+    second: &[f32],
+    second_channels: usize,
+    width: usize,
+    out: &mut [u16],
+) {
+    let widened: Vec<f32> = first.iter().map(|&h| bf16_to_f32(h)).collect();
+    stage_row_reference(Concat::pair(&widened, first_channels, second, second_channels), width, out);
 }
 
 /// The head channels of all nine taps of each output pixel, im2col'd: for
