@@ -109,8 +109,9 @@ proptest! {
     /// The same with the first map already bf16 (copied, not re-rounded).
     #[test]
     fn stage_row_bf16_f32_is_bit_exact(width in prop::sample::select(EDGE_SIZES.to_vec()),
-                                       first in prop::sample::select(vec![1usize, 16, 31, 32, 48]),
-                                       second in prop::sample::select(vec![1usize, 16, 31, 32, 33]), seed: u64) {
+                                       first in prop::sample::select(vec![0usize, 1, 16, 31, 32, 48]),
+                                       second in prop::sample::select(vec![0usize, 1, 16, 31, 32, 33]), seed: u64) {
+        prop_assume!(first + second > 0);
         let mut r = rng(seed);
         let a: Vec<u16> = floats(&mut r, width * first).into_iter().map(f32_to_bf16).collect();
         let b = floats(&mut r, width * second);

@@ -262,11 +262,9 @@ pub fn stage_row_bf16_f32(
     if ca + cb < padded {
         pixels.fill(0);
     }
-    for ((px, a), b) in
-        pixels.chunks_exact_mut(padded).zip(first.chunks_exact(ca.max(1))).zip(second.chunks_exact(cb.max(1)))
-    {
-        px[..ca].copy_from_slice(&a[..ca]);
-        round_run(&b[..cb], &mut px[ca..ca + cb]);
+    for (x, px) in pixels.chunks_exact_mut(padded).enumerate() {
+        px[..ca].copy_from_slice(&first[x * ca..(x + 1) * ca]);
+        round_run(&second[x * cb..(x + 1) * cb], &mut px[ca..ca + cb]);
     }
     out[(width + 1) * padded..].fill(0);
 }
