@@ -229,14 +229,29 @@ impl BandScratch {
     /// window; a staged merge input holds `band_rows + 4` rows, two zero rows
     /// and a spare, of bf16 pairs).
     pub fn new(band_rows: usize, width: usize) -> BandScratch {
-        let staged_merge = ((band_rows + 7) * fdscs_kernels::amx::conv::staged_row_len(width, 64)).div_ceil(2);
         BandScratch {
-            first: AlignedBuf::zeroed(((band_rows + 6) * width * 35).max(staged_merge)),
+            first: AlignedBuf::zeroed(((band_rows + 6) * width * 35).max(merge_input_link(band_rows, width))),
             second: AlignedBuf::zeroed((band_rows + 2) * width * 32),
             third: AlignedBuf::zeroed(band_rows * width * 32),
             up_pair: AlignedBuf::zeroed(2 * width * 32),
         }
     }
+}
+
+/// Floats a fast up path's merge-input link needs (see `UpPath::stream_staged`):
+/// `band_rows + 4` rows of `[skip, upsampled]` at every level 2…5 of a map
+/// `width` wide at level 5 — staged (two zero rows and a spare more) where that
+/// fits, which `Link::new` prefers, else fp32 (narrow levels, where staged rows
+/// are padded to 32 pixels).
+fn merge_input_link(band_rows: usize, width: usize) -> usize {
+    (2..=5)
+        .map(|level| {
+            let (w, channels) = (width >> (5 - level), 2 * unet_channels(level));
+            let staged = ((band_rows + 7) * fdscs_kernels::amx::conv::staged_row_len(w, channels)).div_ceil(2);
+            staged.min((band_rows + 4) * w * channels)
+        })
+        .max()
+        .unwrap_or(0)
 }
 
 /// The rows `rows` of one layer's output, kept at the front of `buf` while a

@@ -1211,10 +1211,15 @@ impl UpPath<'_> {
                         LayerOut::Map(o) => {
                             // A link too narrow to stage holds fp32 rows: the pairs side by side.
                             let o = &mut o[i * row_len..(i + 1) * row_len];
-                            // (Level 5's link always stages: `BandScratch` sizes it so.)
-                            assert!(!self.skip_bf16, "a bf16 skip map meets a staged merge link");
                             for (x, pixel) in o.chunks_exact_mut(2 * n).enumerate() {
-                                pixel[..n].copy_from_slice(&skip[x * n..(x + 1) * n]);
+                                if self.skip_bf16 {
+                                    let skip = &bytemuck::cast_slice::<f32, u16>(skip)[x * n..(x + 1) * n];
+                                    for (d, &h) in pixel[..n].iter_mut().zip(skip) {
+                                        *d = fdscs_kernels::amx::bf16_to_f32(h);
+                                    }
+                                } else {
+                                    pixel[..n].copy_from_slice(&skip[x * n..(x + 1) * n]);
+                                }
                                 pixel[n..].copy_from_slice(&up[x * n..(x + 1) * n]);
                             }
                         }

@@ -246,3 +246,30 @@ fn fast_path_tracks_fp32_on_tiny_and_odd_sizes() {
         assert!(median < 0.25, "{case}: median difference {median} px");
     }
 }
+
+/// Every way the up paths' merge-input links can be laid out: sizes whose
+/// padded maps are 16, 32, 48 and 64 pixels wide or tall, where narrow levels'
+/// staged rows (padded to 32 pixels) do not fit their band scratch and fall
+/// back to fp32 rows — level 5 too, with its bf16 skip map widened. Each runs,
+/// and equals the probing run (whole fp32 maps, no staged links) bit for bit.
+#[test]
+fn fast_path_links_agree_with_probing_at_small_sizes() {
+    let Some(model) = model() else { return };
+    if !amx() {
+        return;
+    }
+    let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+    for (width, height) in [(32, 32), (33, 33), (79, 40), (40, 79), (97, 33), (128, 64)] {
+        let image = |k: u64| -> Vec<u8> {
+            (0..width * height * 3).map(|i| ((i as u64 * 2654435761) >> (8 + k)) as u8).collect()
+        };
+        let (l, r) = (image(0), image(3));
+        let (l, r) = (fdscs::Image { width, height, rgb: &l }, fdscs::Image { width, height, rgb: &r });
+        let mut e = engine(&model, Precision::Fast, KernelSet::Simd, 2);
+        let plain = e.infer(&l, &r).unwrap();
+        let mut probed = vec![0.0; width * height];
+        e.infer_probed(&l, &r, &mut probed, &mut |_, _| {}).unwrap();
+        assert!(plain.iter().all(|v| v.is_finite()), "{width}x{height}: finite");
+        assert_eq!(bits(&plain), bits(&probed), "{width}x{height}: staged links vs probing");
+    }
+}
