@@ -138,6 +138,8 @@ struct LinkKernels {
     stage_row_bf16_f32: StageRowBf16F32,
     /// fp32 rows rounded to bf16 (`…::round_to_bf16`).
     round_to_bf16: fn(&[f32], &mut [u16]),
+    /// A head layer on [fp32 head, bf16 body] into staged rows (`amx::conv3x3_bf16_to_staged_bf16_body`).
+    to_staged_bf16_body: ToStagedBf16Body,
 }
 type RawCostKernel = fn(CostSide, CostSide, usize, usize, usize, &mut [u8], &mut [u32]);
 /// enc0 on int8, into enc1's staged bf16 input.
@@ -159,6 +161,7 @@ impl Kernels {
                     stage_row: fdscs_kernels::amx::stage_row,
                     stage_row_bf16_f32: fdscs_kernels::amx::stage_row_bf16_f32,
                     round_to_bf16: fdscs_kernels::amx::round_to_bf16,
+                    to_staged_bf16_body: amx::conv3x3_bf16_to_staged_bf16_body,
                 }),
                 int8_enc0: Some((int8::raw_costs, int8::enc0_int8_staged)),
                 ..exact
@@ -174,6 +177,7 @@ impl Kernels {
                     stage_row: fdscs_kernels::amx::stage_row_reference,
                     stage_row_bf16_f32: fdscs_kernels::amx::stage_row_bf16_f32_reference,
                     round_to_bf16: fdscs_kernels::amx::round_to_bf16_reference,
+                    to_staged_bf16_body: amx::conv3x3_bf16_to_staged_bf16_body_reference,
                 }),
                 int8_enc0: Some((int8::raw_costs_reference, int8::enc0_int8_staged_reference)),
                 ..exact
@@ -619,6 +623,16 @@ impl Frame<'_, '_> {
         self.probe("census_r", Probe::U32(cr));
     }
 
+    /// Whether the signature map is stored as bf16 (each row in the first half
+    /// of its fp32 slot): on the fast path, when not probing and cenc's link
+    /// stages (`context`), whose staging would round it to bf16 anyway.
+    fn signature_in_bf16(&self, ws: &Workspace) -> bool {
+        let scratch_len = ws.band_scratch[0].lock().map_or(0, |s| s.first.len());
+        self.kernels.int8_enc0.is_some()
+            && self.probe.is_none()
+            && Link::stages(self.kernels, scratch_len, ws.w, 32, Some(self.band_rows() + 4))
+    }
+
     /// §4–5: cost volume and the four 1×1 signature layers, fused per tile of a row.
     fn signature(&mut self, ws: &mut Workspace) {
         let (h, w) = (ws.h, ws.w);
@@ -626,6 +640,7 @@ impl Frame<'_, '_> {
         let macs = enc.iter().map(|l| layer_macs(l, h * w)).sum();
         let (cost, conv) = (self.kernels.cost, self.kernels.conv1x1);
         let int8_enc0 = self.kernels.int8_enc0.zip(self.model.enc0_int8()).zip(self.kernels.links);
+        let bf16_signature = self.signature_in_bf16(ws);
         let p = &ws.plan;
         let [yl, yr, cl, cr, signature] = ws.slabs.regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.signature]);
         let (cl, cr) = (bytemuck::cast_slice::<f32, u32>(cl), bytemuck::cast_slice::<f32, u32>(cr));
@@ -640,7 +655,6 @@ impl Frame<'_, '_> {
                 let s = &mut *guard;
                 for x0 in (0..w).step_by(tile) {
                     let n = tile.min(w - x0);
-                    let out = &mut row[x0 * 32..(x0 + n) * 32];
                     if let Some((((raw_costs, enc0_int8), quantised), links)) = int8_enc0 {
                         // Fast path: raw u8 costs, int8 enc0, then the bf16 1×1s, each
                         // layer storing straight into the next one's staged input.
@@ -655,13 +669,21 @@ impl Frame<'_, '_> {
                         let k = links.conv1x1_from_staged;
                         k(e0, n, enc[1], Epilogue::Relu, LayerOut::Staged(e1));
                         k(e1, n, enc[2], Epilogue::Relu, LayerOut::Staged(e2));
-                        k(e2, n, enc[3], Epilogue::Relu, LayerOut::Map(out));
+                        if bf16_signature {
+                            // Rounded here, as cenc's staging would round it (see `context`).
+                            let fp32 = &mut s.costs[..n * 32];
+                            k(e2, n, enc[3], Epilogue::Relu, LayerOut::Map(fp32));
+                            let row_bf16 = &mut bytemuck::cast_slice_mut::<f32, u16>(row)[..w * 32];
+                            (links.round_to_bf16)(fp32, &mut row_bf16[x0 * 32..(x0 + n) * 32]);
+                        } else {
+                            k(e2, n, enc[3], Epilogue::Relu, LayerOut::Map(&mut row[x0 * 32..(x0 + n) * 32]));
+                        }
                     } else {
                         cost(left, right, w, y, x0, &mut s.costs[..n * FEATURES], &mut s.cost_words);
                         conv(&s.costs[..n * FEATURES], n, enc[0], Epilogue::Relu, &mut s.enc0[..n * 192]);
                         conv(&s.enc0[..n * 192], n, enc[1], Epilogue::Relu, &mut s.enc1[..n * 96]);
                         conv(&s.enc1[..n * 96], n, enc[2], Epilogue::Relu, &mut s.enc2[..n * 48]);
-                        conv(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, out);
+                        conv(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, &mut row[x0 * 32..(x0 + n) * 32]);
                     }
                 }
             });
@@ -748,6 +770,7 @@ impl Frame<'_, '_> {
         let layers = ["cenc", "cenc1", "cenc2"].map(|n| self.model.weights(n));
         let macs = layers.iter().map(|l| layer_macs(l, h * w)).sum();
         let k = self.kernels.conv3x3;
+        let bf16_signature = self.signature_in_bf16(ws);
         let [lrl, signature, context] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, ws.plan.context]);
         let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
         let start = Instant::now();
@@ -764,8 +787,21 @@ impl Frame<'_, '_> {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
                 cenc.fill(rows.grow(2, h), |todo, out| {
                     let src_rows = todo.grow(1, h);
-                    let src = input.pixels(src_rows.start * w..src_rows.end * w);
-                    conv_into(kernels, layers[0], src, src_rows, w, out, todo);
+                    match (out, kernels.links.filter(|_| bf16_signature)) {
+                        // The signature's rows are bf16, each in the first half of its fp32 slot.
+                        (LayerOut::Staged(o), Some(links)) => {
+                            let lrl = &lrl[src_rows.start * w * 3..src_rows.end * w * 3];
+                            let body = &bytemuck::cast_slice::<f32, u16>(signature)[src_rows.start * w * 64..];
+                            let row0 = todo.start - src_rows.start;
+                            let f = links.to_staged_bf16_body;
+                            f(lrl, body, w * 64, src_rows.len(), w, layers[0], Epilogue::Relu, o, row0);
+                        }
+                        (out, None) => {
+                            let src = input.pixels(src_rows.start * w..src_rows.end * w);
+                            conv_into(kernels, layers[0], src, src_rows, w, out, todo);
+                        }
+                        (LayerOut::Map(_), Some(_)) => unreachable!("a bf16 signature goes with a staged cenc link"),
+                    }
                 });
                 cenc1.fill(rows.grow(1, h), |todo, out| cenc.feed(kernels, layers[1], todo, w, out));
                 let out = &mut chunk[(rows.start - c0) * w * 32..(rows.end - c0) * w * 32];
@@ -1068,6 +1104,10 @@ fn pool_band(
 /// channels, fp32 map, its channels, width, staged row).
 type StageRowBf16F32 = fn(&[u16], usize, &[f32], usize, usize, &mut [u16]);
 
+/// Signature of `amx::conv3x3_bf16_to_staged_bf16_body`: (head map, bf16 body,
+/// body row stride, height, width, weights, epilogue, staged out, first row).
+type ToStagedBf16Body = fn(&[f32], &[u16], usize, usize, usize, &ConvWeights, Epilogue, &mut [u16], usize);
+
 /// Signature of the 3×3 kernels.
 type Conv3x3Kernel = fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [f32], usize);
 
@@ -1275,13 +1315,18 @@ impl<'a> Link<'a> {
         channels: usize,
         held: Option<usize>,
     ) -> Link<'a> {
-        let row_len = amx::staged_row_len(width, channels);
-        let fits = held.is_some_and(|rows| (rows + 3) * row_len <= 2 * buf.len());
-        if k.links.is_some() && fits {
+        if Link::stages(k, buf.len(), width, channels, held) {
+            let row_len = amx::staged_row_len(width, channels);
             Link::Staged { rows: Window::new(bytemuck::cast_slice_mut(buf), row_len), height }
         } else {
             Link::F32 { rows: Window::new(buf, width * channels), channels, height }
         }
+    }
+
+    /// Whether [`Link::new`] makes a staged link with a buffer of `buf_len` floats.
+    fn stages(k: &Kernels, buf_len: usize, width: usize, channels: usize, held: Option<usize>) -> bool {
+        let row_len = amx::staged_row_len(width, channels);
+        k.links.is_some() && held.is_some_and(|rows| (rows + 3) * row_len <= 2 * buf_len)
     }
 
     /// Makes the link hold map rows `need`; `produce(todo, out)` computes the

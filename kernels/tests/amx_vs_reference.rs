@@ -11,8 +11,8 @@
 use fdscs_kernels::amx::conv::{
     LayerOut, conv1x1_bf16, conv1x1_bf16_reference, conv1x1_bf16_staged, conv1x1_bf16_staged_reference,
     conv1x1_depth_to_space_bf16, conv1x1_depth_to_space_bf16_reference, conv3x3_bf16, conv3x3_bf16_reference,
-    conv3x3_bf16_staged, conv3x3_bf16_staged_reference, conv3x3_bf16_to_staged, conv3x3_bf16_to_staged_reference,
-    staged_flat_len, staged_row_len,
+    conv3x3_bf16_staged, conv3x3_bf16_staged_reference, conv3x3_bf16_to_staged, conv3x3_bf16_to_staged_bf16_body,
+    conv3x3_bf16_to_staged_bf16_body_reference, conv3x3_bf16_to_staged_reference, staged_flat_len, staged_row_len,
 };
 use fdscs_kernels::amx::int8::{
     Enc0Int8, JOB_PIXELS, enc0_int8, enc0_int8_reference, enc0_int8_staged, enc0_int8_staged_reference, raw_costs,
@@ -169,6 +169,43 @@ proptest! {
         conv3x3_bf16(src, height, width, &w, epilogue(epi), &mut a, row0);
         conv3x3_bf16_reference(src, height, width, &w, epilogue(epi), &mut b, row0);
         assert_close(&a, &b, exact, 9 * (ca + cb));
+    }
+
+    /// A head layer whose body is already bf16, read with a row stride (gaps
+    /// hold NaNs): bit for bit the staging kernel on the widened fp32 map, and
+    /// within the dot bound of the reference.
+    #[test]
+    fn bf16_body_head_layer_matches(height in 1usize..8, width in prop::sample::select(EDGE_SIZES.to_vec()),
+                                    head in 1usize..4, cout in prop::sample::select(vec![16usize, 17, 32, 48]),
+                                    exact: bool, epi: u8, seed: u64, band in 0usize..3) {
+        if !amx() { return Ok(()); }
+        let mut r = rng(seed);
+        let w = tiled(&mut r, 3, 32 + head, cout, exact);
+        let draw = |r: &mut Rng, n| if exact { quarters(r, n) } else { floats(r, n) };
+        let heads = draw(&mut r, height * width * head);
+        let stride = 2 * width * 32;
+        let mut body = vec![0x7fc0u16; height * stride];
+        let values = draw(&mut r, height * width * 32);
+        for y in 0..height {
+            for (d, &v) in body[y * stride..y * stride + width * 32].iter_mut().zip(&values[y * width * 32..]) {
+                *d = f32_to_bf16(v);
+            }
+        }
+        let widened: Vec<f32> = (0..height).flat_map(|y| body[y * stride..y * stride + width * 32].iter().map(|&h| bf16_to_f32(h))).collect();
+        let row0 = band.min(height - 1);
+        let rows = height - row0;
+        let len = rows * staged_row_len(width, cout);
+        let (mut got, mut want, mut staging) = (vec![1u16; len], vec![2u16; len], vec![3u16; len]);
+        conv3x3_bf16_to_staged_bf16_body(&heads, &body, stride, height, width, &w, epilogue(epi), &mut got, row0);
+        conv3x3_bf16_to_staged_bf16_body_reference(&heads, &body, stride, height, width, &w, epilogue(epi), &mut want, row0);
+        let src = Concat::pair(&heads, head, &widened, 32);
+        conv3x3_bf16_to_staged(src, height, width, &w, epilogue(epi), &mut staging, row0);
+        prop_assert!(got == staging, "a bf16 body = staging its widened map");
+        let unstage = |v: &[u16]| v.iter().map(|&h| bf16_to_f32(h)).collect::<Vec<f32>>();
+        for (i, (&a, &b)) in unstage(&got).iter().zip(&unstage(&want)).enumerate() {
+            let tol = if exact { 0.0 } else { 1e-6 * (9 * (32 + head)) as f32 * (1.0 + b.abs()) + b.abs() / 128.0 };
+            prop_assert!((a - b).abs() <= tol, "staged output {}: {} vs {}", i, a, b);
+        }
     }
 
     /// A chain's bf16 link: a layer storing its rows staged, and the next layer

@@ -9,7 +9,9 @@
 //! differ in the last bits for ~20 % of outputs), so random data compare within
 //! a dot-product bound and multiples of 0.25 compare exactly.
 
-use super::stage::{f32_to_bf16, round_pair, round_run, stage_flat, stage_head_taps, stage_rows};
+use super::stage::{
+    bf16_to_f32, copy_rows, f32_to_bf16, round_pair, round_run, stage_flat, stage_head_taps, stage_rows,
+};
 use super::tiles::TileScope;
 use super::{B_TILE_ELEMENTS, BF16_CHANNELS_PER_STEP, PIXELS_PER_TILE, padded_channels};
 use crate::aligned::OnCacheLine;
@@ -485,7 +487,7 @@ pub fn conv3x3_bf16(
     row0: usize,
 ) {
     let rows = crate::conv3x3::check(&src, height, width, w, out_rows, row0);
-    conv3x3_staging(src, height, width, w, epilogue, LayerOut::Map(out_rows), rows, row0);
+    conv3x3_staging(src, Body::FromSrc, height, width, w, epilogue, LayerOut::Map(out_rows), rows, row0);
 }
 
 /// As [`conv3x3_bf16`], but the output rows stay bf16 for the next 3×3 layer of
@@ -506,7 +508,58 @@ pub fn conv3x3_bf16_to_staged(
     assert!(row0 + rows <= height, "rows inside the map");
     // The input's shapes (no fp32 output rows to check).
     crate::conv3x3::check(&src, height, width, w, &[], 0);
-    conv3x3_staging(src, height, width, w, epilogue, LayerOut::Staged(out), rows, row0);
+    conv3x3_staging(src, Body::FromSrc, height, width, w, epilogue, LayerOut::Staged(out), rows, row0);
+}
+
+/// As [`conv3x3_bf16_to_staged`] for a head layer (`cin` = 32 + 1…3) whose 32
+/// body channels are already bf16: `head` holds the head channels (fp32,
+/// `width × (cin − 32)` a row, rounded as staging rounds), `body` the body
+/// (map row `y` at `y · body_stride`, `width × 32` values, copied as they
+/// are) — e.g. cenc's `[lrl, signature]` with the signature stored as bf16.
+#[allow(clippy::too_many_arguments)]
+pub fn conv3x3_bf16_to_staged_bf16_body(
+    head: &[f32],
+    body: &[u16],
+    body_stride: usize,
+    height: usize,
+    width: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out: &mut [u16],
+    row0: usize,
+) {
+    let head_channels = head_channels(w).expect("a head layer: 32 body channels and 1 to 3 head channels");
+    let rows = check_staged_out(width, w, out);
+    assert!(row0 + rows <= height, "rows inside the map");
+    assert_eq!(head.len(), height * width * head_channels, "head map size");
+    assert!(body_stride >= width * BF16_CHANNELS_PER_STEP, "body rows hold 32 channels a pixel");
+    assert!(height == 0 || body.len() >= (height - 1) * body_stride + width * BF16_CHANNELS_PER_STEP, "body map size");
+    let src = Concat::single(head, head_channels);
+    let body = Body::Bf16 { rows: body, stride: body_stride };
+    conv3x3_staging(src, body, height, width, w, epilogue, LayerOut::Staged(out), rows, row0);
+}
+
+/// Reference of [`conv3x3_bf16_to_staged_bf16_body`]: the body widened to
+/// fp32 (exactly), then [`conv3x3_bf16_to_staged_reference`] on `[head, body]`.
+#[allow(clippy::too_many_arguments)]
+pub fn conv3x3_bf16_to_staged_bf16_body_reference(
+    head: &[f32],
+    body: &[u16],
+    body_stride: usize,
+    height: usize,
+    width: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out: &mut [u16],
+    row0: usize,
+) {
+    let head_channels = w.cin - BF16_CHANNELS_PER_STEP;
+    let row = width * BF16_CHANNELS_PER_STEP;
+    let widened: Vec<f32> = (0..height)
+        .flat_map(|y| body[y * body_stride..y * body_stride + row].iter().map(|&h| bf16_to_f32(h)))
+        .collect();
+    let src = Concat::pair(head, head_channels, &widened, BF16_CHANNELS_PER_STEP);
+    conv3x3_bf16_to_staged_reference(src, height, width, w, epilogue, out, row0);
 }
 
 /// A 3×3 layer whose input is already staged (the output of
@@ -624,10 +677,20 @@ fn row_pair_emitter<'o>(
     }
 }
 
+/// Where a head layer's 32 body channels come from: `src` past its head
+/// channels (staged, i.e. rounded), or a bf16 map copied as it is (rows
+/// `stride` elements apart, `width × 32` values each).
+#[derive(Clone, Copy)]
+enum Body<'a> {
+    FromSrc,
+    Bf16 { rows: &'a [u16], stride: usize },
+}
+
 /// The staging 3×3 kernel over `rows` output rows, into either output.
 #[allow(clippy::too_many_arguments)]
 fn conv3x3_staging(
     src: Concat,
+    body_src: Body,
     height: usize,
     width: usize,
     w: &ConvWeights,
@@ -652,7 +715,12 @@ fn conv3x3_staging(
         with_staged(body_len + taps_len + head_rows_len, |staged| {
             let (body, rest) = staged.split_at_mut(body_len);
             let (taps, head_rows) = rest.split_at_mut(taps_len);
-            stage_rows(&src, head, height, width, row0, rows, BF16_CHANNELS_PER_STEP, columns, body);
+            match body_src {
+                Body::FromSrc => {
+                    stage_rows(&src, head, height, width, row0, rows, BF16_CHANNELS_PER_STEP, columns, body)
+                }
+                Body::Bf16 { rows: map, stride } => copy_rows(map, stride, height, width, row0, rows, columns, body),
+            }
             body[(rows + 2) * row_len..].fill(0);
             stage_head_taps(&src, head, height, width, row0, rows, taps_columns, taps, head_rows);
             taps[rows * taps_columns * BF16_CHANNELS_PER_STEP..].fill(0);
@@ -675,6 +743,7 @@ fn conv3x3_staging(
         });
         return;
     }
+    assert!(matches!(body_src, Body::FromSrc), "a bf16 body belongs to a head layer");
     let padded = padded_channels(w.cin);
     let row_len = columns * padded;
     with_staged((2 * pairs + 2) * row_len, |staged| {

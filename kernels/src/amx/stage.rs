@@ -283,6 +283,34 @@ pub fn stage_row_bf16_f32_reference(
     stage_row_reference(Concat::pair(&widened, first_channels, second, second_channels), width, out);
 }
 
+/// As [`stage_rows`] for a 32-channel map already in bf16 (`map`: row `y` at
+/// `y · stride`, `width × 32` values), copied: input rows `row0 − 1 .. row0 +
+/// rows + 1` as `rows + 2` staged rows of `columns` pixels, zero outside.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn copy_rows(
+    map: &[u16],
+    stride: usize,
+    height: usize,
+    width: usize,
+    row0: usize,
+    rows: usize,
+    columns: usize,
+    staged: &mut [u16],
+) {
+    const CHANNELS: usize = super::BF16_CHANNELS_PER_STEP;
+    for r in 0..rows + 2 {
+        let row = &mut staged[r * columns * CHANNELS..(r + 1) * columns * CHANNELS];
+        let y = (row0 + r).wrapping_sub(1);
+        if y >= height {
+            row.fill(0);
+            continue;
+        }
+        row[..CHANNELS].fill(0);
+        row[CHANNELS..(width + 1) * CHANNELS].copy_from_slice(&map[y * stride..y * stride + width * CHANNELS]);
+        row[(width + 1) * CHANNELS..].fill(0);
+    }
+}
+
 /// The head channels of all nine taps of each output pixel, im2col'd: for
 /// output rows `row0 .. row0 + rows` and `columns` pixels a row, 32 elements a
 /// pixel, element `tap·head + c` = channel `c` at `(y + dy − 1, x + dx − 1)`
