@@ -227,22 +227,8 @@ pub fn conv1x1_bf16_staged(staged: &[u16], pixels: usize, w: &ConvWeights, epilo
             let padded = padded_channels(cout);
             assert_eq!(o.len(), staged_flat_len(pixels, cout), "staged output size");
             zero_flat_padding(o, pixels, cout);
-            gemm_1x1_tiles(staged, pixels, w, epilogue, |p0, co, n, tiles| match tiles {
-                // Two whole blocks: each pixel's 32 channels rounded and stored at once.
-                [a, b] if cout - co >= 2 * LANES => Finished::for_row_pairs([a, b], n, |i, low, high| {
-                    let at = (p0 + i) * padded + co;
-                    round_pair(low, high, &mut o[at..at + 2 * LANES]);
-                }),
-                _ => {
-                    for (j, tile) in tiles.iter().enumerate() {
-                        let c = co + j * LANES;
-                        let lanes = (cout - c).min(LANES);
-                        tile.for_rows(n, |i, values| {
-                            let at = (p0 + i) * padded + c;
-                            round_run(&values[..lanes], &mut o[at..at + lanes]);
-                        });
-                    }
-                }
+            gemm_1x1_tiles(staged, pixels, w, epilogue, |p0, co, n, tiles| {
+                store_staged(tiles, n, cout - co, o, |i| (p0 + i) * padded + co);
             });
         }
     }
@@ -553,7 +539,7 @@ pub fn conv3x3_bf16_to_staged_bf16_body_reference(
     out: &mut [u16],
     row0: usize,
 ) {
-    let head_channels = w.cin - BF16_CHANNELS_PER_STEP;
+    let head_channels = head_channels(w).expect("a head layer: 32 body channels and 1 to 3 head channels");
     let row = width * BF16_CHANNELS_PER_STEP;
     let widened: Vec<f32> = (0..height)
         .flat_map(|y| body[y * body_stride..y * body_stride + row].iter().map(|&h| bf16_to_f32(h)))
@@ -655,23 +641,31 @@ fn row_pair_emitter<'o>(
             LayerOut::Staged(o) => {
                 let padded = padded_channels(cout);
                 let base = (r * staged_columns(width) + x0 + 1) * padded + co;
-                match tiles {
-                    // Two whole blocks: each pixel's 32 channels rounded and stored at once.
-                    [a, b] if cout - co >= 2 * LANES => Finished::for_row_pairs([a, b], width - x0, |i, low, high| {
-                        let at = base + i * padded;
-                        round_pair(low, high, &mut o[at..at + 2 * LANES]);
-                    }),
-                    _ => {
-                        for (j, tile) in tiles.iter().enumerate() {
-                            // Only the layer's channels: the padding ones stay zero.
-                            let lanes = (cout - co - j * LANES).min(LANES);
-                            tile.for_rows(width - x0, |i, values| {
-                                let at = base + j * LANES + i * padded;
-                                round_run(&values[..lanes], &mut o[at..at + lanes]);
-                            });
-                        }
-                    }
-                }
+                store_staged(tiles, width - x0, cout - co, o, |i| base + i * padded);
+            }
+        }
+    }
+}
+
+/// Stores the finished tiles of a block pair (`tiles`: one or two blocks from
+/// the same first channel, `channels` of the layer's outputs from there on)
+/// rounded to bf16, pixel `i < n` at `o[at(i)..]`: with two whole blocks each
+/// pixel's 32 channels in one `vcvtne2ps2bf16` and one 64-byte store, else
+/// block by block — only the layer's channels, so padding channels stay zero.
+#[inline(always)]
+fn store_staged(tiles: &[Finished], n: usize, channels: usize, o: &mut [u16], at: impl Fn(usize) -> usize) {
+    match tiles {
+        [a, b] if channels >= 2 * LANES => Finished::for_row_pairs([a, b], n, |i, low, high| {
+            let at = at(i);
+            round_pair(low, high, &mut o[at..at + 2 * LANES]);
+        }),
+        _ => {
+            for (j, tile) in tiles.iter().enumerate() {
+                let lanes = (channels - j * LANES).min(LANES);
+                tile.for_rows(n, |i, values| {
+                    let at = at(i) + j * LANES;
+                    round_run(&values[..lanes], &mut o[at..at + lanes]);
+                });
             }
         }
     }
@@ -821,21 +815,10 @@ struct Finished<'t> {
 }
 
 impl Finished<'_> {
-    /// Hands the finished outputs of pixels `0 .. min(n, 16)` to `store(pixel, values)`;
-    /// the epilogue is chosen once, outside the loop.
+    /// Hands the finished outputs of pixels `0 .. min(n, 16)` to `store(pixel, values)`.
     #[inline(always)]
     fn for_rows(&self, n: usize, mut store: impl FnMut(usize, &[f32; 16])) {
-        #[inline(always)]
-        fn each(t: &Finished, n: usize, f: impl Fn(f32x16) -> f32x16, store: &mut impl FnMut(usize, &[f32; 16])) {
-            for (i, row) in t.tile.iter().take(n).enumerate() {
-                store(i, &f(f32x16::from(*row) + t.bias).to_array());
-            }
-        }
-        match self.epilogue {
-            Epilogue::Relu => each(self, n, |v| v.max(f32x16::ZERO), &mut store),
-            Epilogue::Linear => each(self, n, |v| v, &mut store),
-            Epilogue::ReluAfterOffset(o) => each(self, n, |v| (v + f32x16::splat(o)).max(f32x16::ZERO), &mut store),
-        }
+        Finished::rows_of([self], n, |i, [v]| store(i, &v.to_array()));
     }
 
     /// As [`Finished::for_rows`] for the tiles of two adjacent output blocks
@@ -844,22 +827,28 @@ impl Finished<'_> {
     /// with one `vcvtne2ps2bf16` and one 64-byte store.
     #[inline(always)]
     fn for_row_pairs(pair: [&Finished; 2], n: usize, mut store: impl FnMut(usize, f32x16, f32x16)) {
+        Finished::rows_of(pair, n, |i, [low, high]| store(i, low, high));
+    }
+
+    /// Pixel by pixel (`0 .. min(n, 16)`), the finished rows of `N` tiles of the
+    /// same pixels and epilogue; the epilogue is chosen once, outside the loop.
+    #[inline(always)]
+    fn rows_of<const N: usize>(tiles: [&Finished; N], n: usize, mut store: impl FnMut(usize, [f32x16; N])) {
         #[inline(always)]
-        fn each(
-            pair: [&Finished; 2],
+        fn each<const N: usize>(
+            tiles: [&Finished; N],
             n: usize,
             f: impl Fn(f32x16) -> f32x16,
-            store: &mut impl FnMut(usize, f32x16, f32x16),
+            store: &mut impl FnMut(usize, [f32x16; N]),
         ) {
-            let [a, b] = pair;
-            for (i, (ra, rb)) in a.tile.iter().zip(b.tile.iter()).take(n).enumerate() {
-                store(i, f(f32x16::from(*ra) + a.bias), f(f32x16::from(*rb) + b.bias));
+            for i in 0..n.min(PIXELS_PER_TILE) {
+                store(i, tiles.map(|t| f(f32x16::from(t.tile[i]) + t.bias)));
             }
         }
-        match pair[0].epilogue {
-            Epilogue::Relu => each(pair, n, |v| v.max(f32x16::ZERO), &mut store),
-            Epilogue::Linear => each(pair, n, |v| v, &mut store),
-            Epilogue::ReluAfterOffset(o) => each(pair, n, |v| (v + f32x16::splat(o)).max(f32x16::ZERO), &mut store),
+        match tiles[0].epilogue {
+            Epilogue::Relu => each(tiles, n, |v| v.max(f32x16::ZERO), &mut store),
+            Epilogue::Linear => each(tiles, n, |v| v, &mut store),
+            Epilogue::ReluAfterOffset(o) => each(tiles, n, |v| (v + f32x16::splat(o)).max(f32x16::ZERO), &mut store),
         }
     }
 }

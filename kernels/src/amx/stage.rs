@@ -221,8 +221,7 @@ fn stage_one_row(src: &Concat, c0: usize, y: usize, width: usize, padded: usize,
 /// row, e.g. a merge layer's `[skip, upsampled]`.
 pub fn stage_row(src: Concat, width: usize, out: &mut [u16]) {
     let padded = super::padded_channels(src.channels());
-    assert_eq!(src.first.len(), width * src.first_channels, "first map: one row");
-    assert_eq!(src.second.len(), width * src.second_channels, "second map: one row");
+    src.assert_pixels(width);
     assert_eq!(out.len(), super::conv::staged_row_len(width, src.channels()), "one staged row");
     stage_one_row(&src, 0, 0, width, padded, out);
 }
@@ -230,13 +229,7 @@ pub fn stage_row(src: Concat, width: usize, out: &mut [u16]) {
 /// Reference of [`stage_row`]: each value rounded alone, at its layout position.
 pub fn stage_row_reference(src: Concat, width: usize, out: &mut [u16]) {
     let channels = src.channels();
-    let values: Vec<f32> = (0..width * channels)
-        .map(|i| {
-            let (p, c) = (i / channels, i % channels);
-            let (ca, cb) = (src.first_channels, src.second_channels);
-            if c < ca { src.first[p * ca + c] } else { src.second[p * cb + c - ca] }
-        })
-        .collect();
+    let values: Vec<f32> = (0..width * channels).map(|i| src.at(i / channels, i % channels)).collect();
     super::conv::StagedLayout::Rows { width }.stage(&values, channels, out);
 }
 
