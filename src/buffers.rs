@@ -230,11 +230,16 @@ impl BandScratch {
     /// and a spare, of bf16 pairs).
     pub fn new(band_rows: usize, width: usize) -> BandScratch {
         BandScratch {
-            first: AlignedBuf::zeroed(((band_rows + 6) * width * 35).max(merge_input_link(band_rows, width))),
+            first: AlignedBuf::zeroed(BandScratch::first_len(band_rows, width)),
             second: AlignedBuf::zeroed((band_rows + 2) * width * 32),
             third: AlignedBuf::zeroed(band_rows * width * 32),
             up_pair: AlignedBuf::zeroed(2 * width * 32),
         }
+    }
+
+    /// Floats of the `first` window that [`BandScratch::new`] makes.
+    pub fn first_len(band_rows: usize, width: usize) -> usize {
+        ((band_rows + 6) * width * 35).max(merge_input_link(band_rows, width))
     }
 }
 

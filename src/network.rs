@@ -623,14 +623,20 @@ impl Frame<'_, '_> {
         self.probe("census_r", Probe::U32(cr));
     }
 
-    /// Whether the signature map is stored as bf16 (each row in the first half
-    /// of its fp32 slot): on the fast path, when not probing and cenc's link
-    /// stages (`context`), whose staging would round it to bf16 anyway.
+    /// Whether the signature map is stored as bf16 ([`bf16_in_slot`]): on the
+    /// fast path, when not probing and cenc's link (`context`, in the band
+    /// scratch's first window) stages, whose staging would round it anyway.
     fn signature_in_bf16(&self, ws: &Workspace) -> bool {
-        let scratch_len = ws.band_scratch[0].lock().map_or(0, |s| s.first.len());
+        let first_window = BandScratch::first_len(CARRIED_BAND_ROWS, padded_len(ws.w));
         self.kernels.int8_enc0.is_some()
             && self.probe.is_none()
-            && Link::stages(self.kernels, scratch_len, ws.w, 32, Some(self.band_rows() + 4))
+            && Link::stages(self.kernels, first_window, ws.w, 32, Some(self.band_rows() + 4))
+    }
+
+    /// Whether skip₅ is stored as bf16 ([`bf16_in_slot`]): on the fast path when
+    /// not probing — written so by the head (`unet`), read so by the tail.
+    fn skip5_in_bf16(&self) -> bool {
+        self.kernels.links.is_some() && self.probe.is_none()
     }
 
     /// §4–5: cost volume and the four 1×1 signature layers, fused per tile of a row.
@@ -673,8 +679,7 @@ impl Frame<'_, '_> {
                             // Rounded here, as cenc's staging would round it (see `context`).
                             let fp32 = &mut s.costs[..n * 32];
                             k(e2, n, enc[3], Epilogue::Relu, LayerOut::Map(fp32));
-                            let row_bf16 = &mut bytemuck::cast_slice_mut::<f32, u16>(row)[..w * 32];
-                            (links.round_to_bf16)(fp32, &mut row_bf16[x0 * 32..(x0 + n) * 32]);
+                            (links.round_to_bf16)(fp32, &mut bf16_in_slot_mut(row)[x0 * 32..(x0 + n) * 32]);
                         } else {
                             k(e2, n, enc[3], Epilogue::Relu, LayerOut::Map(&mut row[x0 * 32..(x0 + n) * 32]));
                         }
@@ -791,7 +796,7 @@ impl Frame<'_, '_> {
                         // The signature's rows are bf16, each in the first half of its fp32 slot.
                         (LayerOut::Staged(o), Some(links)) => {
                             let lrl = &lrl[src_rows.start * w * 3..src_rows.end * w * 3];
-                            let body = &bytemuck::cast_slice::<f32, u16>(signature)[src_rows.start * w * 64..];
+                            let body = bytemuck::cast_slice::<f32, u16>(&signature[src_rows.start * w * 32..]);
                             let row0 = todo.start - src_rows.start;
                             let f = links.to_staged_bf16_body;
                             f(lrl, body, w * 64, src_rows.len(), w, layers[0], Epilogue::Relu, o, row0);
@@ -838,6 +843,7 @@ impl Frame<'_, '_> {
             ws.slabs.regions([ws.plan.lrl, ws.plan.context, ws.plan.skip5, levels[3].input]);
         let (lrl, context): (&[f32], &[f32]) = (lrl, context);
         let probing = self.probe.is_some();
+        let skip5_bf16 = self.skip5_in_bf16();
         let mut padded_probe = Vec::new();
         let start = Instant::now();
         let band_rows = self.band_rows();
@@ -859,15 +865,14 @@ impl Frame<'_, '_> {
                     conv_into(kernels, u1u1, Concat::single(padded.rows(src_rows), 35), src_rows, pw, out, todo);
                 });
                 let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
-                match kernels.links.filter(|_| !probing) {
-                    // Fast path: the band in cache for the pool, skip₅ stored as bf16
-                    // (each row in the first half of its fp32 slot; `SkipRows`).
+                match kernels.links.filter(|_| skip5_bf16) {
+                    // Fast path: the band in cache for the pool, skip₅ stored as bf16 (`bf16_in_slot`).
                     Some(links) => {
                         let band = &mut s.third[..rows.len() * row_len];
                         first.feed(kernels, u2, rows, pw, LayerOut::Map(band));
                         pool_band(kernels, band, rows, c0, pw, 32, pooled.as_deref_mut());
                         for (slot, row) in out.chunks_exact_mut(row_len).zip(band.chunks_exact(row_len)) {
-                            (links.round_to_bf16)(row, &mut bytemuck::cast_slice_mut(slot)[..row_len]);
+                            (links.round_to_bf16)(row, bf16_in_slot_mut(slot));
                         }
                     }
                     None => {
@@ -1034,8 +1039,7 @@ impl Frame<'_, '_> {
             height: ph,
             width: pw,
             probing: self.probe.is_some(),
-            // As the head stored it (`Frame::unet`).
-            skip_bf16: self.kernels.links.is_some() && self.probe.is_none(),
+            skip_bf16: self.skip5_in_bf16(),
         };
         // The half-res disparity of the refined rows inside the crop; `out_rows`
         // starts at padded row `first`.
@@ -1078,6 +1082,20 @@ impl Frame<'_, '_> {
         let half = &ws.half_disp;
         self.timed("upsample", 0, || k(half, h, w, height, width, out));
     }
+}
+
+/// A map row kept as bf16 in the first half of its fp32 slot — the fast path's
+/// signature and skip₅, which only bf16 kernels read later. Each row stays in
+/// its own slot, so the chunks a thread writes stay its own; rows of such a
+/// map are `2 ·` (the fp32 row length) bf16 values apart.
+fn bf16_in_slot(slot: &[f32]) -> &[u16] {
+    &bytemuck::cast_slice(slot)[..slot.len()]
+}
+
+/// [`bf16_in_slot`], writable.
+fn bf16_in_slot_mut(slot: &mut [f32]) -> &mut [u16] {
+    let len = slot.len();
+    &mut bytemuck::cast_slice_mut(slot)[..len]
 }
 
 /// The 2×2 max-pool of the rows `rows` of a map (`band`: those rows, `width ×
@@ -1242,8 +1260,7 @@ impl UpPath<'_> {
                         LayerOut::Staged(o) => {
                             let o = &mut o[i * row_len..(i + 1) * row_len];
                             if self.skip_bf16 {
-                                let skip = &bytemuck::cast_slice::<f32, u16>(skip)[..width * n];
-                                (links.stage_row_bf16_f32)(skip, n, up, n, width, o);
+                                (links.stage_row_bf16_f32)(bf16_in_slot(skip), n, up, n, width, o);
                             } else {
                                 (links.stage_row)(Concat::pair(skip, n, up, n), width, o);
                             }
@@ -1253,8 +1270,7 @@ impl UpPath<'_> {
                             let o = &mut o[i * row_len..(i + 1) * row_len];
                             for (x, pixel) in o.chunks_exact_mut(2 * n).enumerate() {
                                 if self.skip_bf16 {
-                                    let skip = &bytemuck::cast_slice::<f32, u16>(skip)[x * n..(x + 1) * n];
-                                    for (d, &h) in pixel[..n].iter_mut().zip(skip) {
+                                    for (d, &h) in pixel[..n].iter_mut().zip(&bf16_in_slot(skip)[x * n..(x + 1) * n]) {
                                         *d = fdscs_kernels::amx::bf16_to_f32(h);
                                     }
                                 } else {
