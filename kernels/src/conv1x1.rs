@@ -4,7 +4,8 @@
 //! for `p < pixels`, with `in` `pixels × cin` and `out` `pixels × cout`, both HWC.
 //! The sum runs over `ci` in increasing order (the SIMD kernel fuses each
 //! multiply-add; the reference rounds twice, so random inputs agree to a few ulps
-//! of the dot product and multiples of 0.25 agree exactly).
+//! of the dot product and multiples of 0.25 agree exactly) — but for one output
+//! channel, where the SIMD kernel sums 16 lanes apart and then adds them up.
 
 use crate::microkernel::{TileInput, accumulate, pixels_for};
 use crate::vector::{V, load, store};
@@ -33,9 +34,13 @@ pub fn conv1x1_reference(input: &[f32], pixels: usize, w: &ConvWeights, epilogue
 }
 
 /// SIMD kernel: register tiles (up to 6 pixels × 64 output channels, see `microkernel`),
-/// weights streamed from the packed layout, bias and epilogue fused into the store.
+/// weights streamed from the packed layout, bias and epilogue fused into the store;
+/// a layer with one output channel runs a dot product a pixel instead ([`single_output`]).
 pub fn conv1x1(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
     check(input, pixels, w, out);
+    if w.cout == 1 {
+        return single_output(input, pixels, w, epilogue, out);
+    }
     if w.cin > SPLIT_ABOVE && w.cout.is_multiple_of(LANES) {
         return conv1x1_split(input, pixels, w, epilogue, out);
     }
@@ -44,6 +49,48 @@ pub fn conv1x1(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue
         let co = block * LANES;
         store(out, p * cout + co, v, (cout - co).min(LANES));
     });
+}
+
+/// Input channels whose weights [`single_output`] gathers at once (on the stack).
+const SINGLE_OUTPUT_CHUNK: usize = 64;
+
+/// One output channel (FDSCS's `out`, 32 → 1): a 16-lane output block would
+/// keep one lane of every multiply-add, so instead each pixel's dot product runs
+/// along its input channels — 16 lane-wise partial sums (channels `c ≡ lane`
+/// mod 16, increasing, fused multiply-adds), one horizontal add, then the
+/// channels past the last whole vector, per chunk of [`SINGLE_OUTPUT_CHUNK`]
+/// channels. A different order of the same terms than the reference's (random
+/// inputs agree to a few ulps; multiples of 0.25 exactly).
+fn single_output(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
+    let cin = w.cin;
+    let mut weights = [0.0f32; SINGLE_OUTPUT_CHUNK];
+    if cin == 0 {
+        out.fill(0.0);
+    }
+    for c0 in (0..cin).step_by(SINGLE_OUTPUT_CHUNK) {
+        let chunk = SINGLE_OUTPUT_CHUNK.min(cin - c0);
+        // Lane 0 of each packed vector holds the weight of the one output channel.
+        for (c, weight) in weights[..chunk].iter_mut().enumerate() {
+            *weight = w.packed[w.packed_at(0, 0, c0 + c)];
+        }
+        let whole = chunk / LANES * LANES;
+        for (p, o) in out.iter_mut().enumerate().take(pixels) {
+            let x = &input[p * cin + c0..p * cin + c0 + chunk];
+            let mut lanes = V::ZERO;
+            for c in (0..whole).step_by(LANES) {
+                lanes = load(x, c).mul_add(load(&weights, c), lanes);
+            }
+            let mut sum = lanes.reduce_add();
+            for c in whole..chunk {
+                sum = x[c].mul_add(weights[c], sum);
+            }
+            *o = if c0 == 0 { sum } else { *o + sum };
+        }
+    }
+    let bias = w.packed_bias2[0];
+    for o in out.iter_mut().take(pixels) {
+        *o = epilogue.apply(*o + bias);
+    }
 }
 
 /// Input channels above which [`conv1x1`] splits the sum (enc0, enc1; the split
