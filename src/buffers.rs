@@ -236,7 +236,7 @@ impl BandScratch {
     pub fn new(band_rows: usize, width: usize) -> BandScratch {
         BandScratch {
             first: AlignedBuf::zeroed(BandScratch::first_len(band_rows, width)),
-            second: AlignedBuf::zeroed((band_rows + 2) * width * 32),
+            second: AlignedBuf::zeroed(BandScratch::second_len(band_rows, width)),
             third: AlignedBuf::zeroed(band_rows * width * 32),
             up_pair: AlignedBuf::zeroed(2 * width * 32),
         }
@@ -245,6 +245,11 @@ impl BandScratch {
     /// Floats of the `first` window that [`BandScratch::new`] makes.
     pub fn first_len(band_rows: usize, width: usize) -> usize {
         ((band_rows + 6) * width * 35).max(merge_input_link(band_rows, width))
+    }
+
+    /// Floats of the `second` window that [`BandScratch::new`] makes.
+    pub fn second_len(band_rows: usize, width: usize) -> usize {
+        (band_rows + 2) * width * 32
     }
 }
 

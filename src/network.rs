@@ -140,7 +140,13 @@ struct LinkKernels {
     round_to_bf16: fn(&[f32], &mut [u16]),
     /// A head layer on [fp32 head, bf16 body] into staged rows (`amx::conv3x3_bf16_to_staged_bf16_body`).
     to_staged_bf16_body: ToStagedBf16Body,
+    /// Reflect padding of `lrl` (fp32) and of the bf16 context map, apart (`pad::reflect_pad16_map`).
+    pad_lrl: PadMap<f32>,
+    pad_context: PadMap<u16>,
 }
+
+/// Signature of `pad::reflect_pad16_map`: (map, channels, row stride, height, width, padded rows, first row).
+type PadMap<T> = fn(&[T], usize, usize, usize, usize, &mut [T], usize);
 type RawCostKernel = fn(CostSide, CostSide, usize, usize, usize, &mut [u8], &mut [u32]);
 /// enc0 on int8, into enc1's staged bf16 input.
 type Enc0Int8Kernel = fn(&[u8], usize, &Enc0Int8, &mut [u16]);
@@ -162,6 +168,8 @@ impl Kernels {
                     stage_row_bf16_f32: fdscs_kernels::amx::stage_row_bf16_f32,
                     round_to_bf16: fdscs_kernels::amx::round_to_bf16,
                     to_staged_bf16_body: amx::conv3x3_bf16_to_staged_bf16_body,
+                    pad_lrl: pad::reflect_pad16_map,
+                    pad_context: pad::reflect_pad16_map,
                 }),
                 int8_enc0: Some((int8::raw_costs, int8::enc0_int8_staged)),
                 ..exact
@@ -178,6 +186,8 @@ impl Kernels {
                     stage_row_bf16_f32: fdscs_kernels::amx::stage_row_bf16_f32_reference,
                     round_to_bf16: fdscs_kernels::amx::round_to_bf16_reference,
                     to_staged_bf16_body: amx::conv3x3_bf16_to_staged_bf16_body_reference,
+                    pad_lrl: pad::reflect_pad16_map_reference,
+                    pad_context: pad::reflect_pad16_map_reference,
                 }),
                 int8_enc0: Some((int8::raw_costs_reference, int8::enc0_int8_staged_reference)),
                 ..exact
@@ -633,6 +643,23 @@ impl Frame<'_, '_> {
             && Link::stages(self.kernels, first_window, ws.w, 32, Some(self.band_rows() + 4))
     }
 
+    /// Whether the context map is stored as bf16 ([`bf16_in_slot`]): on the
+    /// fast path when not probing and u1u1_5's link (the head's, in the band
+    /// scratch's second window) stages — then u1u1_5 reads the padded context
+    /// as it is (written so by `context`, read so by `unet`).
+    fn context_in_bf16(&self, ws: &Workspace) -> bool {
+        let pw = padded_len(ws.w);
+        self.kernels.links.is_some()
+            && self.probe.is_none()
+            && Link::stages(
+                self.kernels,
+                BandScratch::second_len(CARRIED_BAND_ROWS, pw),
+                pw,
+                32,
+                Some(self.band_rows() + 2),
+            )
+    }
+
     /// Whether skip₅ is stored as bf16 ([`bf16_in_slot`]): on the fast path when
     /// not probing — written so by the head (`unet`), read so by the tail.
     fn skip5_in_bf16(&self) -> bool {
@@ -776,6 +803,7 @@ impl Frame<'_, '_> {
         let macs = layers.iter().map(|l| layer_macs(l, h * w)).sum();
         let k = self.kernels.conv3x3;
         let bf16_signature = self.signature_in_bf16(ws);
+        let bf16_context = self.context_in_bf16(ws);
         let [lrl, signature, context] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, ws.plan.context]);
         let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
         let start = Instant::now();
@@ -810,7 +838,17 @@ impl Frame<'_, '_> {
                 });
                 cenc1.fill(rows.grow(1, h), |todo, out| cenc.feed(kernels, layers[1], todo, w, out));
                 let out = &mut chunk[(rows.start - c0) * w * 32..(rows.end - c0) * w * 32];
-                cenc1.feed(kernels, layers[2], rows, w, LayerOut::Map(out));
+                match kernels.links.filter(|_| bf16_context) {
+                    // Fast path: the band in the thread's scratch, the context stored as bf16.
+                    Some(links) => {
+                        let band = &mut s.third[..rows.len() * w * 32];
+                        cenc1.feed(kernels, layers[2], rows, w, LayerOut::Map(band));
+                        for (slot, row) in out.chunks_exact_mut(w * 32).zip(band.chunks_exact(w * 32)) {
+                            (links.round_to_bf16)(row, bf16_in_slot_mut(slot));
+                        }
+                    }
+                    None => cenc1.feed(kernels, layers[2], rows, w, LayerOut::Map(out)),
+                }
             }
         });
         self.profile.push(StageTime { name: "context cenc..cenc2", time: start.elapsed(), macs });
@@ -839,6 +877,7 @@ impl Frame<'_, '_> {
         let (u1u1, u2) = (self.model.weights("u1u1_5"), self.model.weights("u2_5"));
         let macs = layer_macs(u1u1, ph * pw) + layer_macs(u2, ph * pw);
         let levels = ws.plan.levels;
+        let context_links = self.kernels.links.filter(|_| self.context_in_bf16(ws));
         let [lrl, context, skip5, input4] =
             ws.slabs.regions([ws.plan.lrl, ws.plan.context, ws.plan.skip5, levels[3].input]);
         let (lrl, context): (&[f32], &[f32]) = (lrl, context);
@@ -852,18 +891,12 @@ impl Frame<'_, '_> {
         self.chunked_pooled(&ws.band_scratch, skip5, row_len, pw, Some(input4), |c0, chunk, mut pooled, s| {
             // Padded input (±2 rows) in a window and u1u1_5 (±1 row) in a link, carried down the chunk.
             let c1 = c0 + chunk.len() / row_len;
-            let mut padded = Window::new(&mut s.first, pw * 35);
+            let mut padded = PaddedInput::new(&mut s.first, pw, context_links);
             let mut first = Link::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2));
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                let todo = padded.slide(rows.grow(2, ph));
-                if todo.len() > 0 {
-                    pad(Concat::pair(lrl, 3, context, 32), h, w, padded.append(todo), todo.start);
-                }
-                first.fill(rows.grow(1, ph), |todo, out| {
-                    let src_rows = todo.grow(1, ph);
-                    conv_into(kernels, u1u1, Concat::single(padded.rows(src_rows), 35), src_rows, pw, out, todo);
-                });
+                padded.hold(rows.grow(2, ph), kernels, lrl, context, h, w);
+                first.fill(rows.grow(1, ph), |todo, out| padded.first_layer(kernels, u1u1, todo, ph, pw, out));
                 let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
                 match kernels.links.filter(|_| skip5_bf16) {
                     // Fast path: the band in cache for the pool, skip₅ stored as bf16 (`bf16_in_slot`).
@@ -1144,6 +1177,73 @@ fn conv_window(
 ) {
     debug_assert!(src_rows.start == out_rows.start.saturating_sub(1) && src_rows.end >= out_rows.end);
     k(src, src_rows.len(), width, w, Epilogue::Relu, out, out_rows.start - src_rows.start);
+}
+
+/// The U-Net's input `[lrl, context]`, reflect-padded (SPEC §6), in windows a
+/// thread carries down its chunk: one fp32 window of 35 channels — or, with
+/// the context map stored as bf16 (fast path), `lrl` (fp32) and the context
+/// (bf16) padded apart, which u1u1_5's head-layer kernel reads as they are:
+/// no fp32 copy of the context and no rounding when u1u1_5 stages its input.
+enum PaddedInput<'a> {
+    F32(Window<'a>),
+    Split { lrl: Window<'a>, context: Window<'a, u16>, links: LinkKernels },
+}
+
+impl<'a> PaddedInput<'a> {
+    /// Windows in `buf` for padded rows `pw` wide; split when given the fast path's kernels.
+    fn new(buf: &'a mut [f32], pw: usize, bf16_context: Option<LinkKernels>) -> PaddedInput<'a> {
+        match bf16_context {
+            None => PaddedInput::F32(Window::new(buf, pw * 35)),
+            Some(links) => {
+                // A row takes 3 fp32 and 32 bf16 values: the room of 19 floats.
+                let rows = buf.len() / (pw * 19);
+                let (lrl, context) = buf.split_at_mut(rows * pw * 3);
+                let context = Window::new(&mut bytemuck::cast_slice_mut(context)[..rows * pw * 32], pw * 32);
+                PaddedInput::Split { lrl: Window::new(lrl, pw * 3), context, links }
+            }
+        }
+    }
+
+    /// Makes the windows hold padded rows `need`, padding the rows they lack
+    /// from the `h × w` maps `lrl` and `context`.
+    fn hold(&mut self, need: Rows, k: &Kernels, lrl: &[f32], context: &[f32], h: usize, w: usize) {
+        match self {
+            PaddedInput::F32(window) => {
+                let todo = window.slide(need);
+                if todo.len() > 0 {
+                    (k.reflect_pad)(Concat::pair(lrl, 3, context, 32), h, w, window.append(todo), todo.start);
+                }
+            }
+            PaddedInput::Split { lrl: lrl_window, context: context_window, links } => {
+                let todo = lrl_window.slide(need);
+                context_window.slide(need);
+                if todo.len() > 0 {
+                    (links.pad_lrl)(lrl, 3, w * 3, h, w, lrl_window.append(todo), todo.start);
+                    // Each context row is bf16 in its fp32 slot: rows 2·w·32 values apart.
+                    let bf16 = bytemuck::cast_slice::<f32, u16>(context);
+                    (links.pad_context)(bf16, 32, 2 * w * 32, h, w, context_window.append(todo), todo.start);
+                }
+            }
+        }
+    }
+
+    /// u1u1_5 (`weights`) on the held padded rows around `todo` (a band of the
+    /// `ph × pw` padded map) into `out`.
+    fn first_layer(&self, k: &Kernels, weights: &ConvWeights, todo: Rows, ph: usize, pw: usize, out: LayerOut) {
+        let src_rows = todo.grow(1, ph);
+        match (self, out) {
+            (PaddedInput::F32(window), out) => {
+                conv_into(k, weights, Concat::single(window.rows(src_rows), 35), src_rows, pw, out, todo)
+            }
+            (PaddedInput::Split { lrl, context, links }, LayerOut::Staged(o)) => {
+                let (head, body, row0) = (lrl.rows(src_rows), context.rows(src_rows), todo.start - src_rows.start);
+                (links.to_staged_bf16_body)(head, body, pw * 32, src_rows.len(), pw, weights, Epilogue::Relu, o, row0)
+            }
+            (PaddedInput::Split { .. }, LayerOut::Map(_)) => {
+                unreachable!("a bf16 context goes with a staged u1u1_5 link")
+            }
+        }
+    }
 }
 
 /// A level's up path, streamed over rows with carried windows: the learned

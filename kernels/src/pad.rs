@@ -104,3 +104,78 @@ fn pad_rows(
         }
     }
 }
+
+/// Checks shapes of the one-map pad; returns the number of output rows.
+fn check_map<T>(
+    src: &[T],
+    channels: usize,
+    stride: usize,
+    height: usize,
+    width: usize,
+    out_rows: &[T],
+    row0: usize,
+) -> usize {
+    assert!(height >= 9 && width >= 9, "reflect padding needs at least 9×9");
+    assert!(channels > 0 && stride >= width * channels, "rows hold `width × channels` values");
+    assert!(src.len() >= (height - 1) * stride + width * channels, "source map size");
+    let row_len = padded_len(width) * channels;
+    assert!(out_rows.len().is_multiple_of(row_len), "output is whole padded rows");
+    let rows = out_rows.len() / row_len;
+    assert!(row0 + rows <= padded_len(height), "rows inside the padded map");
+    rows
+}
+
+/// Scalar oracle of [`reflect_pad16_map`].
+pub fn reflect_pad16_map_reference<T: Copy>(
+    src: &[T],
+    channels: usize,
+    stride: usize,
+    height: usize,
+    width: usize,
+    out_rows: &mut [T],
+    row0: usize,
+) {
+    let rows = check_map(src, channels, stride, height, width, out_rows, row0);
+    let (top, _) = reflect_pad_amounts(height);
+    let (left, _) = reflect_pad_amounts(width);
+    let pw = padded_len(width);
+    for r in 0..rows {
+        let sy = reflect((row0 + r) as isize - top as isize, height);
+        for x in 0..pw {
+            let sx = reflect(x as isize - left as isize, width);
+            for ch in 0..channels {
+                out_rows[(r * pw + x) * channels + ch] = src[sy * stride + sx * channels + ch];
+            }
+        }
+    }
+}
+
+/// The same padding (contract at the top) of one map of any element type
+/// whose row `y` starts at `y · stride` — the fast path pads `lrl` (fp32) and
+/// the context map (bf16, each row in the first half of its fp32 slot) apart,
+/// so that u1u1_5 reads the bf16 context as it is. Each padded row is one copy
+/// of the source row plus the ≤ 8 mirrored pixels each side.
+pub fn reflect_pad16_map<T: Copy>(
+    src: &[T],
+    channels: usize,
+    stride: usize,
+    height: usize,
+    width: usize,
+    out_rows: &mut [T],
+    row0: usize,
+) {
+    check_map(src, channels, stride, height, width, out_rows, row0);
+    let (top, _) = reflect_pad_amounts(height);
+    let (left, _) = reflect_pad_amounts(width);
+    let pw = padded_len(width);
+    for (r, out_row) in out_rows.chunks_exact_mut(pw * channels).enumerate() {
+        let sy = reflect((row0 + r) as isize - top as isize, height);
+        let src_row = &src[sy * stride..sy * stride + width * channels];
+        out_row[left * channels..(left + width) * channels].copy_from_slice(src_row);
+        let mirrored = (0..left).chain(left + width..pw);
+        for x in mirrored {
+            let sx = reflect(x as isize - left as isize, width);
+            out_row[x * channels..(x + 1) * channels].copy_from_slice(&src_row[sx * channels..(sx + 1) * channels]);
+        }
+    }
+}

@@ -10,7 +10,9 @@ use fdscs_kernels::census::{census, census_reference};
 use fdscs_kernels::conv1x1::{conv1x1, conv1x1_reference};
 use fdscs_kernels::conv3x3::{conv3x3, conv3x3_reference};
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume, cost_volume_reference};
-use fdscs_kernels::pad::{padded_len, reflect_pad16, reflect_pad16_reference};
+use fdscs_kernels::pad::{
+    padded_len, reflect_pad16, reflect_pad16_map, reflect_pad16_map_reference, reflect_pad16_reference,
+};
 use fdscs_kernels::pool::{maxpool2x2, maxpool2x2_reference};
 use fdscs_kernels::preprocess::{half_res_yuv, half_res_yuv_reference};
 use fdscs_kernels::shuffle::{conv1x1_depth_to_space, conv1x1_depth_to_space_reference};
@@ -97,6 +99,31 @@ proptest! {
         let (mut a, mut b) = (vec![f32::NAN; len], vec![f32::NAN; len]);
         reflect_pad16(src, height, width, &mut a, row0);
         reflect_pad16_reference(src, height, width, &mut b, row0);
+        assert_close(&a, &b, true, 1);
+    }
+
+    #[test]
+    fn reflect_pad_map_matches(height in 9usize..40, width in 9usize..40,
+                               channels in prop_oneof![1usize..5, Just(32usize)], slack in 0usize..40,
+                               first_row in 0usize..48, band_rows in 1usize..48, seed: u64) {
+        let mut r = rng(seed);
+        // Rows `stride` apart (the fast path's bf16 rows sit in fp32 slots).
+        let stride = width * channels + slack;
+        let src: Vec<u16> = (0..(height - 1) * stride + width * channels).map(|_| (r.u32() & 0x7fff) as u16).collect();
+        let row0 = first_row % padded_len(height);
+        let rows = (padded_len(height) - row0).min(band_rows);
+        let len = rows * padded_len(width) * channels;
+        // u16::MAX never occurs in `src`: a canary for elements left unwritten.
+        let (mut a, mut b) = (vec![u16::MAX; len], vec![u16::MAX; len]);
+        reflect_pad16_map(&src, channels, stride, height, width, &mut a, row0);
+        reflect_pad16_map_reference(&src, channels, stride, height, width, &mut b, row0);
+        prop_assert!(!b.contains(&u16::MAX));
+        prop_assert_eq!(&a, &b);
+        // The same on fp32 (as `lrl` is padded), NaN canaries.
+        let src: Vec<f32> = src.iter().map(|&v| f32::from(v)).collect();
+        let (mut a, mut b) = (vec![f32::NAN; len], vec![f32::NAN; len]);
+        reflect_pad16_map(&src, channels, stride, height, width, &mut a, row0);
+        reflect_pad16_map_reference(&src, channels, stride, height, width, &mut b, row0);
         assert_close(&a, &b, true, 1);
     }
 
