@@ -25,7 +25,7 @@
 //! L4 up, and L3, L2, L1 carved from 12·P on (all dead but L3's up by the time
 //! L4's up path runs; L3's up, carved first, is `[12, 16)`).
 //!
-//! On the fast path the signature and skip₅ regions hold their rows as bf16,
+//! On the fast path the signature, context and skip₅ regions hold their rows as bf16,
 //! each in the first half of its fp32 row slot (`network::bf16_in_slot`): the
 //! plan is the same for both precisions, and the fast path leaves the other
 //! halves' pages untouched.

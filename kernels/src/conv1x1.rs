@@ -35,7 +35,7 @@ pub fn conv1x1_reference(input: &[f32], pixels: usize, w: &ConvWeights, epilogue
 
 /// SIMD kernel: register tiles (up to 6 pixels × 64 output channels, see `microkernel`),
 /// weights streamed from the packed layout, bias and epilogue fused into the store;
-/// a layer with one output channel runs a dot product a pixel instead ([`single_output`]).
+/// a layer with one output channel runs a dot product a pixel instead (`single_output`).
 pub fn conv1x1(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
     check(input, pixels, w, out);
     if w.cout == 1 {
