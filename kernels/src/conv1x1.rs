@@ -39,7 +39,7 @@ pub fn conv1x1_reference(input: &[f32], pixels: usize, w: &ConvWeights, epilogue
 pub fn conv1x1(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
     check(input, pixels, w, out);
     if w.cout == 1 {
-        return single_output(input, pixels, w, epilogue, out);
+        return single_output(input, w, epilogue, out);
     }
     if w.cin > SPLIT_ABOVE && w.cout.is_multiple_of(LANES) {
         return conv1x1_split(input, pixels, w, epilogue, out);
@@ -61,7 +61,7 @@ const SINGLE_OUTPUT_CHUNK: usize = 64;
 /// channels past the last whole vector, per chunk of [`SINGLE_OUTPUT_CHUNK`]
 /// channels. A different order of the same terms than the reference's (random
 /// inputs agree to a few ulps; multiples of 0.25 exactly).
-fn single_output(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
+fn single_output(input: &[f32], w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
     let cin = w.cin;
     let mut weights = [0.0f32; SINGLE_OUTPUT_CHUNK];
     if cin == 0 {
@@ -74,7 +74,8 @@ fn single_output(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilog
             *weight = w.packed[w.packed_at(0, 0, c0 + c)];
         }
         let whole = chunk / LANES * LANES;
-        for (p, o) in out.iter_mut().enumerate().take(pixels) {
+        // One output a pixel: `check` made `out` exactly `pixels` long.
+        for (p, o) in out.iter_mut().enumerate() {
             let x = &input[p * cin + c0..p * cin + c0 + chunk];
             let mut lanes = V::ZERO;
             for c in (0..whole).step_by(LANES) {
@@ -88,7 +89,7 @@ fn single_output(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilog
         }
     }
     let bias = w.packed_bias2[0];
-    for o in out.iter_mut().take(pixels) {
+    for o in out.iter_mut() {
         *o = epilogue.apply(*o + bias);
     }
 }
