@@ -115,7 +115,7 @@ struct Kernels {
     maxpool: fn(&[f32], usize, usize, usize, &mut [f32]),
     learned_upsampling: fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]),
     reflect_pad: fn(Concat, usize, usize, &mut [f32], usize),
-    upsample: fn(&[f32], usize, usize, usize, usize, &mut [f32]),
+    upsample: fn(&[f32], usize, usize, usize, usize, &mut [f32], usize),
 }
 
 fn census_reference(yuv: &[f32], h: usize, w: usize, codes: &mut [u32], _scratch: &mut [f32]) {
@@ -1113,7 +1113,14 @@ impl Frame<'_, '_> {
         let k = self.kernels.upsample;
         let (h, w, height, width) = (ws.h, ws.w, ws.height, ws.width);
         let half = &ws.half_disp;
-        self.timed("upsample", 0, || k(half, h, w, height, width, out));
+        // Row bands, two a thread: every output pixel is computed alone, so
+        // the bands change nothing but who computes them.
+        let band_rows = height.div_ceil(2 * rayon::current_num_threads()).max(1);
+        self.timed("upsample", 0, || {
+            out.par_chunks_mut(band_rows * width)
+                .enumerate()
+                .for_each(|(i, band)| k(half, h, w, height, width, band, i * band_rows))
+        });
     }
 }
 

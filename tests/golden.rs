@@ -201,7 +201,7 @@ fn final_upsampling_matches_golden() {
         let disp = read_npy(&dir.join("disp.npy"));
         let (height, width) = (disp.shape[0], disp.shape[1]);
         let mut ours = vec![0.0; height * width];
-        fdscs_kernels::upsample::upsample_select_crop(&half, h, w, height, width, &mut ours);
+        fdscs_kernels::upsample::upsample_select_crop(&half, h, w, height, width, &mut ours, 0);
         assert_eq!(ours, disp.f32(), "{case}: selected and cropped from the golden half-res map");
     }
 }

@@ -207,7 +207,7 @@ fn layout_shaders_match_the_references() {
         let (h, w) = (height.div_ceil(2), width.div_ceil(2));
         let half: Vec<f32> = (0..h * w).map(|_| (r.next() % 8) as f32 * 0.5).collect();
         let mut cpu = vec![0.0; height * width];
-        upsample::upsample_select_crop_reference(&half, h, w, height, width, &mut cpu);
+        upsample::upsample_select_crop_reference(&half, h, w, height, width, &mut cpu, 0);
         let params = [h, w, height, width].map(|v| v as u32);
         let out = floats(g.run_once(Shader::Upsample, &params, cpu.len() as u32, &[bytes(&half)], cpu.len()).unwrap());
         assert_eq!(out, cpu, "final upsampling {height}x{width}");

@@ -9,6 +9,9 @@
 //! - crop to `height × width` by dropping the first `2h − height` rows and
 //!   `2w − width` columns (undoing the top/left duplication of odd sizes).
 
+use crate::LANES;
+use crate::vector::{V, load};
+
 fn check_half(half: &[f32], h: usize, w: usize, out: &[f32]) {
     assert!(h > 0 && w > 0, "non-empty map");
     assert_eq!(half.len(), h * w, "half-res size");
@@ -55,26 +58,41 @@ pub fn select(nearest: f32, bilinear: f32) -> f32 {
     if (nearest - bilinear).abs() < 1.0 { bilinear } else { nearest }
 }
 
-fn check_full(half: &[f32], h: usize, w: usize, height: usize, width: usize, out: &[f32]) {
+/// Checks the shapes and returns the number of output rows in `out_rows`.
+fn check_full(half: &[f32], h: usize, w: usize, height: usize, width: usize, out_rows: &[f32], row0: usize) -> usize {
     assert!(h > 0 && w > 0, "non-empty map");
     assert_eq!(half.len(), h * w, "half-res size");
     assert!(height.div_ceil(2) == h && width.div_ceil(2) == w, "full size halves to the map");
-    assert_eq!(out.len(), height * width, "output size");
+    assert!(out_rows.len().is_multiple_of(width), "output is whole rows");
+    let rows = out_rows.len() / width;
+    assert!(row0 + rows <= height, "rows inside the map");
+    rows
 }
 
-/// Scalar oracle: nearest, bilinear, select and crop exactly as the contract reads.
-pub fn upsample_select_crop_reference(half: &[f32], h: usize, w: usize, height: usize, width: usize, out: &mut [f32]) {
-    check_full(half, h, w, height, width, out);
+/// Scalar oracle: nearest, bilinear, select and crop exactly as the contract
+/// reads, for output rows `row0 .. row0 + out_rows.len() / width` (so that a
+/// driver can hand row bands to threads).
+pub fn upsample_select_crop_reference(
+    half: &[f32],
+    h: usize,
+    w: usize,
+    height: usize,
+    width: usize,
+    out_rows: &mut [f32],
+    row0: usize,
+) {
+    check_full(half, h, w, height, width, out_rows, row0);
     let (dy, dx) = (2 * h - height, 2 * w - width);
-    for y in 0..height {
-        for x in 0..width {
-            let (yy, xx) = (y + dy, x + dx);
+    for (r, out_row) in out_rows.chunks_exact_mut(width).enumerate() {
+        let yy = row0 + r + dy;
+        for (x, o) in out_row.iter_mut().enumerate() {
+            let xx = x + dx;
             let nearest = half[(yy / 2) * w + xx / 2];
             let (y0, y1, fy) = bilinear_source(yy, h);
             let (x0, x1, fx) = bilinear_source(xx, w);
             let top = half[y0 * w + x0] + (half[y0 * w + x1] - half[y0 * w + x0]) * fx;
             let bottom = half[y1 * w + x0] + (half[y1 * w + x1] - half[y1 * w + x0]) * fx;
-            out[y * width + x] = select(nearest, top + (bottom - top) * fy);
+            *o = select(nearest, top + (bottom - top) * fy);
         }
     }
 }
@@ -83,22 +101,84 @@ pub fn upsample_select_crop_reference(half: &[f32], h: usize, w: usize, height: 
 /// coordinate copies its source and an odd one averages it with the next
 /// (clamped). Rows are built from two source rows without any intermediate map;
 /// the arithmetic is the reference's, term for term (`a + (b − a)·0.5`).
-pub fn upsample_select_crop(half: &[f32], h: usize, w: usize, height: usize, width: usize, out: &mut [f32]) {
-    check_full(half, h, w, height, width, out);
+/// Sixteen source columns at a time give 32 outputs (their even and odd
+/// columns interleaved); the last column (clamped) and a cropped first one
+/// take the scalar rule.
+pub fn upsample_select_crop(
+    half: &[f32],
+    h: usize,
+    w: usize,
+    height: usize,
+    width: usize,
+    out_rows: &mut [f32],
+    row0: usize,
+) {
+    check_full(half, h, w, height, width, out_rows, row0);
     let (dy, dx) = (2 * h - height, 2 * w - width);
-    for (y, out_row) in out.chunks_exact_mut(width).enumerate() {
-        let yy = y + dy;
+    for (r, out_row) in out_rows.chunks_exact_mut(width).enumerate() {
+        let yy = row0 + r + dy;
         let y0 = yy / 2;
-        let y1 = if yy % 2 == 1 { (y0 + 1).min(h - 1) } else { y0 };
-        let fy = if yy % 2 == 1 { 0.5 } else { 0.0 };
-        let (r0, r1) = (&half[y0 * w..(y0 + 1) * w], &half[y1 * w..(y1 + 1) * w]);
-        for (x, o) in out_row.iter_mut().enumerate() {
-            let xx = x + dx;
-            let x0 = xx / 2;
-            let (x1, fx) = if xx % 2 == 1 { ((x0 + 1).min(w - 1), 0.5) } else { (x0, 0.0) };
-            let top = r0[x0] + (r0[x1] - r0[x0]) * fx;
-            let bottom = r1[x0] + (r1[x1] - r1[x0]) * fx;
-            *o = select(r0[x0], top + (bottom - top) * fy);
+        let (y1, fy) = if yy % 2 == 1 { ((y0 + 1).min(h - 1), 0.5) } else { (y0, 0.0) };
+        let rows = SourceRows { top: &half[y0 * w..(y0 + 1) * w], bottom: &half[y1 * w..(y1 + 1) * w], fy };
+        // Output column `2i + odd − dx` comes from source column i.
+        let mut i = 0;
+        if dx == 1 {
+            out_row[0] = rows.at(0, true);
+            i = 1;
         }
+        while i + LANES < w {
+            let (even, odd) = rows.lanes(i);
+            let (even, odd) = (even.to_array(), odd.to_array());
+            let pairs: &mut [f32; 2 * LANES] =
+                (&mut out_row[2 * i - dx..2 * (i + LANES) - dx]).try_into().expect("32 outputs");
+            for (l, pair) in pairs.chunks_exact_mut(2).enumerate() {
+                pair[0] = even[l];
+                pair[1] = odd[l];
+            }
+            i += LANES;
+        }
+        while i < w {
+            out_row[2 * i - dx] = rows.at(i, false);
+            if 2 * i + 1 - dx < width {
+                out_row[2 * i + 1 - dx] = rows.at(i, true);
+            }
+            i += 1;
+        }
+    }
+}
+
+/// The two half-res rows one output row interpolates, and its vertical weight.
+struct SourceRows<'a> {
+    top: &'a [f32],
+    bottom: &'a [f32],
+    fy: f32,
+}
+
+impl SourceRows<'_> {
+    /// Output from source column `i`: its even (`odd = false`) or odd neighbour.
+    #[inline(always)]
+    fn at(&self, i: usize, odd: bool) -> f32 {
+        let (x1, fx) = if odd { ((i + 1).min(self.top.len() - 1), 0.5) } else { (i, 0.0) };
+        let (r0, r1) = (self.top, self.bottom);
+        let top = r0[i] + (r0[x1] - r0[i]) * fx;
+        let bottom = r1[i] + (r1[x1] - r1[i]) * fx;
+        select(r0[i], top + (bottom - top) * self.fy)
+    }
+
+    /// [`SourceRows::at`] for source columns `i .. i + 16` (`i + 16 < w`, so
+    /// no odd neighbour is clamped): the even outputs and the odd ones.
+    #[inline(always)]
+    fn lanes(&self, i: usize) -> (V, V) {
+        let (a0, a1) = (load(self.top, i), load(self.top, i + 1));
+        let (b0, b1) = (load(self.bottom, i), load(self.bottom, i + 1));
+        let (zero, half, fy) = (V::ZERO, V::splat(0.5), V::splat(self.fy));
+        let blend = |top: V, bottom: V| {
+            let bilinear = top + (bottom - top) * fy;
+            // select(): |N − B| < 1 ? B : N, with N the top source.
+            (a0 - bilinear).abs().simd_lt(V::splat(1.0)).select(bilinear, a0)
+        };
+        let even = blend(a0 + (a0 - a0) * zero, b0 + (b0 - b0) * zero);
+        let odd = blend(a0 + (a1 - a0) * half, b0 + (b1 - b0) * half);
+        (even, odd)
     }
 }

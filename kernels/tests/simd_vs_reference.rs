@@ -171,14 +171,17 @@ proptest! {
     }
 
     #[test]
-    fn final_upsampling_matches(height in 1usize..20, width in 1usize..40, seed: u64) {
+    fn final_upsampling_matches(height in 1usize..20, width in 1usize..80, seed: u64, band in 0usize..3) {
         let mut r = rng(seed);
         let (h, w) = (height.div_ceil(2), width.div_ceil(2));
         // Disparities on a coarse grid so that |N − B| = 1 exactly happens too.
         let half: Vec<f32> = (0..h * w).map(|_| r.below(8) as f32 * 0.5).collect();
-        let (mut a, mut b) = (vec![f32::NAN; height * width], vec![f32::NAN; height * width]);
-        upsample_select_crop(&half, h, w, height, width, &mut a);
-        upsample_select_crop_reference(&half, h, w, height, width, &mut b);
+        // A band of rows from row0, as the threaded driver hands out.
+        let row0 = band.min(height - 1);
+        let len = (height - row0) * width;
+        let (mut a, mut b) = (vec![f32::NAN; len], vec![f32::NAN; len]);
+        upsample_select_crop(&half, h, w, height, width, &mut a, row0);
+        upsample_select_crop_reference(&half, h, w, height, width, &mut b, row0);
         assert_close(&a, &b, true, 1);
     }
 }
