@@ -115,7 +115,7 @@ struct Kernels {
     maxpool: fn(&[f32], usize, usize, usize, &mut [f32]),
     learned_upsampling: fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]),
     reflect_pad: fn(Concat, usize, usize, &mut [f32], usize),
-    upsample: fn(&[f32], usize, usize, usize, usize, &mut [f32], usize),
+    upsample: UpsampleKernel,
 }
 
 fn census_reference(yuv: &[f32], h: usize, w: usize, codes: &mut [u32], _scratch: &mut [f32]) {
@@ -123,6 +123,8 @@ fn census_reference(yuv: &[f32], h: usize, w: usize, codes: &mut [u32], _scratch
 }
 
 type Conv1x1Kernel = fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]);
+/// Half-res disparity (`h`, `w`) to output rows `row0 ..` of the `height × width` map.
+type UpsampleKernel = fn(&[f32], usize, usize, usize, usize, &mut [f32], usize);
 
 /// The two kernels of a bf16 link: a 3×3 layer storing its rows staged, and a
 /// 3×3 layer reading staged rows (`amx::conv3x3_bf16_to_staged`, `…_staged`).

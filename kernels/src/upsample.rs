@@ -177,8 +177,10 @@ impl SourceRows<'_> {
             // select(): |N − B| < 1 ? B : N, with N the top source.
             (a0 - bilinear).abs().simd_lt(V::splat(1.0)).select(bilinear, a0)
         };
-        let even = blend(a0 + (a0 - a0) * zero, b0 + (b0 - b0) * zero);
-        let odd = blend(a0 + (a1 - a0) * half, b0 + (b1 - b0) * half);
+        // `a + (b − a)·f`, as the scalar rule spells it (even outputs: b = a, f = 0).
+        let lerp = |a: V, b: V, f: V| a + (b - a) * f;
+        let even = blend(lerp(a0, a0, zero), lerp(b0, b0, zero));
+        let odd = blend(lerp(a0, a1, half), lerp(b0, b1, half));
         (even, odd)
     }
 }
