@@ -27,7 +27,7 @@
 //! tiles (1.4× faster), and 15 bits an output are finer than 7 bits a group for
 //! every group within 2⁸ of its output's largest weight.
 
-use super::stage::round_run;
+use super::stage::{round_run, round16};
 use super::tiles::TileScope;
 use crate::aligned::OnCacheLine;
 use crate::cost::{self, CostSide, DISPARITIES, FEATURES, MEAN, SCALE, load_u32, match_columns};
@@ -380,9 +380,9 @@ pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
         let n = (cout - co).min(LANES);
         if n == LANES {
             let dst: &mut [f32; 16] = (&mut out[p * cout + co..][..LANES]).try_into().expect("16");
-            *dst = *v;
+            *dst = v.to_array();
         } else {
-            out[p * cout + co..p * cout + co + n].copy_from_slice(&v[..n]);
+            out[p * cout + co..p * cout + co + n].copy_from_slice(&v.to_array()[..n]);
         }
     });
 }
@@ -396,8 +396,12 @@ pub fn enc0_int8_staged(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [u16]
     super::conv::zero_flat_padding(out, pixels, cout);
     let padded = super::padded_channels(cout);
     enc0_tiles(raw, pixels, w, |p, co, v| {
-        let n = (cout - co).min(LANES);
-        round_run(&v[..n], &mut out[p * padded + co..p * padded + co + n]);
+        let (n, at) = ((cout - co).min(LANES), p * padded + co);
+        if n == LANES {
+            round16(v, &mut out[at..at + LANES]);
+        } else {
+            round_run(&v.to_array()[..n], &mut out[at..at + n]);
+        }
     });
 }
 
@@ -410,7 +414,7 @@ pub fn enc0_int8_staged_reference(raw: &[u8], pixels: usize, w: &Enc0Int8, out: 
 
 /// The tiles of [`enc0_int8`], each finished (ReLU'd) 16-output group of a
 /// pixel handed to `store(pixel, first output, values)`.
-fn enc0_tiles(raw: &[u8], pixels: usize, w: &Enc0Int8, mut store: impl FnMut(usize, usize, &[f32; 16])) {
+fn enc0_tiles(raw: &[u8], pixels: usize, w: &Enc0Int8, mut store: impl FnMut(usize, usize, f32x16)) {
     let blocks = w.padded() / LANES;
     assert_eq!(w.tiles.len(), blocks * STEPS * 2 * B_TILE, "packed tiles");
     let jobs = pixels.div_ceil(JOB_PIXELS);
@@ -436,7 +440,7 @@ fn enc0_tiles(raw: &[u8], pixels: usize, w: &Enc0Int8, mut store: impl FnMut(usi
                 let sum = (row(&acc.0[half]) << 7) + row(&acc.0[2 + half]);
                 // b' + σ·acc: multiply, then add — the reference's roundings.
                 let v = bias + sigma * f32x16::from_i32x16(sum);
-                store(job * JOB_PIXELS + p, b * LANES, &v.max(f32x16::ZERO).to_array());
+                store(job * JOB_PIXELS + p, b * LANES, v.max(f32x16::ZERO));
             }
         }
     }

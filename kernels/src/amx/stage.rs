@@ -85,6 +85,27 @@ pub(crate) fn round_pair(low: f32x16, high: f32x16, dst: &mut [u16]) {
     }
 }
 
+/// 16 values rounded to bf16 (as [`f32_to_bf16`] does) into `dst`; one
+/// `vcvtneps2bf16` from the register with AVX512-BF16 (no trip through memory).
+#[inline(always)]
+pub(crate) fn round16(v: f32x16, dst: &mut [u16]) {
+    let dst: &mut [u16; 16] = dst.try_into().expect("16 channels");
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512bf16"))]
+    {
+        use std::arch::x86_64::{__m256bh, __m512, _mm512_cvtneps_pbh};
+        // SAFETY: the target feature is enabled at compile time (cfg); f32x16 and
+        // __m512 are both 64 plain bytes, and __m256bh and [u16; 16] 32.
+        unsafe {
+            let packed: __m256bh = _mm512_cvtneps_pbh(std::mem::transmute::<f32x16, __m512>(v));
+            *dst = std::mem::transmute::<__m256bh, [u16; 16]>(packed);
+        }
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512bf16")))]
+    for (d, x) in dst.iter_mut().zip(v.to_array()) {
+        *d = f32_to_bf16(x);
+    }
+}
+
 /// `src` rounded to bf16 into `dst` (equal lengths), as [`f32_to_bf16`] rounds
 /// each value: 32 values an instruction with AVX512-BF16.
 pub fn round_to_bf16(src: &[f32], dst: &mut [u16]) {
