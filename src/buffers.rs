@@ -146,7 +146,8 @@ impl BufferPlan {
         let mut early = Carver::new(Slab::B, 0, cap_b);
         let (yuv_l, yuv_r) = (early.take(3 * hw), early.take(3 * hw));
         let (census_l, census_r) = (early.take(hw), early.take(hw));
-        let (luma_l, luma_r) = (early.take(hw), early.take(hw));
+        let luma = fdscs_kernels::census::census_scratch_len(h, w);
+        let (luma_l, luma_r) = (early.take(luma), early.take(luma));
         let context = Region { slab: Slab::B, start: 0, len: 32 * hw };
         let lrl = Region { slab: Slab::B, start: 32 * hw, len: 3 * hw };
         assert!(early.next <= context.len && lrl.start + lrl.len <= cap_b, "early regions fit");

@@ -44,41 +44,56 @@ pub fn census_reference(yuv: &[f32], height: usize, width: usize, codes: &mut [u
     }
 }
 
-/// SIMD kernel: 16 pixels of a row at once where the whole 5×5 window is
-/// inside the image (one compare + mask per neighbour), the scalar rule on the
-/// two-pixel frame. `scratch_luma` (≥ `height × width`) receives Y as a plane so
-/// that neighbours load contiguously.
+/// Floats of the scratch [`census`] needs: Y as a plane with a two-pixel frame.
+pub fn census_scratch_len(height: usize, width: usize) -> usize {
+    (height + 4) * (width + 4)
+}
+
+/// SIMD kernel: 16 pixels of a row at once, everywhere. `scratch_luma` (at
+/// least [`census_scratch_len`]) receives Y as a plane framed by two pixels of
+/// NaN: `centre >= NaN` is false, which is the rule's bit for a neighbour
+/// outside the image, so border pixels need no scalar path. A row's last
+/// vector starts at `width − 16` (recomputing a few codes, identically);
+/// rows narrower than a vector take the scalar rule.
 pub fn census(yuv: &[f32], height: usize, width: usize, codes: &mut [u32], scratch_luma: &mut [f32]) {
     check(yuv, height, width, codes);
-    assert!(scratch_luma.len() >= height * width, "scratch size");
-    let luma = &mut scratch_luma[..height * width];
-    for (l, px) in luma.iter_mut().zip(yuv.chunks_exact(3)) {
-        *l = px[0];
+    if width == 0 {
+        return;
+    }
+    let pw = width + 4;
+    let luma = &mut scratch_luma[..census_scratch_len(height, width)];
+    luma[..2 * pw].fill(f32::NAN);
+    luma[(height + 2) * pw..].fill(f32::NAN);
+    for (row, src) in luma[2 * pw..(height + 2) * pw].chunks_exact_mut(pw).zip(yuv.chunks_exact(3 * width)) {
+        row[..2].fill(f32::NAN);
+        row[width + 2..].fill(f32::NAN);
+        for (l, px) in row[2..width + 2].iter_mut().zip(src.chunks_exact(3)) {
+            *l = px[0];
+        }
     }
     let one = u32x16::splat(1);
-    for y in 0..height {
-        let interior_row = y >= 2 && y + 2 < height;
-        let mut x = 0;
-        while x < width {
-            if interior_row && x >= 2 && x + 16 + 2 <= width {
-                let centre = load16(luma, y * width + x);
-                let mut code = u32x16::ZERO;
-                for dy in 0..5 {
-                    for dx in 0..5 {
-                        if dy == 2 && dx == 2 {
-                            continue;
-                        }
-                        let nb = load16(luma, (y + dy - 2) * width + x + dx - 2);
-                        let mask: u32x16 = bytemuck::cast(centre.simd_ge(nb));
-                        code = (code | (mask & one)) << 1;
-                    }
-                }
-                codes[y * width + x..y * width + x + 16].copy_from_slice(&code.to_array());
-                x += 16;
-            } else {
-                codes[y * width + x] = census_at(yuv, height, width, y, x);
-                x += 1;
+    for (y, out_row) in codes.chunks_exact_mut(width).enumerate() {
+        if width < 16 {
+            for (x, code) in out_row.iter_mut().enumerate() {
+                *code = census_at(yuv, height, width, y, x);
             }
+            continue;
+        }
+        for x in (0..width).step_by(16).map(|x| x.min(width - 16)) {
+            // Padded row y + 2 holds image row y; column x + 2 pixel x.
+            let centre = load16(luma, (y + 2) * pw + x + 2);
+            let mut code = u32x16::ZERO;
+            for dy in 0..5 {
+                for dx in 0..5 {
+                    if dy == 2 && dx == 2 {
+                        continue;
+                    }
+                    let nb = load16(luma, (y + dy) * pw + x + dx);
+                    let mask: u32x16 = bytemuck::cast(centre.simd_ge(nb));
+                    code = (code | (mask & one)) << 1;
+                }
+            }
+            out_row[x..x + 16].copy_from_slice(&code.to_array());
         }
     }
 }

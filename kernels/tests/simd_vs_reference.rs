@@ -6,7 +6,7 @@
 //! so those cases compare bit for bit; random floats compare within a bound
 //! that grows with the dot-product length.
 
-use fdscs_kernels::census::{census, census_reference};
+use fdscs_kernels::census::{census, census_reference, census_scratch_len};
 use fdscs_kernels::conv1x1::{conv1x1, conv1x1_reference};
 use fdscs_kernels::conv3x3::{conv3x3, conv3x3_reference};
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume, cost_volume_reference};
@@ -146,7 +146,7 @@ proptest! {
         // Quantised luma makes ties (centre == neighbour) common, which the rule must get right.
         let yuv: Vec<f32> = if quantised { quarters(&mut r, height * width * 3) } else { floats(&mut r, height * width * 3) };
         let (mut a, mut b) = (vec![u32::MAX; height * width], vec![u32::MAX; height * width]);
-        let mut scratch = vec![0.0; height * width];
+        let mut scratch = vec![0.0; census_scratch_len(height, width)];
         census(&yuv, height, width, &mut a, &mut scratch);
         census_reference(&yuv, height, width, &mut b);
         prop_assert_eq!(a, b);
