@@ -421,28 +421,54 @@ fn enc0_tiles(raw: &[u8], pixels: usize, w: &Enc0Int8, mut store: impl FnMut(usi
     let scope = TileScope::begin();
     // One block's int32 tiles: [high, low] × [pixels 0..16, 16..32].
     let mut acc = OnCacheLine([[0i32; 256]; 4]);
-    let lanes = |v: &[f32], at: usize| f32x16::from(<[f32; 16]>::try_from(&v[at..at + LANES]).expect("16 lanes"));
+    // The epilogue of each block runs while the tile unit accumulates the
+    // next one: block (job, b)'s products are issued, then the previous
+    // block's stored sums are finished, then this block's tiles stored.
+    let mut previous = None;
     for job in 0..jobs {
         let a = raw[job * JOB_PIXELS * FEATURES..].as_ptr();
-        let job_pixels = (pixels - job * JOB_PIXELS).min(JOB_PIXELS);
         for b in 0..blocks {
             // SAFETY: the scope configures 16 × 64-byte tiles; A rows are
             // `raw[(32·job + r)·384 + 64·s ..][..64]`, r < 32, s < 6, inside `raw`
             // (checked: whole jobs); B tiles are 1 KB at `((b·6 + s)·2 + limb)·1024`,
-            // b < blocks (length asserted); the stores fill `acc`'s 1 KB arrays.
-            unsafe { accumulate_block(&scope, a, w, b, &mut acc.0) };
-            let sigma = lanes(&w.scales, b * LANES);
-            let bias = lanes(&w.bias, b * LANES);
-            for p in 0..job_pixels {
-                let (half, r) = (p / 16, p % 16);
-                let row =
-                    |t: &[i32; 256]| wide::i32x16::from(<[i32; 16]>::try_from(&t[r * LANES..][..LANES]).expect("16"));
-                let sum = (row(&acc.0[half]) << 7) + row(&acc.0[2 + half]);
-                // b' + σ·acc: multiply, then add — the reference's roundings.
-                let v = bias + sigma * f32x16::from_i32x16(sum);
-                store(job * JOB_PIXELS + p, b * LANES, v.max(f32x16::ZERO));
+            // b < blocks (length asserted).
+            unsafe { accumulate_block(&scope, a, w, b) };
+            if let Some((pj, pb)) = previous {
+                finish_block(&acc.0, w, pixels, pj, pb, &mut store);
             }
+            // SAFETY: the scope is live and the tiles hold this block's sums;
+            // the stores fill `acc`'s four 1 KB arrays.
+            unsafe { store_block(&scope, &mut acc.0) };
+            previous = Some((job, b));
         }
+    }
+    if let Some((pj, pb)) = previous {
+        finish_block(&acc.0, w, pixels, pj, pb, &mut store);
+    }
+}
+
+/// The epilogue of block `b` of job `job` from its stored sums: the limbs
+/// combined, scaled, biased and ReLU'd, each pixel's 16 outputs to `store`.
+#[inline(always)]
+fn finish_block(
+    acc: &[[i32; 256]; 4],
+    w: &Enc0Int8,
+    pixels: usize,
+    job: usize,
+    b: usize,
+    store: &mut impl FnMut(usize, usize, f32x16),
+) {
+    let lanes = |v: &[f32], at: usize| f32x16::from(<[f32; 16]>::try_from(&v[at..at + LANES]).expect("16 lanes"));
+    let job_pixels = (pixels - job * JOB_PIXELS).min(JOB_PIXELS);
+    let sigma = lanes(&w.scales, b * LANES);
+    let bias = lanes(&w.bias, b * LANES);
+    for p in 0..job_pixels {
+        let (half, r) = (p / 16, p % 16);
+        let row = |t: &[i32; 256]| wide::i32x16::from(<[i32; 16]>::try_from(&t[r * LANES..][..LANES]).expect("16"));
+        let sum = (row(&acc[half]) << 7) + row(&acc[2 + half]);
+        // b' + σ·acc: multiply, then add — the reference's roundings.
+        let v = bias + sigma * f32x16::from_i32x16(sum);
+        store(job * JOB_PIXELS + p, b * LANES, v.max(f32x16::ZERO));
     }
 }
 
@@ -450,7 +476,7 @@ fn enc0_tiles(raw: &[u8], pixels: usize, w: &Enc0Int8, mut store: impl FnMut(usi
 /// over pixels 0..16 and 16..32, all six K steps (A in tiles 4, 5; B in 6, 7).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn accumulate_block(_tiles: &TileScope, a: *const u8, w: &Enc0Int8, b: usize, acc: &mut [[i32; 256]; 4]) {
+unsafe fn accumulate_block(_tiles: &TileScope, a: *const u8, w: &Enc0Int8, b: usize) {
     use super::tiles::tile;
     // SAFETY: the caller's contract (see `enc0_tiles`).
     unsafe {
@@ -470,6 +496,16 @@ unsafe fn accumulate_block(_tiles: &TileScope, a: *const u8, w: &Enc0Int8, b: us
             tile!(u8s8 2 += 4 * 7);
             tile!(u8s8 3 += 5 * 7);
         }
+    }
+}
+
+/// Stores accumulators 0..4 of [`accumulate_block`] into `acc`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn store_block(_tiles: &TileScope, acc: &mut [[i32; 256]; 4]) {
+    use super::tiles::tile;
+    // SAFETY: the caller holds the scope; each array is 16 rows × 64 bytes.
+    unsafe {
         tile!(store 0, acc[0].as_mut_ptr(), 64usize);
         tile!(store 1, acc[1].as_mut_ptr(), 64usize);
         tile!(store 2, acc[2].as_mut_ptr(), 64usize);
@@ -478,6 +514,11 @@ unsafe fn accumulate_block(_tiles: &TileScope, a: *const u8, w: &Enc0Int8, b: us
 }
 
 #[cfg(not(target_arch = "x86_64"))]
-unsafe fn accumulate_block(_tiles: &TileScope, _a: *const u8, _w: &Enc0Int8, _b: usize, _acc: &mut [[i32; 256]; 4]) {
+unsafe fn accumulate_block(_tiles: &TileScope, _a: *const u8, _w: &Enc0Int8, _b: usize) {
+    unreachable!("TileScope::begin refuses to start without AMX")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn store_block(_tiles: &TileScope, _acc: &mut [[i32; 256]; 4]) {
     unreachable!("TileScope::begin refuses to start without AMX")
 }
