@@ -783,10 +783,10 @@ macro_rules! times_b {
 /// Stores accumulators tmm0, tmm1 (and tmm2, tmm3 when `two_blocks`) into `acc`.
 ///
 /// # Safety
-/// A live `TileScope`, after a job has accumulated into those tiles.
+/// After a job has accumulated into those tiles.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn store_accumulators(acc: &mut [[f32; 256]; 4], two_blocks: bool) {
+unsafe fn store_accumulators(_tiles: &TileScope, acc: &mut [[f32; 256]; 4], two_blocks: bool) {
     use super::tiles::tile;
     for (t, out) in acc.iter_mut().enumerate() {
         let p = out.as_mut_ptr();
@@ -801,6 +801,11 @@ unsafe fn store_accumulators(acc: &mut [[f32; 256]; 4], two_blocks: bool) {
             }
         }
     }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn store_accumulators(_tiles: &TileScope, _acc: &mut [[f32; 256]; 4], _two_blocks: bool) {
+    unreachable!("TileScope::begin refuses to start without AMX")
 }
 
 /// One stored accumulator tile (16 pixels × 16 outputs) whose bias and
@@ -890,11 +895,11 @@ impl Jobs<'_> {
         self.run_with(
             tiles,
             jobs,
-            |job, b, next_block, two, acc| {
+            |job, b, next_block, two| {
                 // SAFETY: A loads read rows `at(job, s) + (16·i + r)·a_stride .. + 32`
                 // elements, all below `a_end <= a.len()` (asserted for the last job,
                 // every step; `at` increases with the job); `run_with` vouches for B.
-                unsafe { self.accumulate(a.as_ptr(), &|s| at(job, s), b, next_block, two, acc) }
+                unsafe { self.accumulate(a.as_ptr(), &|s| at(job, s), b, next_block, two) }
             },
             |job, half, co, tiles| emit(job, half_pixels(half), co, tiles),
         );
@@ -902,15 +907,18 @@ impl Jobs<'_> {
 
     /// The frame of every call: chunks of jobs, block pairs, then each job's
     /// `accumulate(job, B tiles of the pair's first block, elements to the
-    /// second block's, two blocks?, accumulators)` and the epilogue; `emit(job,
-    /// half (accumulator tile 0 or 1 of a block), first channel, the tiles of
-    /// the pair's one or two blocks)`.
+    /// second block's, two blocks?)` into the accumulator tiles and the
+    /// epilogue; `emit(job, half (accumulator tile 0 or 1 of a block), first
+    /// channel, the tiles of the pair's one or two blocks)`. Each job's
+    /// epilogue runs while the tile unit accumulates the next job: its
+    /// products are issued, then the previous job's stored sums are emitted,
+    /// then its own tiles are stored (one buffer: the emit reads it first).
     #[inline(always)]
     fn run_with(
         &self,
-        _tiles: &TileScope,
+        tiles: &TileScope,
         jobs: usize,
-        accumulate: impl Fn(usize, *const u16, usize, bool, &mut [[f32; 256]; 4]),
+        accumulate: impl Fn(usize, *const u16, usize, bool),
         mut emit: impl FnMut(usize, usize, usize, &[Finished]),
     ) {
         let w = self.w;
@@ -919,6 +927,18 @@ impl Jobs<'_> {
         let tiles_per_block = self.steps * B_TILE_ELEMENTS;
         assert_eq!(w.tiles.len(), blocks * tiles_per_block, "packed tiles match the layer");
         let mut acc = OnCacheLine([[0.0f32; 256]; 4]);
+        // The job whose sums `acc` holds: (job, first block, two blocks?, biases).
+        let mut stored: Option<(usize, usize, bool, [f32x16; 2])> = None;
+        let mut finish = |acc: &[[f32; 256]; 4], (job, b0, two, bias): (usize, usize, bool, [f32x16; 2])| {
+            for half in 0..2 {
+                let tiles: [Finished; 2] = std::array::from_fn(|j| Finished {
+                    tile: bytemuck::cast_ref(&acc[2 * j + half]),
+                    bias: bias[j],
+                    epilogue: self.epilogue,
+                });
+                emit(job, half, b0 * LANES, &tiles[..1 + usize::from(two)]);
+            }
+        };
         for chunk in (0..jobs).step_by(JOBS_PER_CHUNK) {
             for b0 in (0..blocks).step_by(2) {
                 let two = b0 + 1 < blocks;
@@ -929,19 +949,19 @@ impl Jobs<'_> {
                 // B tiles of blocks b0 (and b0 + 1 when `two`): inside `w.tiles` (length asserted).
                 let b = w.tiles[b0 * tiles_per_block..].as_ptr();
                 for job in chunk..(chunk + JOBS_PER_CHUNK).min(jobs) {
-                    // The live TileScope `_tiles` configures the tiles `accumulate` uses.
-                    let acc = &mut acc.0;
-                    accumulate(job, b, tiles_per_block, two, acc);
-                    for half in 0..2 {
-                        let tiles: [Finished; 2] = std::array::from_fn(|j| Finished {
-                            tile: bytemuck::cast_ref(&acc[2 * j + half]),
-                            bias: bias[j],
-                            epilogue: self.epilogue,
-                        });
-                        emit(job, half, b0 * LANES, &tiles[..1 + usize::from(two)]);
+                    // The live TileScope `tiles` configures the tiles `accumulate` uses.
+                    accumulate(job, b, tiles_per_block, two);
+                    if let Some(previous) = stored {
+                        finish(&acc.0, previous);
                     }
+                    // SAFETY: the scope is live and the accumulator tiles hold this job's sums.
+                    unsafe { store_accumulators(tiles, &mut acc.0, two) };
+                    stored = Some((job, b0, two, bias));
                 }
             }
+        }
+        if let Some(previous) = stored {
+            finish(&acc.0, previous);
         }
     }
 
@@ -985,13 +1005,13 @@ impl Jobs<'_> {
         self.run_with(
             tiles,
             jobs,
-            |job, b, next_block, two, acc| {
+            |job, b, next_block, two| {
                 // SAFETY: every A row read is below `a_end <= a.len()` (asserted
                 // for the last job; `base` increases with the job); `run_with`
                 // vouches for B.
                 unsafe {
                     let head = head.map(|(at, head_row)| (a.as_ptr().add(at(job)), head_row));
-                    self.accumulate_row_pair(a.as_ptr().add(base(job)), row, head, per_tap, b, next_block, two, acc)
+                    self.accumulate_row_pair(a.as_ptr().add(base(job)), row, head, per_tap, b, next_block, two)
                 }
             },
             emit,
@@ -1007,7 +1027,6 @@ impl Jobs<'_> {
         b: *const u16,
         next_block: usize,
         two_blocks: bool,
-        acc: &mut [[f32; 256]; 4],
     ) {
         use super::tiles::tile;
         let a_bytes = self.a_stride * 2;
@@ -1025,7 +1044,6 @@ impl Jobs<'_> {
                 tile!(load 5, pa.add(second), a_bytes);
                 times_b!(4, 5, pb, next_block, two_blocks);
             }
-            store_accumulators(acc, two_blocks);
         }
     }
 
@@ -1044,7 +1062,6 @@ impl Jobs<'_> {
         b: *const u16,
         next_block: usize,
         two_blocks: bool,
-        acc: &mut [[f32; 256]; 4],
     ) {
         use super::tiles::tile;
         let a_bytes = self.a_stride * 2;
@@ -1078,7 +1095,6 @@ impl Jobs<'_> {
                     times_b!(4, 5, pb(2), next_block, two_blocks);
                 }
             }
-            store_accumulators(acc, two_blocks);
         }
     }
 
@@ -1093,7 +1109,6 @@ impl Jobs<'_> {
         _b: *const u16,
         _next_block: usize,
         _two_blocks: bool,
-        _acc: &mut [[f32; 256]; 4],
     ) {
         unreachable!("TileScope::begin refuses to start without AMX")
     }
@@ -1106,7 +1121,6 @@ impl Jobs<'_> {
         _b: *const u16,
         _next_block: usize,
         _two_blocks: bool,
-        _acc: &mut [[f32; 256]; 4],
     ) {
         unreachable!("TileScope::begin refuses to start without AMX")
     }
