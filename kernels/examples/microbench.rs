@@ -40,7 +40,7 @@ fn main() {
     let s = t.elapsed().as_secs_f64();
     println!("conv1x1 {cin}->{cout} x{pixels} px: {:.1} GMAC/s", (reps * pixels * cin * cout) as f64 / s / 1e9);
     if fast {
-        enc0_int8(&w);
+        enc0_int8();
         signature_chain();
     }
 
@@ -59,10 +59,12 @@ fn main() {
     println!("conv3x3 {cin}->{cout} {h}x{wd}: {:.1} GMAC/s", (reps * h * wd * 9 * cin * cout) as f64 / s / 1e9);
 }
 
-/// enc0 on int8 tiles over 128 raw-cost pixels into enc1's staged input: the median of 15 rounds, per 32-pixel job.
-fn enc0_int8(w: &ConvWeights) {
+/// enc0 (384 → 192, whatever CIN1 is) on int8 tiles over 128 raw-cost pixels
+/// into enc1's staged input: the median of 15 rounds, per 32-pixel job.
+fn enc0_int8() {
     const TILE: usize = 128;
-    let quantised = amx::int8::Enc0Int8::new(w);
+    let w = ConvWeights::new(1, 1, 384, 192, &vec![0.01; 384 * 192], &vec![0.0; 192]);
+    let quantised = amx::int8::Enc0Int8::new(&w);
     let mut raw = fdscs_kernels::AlignedBuf::<u8>::zeroed(TILE * 384);
     for (i, r) in raw.iter_mut().enumerate() {
         *r = (i * 7 % 25) as u8;
