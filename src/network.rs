@@ -705,10 +705,10 @@ impl Frame<'_, '_> {
                         k(e0, n, enc[1], Epilogue::Relu, LayerOut::Staged(e1));
                         k(e1, n, enc[2], Epilogue::Relu, LayerOut::Staged(e2));
                         if bf16_signature {
-                            // Rounded here, as cenc's staging would round it (see `context`).
-                            let fp32 = &mut s.costs[..n * 32];
-                            k(e2, n, enc[3], Epilogue::Relu, LayerOut::Map(fp32));
-                            (links.round_to_bf16)(fp32, &mut bf16_in_slot_mut(row)[x0 * 32..(x0 + n) * 32]);
+                            // Rounded as it is stored, as cenc's staging would round it (see `context`).
+                            let bf16 = &mut bf16_in_slot_mut(row)[x0 * 32..(x0 + n) * 32];
+                            let stride = bf16.len();
+                            k(e2, n, enc[3], Epilogue::Relu, LayerOut::Bf16Rows { rows: bf16, stride });
                         } else {
                             k(e2, n, enc[3], Epilogue::Relu, LayerOut::Map(&mut row[x0 * 32..(x0 + n) * 32]));
                         }
@@ -835,21 +835,17 @@ impl Frame<'_, '_> {
                             let src = input.pixels(src_rows.start * w..src_rows.end * w);
                             conv_into(kernels, layers[0], src, src_rows, w, out, todo);
                         }
-                        (LayerOut::Map(_), Some(_)) => unreachable!("a bf16 signature goes with a staged cenc link"),
+                        (_, Some(_)) => unreachable!("a bf16 signature goes with a staged cenc link"),
                     }
                 });
                 cenc1.fill(rows.grow(1, h), |todo, out| cenc.feed(kernels, layers[1], todo, w, out));
                 let out = &mut chunk[(rows.start - c0) * w * 32..(rows.end - c0) * w * 32];
-                match kernels.links.filter(|_| bf16_context) {
-                    // Fast path: the band in the thread's scratch, the context stored as bf16.
-                    Some(links) => {
-                        let band = &mut s.third[..rows.len() * w * 32];
-                        cenc1.feed(kernels, layers[2], rows, w, LayerOut::Map(band));
-                        for (slot, row) in out.chunks_exact_mut(w * 32).zip(band.chunks_exact(w * 32)) {
-                            (links.round_to_bf16)(row, bf16_in_slot_mut(slot));
-                        }
-                    }
-                    None => cenc1.feed(kernels, layers[2], rows, w, LayerOut::Map(out)),
+                if bf16_context {
+                    // Fast path: the context stored as bf16, each row in the first half of its slot.
+                    let rows_out = LayerOut::Bf16Rows { rows: bytemuck::cast_slice_mut(out), stride: 2 * w * 32 };
+                    cenc1.feed(kernels, layers[2], rows, w, rows_out);
+                } else {
+                    cenc1.feed(kernels, layers[2], rows, w, LayerOut::Map(out));
                 }
             }
         });
@@ -1248,7 +1244,7 @@ impl<'a> PaddedInput<'a> {
                 let (head, body, row0) = (lrl.rows(src_rows), context.rows(src_rows), todo.start - src_rows.start);
                 (links.to_staged_bf16_body)(head, body, pw * 32, src_rows.len(), pw, weights, Epilogue::Relu, o, row0)
             }
-            (PaddedInput::Split { .. }, LayerOut::Map(_)) => {
+            (PaddedInput::Split { .. }, _) => {
                 unreachable!("a bf16 context goes with a staged u1u1_5 link")
             }
         }
@@ -1355,6 +1351,7 @@ impl UpPath<'_> {
                 let row_len = match &dst {
                     LayerOut::Staged(_) => amx::staged_row_len(width, 2 * n),
                     LayerOut::Map(_) => width * 2 * n,
+                    LayerOut::Bf16Rows { .. } => unreachable!("a link holds fp32 or staged rows"),
                 };
                 let mut dst = dst;
                 for (i, y) in (todo.start..todo.end).enumerate() {
@@ -1388,6 +1385,7 @@ impl UpPath<'_> {
                                 pixel[n..].copy_from_slice(&up[x * n..(x + 1) * n]);
                             }
                         }
+                        LayerOut::Bf16Rows { .. } => unreachable!("a link holds fp32 or staged rows"),
                     }
                 }
             });
@@ -1412,6 +1410,7 @@ fn conv_into(k: &Kernels, w: &ConvWeights, src: Concat, src_rows: Rows, width: u
             let to_staged = k.links.expect("staged links need the link kernels").to_staged;
             to_staged(src, src_rows.len(), width, w, Epilogue::Relu, o, out_rows.start - src_rows.start);
         }
+        LayerOut::Bf16Rows { .. } => unreachable!("bf16 rows come from a staged link"),
     }
 }
 

@@ -29,6 +29,8 @@ use proptest::prelude::*;
 
 mod common;
 
+type StagedConv = fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut);
+
 use common::{EDGE_SIZES, Rng, assert_close, epilogue, floats, quarters, rng, weights};
 
 /// Random weights with their AMX tiles packed.
@@ -264,6 +266,16 @@ proptest! {
         conv3x3_bf16_staged(staged, width, &second, epilogue(epi), LayerOut::Map(&mut a));
         conv3x3_bf16_staged_reference(staged, width, &second, epilogue(epi), LayerOut::Map(&mut b));
         assert_close(&a, &b, exact, 9 * cout);
+        // bf16 rows `stride` apart: the fp32 outputs rounded, the gaps untouched (canaries).
+        let stride = width * 32 + 5;
+        for (kernel, fp32) in [(conv3x3_bf16_staged as StagedConv, &a), (conv3x3_bf16_staged_reference, &b)] {
+            let mut rows_out = vec![0x7FC1u16; rows * stride];
+            kernel(staged, width, &second, epilogue(epi), LayerOut::Bf16Rows { rows: &mut rows_out, stride });
+            for (row, (got, want)) in rows_out.chunks_exact(stride).zip(fp32.chunks_exact(width * 32)).enumerate() {
+                prop_assert!(got[..width * 32].iter().zip(want).all(|(&g, &v)| g == f32_to_bf16(v)), "bf16 row {}", row);
+                prop_assert!(got[width * 32..].iter().all(|&g| g == 0x7FC1), "gap of bf16 row {} untouched", row);
+            }
+        }
         // ... equal bit for bit to staging the fp32 map, and staged out as the producer is.
         let mut c = vec![f32::NAN; rows * width * 32];
         conv3x3_bf16(Concat::single(&fp32, cout), height, width, &second, epilogue(epi), &mut c, row0);
@@ -308,6 +320,13 @@ proptest! {
             let (p, ch) = (i / op, i % op);
             let want = if p < pixels && ch < cout { f32_to_bf16(c[p * cout + ch]) } else { 0 };
             prop_assert_eq!(v, want, "staged output element {}", i);
+        }
+        // One row of bf16 pixels: the fp32 outputs rounded.
+        for (kernel, fp32) in [(conv1x1_bf16_staged as StagedConv, &c), (conv1x1_bf16_staged_reference, &b)] {
+            let mut row = vec![0x7FC1u16; pixels * cout];
+            let stride = row.len();
+            kernel(&staged, pixels, &w, epilogue(epi), LayerOut::Bf16Rows { rows: &mut row, stride });
+            prop_assert!(row.iter().zip(fp32.iter()).all(|(&g, &v)| g == f32_to_bf16(v)), "bf16 pixels");
         }
         let mut out_ref = vec![1u16; staged_flat_len(pixels, cout)];
         conv1x1_bf16_staged_reference(&staged, pixels, &w, epilogue(epi), LayerOut::Staged(&mut out_ref));

@@ -231,6 +231,15 @@ pub fn conv1x1_bf16_staged(staged: &[u16], pixels: usize, w: &ConvWeights, epilo
                 store_staged(tiles, n, cout - co, o, |i| (p0 + i) * padded + co);
             });
         }
+        LayerOut::Bf16Rows { rows: o, stride } => {
+            assert!(
+                stride == o.len() && o.len() == pixels * cout,
+                "a 1×1 layer's bf16 output is one row of its pixels"
+            );
+            gemm_1x1_tiles(staged, pixels, w, epilogue, |p0, co, n, tiles| {
+                store_staged(tiles, n, cout - co, o, |i| (p0 + i) * cout + co);
+            });
+        }
     }
 }
 
@@ -262,6 +271,24 @@ pub fn conv1x1_bf16_staged_reference(
             let mut fp32 = vec![0.0; pixels * w.cout];
             conv1x1_bf16_reference(&input, pixels, w, epilogue, &mut fp32);
             StagedLayout::Flat.stage(&fp32, w.cout, o);
+        }
+        LayerOut::Bf16Rows { rows: o, stride } => {
+            assert!(
+                stride == o.len() && o.len() == pixels * w.cout,
+                "a 1×1 layer's bf16 output is one row of its pixels"
+            );
+            let mut fp32 = vec![0.0; pixels * w.cout];
+            conv1x1_bf16_reference(&input, pixels, w, epilogue, &mut fp32);
+            round_rows(&fp32, pixels * w.cout, o, stride);
+        }
+    }
+}
+
+/// `values` (rows of `row_len`) rounded to bf16 into rows `stride` apart.
+fn round_rows(values: &[f32], row_len: usize, out: &mut [u16], stride: usize) {
+    for (row, dst) in values.chunks_exact(row_len).zip(out.chunks_exact_mut(stride)) {
+        for (d, &v) in dst.iter_mut().zip(row) {
+            *d = f32_to_bf16(v);
         }
     }
 }
@@ -457,6 +484,11 @@ pub fn conv3x3_bf16_staged_reference(staged: &[u16], width: usize, w: &ConvWeigh
             conv3x3_bf16_reference(src, rows + 2, width, w, epilogue, &mut fp32, 1);
             layout.stage(&fp32, w.cout, o);
         }
+        LayerOut::Bf16Rows { rows: o, stride } => {
+            let mut fp32 = vec![0.0; rows * width * w.cout];
+            conv3x3_bf16_reference(src, rows + 2, width, w, epilogue, &mut fp32, 1);
+            round_rows(&fp32, width * w.cout, o, stride);
+        }
     }
 }
 
@@ -569,6 +601,23 @@ pub fn conv3x3_bf16_staged(staged: &[u16], width: usize, w: &ConvWeights, epilog
 pub enum LayerOut<'a> {
     Map(&'a mut [f32]),
     Staged(&'a mut [u16]),
+    /// The map's values rounded to bf16 (as [`super::f32_to_bf16`]), pixel
+    /// after pixel with `cout` channels, output row `r` at `r · stride` (the
+    /// rest of each row untouched): `rows.len()` is whole rows of `stride`.
+    /// A 1×1 layer's pixels are one row (`stride = rows.len()`).
+    Bf16Rows {
+        rows: &'a mut [u16],
+        stride: usize,
+    },
+}
+
+impl LayerOut<'_> {
+    /// Output rows of `width × cout` in a [`LayerOut::Bf16Rows`].
+    fn bf16_rows(rows: &[u16], stride: usize, width: usize, cout: usize) -> usize {
+        assert!(stride >= width * cout && stride > 0, "a bf16 row holds width × cout values");
+        assert!(rows.len().is_multiple_of(stride), "bf16 output is whole rows");
+        rows.len() / stride
+    }
 }
 
 /// Staged pixels a row: the pixels in whole 32-pixel groups, plus a zero column each side.
@@ -597,6 +646,7 @@ fn check_staged_in(staged: &[u16], width: usize, w: &ConvWeights, out: &LayerOut
             o.len() / (width * w.cout)
         }
         LayerOut::Staged(o) => check_staged_out(width, w, o),
+        LayerOut::Bf16Rows { rows, stride } => LayerOut::bf16_rows(rows, *stride, width, w.cout),
     };
     let needed = (rows + 2 + rows % 2) * staged_row_len(width, w.cin);
     assert!(staged.len() >= needed, "staged input holds the rows around the output (and a spare for odd rows)");
@@ -642,6 +692,10 @@ fn row_pair_emitter<'o>(
                 let padded = padded_channels(cout);
                 let base = (r * staged_columns(width) + x0 + 1) * padded + co;
                 store_staged(tiles, width - x0, cout - co, o, |i| base + i * padded);
+            }
+            LayerOut::Bf16Rows { rows: o, stride } => {
+                let base = r * *stride + x0 * cout + co;
+                store_staged(tiles, width - x0, cout - co, o, |i| base + i * cout);
             }
         }
     }
