@@ -138,8 +138,8 @@ struct LinkKernels {
     stage_row: fn(Concat, usize, &mut [u16]),
     /// The same with the first map already bf16 (`…::stage_row_bf16_f32`).
     stage_row_bf16_f32: StageRowBf16F32,
-    /// fp32 rows rounded to bf16 (`…::round_to_bf16`).
-    round_to_bf16: fn(&[f32], &mut [u16]),
+    /// 2×2 max-pool of bf16 rows into fp32 (`pool::maxpool2x2_bf16`): skip₅.
+    maxpool_bf16: fn(&[u16], usize, usize, usize, usize, &mut [f32]),
     /// A head layer on [fp32 head, bf16 body] into staged rows (`amx::conv3x3_bf16_to_staged_bf16_body`).
     to_staged_bf16_body: ToStagedBf16Body,
     /// Reflect padding of `lrl` (fp32) and of the bf16 context map, apart (`pad::reflect_pad16_map`).
@@ -168,7 +168,7 @@ impl Kernels {
                     conv1x1_from_staged: amx::conv1x1_bf16_staged,
                     stage_row: fdscs_kernels::amx::stage_row,
                     stage_row_bf16_f32: fdscs_kernels::amx::stage_row_bf16_f32,
-                    round_to_bf16: fdscs_kernels::amx::round_to_bf16,
+                    maxpool_bf16: pool::maxpool2x2_bf16,
                     to_staged_bf16_body: amx::conv3x3_bf16_to_staged_bf16_body,
                     pad_lrl: pad::reflect_pad16_map,
                     pad_context: pad::reflect_pad16_map,
@@ -186,7 +186,7 @@ impl Kernels {
                     conv1x1_from_staged: amx::conv1x1_bf16_staged_reference,
                     stage_row: fdscs_kernels::amx::stage_row_reference,
                     stage_row_bf16_f32: fdscs_kernels::amx::stage_row_bf16_f32_reference,
-                    round_to_bf16: fdscs_kernels::amx::round_to_bf16_reference,
+                    maxpool_bf16: pool::maxpool2x2_bf16_reference,
                     to_staged_bf16_body: amx::conv3x3_bf16_to_staged_bf16_body_reference,
                     pad_lrl: pad::reflect_pad16_map_reference,
                     pad_context: pad::reflect_pad16_map_reference,
@@ -897,13 +897,16 @@ impl Frame<'_, '_> {
                 first.fill(rows.grow(1, ph), |todo, out| padded.first_layer(kernels, u1u1, todo, ph, pw, out));
                 let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
                 match kernels.links.filter(|_| skip5_bf16) {
-                    // Fast path: the band in cache for the pool, skip₅ stored as bf16 (`bf16_in_slot`).
+                    // Fast path: skip₅ stored as bf16 (`bf16_in_slot`) and pooled from those
+                    // rows while they are in cache (level 4's first layer rounds its input,
+                    // and the max of rounded values is the rounding of the max).
                     Some(links) => {
-                        let band = &mut s.third[..rows.len() * row_len];
-                        first.feed(kernels, u2, rows, pw, LayerOut::Map(band));
-                        pool_band(kernels, band, rows, c0, pw, 32, pooled.as_deref_mut());
-                        for (slot, row) in out.chunks_exact_mut(row_len).zip(band.chunks_exact(row_len)) {
-                            (links.round_to_bf16)(row, bf16_in_slot_mut(slot));
+                        let bf16 = bytemuck::cast_slice_mut::<f32, u16>(out);
+                        first.feed(kernels, u2, rows, pw, LayerOut::Bf16Rows { rows: bf16, stride: 2 * row_len });
+                        if let Some(p) = pooled.as_deref_mut() {
+                            let at = (rows.start - c0) / 2 * (row_len / 2);
+                            let p = &mut p[at..at + rows.len() / 2 * (row_len / 2)];
+                            (links.maxpool_bf16)(bytemuck::cast_slice(out), 2 * row_len, rows.len(), pw, 32, p);
                         }
                     }
                     None => {

@@ -13,7 +13,7 @@ use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume, cos
 use fdscs_kernels::pad::{
     padded_len, reflect_pad16, reflect_pad16_map, reflect_pad16_map_reference, reflect_pad16_reference,
 };
-use fdscs_kernels::pool::{maxpool2x2, maxpool2x2_reference};
+use fdscs_kernels::pool::{maxpool2x2, maxpool2x2_bf16, maxpool2x2_bf16_reference, maxpool2x2_reference};
 use fdscs_kernels::preprocess::{half_res_yuv, half_res_yuv_reference};
 use fdscs_kernels::shuffle::{conv1x1_depth_to_space, conv1x1_depth_to_space_reference};
 use fdscs_kernels::upsample::{upsample_select_crop, upsample_select_crop_reference};
@@ -84,6 +84,27 @@ proptest! {
         maxpool2x2(&x, height, width, channels, &mut a);
         maxpool2x2_reference(&x, height, width, channels, &mut b);
         assert_close(&a, &b, true, 1);
+    }
+
+    #[test]
+    fn maxpool_bf16_matches(height in 1usize..10, width in prop::sample::select(EDGE_SIZES.to_vec()),
+                            channels in prop::sample::select(EDGE_SIZES.to_vec()), gap in 0usize..20, seed: u64) {
+        let mut r = rng(seed);
+        // Rows `gap` values apart of random bf16 bit patterns (NaN, ±0 and infinities included).
+        let stride = width * channels + gap;
+        let x: Vec<u16> = (0..height * stride).map(|_| r.u32() as u16).collect();
+        let len = (height / 2) * (width / 2) * channels;
+        let (mut a, mut b) = (vec![f32::NAN; len], vec![f32::NAN; len]);
+        maxpool2x2_bf16(&x, stride, height, width, channels, &mut a);
+        maxpool2x2_bf16_reference(&x, stride, height, width, channels, &mut b);
+        prop_assert!(a.iter().zip(&b).all(|(p, q)| p.to_bits() == q.to_bits()), "bit for bit");
+        // Rounding commutes with the max: pooling the widened map gives the same bits.
+        let widened: Vec<f32> = (0..height)
+            .flat_map(|y| x[y * stride..y * stride + width * channels].iter().map(|&h| f32::from_bits(u32::from(h) << 16)))
+            .collect();
+        let mut c = vec![f32::NAN; len];
+        maxpool2x2(&widened, height, width, channels, &mut c);
+        prop_assert!(a.iter().zip(&c).all(|(p, q)| p.to_bits() == q.to_bits()), "as pooling the widened map");
     }
 
     #[test]
