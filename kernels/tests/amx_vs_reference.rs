@@ -370,7 +370,8 @@ proptest! {
     fn raw_costs_are_bit_exact(width in prop::sample::select(vec![1usize, 9, 16, 51, 127, 128, 129, 143, 200]),
                                x0_frac in 0.0f64..1.0, n in 1usize..40, seed: u64) {
         let mut r = rng(seed);
-        let sides = random_sides(&mut r, 2, width);
+        // U and V past the quantisation's top steps (0.5, 0.82), so that saturation happens too.
+        let sides = random_sides(&mut r, 2, width, [0.7, 1.0]);
         let (left, right) = (sides.side(0), sides.side(1));
         let x0 = ((width as f64 * x0_frac) as usize).min(width - 1);
         let n = n.min(width - x0);
@@ -400,7 +401,7 @@ proptest! {
     #[test]
     fn enc0_int8_tracks_the_fp32_layer(width in 130usize..200, seed: u64) {
         let mut r = rng(seed);
-        let sides = random_sides(&mut r, 2, width);
+        let sides = random_sides(&mut r, 2, width, [0.45, 0.75]);
         let (left, right) = (sides.side(0), sides.side(1));
         let n = JOB_PIXELS;
         let x0 = width - n;
@@ -422,7 +423,7 @@ proptest! {
 }
 
 /// Census codes (24 set bits at most, as SPEC's 5×5 census) and YUV rows of a
-/// left and a right image, with |ΔU| and |ΔV| inside the fixed quantisation range.
+/// left and a right image.
 struct Sides {
     census: [Vec<u32>; 2],
     yuv: [Vec<f32>; 2],
@@ -434,14 +435,15 @@ impl Sides {
     }
 }
 
-fn random_sides(r: &mut Rng, height: usize, width: usize) -> Sides {
+/// Random census codes, and Y in 0..1, U and V in `0..uv_range`.
+fn random_sides(r: &mut Rng, height: usize, width: usize, uv_range: [f32; 2]) -> Sides {
     let mut census = || (0..height * width).map(|_| r.u32() & 0x01FF_FFFE).collect::<Vec<u32>>();
     let census = [census(), census()];
     let mut yuv = || {
         (0..height * width * 3)
             .map(|i| {
                 let unit = (r.next() >> 40) as f32 / (1u64 << 24) as f32;
-                unit * [1.0, 0.45, 0.75][i % 3]
+                unit * [1.0, uv_range[0], uv_range[1]][i % 3]
             })
             .collect::<Vec<f32>>()
     };

@@ -158,7 +158,11 @@ pub fn raw_costs_reference(
 
 /// SIMD kernel: 16 disparities at once from the right row laid out reversed in
 /// `scratch` (as `cost::cost_volume` does, same scratch size), each kind's 16
-/// bytes stored contiguously.
+/// bytes stored contiguously. A pixel `x < d` matches the same pair of
+/// columns for every `x` (SPEC's clamp: left `min(d, w − 1)`, right `lx − d`
+/// or 0), so those costs are computed once a call ([`clamped_costs`]) and
+/// copied; the block holding `d = x, x + 1` computes its inside lanes and
+/// then takes the copy for the rest.
 pub fn raw_costs(
     left: CostSide,
     right: CostSide,
@@ -172,135 +176,75 @@ pub fn raw_costs(
     let row = y * width;
     let [rev_census, rev_u, rev_v] = cost::reversed_right_row(&right, width, y, x0, n, scratch);
     let inv = [f32x16::splat(1.0 / STEP[1]), f32x16::splat(1.0 / STEP[2])];
-    let max = wide::i32x16::splat(255);
-    // Pixels x < d match left column d with right column 0 (SPEC's clamp); the
-    // left row's U and V of those columns, de-interleaved for vector loads.
-    let border = BorderColumns::new(&left, row, width, x0);
-    let quantised = |du: f32x16, dv: f32x16| (round_even(du * inv[0]).min(max), round_even(dv * inv[1]).min(max));
+    let clamped = (x0 < DISPARITIES - 1).then(|| clamped_costs(&left, &right, row, width));
+    let f = bytemuck::cast::<u32x16, f32x16>;
     for p in 0..n {
         let x = x0 + p;
         let dst: &mut [u8; FEATURES] = (&mut out[p * FEATURES..(p + 1) * FEATURES]).try_into().expect("one pixel");
         let lc = u32x16::splat(left.census[row + x]);
         let lu = f32x16::splat(left.yuv[(row + x) * 3 + 1]);
         let lv = f32x16::splat(left.yuv[(row + x) * 3 + 2]);
+        // The block of 16 disparities from d0 against right pixels x − d0 − l.
+        let mut block = |d0: usize, rc: u32x16, ru: u32x16, rv: u32x16| {
+            let hamming = cost::popcount(lc ^ rc);
+            store_bytes(bytemuck::cast(hamming), &mut dst[d0..d0 + 16]);
+            store_saturated(round_even((lu - f(ru)).abs() * inv[0]), &mut dst[DISPARITIES + d0..][..16]);
+            store_saturated(round_even((lv - f(rv)).abs() * inv[1]), &mut dst[2 * DISPARITIES + d0..][..16]);
+        };
         if x >= DISPARITIES - 1 {
             // Every disparity matches inside the row: right pixels x − 127 ..= x
             // are one run of the reversed row, so the blocks need no branch (and
             // the fixed lengths let the bounds checks go).
             let at = width - 1 - x;
-            let run = |r: &[u32]| -> [u32; DISPARITIES] { r[at..at + DISPARITIES].try_into().expect("128 columns") };
-            let (rc, ru, rv) = (run(rev_census), run(rev_u), run(rev_v));
-            let (hamming, rest) = dst.split_at_mut(DISPARITIES);
-            let (qu_out, qv_out) = rest.split_at_mut(DISPARITIES);
+            fn run(r: &[u32], at: usize) -> &[u32; DISPARITIES] {
+                r[at..at + DISPARITIES].try_into().expect("128 columns")
+            }
+            let (rc, ru, rv) = (run(rev_census, at), run(rev_u, at), run(rev_v, at));
+            let lanes =
+                |r: &[u32; DISPARITIES], d0: usize| u32x16::from(<[u32; 16]>::try_from(&r[d0..d0 + 16]).expect("16"));
             for d0 in (0..DISPARITIES).step_by(16) {
-                let lanes = |r: &[u32; DISPARITIES]| u32x16::from(<[u32; 16]>::try_from(&r[d0..d0 + 16]).expect("16"));
-                let f = bytemuck::cast::<u32x16, f32x16>;
-                let (qu, qv) = quantised((lu - f(lanes(&ru))).abs(), (lv - f(lanes(&rv))).abs());
-                store_bytes(bytemuck::cast(cost::popcount(lc ^ lanes(&rc))), &mut hamming[d0..d0 + 16]);
-                store_bytes(qu, &mut qu_out[d0..d0 + 16]);
-                store_bytes(qv, &mut qv_out[d0..d0 + 16]);
+                block(d0, lanes(rc, d0), lanes(ru, d0), lanes(rv, d0));
             }
             continue;
         }
-        for d0 in (0..DISPARITIES).step_by(16) {
-            let mixed = x < d0 + 15;
-            let (hamming, du, dv) = if let Some(pairs) = border.lanes(x, d0).filter(|_| mixed) {
-                let [lc, rc, lu, ru, lv, rv] = pairs(&left, &right, row, [rev_census, rev_u, rev_v]);
-                let f = bytemuck::cast::<u32x16, f32x16>;
-                (cost::popcount(lc ^ rc), (f(lu) - f(ru)).abs(), (f(lv) - f(rv)).abs())
-            } else if mixed {
-                // Some lanes match past the left border (x < d): gather each
-                // lane's pair by the clamp rule, then the same vector arithmetic.
-                let columns: [(usize, usize); 16] = std::array::from_fn(|l| {
-                    let (lx, rx) = match_columns(x, d0 + l, width);
-                    (row + lx, row + rx)
-                });
-                let gather = |f: &dyn Fn(usize, usize) -> u32| u32x16::from(columns.map(|(lp, rp)| f(lp, rp)));
-                let (lc, rc) = (gather(&|lp, _| left.census[lp]), gather(&|_, rp| right.census[rp]));
-                let (lu, ru) =
-                    (gather(&|lp, _| left.yuv[lp * 3 + 1].to_bits()), gather(&|_, rp| right.yuv[rp * 3 + 1].to_bits()));
-                let (lv, rv) =
-                    (gather(&|lp, _| left.yuv[lp * 3 + 2].to_bits()), gather(&|_, rp| right.yuv[rp * 3 + 2].to_bits()));
-                let f = bytemuck::cast::<u32x16, f32x16>;
-                (cost::popcount(lc ^ rc), (f(lu) - f(ru)).abs(), (f(lv) - f(rv)).abs())
+        // Disparities 0 ..= x match inside the row, x + 1 .. 128 are clamped.
+        let inside = x + 1;
+        for d0 in (0..inside).step_by(16) {
+            let at = width - 1 - x + d0;
+            let k = inside - d0;
+            if k >= 16 {
+                block(d0, load_u32(rev_census, at), load_u32(rev_u, at), load_u32(rev_v, at));
             } else {
-                let at = width - 1 - x + d0;
-                (
-                    cost::popcount(lc ^ load_u32(rev_census, at)),
-                    (lu - bytemuck::cast::<u32x16, f32x16>(load_u32(rev_u, at))).abs(),
-                    (lv - bytemuck::cast::<u32x16, f32x16>(load_u32(rev_v, at))).abs(),
-                )
-            };
-            let (qu, qv) = quantised(du, dv);
-            store_bytes(bytemuck::cast(hamming), &mut dst[d0..d0 + 16]);
-            store_bytes(qu, &mut dst[DISPARITIES + d0..DISPARITIES + d0 + 16]);
-            store_bytes(qv, &mut dst[2 * DISPARITIES + d0..2 * DISPARITIES + d0 + 16]);
-        }
-    }
-}
-
-/// The left row's census, U and V of columns `0 .. 144` (what a pixel `x < d`
-/// matches), de-interleaved so that 16 disparities load as vectors.
-struct BorderColumns {
-    u: [f32; DISPARITIES + 16],
-    v: [f32; DISPARITIES + 16],
-    /// Columns filled: `min(width, 144)`, or 0 when the tile starts past them.
-    filled: usize,
-}
-
-impl BorderColumns {
-    fn new(left: &CostSide, row: usize, width: usize, x0: usize) -> BorderColumns {
-        let mut columns = BorderColumns { u: [0.0; DISPARITIES + 16], v: [0.0; DISPARITIES + 16], filled: 0 };
-        if x0 < DISPARITIES + 15 {
-            columns.filled = width.min(DISPARITIES + 16);
-            for c in 0..columns.filled {
-                columns.u[c] = left.yuv[(row + c) * 3 + 1];
-                columns.v[c] = left.yuv[(row + c) * 3 + 2];
+                // Lanes past `inside` read nothing (zero) and are overwritten below.
+                let lanes = |r: &[u32]| {
+                    let mut v = [0u32; 16];
+                    v[..k].copy_from_slice(&r[at..at + k]);
+                    u32x16::from(v)
+                };
+                block(d0, lanes(rev_census), lanes(rev_u), lanes(rev_v));
             }
         }
-        columns
-    }
-
-    /// For pixel `x` and disparities `d0 .. d0 + 16` of a block that crosses the
-    /// border, a function giving the (left, right) census, U and V of every lane:
-    /// lanes `d ≤ x` as usual (right pixel `x − d`, from the reversed row),
-    /// lanes `d > x` left column `d`, right column 0 — SPEC's clamp, valid while
-    /// `d0 + 16 ≤ width` (else `None`: the caller gathers lane by lane).
-    #[allow(clippy::type_complexity)]
-    fn lanes(
-        &self,
-        x: usize,
-        d0: usize,
-    ) -> Option<impl Fn(&CostSide, &CostSide, usize, [&[u32]; 3]) -> [u32x16; 6] + '_> {
-        if d0 + 16 > self.filled {
-            return None;
+        let clamped = clamped.as_ref().expect("a tile with pixels x < 127 has the clamped costs");
+        for kind in 0..3 {
+            let span = kind * DISPARITIES + inside..(kind + 1) * DISPARITIES;
+            dst[span.clone()].copy_from_slice(&clamped[span]);
         }
-        Some(move |left: &CostSide, right: &CostSide, row: usize, rev: [&[u32]; 3]| {
-            // Lanes 0 .. k match inside the row; their right pixels are rev[at .. at + k].
-            let k = (x + 1).saturating_sub(d0);
-            let inside = |r: &[u32]| {
-                let mut lanes = [0u32; 16];
-                if k > 0 {
-                    let at = r.len() - 1 - x + d0;
-                    lanes[..k].copy_from_slice(&r[at..at + k]);
-                }
-                u32x16::from(lanes)
-            };
-            let lane = u32x16::from(std::array::from_fn::<u32, 16, _>(|l| l as u32));
-            let is_inside = lane.simd_lt(u32x16::splat(k as u32));
-            let pick = |inside: u32x16, border: u32x16| is_inside.select(inside, border);
-            let to_bits = |v: &[f32]| u32x16::from(<[f32; 16]>::try_from(v).expect("16 lanes").map(f32::to_bits));
-            let left_census: [u32; 16] = left.census[row + d0..row + d0 + 16].try_into().expect("16 lanes");
-            [
-                pick(u32x16::splat(left.census[row + x]), u32x16::from(left_census)),
-                pick(inside(rev[0]), u32x16::splat(right.census[row])),
-                pick(u32x16::splat(left.yuv[(row + x) * 3 + 1].to_bits()), to_bits(&self.u[d0..d0 + 16])),
-                pick(inside(rev[1]), u32x16::splat(right.yuv[row * 3 + 1].to_bits())),
-                pick(u32x16::splat(left.yuv[(row + x) * 3 + 2].to_bits()), to_bits(&self.v[d0..d0 + 16])),
-                pick(inside(rev[2]), u32x16::splat(right.yuv[row * 3 + 2].to_bits())),
-            ]
-        })
     }
+}
+
+/// The raw costs at every disparity `d` of a pixel `x < d` (which do not
+/// depend on `x`): `[kind][d]`, by the reference's rule.
+fn clamped_costs(left: &CostSide, right: &CostSide, row: usize, width: usize) -> [u8; FEATURES] {
+    let mut costs = [0u8; FEATURES];
+    // d = 0 is never clamped; for d ≥ 1 pixel x = 0 < d stands for them all.
+    for d in 1..DISPARITIES {
+        let (l, r) = match_columns(0, d, width);
+        let (l, r) = (row + l, row + r);
+        costs[d] = (left.census[l] ^ right.census[r]).count_ones() as u8;
+        costs[DISPARITIES + d] = quantise((left.yuv[l * 3 + 1] - right.yuv[r * 3 + 1]).abs(), 1);
+        costs[2 * DISPARITIES + d] = quantise((left.yuv[l * 3 + 2] - right.yuv[r * 3 + 2]).abs(), 2);
+    }
+    costs
 }
 
 /// Lanes (small and non-negative here) rounded half to even to i32, as the
@@ -339,6 +283,30 @@ fn store_bytes(v: wide::i32x16, dst: &mut [u8]) {
     #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
     for (d, l) in dst.iter_mut().zip(v.to_array()) {
         *d = l as u8;
+    }
+}
+
+/// Stores 16 rounded quantised differences as bytes, saturating at 255: the
+/// reference's `min(255, ·)` in the store (`vpmovusdb` with AVX-512). Lanes
+/// are read as unsigned, so a NaN or an out-of-range product — which
+/// `vcvtps2dq` turns into `i32::MIN` — also stores 255, as the reference's
+/// `min` does.
+#[inline(always)]
+fn store_saturated(v: wide::i32x16, dst: &mut [u8]) {
+    let dst: &mut [u8; 16] = dst.try_into().expect("16 bytes");
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    {
+        use std::arch::x86_64::{__m128i, __m512i, _mm512_cvtusepi32_epi8};
+        // SAFETY: avx512f is enabled at compile time (cfg); i32x16 and __m512i
+        // are both 64 plain bytes, and __m128i and [u8; 16] 16.
+        unsafe {
+            let packed: __m128i = _mm512_cvtusepi32_epi8(std::mem::transmute::<wide::i32x16, __m512i>(v));
+            *dst = std::mem::transmute::<__m128i, [u8; 16]>(packed);
+        }
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+    for (d, l) in dst.iter_mut().zip(v.to_array()) {
+        *d = (l as u32).min(255) as u8;
     }
 }
 
