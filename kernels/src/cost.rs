@@ -88,8 +88,11 @@ pub fn cost_scratch_len(width: usize) -> usize {
 
 /// SIMD kernel: 16 disparities at once. The right row's census, U and V are
 /// first laid out reversed in `scratch` (`rev[w−1−rx]`), so the 16 right
-/// pixels `x−d` of consecutive disparities load as one contiguous vector.
-/// Popcount is a SWAR reduction. Blocks touching `x < d` take the scalar rule.
+/// pixels `x−d` of consecutive disparities load as one contiguous vector;
+/// the three kinds are interleaved into `3d + k` order in registers
+/// ([`interleave3`]). A pixel `x < d` matches the same two columns at
+/// disparity `d` whatever `x` is (the clamp), so those costs are computed once
+/// a call by the scalar rule and copied after the in-row blocks.
 pub fn cost_volume(
     left: CostSide,
     right: CostSide,
@@ -104,37 +107,101 @@ pub fn cost_volume(
     let [rev_census, rev_u, rev_v] = reversed_right_row(&right, width, y, x0, n, scratch);
     let mean: [V; 3] = std::array::from_fn(|k| V::splat(MEAN[k]));
     let scale: [V; 3] = std::array::from_fn(|k| V::splat(SCALE[k]));
+    let clamped = (x0 < DISPARITIES - 1).then(|| {
+        let mut costs = [0.0f32; FEATURES];
+        // d = 0 is never clamped; for d ≥ 1 pixel x = 0 < d stands for every x < d.
+        for d in 1..DISPARITIES {
+            let (lx, rx) = match_columns(0, d, width);
+            costs[3 * d..3 * d + 3].copy_from_slice(&cost_scalar(&left, &right, row, lx, rx));
+        }
+        costs
+    });
     for p in 0..n {
         let x = x0 + p;
         let dst = &mut out[p * FEATURES..(p + 1) * FEATURES];
         let lc = u32x16::splat(left.census[row + x]);
         let lu = V::splat(left.yuv[(row + x) * 3 + 1]);
         let lv = V::splat(left.yuv[(row + x) * 3 + 2]);
-        for d0 in (0..DISPARITIES).step_by(16) {
-            if x < d0 + 15 {
-                for d in d0..d0 + 16 {
-                    let (lx, rx) = match_columns(x, d, width);
-                    dst[3 * d..3 * d + 3].copy_from_slice(&cost_scalar(&left, &right, row, lx, rx));
-                }
-                continue;
-            }
+        // Disparities 0 ..= x match inside the row (all 128 once x ≥ 127).
+        let inside = (x + 1).min(DISPARITIES);
+        for d0 in (0..inside).step_by(16) {
             let at = width - 1 - x + d0;
-            let hamming = popcount(lc ^ load_u32(rev_census, at));
+            let k = inside - d0;
+            let load = |r: &[u32]| {
+                if k >= 16 {
+                    load_u32(r, at)
+                } else {
+                    // Lanes past `inside` read nothing (zero) and are overwritten below.
+                    let mut v = [0u32; 16];
+                    v[..k].copy_from_slice(&r[at..at + k]);
+                    u32x16::from(v)
+                }
+            };
+            let hamming = popcount(lc ^ load(rev_census));
             let hamming = V::from_i32x16(bytemuck::cast::<u32x16, i32x16>(hamming));
-            let du = (lu - bytemuck::cast::<u32x16, V>(load_u32(rev_u, at))).abs();
-            let dv = (lv - bytemuck::cast::<u32x16, V>(load_u32(rev_v, at))).abs();
-            let kinds = [
-                ((hamming - mean[0]) * scale[0]).to_array(),
-                ((du - mean[1]) * scale[1]).to_array(),
-                ((dv - mean[2]) * scale[2]).to_array(),
-            ];
-            let block = &mut dst[3 * d0..3 * d0 + 48];
-            for (l, triple) in block.chunks_exact_mut(3).enumerate() {
-                triple[0] = kinds[0][l];
-                triple[1] = kinds[1][l];
-                triple[2] = kinds[2][l];
+            let du = (lu - bytemuck::cast::<u32x16, V>(load(rev_u))).abs();
+            let dv = (lv - bytemuck::cast::<u32x16, V>(load(rev_v))).abs();
+            let kinds = [(hamming - mean[0]) * scale[0], (du - mean[1]) * scale[1], (dv - mean[2]) * scale[2]];
+            let block: &mut [f32; 48] = (&mut dst[3 * d0..3 * d0 + 48]).try_into().expect("16 disparities");
+            for (part, v) in block.chunks_exact_mut(16).zip(interleave3(kinds)) {
+                part.copy_from_slice(&v.to_array());
             }
         }
+        if inside < DISPARITIES {
+            let clamped = clamped.as_ref().expect("a tile with pixels x < 127 has the clamped costs");
+            dst[3 * inside..].copy_from_slice(&clamped[3 * inside..]);
+        }
+    }
+}
+
+/// Three vectors of 16 lanes (one a cost kind) as 48 values in `3·lane + kind`
+/// order: two `vpermt2ps` a vector with AVX-512, lane by lane otherwise.
+#[inline(always)]
+fn interleave3(kinds: [V; 3]) -> [V; 3] {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    {
+        use std::arch::x86_64::{__m512, _mm512_loadu_si512, _mm512_permutex2var_ps};
+        // Output vector j, element i is value g = 16j + i: lane g / 3 of kind g % 3.
+        // First H and U (indices 0..16 and 16..32), then V into the kind-2 slots.
+        const fn indices(j: usize, second: bool) -> [i32; 16] {
+            let mut idx = [0i32; 16];
+            let mut i = 0;
+            while i < 16 {
+                let (lane, kind) = (((16 * j + i) / 3) as i32, (16 * j + i) % 3);
+                idx[i] = match (second, kind) {
+                    (false, 0) => lane,
+                    (false, 1) => 16 + lane,
+                    (false, _) => 0,
+                    (true, 2) => 16 + lane,
+                    (true, _) => i as i32,
+                };
+                i += 1;
+            }
+            idx
+        }
+        const IDX: [[[i32; 16]; 2]; 3] = [
+            [indices(0, false), indices(0, true)],
+            [indices(1, false), indices(1, true)],
+            [indices(2, false), indices(2, true)],
+        ];
+        // SAFETY: avx512f is enabled at compile time (cfg); V and __m512 are both
+        // 64 plain bytes; the index loads read 64-byte constants.
+        unsafe {
+            let [h, u, v] = kinds.map(|k| std::mem::transmute::<V, __m512>(k));
+            return std::array::from_fn(|j| {
+                let first = _mm512_loadu_si512(IDX[j][0].as_ptr().cast());
+                let second = _mm512_loadu_si512(IDX[j][1].as_ptr().cast());
+                let hu = _mm512_permutex2var_ps(h, first, u);
+                std::mem::transmute::<__m512, V>(_mm512_permutex2var_ps(hu, second, v))
+            });
+        }
+    }
+    #[allow(unreachable_code)]
+    {
+        let lanes = kinds.map(|k| k.to_array());
+        std::array::from_fn(|j| {
+            V::from(std::array::from_fn::<f32, 16, _>(|i| lanes[(16 * j + i) % 3][(16 * j + i) / 3]))
+        })
     }
 }
 
