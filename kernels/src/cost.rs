@@ -10,7 +10,7 @@
 //! ```
 //! subtract then multiply, in f32 (bit-exact to the authors' pipeline).
 
-use crate::vector::V;
+use crate::vector::{V, interleave3};
 use wide::{i32x16, u32x16};
 
 /// Disparities at half resolution.
@@ -151,57 +151,6 @@ pub fn cost_volume(
             let clamped = clamped.as_ref().expect("a tile with pixels x < 127 has the clamped costs");
             dst[3 * inside..].copy_from_slice(&clamped[3 * inside..]);
         }
-    }
-}
-
-/// Three vectors of 16 lanes (one a cost kind) as 48 values in `3·lane + kind`
-/// order: two `vpermt2ps` a vector with AVX-512, lane by lane otherwise.
-#[inline(always)]
-fn interleave3(kinds: [V; 3]) -> [V; 3] {
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
-    {
-        use std::arch::x86_64::{__m512, _mm512_loadu_si512, _mm512_permutex2var_ps};
-        // Output vector j, element i is value g = 16j + i: lane g / 3 of kind g % 3.
-        // First H and U (indices 0..16 and 16..32), then V into the kind-2 slots.
-        const fn indices(j: usize, second: bool) -> [i32; 16] {
-            let mut idx = [0i32; 16];
-            let mut i = 0;
-            while i < 16 {
-                let (lane, kind) = (((16 * j + i) / 3) as i32, (16 * j + i) % 3);
-                idx[i] = match (second, kind) {
-                    (false, 0) => lane,
-                    (false, 1) => 16 + lane,
-                    (false, _) => 0,
-                    (true, 2) => 16 + lane,
-                    (true, _) => i as i32,
-                };
-                i += 1;
-            }
-            idx
-        }
-        const IDX: [[[i32; 16]; 2]; 3] = [
-            [indices(0, false), indices(0, true)],
-            [indices(1, false), indices(1, true)],
-            [indices(2, false), indices(2, true)],
-        ];
-        // SAFETY: avx512f is enabled at compile time (cfg); V and __m512 are both
-        // 64 plain bytes; the index loads read 64-byte constants.
-        unsafe {
-            let [h, u, v] = kinds.map(|k| std::mem::transmute::<V, __m512>(k));
-            return std::array::from_fn(|j| {
-                let first = _mm512_loadu_si512(IDX[j][0].as_ptr().cast());
-                let second = _mm512_loadu_si512(IDX[j][1].as_ptr().cast());
-                let hu = _mm512_permutex2var_ps(h, first, u);
-                std::mem::transmute::<__m512, V>(_mm512_permutex2var_ps(hu, second, v))
-            });
-        }
-    }
-    #[allow(unreachable_code)]
-    {
-        let lanes = kinds.map(|k| k.to_array());
-        std::array::from_fn(|j| {
-            V::from(std::array::from_fn::<f32, 16, _>(|i| lanes[(16 * j + i) % 3][(16 * j + i) / 3]))
-        })
     }
 }
 

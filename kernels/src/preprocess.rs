@@ -8,6 +8,9 @@
 //! - `lrl = 2·half − 1` (no fused multiply-add);
 //! - YUV per pixel: channel j = `fma(B, K[2][j], fma(G, K[1][j], R·K[0][j]))`.
 
+#[cfg(all(target_arch = "x86_64", target_feature = "avx512vbmi"))]
+use crate::vector::{V, interleave3};
+
 /// TF's `_rgb_to_yuv_kernel`, rows R, G, B; columns Y, U, V.
 #[allow(clippy::excessive_precision)] // spelled as in TF and SPEC.md
 pub const RGB_TO_YUV: [[f32; 3]; 3] =
@@ -59,8 +62,13 @@ pub fn half_res_yuv_reference(rgb: &[u8], height: usize, width: usize, lrl: &mut
 }
 
 /// Row-streaming kernel: each half-res row reads two source rows once, as
-/// contiguous slices, and converts 8-bit values through a 256-entry table
-/// (`u8 · f32(1/255)` precomputed, so the same bits as the reference).
+/// contiguous slices. With AVX512-VBMI, 16 output pixels a step: four byte
+/// permutes pick each (corner, channel) of 16 pixels out of the 96 source
+/// bytes of each row, widened and multiplied by `f32(1/255)` (the same bits as
+/// the reference's product), summed and converted in vectors, and the
+/// channels interleaved back in registers. Elsewhere (and for the first
+/// column of an odd width and a row's last < 16 pixels) the scalar rule, with
+/// `u8 · f32(1/255)` from a 256-entry table.
 pub fn half_res_yuv(rgb: &[u8], height: usize, width: usize, lrl: &mut [f32], yuv: &mut [f32]) {
     let (h, w) = check(rgb, height, width, lrl, yuv);
     let table: [f32; 256] = std::array::from_fn(|v| v as f32 * INV_255);
@@ -70,7 +78,27 @@ pub fn half_res_yuv(rgb: &[u8], height: usize, width: usize, lrl: &mut [f32], yu
         let top = &rgb[y0 * width * 3..(y0 + 1) * width * 3];
         let bottom = &rgb[y1 * width * 3..(y1 + 1) * width * 3];
         let yuv_row = &mut yuv[i * w * 3..(i + 1) * w * 3];
-        for j in 0..w {
+        let mut lrl_row = if lrl.is_empty() { None } else { Some(&mut lrl[i * w * 3..(i + 1) * w * 3]) };
+        let mut j = 0;
+        while j < w {
+            // An odd width's column 0 repeats its source column: the scalar rule.
+            #[cfg(all(target_arch = "x86_64", target_feature = "avx512vbmi"))]
+            if j >= usize::from(odd_w) && j + 16 <= w {
+                // Source pixels 2j, 2j + 1 (minus one for an odd width) of 16 outputs: 96 bytes.
+                let at = 3 * (2 * j - usize::from(odd_w));
+                let rows = [&top[at..at + 96], &bottom[at..at + 96]].map(|r| <&[u8; 96]>::try_from(r).expect("96"));
+                let (yuv_px, lrl_px) = vector16(rows);
+                for (k, v) in yuv_px.iter().enumerate() {
+                    yuv_row[j * 3 + 16 * k..j * 3 + 16 * (k + 1)].copy_from_slice(&v.to_array());
+                }
+                if let Some(l) = lrl_row.as_deref_mut() {
+                    for (k, v) in lrl_px.iter().enumerate() {
+                        l[j * 3 + 16 * k..j * 3 + 16 * (k + 1)].copy_from_slice(&v.to_array());
+                    }
+                }
+                j += 16;
+                continue;
+            }
             let (x0, x1) = (source(j, 0, odd_w), source(j, 1, odd_w));
             let half: [f32; 3] = std::array::from_fn(|c| {
                 let (a, b) = (table[top[x0 * 3 + c] as usize], table[top[x1 * 3 + c] as usize]);
@@ -78,12 +106,77 @@ pub fn half_res_yuv(rgb: &[u8], height: usize, width: usize, lrl: &mut [f32], yu
                 (((a + b) + d) + e) * 0.25
             });
             yuv_row[j * 3..j * 3 + 3].copy_from_slice(&rgb_to_yuv(half[0], half[1], half[2]));
-            if !lrl.is_empty() {
-                let o = (i * w + j) * 3;
+            if let Some(l) = lrl_row.as_deref_mut() {
                 for c in 0..3 {
-                    lrl[o + c] = 2.0 * half[c] - 1.0;
+                    l[j * 3 + c] = 2.0 * half[c] - 1.0;
                 }
             }
+            j += 1;
         }
     }
+}
+
+/// 16 half-res pixels from the 96 bytes (32 RGB pixels) of their top and
+/// bottom source rows: YUV and lrl, each as three vectors of interleaved channels.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx512vbmi"))]
+#[inline(always)]
+fn vector16(rows: [&[u8; 96]; 2]) -> ([V; 3], [V; 3]) {
+    use std::arch::x86_64::{
+        __m128i, __m512i, _mm512_castsi512_si128, _mm512_cvtepu8_epi32, _mm512_extracti32x4_epi32, _mm512_loadu_si512,
+        _mm512_permutex2var_epi8,
+    };
+    // Byte 6p + 3k + c of a row is channel c of corner k (left, right) of output p;
+    // segment s = 3k + c holds those 16 bytes. Permute 0 yields segments 0..4, 1 yields 4..6.
+    const fn indices(permute: usize) -> [u8; 64] {
+        let mut idx = [0u8; 64];
+        let mut i = 0;
+        while i < 64 {
+            let (segment, p) = (4 * permute + i / 16, i % 16);
+            if segment < 6 {
+                let (k, c) = (segment / 3, segment % 3);
+                idx[i] = (6 * p + 3 * k + c) as u8;
+            }
+            i += 1;
+        }
+        idx
+    }
+    const IDX: [[u8; 64]; 2] = [indices(0), indices(1)];
+    let inv = V::splat(INV_255);
+    // value[row][k][c]: the 16 pixels' corner-k channel-c values, `u8 · f32(1/255)`.
+    let value: [[[V; 3]; 2]; 2] = rows.map(|row| {
+        let mut bytes = [0u8; 128];
+        bytes[..96].copy_from_slice(row);
+        // SAFETY: avx512f/avx512bw/avx512vbmi are enabled at compile time (cfg:
+        // VBMI implies them on every CPU that has it); the loads read the two
+        // 64-byte halves of `bytes` and the 64-byte index constants; the
+        // transmutes are between 64-byte plain vectors.
+        unsafe {
+            let (lo, hi) =
+                (_mm512_loadu_si512(bytes.as_ptr().cast()), _mm512_loadu_si512(bytes.as_ptr().add(64).cast()));
+            let picked: [__m512i; 2] =
+                IDX.map(|idx| _mm512_permutex2var_epi8(lo, _mm512_loadu_si512(idx.as_ptr().cast()), hi));
+            let segment = |s: usize| -> V {
+                let quarter: __m128i = match s % 4 {
+                    0 => _mm512_castsi512_si128(picked[s / 4]),
+                    1 => _mm512_extracti32x4_epi32::<1>(picked[s / 4]),
+                    2 => _mm512_extracti32x4_epi32::<2>(picked[s / 4]),
+                    _ => _mm512_extracti32x4_epi32::<3>(picked[s / 4]),
+                };
+                let words: wide::i32x16 = std::mem::transmute::<__m512i, wide::i32x16>(_mm512_cvtepu8_epi32(quarter));
+                V::from_i32x16(words) * inv
+            };
+            [[segment(0), segment(1), segment(2)], [segment(3), segment(4), segment(5)]]
+        }
+    });
+    // (((top left + top right) + bottom left) + bottom right) / 4, channel by channel.
+    let half: [V; 3] = std::array::from_fn(|c| {
+        (((value[0][0][c] + value[0][1][c]) + value[1][0][c]) + value[1][1][c]) * V::splat(0.25)
+    });
+    let [r, g, b] = half;
+    let yuv = std::array::from_fn(|j| {
+        let k = |row: usize| V::splat(RGB_TO_YUV[row][j]);
+        b.mul_add(k(2), g.mul_add(k(1), r * k(0)))
+    });
+    let lrl = half.map(|v| v * V::splat(2.0) - V::splat(1.0));
+    (interleave3(yuv), interleave3(lrl))
 }

@@ -149,7 +149,8 @@ proptest! {
     }
 
     #[test]
-    fn preprocess_is_bit_exact(height in 1usize..12, width in 1usize..40, seed: u64) {
+    fn preprocess_is_bit_exact(height in 1usize..12, width in 1usize..100, seed: u64) {
+        // Widths past several 16-pixel vector steps (32 source columns each), odd and even.
         let mut r = rng(seed);
         let rgb = bytes(&mut r, height * width * 3);
         let len = height.div_ceil(2) * width.div_ceil(2) * 3;
@@ -158,6 +159,10 @@ proptest! {
         half_res_yuv_reference(&rgb, height, width, &mut lb, &mut yb);
         assert_close(&la, &lb, true, 1);
         assert_close(&ya, &yb, true, 1);
+        // Without lrl (the right image), YUV alone.
+        let mut yc = vec![f32::NAN; len];
+        half_res_yuv(&rgb, height, width, &mut [], &mut yc);
+        assert_close(&yc, &yb, true, 1);
     }
 
     #[test]

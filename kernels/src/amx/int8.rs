@@ -187,7 +187,7 @@ pub fn raw_costs(
         // The block of 16 disparities from d0 against right pixels x − d0 − l.
         let mut block = |d0: usize, rc: u32x16, ru: u32x16, rv: u32x16| {
             let hamming = cost::popcount(lc ^ rc);
-            store_bytes(bytemuck::cast(hamming), &mut dst[d0..d0 + 16]);
+            store_saturated(bytemuck::cast(hamming), &mut dst[d0..d0 + 16]);
             store_saturated(round_even((lu - f(ru)).abs() * inv[0]), &mut dst[DISPARITIES + d0..][..16]);
             store_saturated(round_even((lv - f(rv)).abs() * inv[1]), &mut dst[2 * DISPARITIES + d0..][..16]);
         };
@@ -266,31 +266,11 @@ fn round_even(v: f32x16) -> wide::i32x16 {
     v.round_int()
 }
 
-/// Stores 16 lanes, each in 0..=255, as 16 bytes (`vpmovdb` with AVX-512).
-#[inline(always)]
-fn store_bytes(v: wide::i32x16, dst: &mut [u8]) {
-    let dst: &mut [u8; 16] = dst.try_into().expect("16 bytes");
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
-    {
-        use std::arch::x86_64::{__m128i, __m512i, _mm512_cvtepi32_epi8};
-        // SAFETY: avx512f is enabled at compile time (cfg); i32x16 and __m512i
-        // are both 64 plain bytes, and __m128i and [u8; 16] 16.
-        unsafe {
-            let packed: __m128i = _mm512_cvtepi32_epi8(std::mem::transmute::<wide::i32x16, __m512i>(v));
-            *dst = std::mem::transmute::<__m128i, [u8; 16]>(packed);
-        }
-    }
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
-    for (d, l) in dst.iter_mut().zip(v.to_array()) {
-        *d = l as u8;
-    }
-}
-
-/// Stores 16 rounded quantised differences as bytes, saturating at 255: the
-/// reference's `min(255, ·)` in the store (`vpmovusdb` with AVX-512). Lanes
-/// are read as unsigned, so a NaN or an out-of-range product — which
-/// `vcvtps2dq` turns into `i32::MIN` — also stores 255, as the reference's
-/// `min` does.
+/// Stores 16 lanes as bytes, saturating at 255 (`vpmovusdb` with AVX-512):
+/// Hamming counts (≤ 32) as they are, and for the rounded |ΔU|, |ΔV| the
+/// reference's `min(255, ·)`. Lanes are read as unsigned, so a NaN or an
+/// out-of-range product — which `vcvtps2dq` turns into `i32::MIN` — also
+/// stores 255, as the reference's `min` does.
 #[inline(always)]
 fn store_saturated(v: wide::i32x16, dst: &mut [u8]) {
     let dst: &mut [u8; 16] = dst.try_into().expect("16 bytes");
