@@ -131,6 +131,8 @@ type UpsampleKernel = fn(&[f32], usize, usize, usize, usize, &mut [f32], usize);
 #[derive(Clone, Copy)]
 struct LinkKernels {
     to_staged: fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [u16], usize),
+    /// A chain's last 3×3 layer on an fp32 window into bf16 map rows (`amx::conv3x3_bf16_to_bf16_rows`).
+    to_bf16_rows: ToBf16Rows,
     from_staged: fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut),
     /// The signature chain's 1×1 layers on staged input (`amx::conv1x1_bf16_staged`).
     conv1x1_from_staged: fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut),
@@ -147,6 +149,9 @@ struct LinkKernels {
     pad_context: PadMap<u16>,
 }
 
+/// Signature of `amx::conv3x3_bf16_to_bf16_rows`: (input, height, width,
+/// weights, epilogue, bf16 rows, their stride, first row).
+type ToBf16Rows = fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [u16], usize, usize);
 /// Signature of `pad::reflect_pad16_map`: (map, channels, row stride, height, width, padded rows, first row).
 type PadMap<T> = fn(&[T], usize, usize, usize, usize, &mut [T], usize);
 type RawCostKernel = fn(CostSide, CostSide, usize, usize, usize, &mut [u8], &mut [u32]);
@@ -164,6 +169,7 @@ impl Kernels {
                 learned_upsampling: amx::conv1x1_depth_to_space_bf16,
                 links: Some(LinkKernels {
                     to_staged: amx::conv3x3_bf16_to_staged,
+                    to_bf16_rows: amx::conv3x3_bf16_to_bf16_rows,
                     from_staged: amx::conv3x3_bf16_staged,
                     conv1x1_from_staged: amx::conv1x1_bf16_staged,
                     stage_row: fdscs_kernels::amx::stage_row,
@@ -182,6 +188,7 @@ impl Kernels {
                 learned_upsampling: amx::conv1x1_depth_to_space_bf16_reference,
                 links: Some(LinkKernels {
                     to_staged: amx::conv3x3_bf16_to_staged_reference,
+                    to_bf16_rows: amx::conv3x3_bf16_to_bf16_rows_reference,
                     from_staged: amx::conv3x3_bf16_staged_reference,
                     conv1x1_from_staged: amx::conv1x1_bf16_staged_reference,
                     stage_row: fdscs_kernels::amx::stage_row_reference,
@@ -1413,7 +1420,10 @@ fn conv_into(k: &Kernels, w: &ConvWeights, src: Concat, src_rows: Rows, width: u
             let to_staged = k.links.expect("staged links need the link kernels").to_staged;
             to_staged(src, src_rows.len(), width, w, Epilogue::Relu, o, out_rows.start - src_rows.start);
         }
-        LayerOut::Bf16Rows { .. } => unreachable!("bf16 rows come from a staged link"),
+        LayerOut::Bf16Rows { rows, stride } => {
+            let to_bf16_rows = k.links.expect("bf16 rows need the link kernels").to_bf16_rows;
+            to_bf16_rows(src, src_rows.len(), width, w, Epilogue::Relu, rows, stride, out_rows.start - src_rows.start);
+        }
     }
 }
 

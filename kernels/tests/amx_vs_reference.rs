@@ -11,8 +11,9 @@
 use fdscs_kernels::amx::conv::{
     LayerOut, conv1x1_bf16, conv1x1_bf16_reference, conv1x1_bf16_staged, conv1x1_bf16_staged_reference,
     conv1x1_depth_to_space_bf16, conv1x1_depth_to_space_bf16_reference, conv3x3_bf16, conv3x3_bf16_reference,
-    conv3x3_bf16_staged, conv3x3_bf16_staged_reference, conv3x3_bf16_to_staged, conv3x3_bf16_to_staged_bf16_body,
-    conv3x3_bf16_to_staged_bf16_body_reference, conv3x3_bf16_to_staged_reference, staged_flat_len, staged_row_len,
+    conv3x3_bf16_staged, conv3x3_bf16_staged_reference, conv3x3_bf16_to_bf16_rows, conv3x3_bf16_to_bf16_rows_reference,
+    conv3x3_bf16_to_staged, conv3x3_bf16_to_staged_bf16_body, conv3x3_bf16_to_staged_bf16_body_reference,
+    conv3x3_bf16_to_staged_reference, staged_flat_len, staged_row_len,
 };
 use fdscs_kernels::amx::int8::{
     Enc0Int8, JOB_PIXELS, enc0_int8, enc0_int8_reference, enc0_int8_staged, enc0_int8_staged_reference, raw_costs,
@@ -30,6 +31,7 @@ use proptest::prelude::*;
 mod common;
 
 type StagedConv = fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut);
+type ToBf16Rows = fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [u16], usize, usize);
 
 use common::{EDGE_SIZES, Rng, assert_close, epilogue, floats, quarters, rng, weights};
 
@@ -253,6 +255,28 @@ proptest! {
         let mut fp32 = vec![f32::NAN; height * width * cout];
         conv3x3_bf16(src, height, width, &first, epilogue(epi), &mut fp32, 0);
         prop_assert!(ours.iter().zip(&fp32).all(|(&a, &b)| a.to_bits() == bf16_to_f32(f32_to_bf16(b)).to_bits()));
+        // The same layer into bf16 map rows `stride` apart, from a band's first row:
+        // bit for bit the fp32 kernel's rows rounded, the gaps untouched, and the
+        // reference's rows within the dot bound plus one bf16 step.
+        let (first_row, stride) = (band.min(height - 1), width * cout + 3);
+        let bands: Vec<Vec<u16>> = [conv3x3_bf16_to_bf16_rows as ToBf16Rows, conv3x3_bf16_to_bf16_rows_reference]
+            .into_iter()
+            .map(|kernel| {
+                let mut rows_out = vec![0x7FC1u16; (height - first_row) * stride];
+                kernel(src, height, width, &first, epilogue(epi), &mut rows_out, stride, first_row);
+                rows_out
+            })
+            .collect();
+        let rounded = fp32[first_row * width * cout..].chunks_exact(width * cout).map(|r| r.iter().map(|&v| f32_to_bf16(v)));
+        for ((got, theirs), want) in bands[0].chunks_exact(stride).zip(bands[1].chunks_exact(stride)).zip(rounded) {
+            prop_assert!(got[..width * cout].iter().copied().eq(want), "the fp32 kernel's rows, rounded");
+            prop_assert!(got[width * cout..].iter().chain(&theirs[width * cout..]).all(|&g| g == 0x7FC1), "gaps untouched");
+            for (&g, &t) in got[..width * cout].iter().zip(&theirs[..width * cout]) {
+                let (g, t) = (bf16_to_f32(g), bf16_to_f32(t));
+                let tol = if exact { 0.0 } else { 1e-6 * (9 * cin) as f32 * (1.0 + t.abs()) + t.abs() / 128.0 };
+                prop_assert!((g - t).abs() <= tol, "bf16 rows vs their reference: {} vs {}", g, t);
+            }
+        }
         for row in link[..(height + 2) * row_len].chunks_exact(row_len) {
             prop_assert!(row[..padded].iter().chain(&row[(width + 1) * padded..]).all(|&v| v == 0), "zero borders");
             let padding = row[padded..(width + 1) * padded].chunks_exact(padded).flat_map(|px| &px[cout..]);

@@ -508,6 +508,54 @@ pub fn conv3x3_bf16(
     conv3x3_staging(src, Body::FromSrc, height, width, w, epilogue, LayerOut::Map(out_rows), rows, row0);
 }
 
+/// As [`conv3x3_bf16`] into [`LayerOut::Bf16Rows`]: the output rows rounded
+/// to bf16, plain `[pixel][cout]` rows `stride` apart (a chain's last layer
+/// storing a bf16 map when its input is an fp32 window, not staged rows).
+#[allow(clippy::too_many_arguments)]
+pub fn conv3x3_bf16_to_bf16_rows(
+    src: Concat,
+    height: usize,
+    width: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out: &mut [u16],
+    stride: usize,
+    row0: usize,
+) {
+    crate::conv3x3::check(&src, height, width, w, &[], 0);
+    let rows = LayerOut::bf16_rows(out, stride, width, w.cout);
+    assert!(row0 + rows <= height, "rows inside the map");
+    conv3x3_staging(
+        src,
+        Body::FromSrc,
+        height,
+        width,
+        w,
+        epilogue,
+        LayerOut::Bf16Rows { rows: out, stride },
+        rows,
+        row0,
+    );
+}
+
+/// Reference of [`conv3x3_bf16_to_bf16_rows`]: the bf16 reference, rounded.
+#[allow(clippy::too_many_arguments)]
+pub fn conv3x3_bf16_to_bf16_rows_reference(
+    src: Concat,
+    height: usize,
+    width: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out: &mut [u16],
+    stride: usize,
+    row0: usize,
+) {
+    let rows = LayerOut::bf16_rows(out, stride, width, w.cout);
+    let mut map = vec![0.0; rows * width * w.cout];
+    conv3x3_bf16_reference(src, height, width, w, epilogue, &mut map, row0);
+    round_rows(&map, width * w.cout, out, stride);
+}
+
 /// As [`conv3x3_bf16`], but the output rows stay bf16 for the next 3×3 layer of
 /// a chain: they go to `out` in the staged layout that layer's tiles read
 /// ([`staged_row_len`]`(width, cout)` elements a row; border columns and the
