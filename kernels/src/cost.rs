@@ -90,7 +90,7 @@ pub fn cost_scratch_len(width: usize) -> usize {
 /// first laid out reversed in `scratch` (`rev[w−1−rx]`), so the 16 right
 /// pixels `x−d` of consecutive disparities load as one contiguous vector;
 /// the three kinds are interleaved into `3d + k` order in registers
-/// ([`interleave3`]). A pixel `x < d` matches the same two columns at
+/// (`vector::interleave3`). A pixel `x < d` matches the same two columns at
 /// disparity `d` whatever `x` is (the clamp), so those costs are computed once
 /// a call by the scalar rule and copied after the in-row blocks.
 pub fn cost_volume(

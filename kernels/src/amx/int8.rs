@@ -160,7 +160,7 @@ pub fn raw_costs_reference(
 /// `scratch` (as `cost::cost_volume` does, same scratch size), each kind's 16
 /// bytes stored contiguously. A pixel `x < d` matches the same pair of
 /// columns for every `x` (SPEC's clamp: left `min(d, w − 1)`, right `lx − d`
-/// or 0), so those costs are computed once a call ([`clamped_costs`]) and
+/// or 0), so those costs are computed once a call (`clamped_costs`) and
 /// copied; the block holding `d = x, x + 1` computes its inside lanes and
 /// then takes the copy for the rest.
 pub fn raw_costs(
