@@ -126,8 +126,9 @@ type Conv1x1Kernel = fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]);
 /// Half-res disparity (`h`, `w`) to output rows `row0 ..` of the `height × width` map.
 type UpsampleKernel = fn(&[f32], usize, usize, usize, usize, &mut [f32], usize);
 
-/// The two kernels of a bf16 link: a 3×3 layer storing its rows staged, and a
-/// 3×3 layer reading staged rows (`amx::conv3x3_bf16_to_staged`, `…_staged`).
+/// The fast path's kernels of the chains: a bf16 link (a 3×3 layer storing
+/// its rows staged, `amx::conv3x3_bf16_to_staged`, and one reading staged
+/// rows, `…_staged`), and the kernels around the bf16 maps.
 #[derive(Clone, Copy)]
 struct LinkKernels {
     to_staged: fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [u16], usize),
@@ -911,6 +912,9 @@ impl Frame<'_, '_> {
                         let bf16 = bytemuck::cast_slice_mut::<f32, u16>(out);
                         first.feed(kernels, u2, rows, pw, LayerOut::Bf16Rows { rows: bf16, stride: 2 * row_len });
                         if let Some(p) = pooled.as_deref_mut() {
+                            debug_assert!(
+                                rows.start.is_multiple_of(2) && c0.is_multiple_of(2) && rows.len().is_multiple_of(2)
+                            );
                             let at = (rows.start - c0) / 2 * (row_len / 2);
                             let p = &mut p[at..at + rows.len() / 2 * (row_len / 2)];
                             (links.maxpool_bf16)(bytemuck::cast_slice(out), 2 * row_len, rows.len(), pw, 32, p);
