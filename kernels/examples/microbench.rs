@@ -5,7 +5,9 @@
 //! With `amx` as sixth argument it times the bf16 AMX kernels instead, and
 //! enc0 on int8 tiles (128-pixel tiles, as the fast path runs it).
 //! 1×1: CIN1 → 192 channels on PIXELS pixels (enc0: 384 48, in cache).
-//! 3×3: CIN3 → COUT3 on a ROWS × 624 map (4 rows: in cache; 192: a whole level-5 map).
+//! 3×3: CIN3 → COUT3 on a ROWS × 624 map (4 rows: in cache; 192: a whole level-5 map);
+//! its GMAC/s count the taps inside the map (before session 7 they counted nine
+//! taps a pixel, overstating a 4-row map by 20 %).
 use fdscs_kernels::{Concat, ConvWeights, Epilogue, amx, conv1x1, conv3x3};
 use std::time::Instant;
 
@@ -56,7 +58,12 @@ fn main() {
         std::hint::black_box(&out);
     }
     let s = t.elapsed().as_secs_f64();
-    println!("conv3x3 {cin}->{cout} {h}x{wd}: {:.1} GMAC/s", (reps * h * wd * 9 * cin * cout) as f64 / s / 1e9);
+    // The taps inside the map only: its first and last rows (and columns) have
+    // one row (column) of taps fewer, which a few-row map would otherwise overstate.
+    let tap_rows = if h == 1 { 1 } else { 3 * h - 2 };
+    let tap_columns = if wd == 1 { 1 } else { 3 * wd - 2 };
+    let macs = tap_rows * tap_columns * cin * cout;
+    println!("conv3x3 {cin}->{cout} {h}x{wd}: {:.1} GMAC/s", (reps * macs) as f64 / s / 1e9);
 }
 
 /// enc0 (384 → 192, whatever CIN1 is) on int8 tiles over 128 raw-cost pixels
