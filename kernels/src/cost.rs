@@ -126,17 +126,8 @@ pub fn cost_volume(
         let inside = (x + 1).min(DISPARITIES);
         for d0 in (0..inside).step_by(16) {
             let at = width - 1 - x + d0;
-            let k = inside - d0;
-            let load = |r: &[u32]| {
-                if k >= 16 {
-                    load_u32(r, at)
-                } else {
-                    // Lanes past `inside` read nothing (zero) and are overwritten below.
-                    let mut v = [0u32; 16];
-                    v[..k].copy_from_slice(&r[at..at + k]);
-                    u32x16::from(v)
-                }
-            };
+            // Lanes past `inside` read nothing and are overwritten below.
+            let load = |r: &[u32]| load_first(r, at, inside - d0);
             let hamming = popcount(lc ^ load(rev_census));
             let hamming = V::from_i32x16(bytemuck::cast::<u32x16, i32x16>(hamming));
             let du = (lu - bytemuck::cast::<u32x16, V>(load(rev_u))).abs();
@@ -182,6 +173,18 @@ pub(crate) fn reversed_right_row<'s>(
 pub(crate) fn load_u32(s: &[u32], at: usize) -> u32x16 {
     let a: [u32; 16] = s[at..at + 16].try_into().expect("16 lanes");
     u32x16::from(a)
+}
+
+/// `s[at..]`'s first `min(k, 16)` values as lanes, the rest zero: the blocks
+/// of a pixel `x < 127`, whose last in-row block ends at the reversed row's end.
+#[inline(always)]
+pub(crate) fn load_first(s: &[u32], at: usize, k: usize) -> u32x16 {
+    if k >= 16 {
+        return load_u32(s, at);
+    }
+    let mut lanes = [0u32; 16];
+    lanes[..k].copy_from_slice(&s[at..at + k]);
+    u32x16::from(lanes)
 }
 
 /// Bit count of each lane: `vpopcntd` where the build has AVX512-VPOPCNTDQ,

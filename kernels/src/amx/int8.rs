@@ -30,7 +30,7 @@
 use super::stage::{round_run, round16};
 use super::tiles::TileScope;
 use crate::aligned::OnCacheLine;
-use crate::cost::{self, CostSide, DISPARITIES, FEATURES, MEAN, SCALE, load_u32, match_columns};
+use crate::cost::{self, CostSide, DISPARITIES, FEATURES, MEAN, SCALE, load_first, match_columns};
 use crate::{AlignedBuf, ConvWeights, LANES};
 use wide::{f32x16, u32x16};
 
@@ -211,18 +211,9 @@ pub fn raw_costs(
         let inside = x + 1;
         for d0 in (0..inside).step_by(16) {
             let at = width - 1 - x + d0;
-            let k = inside - d0;
-            if k >= 16 {
-                block(d0, load_u32(rev_census, at), load_u32(rev_u, at), load_u32(rev_v, at));
-            } else {
-                // Lanes past `inside` read nothing (zero) and are overwritten below.
-                let lanes = |r: &[u32]| {
-                    let mut v = [0u32; 16];
-                    v[..k].copy_from_slice(&r[at..at + k]);
-                    u32x16::from(v)
-                };
-                block(d0, lanes(rev_census), lanes(rev_u), lanes(rev_v));
-            }
+            // Lanes past `inside` read nothing and are overwritten below.
+            let load = |r: &[u32]| load_first(r, at, inside - d0);
+            block(d0, load(rev_census), load(rev_u), load(rev_v));
         }
         let clamped = clamped.as_ref().expect("a tile with pixels x < 127 has the clamped costs");
         for kind in 0..3 {
