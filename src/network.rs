@@ -832,7 +832,7 @@ impl Frame<'_, '_> {
                     let src_rows = todo.grow(1, h);
                     match (out, kernels.links.filter(|_| bf16_signature)) {
                         // The signature's rows are bf16, each in the first half of its fp32 slot.
-                        (LayerOut::Staged(o), Some(links)) => {
+                        (LinkRows::Staged(o), Some(links)) => {
                             let lrl = &lrl[src_rows.start * w * 3..src_rows.end * w * 3];
                             let body = bytemuck::cast_slice::<f32, u16>(&signature[src_rows.start * w * 32..]);
                             let row0 = todo.start - src_rows.start;
@@ -841,12 +841,12 @@ impl Frame<'_, '_> {
                         }
                         (out, None) => {
                             let src = input.pixels(src_rows.start * w..src_rows.end * w);
-                            conv_into(kernels, layers[0], src, src_rows, w, out, todo);
+                            conv_into(kernels, layers[0], src, src_rows, w, out.into(), todo);
                         }
-                        (_, Some(_)) => unreachable!("a bf16 signature goes with a staged cenc link"),
+                        (LinkRows::Map(_), Some(_)) => unreachable!("a bf16 signature goes with a staged cenc link"),
                     }
                 });
-                cenc1.fill(rows.grow(1, h), |todo, out| cenc.feed(kernels, layers[1], todo, w, out));
+                cenc1.fill(rows.grow(1, h), |todo, out| cenc.feed(kernels, layers[1], todo, w, out.into()));
                 let out = &mut chunk[(rows.start - c0) * w * 32..(rows.end - c0) * w * 32];
                 if bf16_context {
                     // Fast path: the context stored as bf16, each row in the first half of its slot.
@@ -1033,7 +1033,7 @@ impl Frame<'_, '_> {
                 link.fill(rows.grow(1, height), |todo, out| {
                     let src_rows = todo.grow(1, height);
                     let src = src.pixels(src_rows.start * width..src_rows.end * width);
-                    conv_into(kernels, first, src, src_rows, width, out, todo);
+                    conv_into(kernels, first, src, src_rows, width, out.into(), todo);
                 });
                 let dst = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
                 link.feed(kernels, second, rows, width, LayerOut::Map(dst));
@@ -1248,17 +1248,17 @@ impl<'a> PaddedInput<'a> {
 
     /// u1u1_5 (`weights`) on the held padded rows around `todo` (a band of the
     /// `ph × pw` padded map) into `out`.
-    fn first_layer(&self, k: &Kernels, weights: &ConvWeights, todo: Rows, ph: usize, pw: usize, out: LayerOut) {
+    fn first_layer(&self, k: &Kernels, weights: &ConvWeights, todo: Rows, ph: usize, pw: usize, out: LinkRows) {
         let src_rows = todo.grow(1, ph);
         match (self, out) {
             (PaddedInput::F32(window), out) => {
-                conv_into(k, weights, Concat::single(window.rows(src_rows), 35), src_rows, pw, out, todo)
+                conv_into(k, weights, Concat::single(window.rows(src_rows), 35), src_rows, pw, out.into(), todo)
             }
-            (PaddedInput::Split { lrl, context, links }, LayerOut::Staged(o)) => {
+            (PaddedInput::Split { lrl, context, links }, LinkRows::Staged(o)) => {
                 let (head, body, row0) = (lrl.rows(src_rows), context.rows(src_rows), todo.start - src_rows.start);
                 (links.to_staged_bf16_body)(head, body, pw * 32, src_rows.len(), pw, weights, Epilogue::Relu, o, row0)
             }
-            (PaddedInput::Split { .. }, _) => {
+            (PaddedInput::Split { .. }, LinkRows::Map(_)) => {
                 unreachable!("a bf16 context goes with a staged u1u1_5 link")
             }
         }
@@ -1321,7 +1321,7 @@ impl UpPath<'_> {
                 let src_rows = todo.grow(1, height);
                 let skip = &self.skip[src_rows.start * width * n..src_rows.end * width * n];
                 let src = Concat::pair(skip, n, upsampled.rows(src_rows), n);
-                conv_into(kernels, merge, src, src_rows, width, out, todo);
+                conv_into(kernels, merge, src, src_rows, width, out.into(), todo);
             });
             let row_len = width * refine.cout;
             let refined = match out.as_deref_mut() {
@@ -1363,9 +1363,8 @@ impl UpPath<'_> {
             let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
             merge_in.fill(rows.grow(2, height), |todo, dst| {
                 let row_len = match &dst {
-                    LayerOut::Staged(_) => amx::staged_row_len(width, 2 * n),
-                    LayerOut::Map(_) => width * 2 * n,
-                    LayerOut::Bf16Rows { .. } => unreachable!("a link holds fp32 or staged rows"),
+                    LinkRows::Staged(_) => amx::staged_row_len(width, 2 * n),
+                    LinkRows::Map(_) => width * 2 * n,
                 };
                 let mut dst = dst;
                 for (i, y) in (todo.start..todo.end).enumerate() {
@@ -1377,7 +1376,7 @@ impl UpPath<'_> {
                     let up = &up_pair[(y % 2) * width * n..(y % 2 + 1) * width * n];
                     let skip = &self.skip[y * width * n..(y + 1) * width * n];
                     match &mut dst {
-                        LayerOut::Staged(o) => {
+                        LinkRows::Staged(o) => {
                             let o = &mut o[i * row_len..(i + 1) * row_len];
                             if self.skip_bf16 {
                                 (links.stage_row_bf16_f32)(bf16_in_slot(skip), n, up, n, width, o);
@@ -1385,7 +1384,7 @@ impl UpPath<'_> {
                                 (links.stage_row)(Concat::pair(skip, n, up, n), width, o);
                             }
                         }
-                        LayerOut::Map(o) => {
+                        LinkRows::Map(o) => {
                             // A link too narrow to stage holds fp32 rows: the pairs side by side.
                             let o = &mut o[i * row_len..(i + 1) * row_len];
                             for (x, pixel) in o.chunks_exact_mut(2 * n).enumerate() {
@@ -1399,11 +1398,10 @@ impl UpPath<'_> {
                                 pixel[n..].copy_from_slice(&up[x * n..(x + 1) * n]);
                             }
                         }
-                        LayerOut::Bf16Rows { .. } => unreachable!("a link holds fp32 or staged rows"),
                     }
                 }
             });
-            merged.fill(rows.grow(1, height), |todo, dst| merge_in.feed(kernels, merge, todo, width, dst));
+            merged.fill(rows.grow(1, height), |todo, dst| merge_in.feed(kernels, merge, todo, width, dst.into()));
             let row_len = width * refine.cout;
             let refined = match out.as_deref_mut() {
                 Some(map) => &mut map[(rows.start - span.start) * row_len..(rows.end - span.start) * row_len],
@@ -1427,6 +1425,22 @@ fn conv_into(k: &Kernels, w: &ConvWeights, src: Concat, src_rows: Rows, width: u
         LayerOut::Bf16Rows { rows, stride } => {
             let to_bf16_rows = k.links.expect("bf16 rows need the link kernels").to_bf16_rows;
             to_bf16_rows(src, src_rows.len(), width, w, Epilogue::Relu, rows, stride, out_rows.start - src_rows.start);
+        }
+    }
+}
+
+/// The rows a [`Link`] has a producer write: fp32 map rows, or staged bf16
+/// rows — the two kinds of [`LayerOut`] a link holds.
+enum LinkRows<'a> {
+    Map(&'a mut [f32]),
+    Staged(&'a mut [u16]),
+}
+
+impl<'a> From<LinkRows<'a>> for LayerOut<'a> {
+    fn from(rows: LinkRows<'a>) -> LayerOut<'a> {
+        match rows {
+            LinkRows::Map(o) => LayerOut::Map(o),
+            LinkRows::Staged(o) => LayerOut::Staged(o),
         }
     }
 }
@@ -1472,12 +1486,12 @@ impl<'a> Link<'a> {
 
     /// Makes the link hold map rows `need`; `produce(todo, out)` computes the
     /// rows `todo` it lacks into `out`.
-    fn fill(&mut self, need: Rows, produce: impl FnOnce(Rows, LayerOut)) {
+    fn fill(&mut self, need: Rows, produce: impl FnOnce(Rows, LinkRows)) {
         match self {
             Link::F32 { rows, .. } => {
                 let todo = rows.slide(need);
                 if todo.len() > 0 {
-                    produce(todo, LayerOut::Map(rows.append(todo)));
+                    produce(todo, LinkRows::Map(rows.append(todo)));
                 }
             }
             Link::Staged { rows, height } => {
@@ -1501,7 +1515,7 @@ impl<'a> Link<'a> {
                 let map = Rows { start: todo.start.max(1) - 1, end: todo.end.min(h + 1) - 1 };
                 if map.len() > 0 {
                     let at = (map.start + 1 - todo.start) * row_len;
-                    produce(map, LayerOut::Staged(&mut dst[at..at + map.len() * row_len]));
+                    produce(map, LinkRows::Staged(&mut dst[at..at + map.len() * row_len]));
                 }
             }
         }
