@@ -31,22 +31,35 @@ pub fn maxpool2x2_reference(input: &[f32], height: usize, width: usize, channels
 /// SIMD kernel: 16 channels per vector, scalar for a channel tail under 16.
 pub fn maxpool2x2(input: &[f32], height: usize, width: usize, channels: usize, out: &mut [f32]) {
     check(input, height, width, channels, out);
+    pool_pixels(height, width, channels, width * channels, |at| load(input, at), |at| input[at], out);
+}
+
+/// The 2×2 max of every output pixel, 16 channels a vector: `lanes(at)` and
+/// `value(at)` read the input's 16 channels and one channel from element `at`,
+/// input row `y` starting at `y · stride`.
+#[inline(always)]
+fn pool_pixels(
+    height: usize,
+    width: usize,
+    channels: usize,
+    stride: usize,
+    lanes: impl Fn(usize) -> V,
+    value: impl Fn(usize) -> f32,
+    out: &mut [f32],
+) {
     let (oh, ow) = (height / 2, width / 2);
     let vector_channels = channels - channels % 16;
     for y in 0..oh {
         for x in 0..ow {
             let src = [(2 * y, 2 * x), (2 * y, 2 * x + 1), (2 * y + 1, 2 * x), (2 * y + 1, 2 * x + 1)]
-                .map(|(sy, sx)| (sy * width + sx) * channels);
+                .map(|(sy, sx)| sy * stride + sx * channels);
             let dst = (y * ow + x) * channels;
             for c in (0..vector_channels).step_by(16) {
-                let m = load(input, src[0] + c)
-                    .max(load(input, src[1] + c))
-                    .max(load(input, src[2] + c))
-                    .max(load(input, src[3] + c));
+                let m = lanes(src[0] + c).max(lanes(src[1] + c)).max(lanes(src[2] + c)).max(lanes(src[3] + c));
                 store(out, dst + c, m, 16);
             }
             for c in vector_channels..channels {
-                out[dst + c] = input[src[0] + c].max(input[src[1] + c]).max(input[src[2] + c]).max(input[src[3] + c]);
+                out[dst + c] = value(src[0] + c).max(value(src[1] + c)).max(value(src[2] + c)).max(value(src[3] + c));
             }
         }
     }
@@ -88,26 +101,10 @@ pub fn maxpool2x2_bf16_reference(
 /// SIMD: 16 channels widened per vector, scalar for a channel tail under 16.
 pub fn maxpool2x2_bf16(input: &[u16], stride: usize, height: usize, width: usize, channels: usize, out: &mut [f32]) {
     check_bf16(input, stride, height, width, channels, out);
-    let (oh, ow) = (height / 2, width / 2);
-    let vector_channels = channels - channels % 16;
     let widen = |at: usize| {
         let bits: &[u16; 16] = input[at..at + 16].try_into().expect("16 lanes");
         V::from(bits.map(|h| f32::from_bits(u32::from(h) << 16)))
     };
-    let scalar = |at: usize| f32::from_bits(u32::from(input[at]) << 16);
-    for y in 0..oh {
-        for x in 0..ow {
-            let src = [(2 * y, 2 * x), (2 * y, 2 * x + 1), (2 * y + 1, 2 * x), (2 * y + 1, 2 * x + 1)]
-                .map(|(sy, sx)| sy * stride + sx * channels);
-            let dst = (y * ow + x) * channels;
-            for c in (0..vector_channels).step_by(16) {
-                let m = widen(src[0] + c).max(widen(src[1] + c)).max(widen(src[2] + c)).max(widen(src[3] + c));
-                store(out, dst + c, m, 16);
-            }
-            for c in vector_channels..channels {
-                out[dst + c] =
-                    scalar(src[0] + c).max(scalar(src[1] + c)).max(scalar(src[2] + c)).max(scalar(src[3] + c));
-            }
-        }
-    }
+    let value = |at: usize| f32::from_bits(u32::from(input[at]) << 16);
+    pool_pixels(height, width, channels, stride, widen, value, out);
 }

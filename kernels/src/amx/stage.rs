@@ -48,12 +48,8 @@ pub(crate) fn round_run(src: &[f32], dst: &mut [u16]) {
     }
     #[cfg(all(target_arch = "x86_64", target_feature = "avx512bf16"))]
     if done + 16 <= src.len() {
-        use std::arch::x86_64::{__m256bh, _mm512_cvtneps_pbh, _mm512_loadu_ps};
-        // SAFETY: as above, for src[done..done + 16] and dst[done..done + 16].
-        unsafe {
-            let packed: __m256bh = _mm512_cvtneps_pbh(_mm512_loadu_ps(src.as_ptr().add(done)));
-            std::ptr::write_unaligned(dst.as_mut_ptr().add(done) as *mut __m256bh, packed);
-        }
+        let lanes: [f32; 16] = src[done..done + 16].try_into().expect("16 values");
+        round16(f32x16::from(lanes), &mut dst[done..done + 16]);
         done += 16;
     }
     for (d, &s) in dst[done..].iter_mut().zip(&src[done..]) {
