@@ -109,8 +109,8 @@ pub fn cost_volume(
     let scale: [V; 3] = std::array::from_fn(|k| V::splat(SCALE[k]));
     let clamped = (x0 < DISPARITIES - 1).then(|| {
         let mut costs = [0.0f32; FEATURES];
-        // d = 0 is never clamped; for d ≥ 1 pixel x = 0 < d stands for every x < d.
-        for d in 1..DISPARITIES {
+        // The tile's pixels x ≥ x0 copy disparities d > x0; pixel 0 < d stands for every x < d.
+        for d in x0 + 1..DISPARITIES {
             let (lx, rx) = match_columns(0, d, width);
             costs[3 * d..3 * d + 3].copy_from_slice(&cost_scalar(&left, &right, row, lx, rx));
         }

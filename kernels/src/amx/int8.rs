@@ -176,7 +176,7 @@ pub fn raw_costs(
     let row = y * width;
     let [rev_census, rev_u, rev_v] = cost::reversed_right_row(&right, width, y, x0, n, scratch);
     let inv = [f32x16::splat(1.0 / STEP[1]), f32x16::splat(1.0 / STEP[2])];
-    let clamped = (x0 < DISPARITIES - 1).then(|| clamped_costs(&left, &right, row, width));
+    let clamped = (x0 < DISPARITIES - 1).then(|| clamped_costs(&left, &right, row, width, x0 + 1));
     let f = bytemuck::cast::<u32x16, f32x16>;
     for p in 0..n {
         let x = x0 + p;
@@ -223,12 +223,13 @@ pub fn raw_costs(
     }
 }
 
-/// The raw costs at every disparity `d` of a pixel `x < d` (which do not
-/// depend on `x`): `[kind][d]`, by the reference's rule.
-fn clamped_costs(left: &CostSide, right: &CostSide, row: usize, width: usize) -> [u8; FEATURES] {
+/// The raw costs at disparities `d ≥ first` of a pixel `x < d` (which do not
+/// depend on `x`): `[kind][d]`, by the reference's rule; a tile from `x0`
+/// needs `first = x0 + 1` (the entries below stay zero).
+fn clamped_costs(left: &CostSide, right: &CostSide, row: usize, width: usize, first: usize) -> [u8; FEATURES] {
     let mut costs = [0u8; FEATURES];
-    // d = 0 is never clamped; for d ≥ 1 pixel x = 0 < d stands for them all.
-    for d in 1..DISPARITIES {
+    // Pixel x = 0 < d stands for every x < d (first ≥ 1: d = 0 is never clamped).
+    for d in first..DISPARITIES {
         let (l, r) = match_columns(0, d, width);
         let (l, r) = (row + l, row + r);
         costs[d] = (left.census[l] ^ right.census[r]).count_ones() as u8;
