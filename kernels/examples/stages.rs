@@ -53,21 +53,21 @@ fn main() {
     let yuv_row: Vec<f32> = (0..W * 3).map(|i| ((i * 37) % 101) as f32 / 250.0).collect();
     let side = CostSide { census: &census_row, yuv: &yuv_row };
     let mut scratch = vec![0u32; cost_scratch_len(W)];
+    // Calls `tile(x0, n)` for the tiles of `size` pixels of a row.
+    let row_in_tiles = |size: usize, tile: &mut dyn FnMut(usize, usize)| {
+        for x0 in (0..W).step_by(size) {
+            tile(x0, size.min(W - x0));
+        }
+    };
     let mut costs = vec![0f32; 24 * FEATURES];
     let us = best_us(1000, || {
-        for x0 in (0..W).step_by(24) {
-            let n = 24.min(W - x0);
-            cost_volume(side, side, W, 0, x0, &mut costs[..n * FEATURES], &mut scratch);
-        }
+        row_in_tiles(24, &mut |x0, n| cost_volume(side, side, W, 0, x0, &mut costs[..n * FEATURES], &mut scratch));
         std::hint::black_box(&costs);
     });
     println!("cost_volume, one row in 24-pixel tiles: {us:.1} us");
     let mut raw = vec![0u8; 128 * FEATURES];
     let us = best_us(2000, || {
-        for x0 in (0..W).step_by(128) {
-            let n = 128.min(W - x0);
-            raw_costs(side, side, W, 0, x0, &mut raw[..n * FEATURES], &mut scratch);
-        }
+        row_in_tiles(128, &mut |x0, n| raw_costs(side, side, W, 0, x0, &mut raw[..n * FEATURES], &mut scratch));
         std::hint::black_box(&raw);
     });
     println!("raw_costs, one row in 128-pixel tiles: {us:.1} us");
