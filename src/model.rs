@@ -165,6 +165,12 @@ impl Model {
         self.enc0_int8.as_ref()
     }
 
+    /// Packs the Winograd form of the 3×3 layers that have one (the exact
+    /// SIMD path), before the HWIO copy goes.
+    pub(crate) fn prepare_exact(&mut self) {
+        self.layers.iter_mut().for_each(ConvWeights::pack_winograd);
+    }
+
     /// Frees every layer's HWIO copy, keeping only the packed SIMD layout.
     pub(crate) fn drop_reference_layout(&mut self) {
         self.layers.iter_mut().for_each(ConvWeights::drop_reference_layout);

@@ -28,7 +28,7 @@ use fdscs_kernels::{
     AlignedBuf, Concat, ConvWeights, Epilogue,
     amx::conv::{self as amx, LayerOut},
     amx::int8::{self, Enc0Int8},
-    census, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle, upsample,
+    census, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle, upsample, winograd,
 };
 use rayon::prelude::*;
 use std::sync::Mutex;
@@ -213,7 +213,7 @@ impl Kernels {
                 cost: cost::cost_volume,
                 conv1x1: conv1x1::conv1x1,
                 output_layer: conv1x1::conv1x1,
-                conv3x3: conv3x3::conv3x3,
+                conv3x3: winograd::conv3x3_winograd,
                 links: None,
                 int8_enc0: None,
                 maxpool: pool::maxpool2x2,
@@ -432,6 +432,12 @@ impl Engine {
             let (means, calibrated) = crate::calibration::InputMeans::measure(model, threads.min(4))?;
             model = calibrated;
             model.prepare_fast(&means);
+        }
+        if options.kernels == KernelSet::Simd && precision == Precision::Exact && !keep_reference_layout {
+            // The exact path's 3×3 layers run by Winograd F(4, 3). Not for the
+            // calibration engine: the fast path's weights are then calibrated by
+            // the direct kernel, independently of this choice.
+            model.prepare_exact();
         }
         if options.kernels == KernelSet::Simd && !keep_reference_layout {
             // The SIMD kernels read only the packed layout: keep one copy of the weights.

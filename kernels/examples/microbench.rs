@@ -3,12 +3,14 @@
 //!   cargo run --release -p fdscs-kernels --example microbench -- CIN1 PIXELS CIN3 COUT3 ROWS [amx]
 //!
 //! With `amx` as sixth argument it times the bf16 AMX kernels instead, and
-//! enc0 on int8 tiles (128-pixel tiles, as the fast path runs it).
+//! enc0 on int8 tiles (128-pixel tiles, as the fast path runs it); with
+//! `winograd`, the 3×3 layer on the Winograd F(4, 3) kernel (GMAC/s of the
+//! direct convolution's multiply-adds, so the two compare as rates).
 //! 1×1: CIN1 → 192 channels on PIXELS pixels (enc0: 384 48, in cache).
 //! 3×3: CIN3 → COUT3 on a ROWS × 624 map (4 rows: in cache; 192: a whole level-5 map);
 //! its GMAC/s count the taps inside the map (before session 7 they counted nine
 //! taps a pixel, overstating a 4-row map by 20 %).
-use fdscs_kernels::{Concat, ConvWeights, Epilogue, amx, conv1x1, conv3x3};
+use fdscs_kernels::{Concat, ConvWeights, Epilogue, amx, conv1x1, conv3x3, winograd};
 use std::time::Instant;
 
 type Conv1x1 = fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]);
@@ -25,6 +27,8 @@ fn main() {
             amx::conv::conv1x1_bf16,
             amx::conv::conv3x3_bf16 as fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [f32], usize),
         )
+    } else if std::env::args().nth(6).as_deref() == Some("winograd") {
+        (conv1x1::conv1x1, winograd::conv3x3_winograd)
     } else {
         (conv1x1::conv1x1, conv3x3::conv3x3)
     };
@@ -49,6 +53,7 @@ fn main() {
     let (cin, cout, h, wd) = (arg(3, 32), arg(4, 32), arg(5, 4), 624);
     let mut w = ConvWeights::new(3, 3, cin, cout, &vec![0.01; 9 * cin * cout], &vec![0.0; cout]);
     w.pack_tiles();
+    w.pack_winograd();
     let x = vec![0.5f32; h * wd * cin];
     let mut out = vec![0.0f32; h * wd * cout];
     let reps = (1200 / h).max(1);

@@ -28,6 +28,7 @@ pub mod shuffle;
 pub mod upsample;
 mod vector;
 mod weights;
+pub mod winograd;
 
 pub use aligned::AlignedBuf;
 pub use weights::{ConvWeights, Epilogue, LANES};

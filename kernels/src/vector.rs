@@ -18,8 +18,42 @@ pub(crate) fn store(s: &mut [f32], at: usize, v: V, n: usize) {
         let dst: &mut [f32; 16] = (&mut s[at..at + 16]).try_into().expect("16 lanes");
         *dst = v.to_array();
     } else {
-        let a = v.to_array();
-        s[at..at + n].copy_from_slice(&a[..n]);
+        let dst = &mut s[at..at + n];
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+        // SAFETY: avx512f is enabled at compile time (cfg); the mask holds the
+        // first `n` lanes, all inside `dst` (a slice of `n` floats), and masked-off
+        // lanes are neither written nor faulted on.
+        unsafe {
+            use std::arch::x86_64::_mm512_mask_storeu_ps;
+            let mask = ((1u32 << n) - 1) as u16;
+            _mm512_mask_storeu_ps(dst.as_mut_ptr(), mask, std::mem::transmute::<V, std::arch::x86_64::__m512>(v));
+            return;
+        }
+        #[allow(unreachable_code)]
+        dst.copy_from_slice(&v.to_array()[..n]);
+    }
+}
+
+/// Loads `s[at..at + n]` (n ≤ 16) into the first `n` lanes, zeros above.
+#[inline(always)]
+pub(crate) fn load_partial(s: &[f32], at: usize, n: usize) -> V {
+    if n == 16 {
+        return load(s, at);
+    }
+    let src = &s[at..at + n];
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    // SAFETY: as in `store`: the mask covers the `n` floats of `src`; masked-off
+    // lanes are not read (no fault past the slice) and come back zero.
+    unsafe {
+        use std::arch::x86_64::_mm512_maskz_loadu_ps;
+        let mask = ((1u32 << n) - 1) as u16;
+        return std::mem::transmute::<std::arch::x86_64::__m512, V>(_mm512_maskz_loadu_ps(mask, src.as_ptr()));
+    }
+    #[allow(unreachable_code)]
+    {
+        let mut a = [0.0f32; 16];
+        a[..n].copy_from_slice(src);
+        V::from(a)
     }
 }
 

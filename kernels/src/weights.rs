@@ -49,6 +49,9 @@ pub struct ConvWeights {
     pub packed_bias2: Vec<f32>,
     /// bf16 B tiles of the AMX kernels; empty until `ConvWeights::pack_tiles` (`amx::conv`).
     pub tiles: crate::AlignedBuf<u16>,
+    /// The Winograd F(4, 3) form of a 3×3 layer; `None` until
+    /// `ConvWeights::pack_winograd` (`winograd.rs`).
+    pub winograd: Option<Box<ConvWeights>>,
 }
 
 impl ConvWeights {
@@ -65,8 +68,18 @@ impl ConvWeights {
         let mut packed_bias2 = vec![0.0f32; blocks * LANES];
         packed_bias2[..cout].copy_from_slice(&bias2);
         let packed = vec![0.0f32; blocks * taps * cin * LANES];
-        let mut weights =
-            ConvWeights { kh, kw, cin, cout, hwio, bias2, packed, packed_bias2, tiles: crate::AlignedBuf::new() };
+        let mut weights = ConvWeights {
+            kh,
+            kw,
+            cin,
+            cout,
+            hwio,
+            bias2,
+            packed,
+            packed_bias2,
+            tiles: crate::AlignedBuf::new(),
+            winograd: None,
+        };
         weights.pack_panels();
         weights
     }

@@ -17,6 +17,7 @@ use fdscs_kernels::pool::{maxpool2x2, maxpool2x2_bf16, maxpool2x2_bf16_reference
 use fdscs_kernels::preprocess::{half_res_yuv, half_res_yuv_reference};
 use fdscs_kernels::shuffle::{conv1x1_depth_to_space, conv1x1_depth_to_space_reference};
 use fdscs_kernels::upsample::{upsample_select_crop, upsample_select_crop_reference};
+use fdscs_kernels::winograd::{conv3x3_winograd, fits};
 use fdscs_kernels::{Concat, Epilogue};
 use proptest::prelude::*;
 
@@ -58,6 +59,40 @@ proptest! {
         conv3x3(src, height, width, &w, epilogue(epi), &mut a, row0);
         conv3x3_reference(src, height, width, &w, epilogue(epi), &mut b, row0);
         assert_close(&a, &b, exact, 9 * (ca + cb));
+    }
+
+    #[test]
+    fn conv3x3_winograd_matches(height in 1usize..12, width in prop::sample::select(EDGE_SIZES.to_vec()),
+                                ca in 1usize..40, cb in prop::sample::select(vec![0usize, 1, 3, 16, 17, 32, 64]),
+                                cout in prop::sample::select(vec![1usize, 15, 16, 17, 32, 48, 64, 80]),
+                                exact: bool, epi: u8, seed: u64, band in 0usize..3) {
+        let mut r = rng(seed);
+        let mut w = weights(&mut r, 3, ca + cb, cout, exact);
+        w.pack_winograd();
+        let draw = |r: &mut Rng, n| if exact { quarters(r, n) } else { floats(r, n) };
+        let (first, second) = (draw(&mut r, height * width * ca), draw(&mut r, height * width * cb));
+        let src = Concat::pair(&first, ca, &second, cb);
+        let row0 = band.min(height - 1);
+        let rows = height - row0;
+        let row_len = width * cout;
+        let (mut a, mut b) = (vec![f32::NAN; rows * row_len], vec![f32::NAN; rows * row_len]);
+        conv3x3_winograd(src, height, width, &w, epilogue(epi), &mut a, row0);
+        conv3x3_reference(src, height, width, &w, epilogue(epi), &mut b, row0);
+        // Winograd's transforms (×5, ×8, 1/6 …) round differently from the
+        // direct sum even on multiples of 0.25: a tolerance in both cases,
+        // twice the direct kernel's (3,000 cases pass at once it).
+        assert_close(&a, &b, false, 2 * 9 * (ca + cb));
+        // Bit for bit the same rows whatever band they come in (thread-count independence).
+        let mut whole = vec![f32::NAN; height * row_len];
+        conv3x3_winograd(src, height, width, &w, epilogue(epi), &mut whole, 0);
+        prop_assert!(whole[row0 * row_len..].iter().zip(&a).all(|(x, y)| x.to_bits() == y.to_bits()));
+        // Layers too wide for the ring run the direct kernel, bit for bit.
+        prop_assert_eq!(w.winograd.is_some(), fits(&w));
+        if !fits(&w) {
+            let mut direct = vec![f32::NAN; rows * row_len];
+            conv3x3(src, height, width, &w, epilogue(epi), &mut direct, row0);
+            prop_assert!(direct.iter().zip(&a).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
     }
 
     #[test]
