@@ -166,9 +166,15 @@ impl Model {
     }
 
     /// Packs the Winograd form of the 3×3 layers that have one (the exact
-    /// SIMD path), before the HWIO copy goes.
+    /// SIMD path), before the HWIO copy goes, and frees their direct panels,
+    /// which the exact path then never reads (1.4 MB).
     pub(crate) fn prepare_exact(&mut self) {
-        self.layers.iter_mut().for_each(ConvWeights::pack_winograd);
+        for layer in self.layers.iter_mut() {
+            layer.pack_winograd();
+            if layer.winograd.is_some() {
+                layer.packed = Vec::new();
+            }
+        }
     }
 
     /// Frees every layer's HWIO copy, keeping only the packed SIMD layout.

@@ -74,7 +74,10 @@ impl ConvWeights {
             }
         }
         let half_bias: Vec<f32> = self.bias2.iter().map(|b| b * 0.5).collect();
-        self.winograd = Some(Box::new(ConvWeights::new(COMPONENTS, 3, cin, cout, &transformed, &half_bias)));
+        let mut winograd = ConvWeights::new(COMPONENTS, 3, cin, cout, &transformed, &half_bias);
+        // Only the packed panels are read.
+        winograd.drop_reference_layout();
+        self.winograd = Some(Box::new(winograd));
     }
 }
 
@@ -237,32 +240,55 @@ fn tap_rows(y: usize, height: usize) -> std::ops::Range<usize> {
 #[inline(always)]
 fn transform_inputs(src: &Concat, width: usize, y: usize, q0: usize, quads: usize, plane: &mut [f32]) {
     let sources = [(src.first, 0, src.first_channels), (src.second, src.first_channels, src.second_channels)];
+    // Quads whose six inputs are all inside the row: q0 + q in 1 ..= (width − 5) / 4.
+    let inner =
+        (1usize.saturating_sub(q0)).min(quads)..(width.saturating_sub(5) / QUAD + 1).saturating_sub(q0).min(quads);
     for (data, offset, count) in sources {
+        let row = &data[y * width * count..(y + 1) * width * count];
         let mut ch = offset;
         while ch < offset + count {
             // Vectors never straddle a chunk of the ring.
             let lanes = (offset + count - ch).min(LANES).min(CHUNK - ch % CHUNK);
             let at = ch / CHUNK * COMPONENTS * quads * CHUNK + ch % CHUNK;
+            let column = ch - offset;
             for q in 0..quads {
+                if lanes == LANES && inner.contains(&q) {
+                    continue;
+                }
                 let x0 = ((q0 + q) * QUAD) as isize - 1;
                 let mut d = [V::ZERO; COMPONENTS];
-                if x0 >= 0 && x0 as usize + COMPONENTS <= width && lanes == LANES {
-                    // The common case: six whole pixels inside the row.
-                    let base = (y * width + x0 as usize) * count + ch - offset;
-                    for (j, dj) in d.iter_mut().enumerate() {
-                        *dj = crate::vector::load(data, base + j * count);
-                    }
-                } else {
-                    for (j, dj) in d.iter_mut().enumerate() {
-                        let x = x0 + j as isize;
-                        if x >= 0 && x < width as isize {
-                            *dj = load_partial(data, (y * width + x as usize) * count + ch - offset, lanes);
-                        }
+                for (j, dj) in d.iter_mut().enumerate() {
+                    let x = x0 + j as isize;
+                    if x >= 0 && x < width as isize {
+                        *dj = load_partial(row, x as usize * count + column, lanes);
                     }
                 }
                 let t = input_transform(d);
                 for (c, &tc) in t.iter().enumerate() {
                     store(plane, at + (c * quads + q) * CHUNK, tc, lanes);
+                }
+            }
+            if lanes == LANES && !inner.is_empty() {
+                // The common case, without per-element bounds checks: the last
+                // inner quad reads pixels up to 4·(q0 + end) < width, channels
+                // column … column + 15 < count, and writes component 5 of quad
+                // end − 1 — the two asserts' bounds.
+                assert!(4 * (q0 + inner.end) * count + column + LANES <= row.len());
+                assert!(at + (5 * quads + inner.end - 1) * CHUNK + LANES <= plane.len());
+                let (input, output) = (row.as_ptr(), plane.as_mut_ptr());
+                for q in inner.clone() {
+                    let first = (4 * (q0 + q) - 1) * count + column;
+                    // SAFETY: pixels 4(q0 + q) − 1 + j (j < 6) ≤ 4(q0 + inner.end)
+                    // and channels column … column + 15 are inside `row` (first
+                    // assert), and every store's 16 floats end inside `plane`
+                    // (second assert: q < inner.end, c ≤ 5).
+                    unsafe {
+                        let d: [V; COMPONENTS] =
+                            std::array::from_fn(|j| V::from(*(input.add(first + j * count) as *const [f32; LANES])));
+                        for (c, tc) in input_transform(d).into_iter().enumerate() {
+                            *(output.add(at + (c * quads + q) * CHUNK) as *mut [f32; LANES]) = tc.to_array();
+                        }
+                    }
                 }
             }
             ch += lanes;
