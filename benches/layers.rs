@@ -1,7 +1,10 @@
 //! Per-layer and full-frame benchmarks at KITTI size (375×1242 input, 188×621 half
-//! resolution, U-Net on 192×624). Layer groups run one kernel call over the whole
+//! resolution, U-Net on 192×624). Layer groups run one layer over the whole
 //! map on one thread, with `Throughput` in MACs, so criterion's "elements/s" reads
-//! as MAC/s. The frame groups run the engine (2 threads) on a real KITTI pair.
+//! as MAC/s (for the Winograd 3×3 layers: the direct convolution's MACs, so
+//! that `layer/…` and `layer_direct/…` compare as rates). 3×3 layers run in
+//! 4-row bands, as the engine's chains call them. The frame groups run the
+//! engine (2 threads) on a real KITTI pair.
 //!
 //!   cargo bench --bench layers                 # everything
 //!   cargo bench --bench layers -- enc0         # one layer
@@ -11,7 +14,7 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use fdscs::{Engine, EngineOptions, LAYERS, Model, Precision};
 use fdscs_kernels::amx;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume};
-use fdscs_kernels::{AlignedBuf, Concat, Epilogue, conv1x1, conv3x3, shuffle};
+use fdscs_kernels::{AlignedBuf, Concat, ConvWeights, Epilogue, conv1x1, conv3x3, shuffle, winograd};
 use std::hint::black_box;
 use std::path::PathBuf;
 
@@ -47,12 +50,27 @@ fn layer_size(name: &str) -> (usize, usize) {
     }
 }
 
+/// A 3×3 kernel over a whole map in 4-row bands, as the engine's streamed
+/// chains call it (a band's halo rows come from the map itself here).
+fn in_bands(kernel: Conv3x3, input: &[f32], cin: usize, h: usize, wd: usize, w: &ConvWeights, out: &mut [f32]) {
+    let row_len = wd * w.cout;
+    for (band, rows) in out.chunks_mut(4 * row_len).enumerate() {
+        kernel(Concat::single(input, cin), h, wd, w, Epilogue::Relu, rows, 4 * band);
+    }
+}
+
+type Conv3x3 = fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [f32], usize);
+
+/// Every layer as the exact path runs it (3×3: Winograd F(4, 3) where the layer
+/// has a Winograd form), and the 3×3 layers on the direct kernel as
+/// `layer_direct/…` for comparison.
 fn layers(c: &mut Criterion) {
     let model = model();
     let mut group = c.benchmark_group("layer");
     group.sample_size(10);
     for spec in LAYERS.iter() {
-        let w = model.layer(spec.name).unwrap();
+        let mut w = model.layer(spec.name).unwrap().clone();
+        w.pack_winograd();
         let (h, wd) = layer_size(spec.name);
         let macs = (spec.kernel * spec.kernel * spec.cin * spec.cout * h * wd) as u64;
         group.throughput(Throughput::Elements(macs));
@@ -60,10 +78,24 @@ fn layers(c: &mut Criterion) {
         let mut out = vec![0.0f32; h * wd * spec.cout];
         group.bench_function(spec.name, |b| {
             b.iter(|| match (spec.kernel, spec.name.starts_with("u1u3")) {
-                (3, _) => conv3x3::conv3x3(Concat::single(&input, spec.cin), h, wd, w, Epilogue::Relu, &mut out, 0),
-                (_, true) => shuffle::conv1x1_depth_to_space(&input, wd, w, Epilogue::Relu, &mut out),
-                _ => conv1x1::conv1x1(&input, h * wd, w, Epilogue::Relu, &mut out),
+                (3, _) => in_bands(winograd::conv3x3_winograd, &input, spec.cin, h, wd, &w, &mut out),
+                (_, true) => shuffle::conv1x1_depth_to_space(&input, wd, &w, Epilogue::Relu, &mut out),
+                _ => conv1x1::conv1x1(&input, h * wd, &w, Epilogue::Relu, &mut out),
             });
+            black_box(&out);
+        });
+    }
+    group.finish();
+    let mut group = c.benchmark_group("layer_direct");
+    group.sample_size(10);
+    for spec in LAYERS.iter().filter(|l| l.kernel == 3) {
+        let w = model.layer(spec.name).unwrap();
+        let (h, wd) = layer_size(spec.name);
+        group.throughput(Throughput::Elements((9 * spec.cin * spec.cout * h * wd) as u64));
+        let input = activations(h * wd * spec.cin);
+        let mut out = vec![0.0f32; h * wd * spec.cout];
+        group.bench_function(spec.name, |b| {
+            b.iter(|| in_bands(conv3x3::conv3x3, &input, spec.cin, h, wd, w, &mut out));
             black_box(&out);
         });
     }

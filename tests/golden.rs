@@ -5,9 +5,11 @@
 //! - network tensors: max |Δ| relative to the tensor's largest value. The engine
 //!   sums dot products in another order than TF/Eigen (and fuses multiply-adds), so
 //!   each layer adds ~1e-7 relative error that later layers amplify; measured
-//!   worst cases are ~1e-6 through the encoders and context layers and 1.4e-5 at
-//!   `u1u5_5` (whose weights span 0.3 to 29.6). The bounds are 1e-5 through the
-//!   context layers and 2e-4 in the U-Net, leaving headroom for other SIMD widths;
+//!   worst cases are ~1e-6 through the encoders and context layers and 1.9e-5 at
+//!   `u1u5_5` (whose weights span 0.3 to 29.6) with the direct 3×3 kernel, 5.4e-5
+//!   with the exact path's Winograd F(4, 3) one (its transforms round a little
+//!   more: `docs/kernels.md`). The bounds are 1e-5 through the context layers and
+//!   2e-4 in the U-Net, leaving headroom for other SIMD widths;
 //! - half-res disparity `out_half`: max |Δ| ≤ 0.02 px;
 //! - final `disp`: 99.9th percentile |Δ| ≤ 0.002 px, and every pixel within 0.02 px
 //!   except where SPEC §8's nearest/bilinear choice flipped (those move by ~1 px):
