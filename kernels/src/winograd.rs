@@ -115,9 +115,27 @@ pub fn conv3x3_winograd(
     out_rows: &mut [f32],
     row0: usize,
 ) {
-    let Some(wg) = w.winograd.as_deref() else {
-        return crate::conv3x3::conv3x3(src, height, width, w, epilogue, out_rows, row0);
-    };
+    match w.winograd.as_deref() {
+        Some(wg) => by_winograd(src, height, width, w, wg, epilogue, out_rows, row0),
+        None => crate::conv3x3::conv3x3(src, height, width, w, epilogue, out_rows, row0),
+    }
+}
+
+/// The kernel proper, apart so that the direct kernel's callers (layers
+/// without a Winograd form: U-Net levels 1–2, many small calls) do not pay
+/// for this frame's 55 KB ring (its stack probes).
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn by_winograd(
+    src: Concat,
+    height: usize,
+    width: usize,
+    w: &ConvWeights,
+    wg: &ConvWeights,
+    epilogue: Epilogue,
+    out_rows: &mut [f32],
+    row0: usize,
+) {
     let rows = check(&src, height, width, w, out_rows, row0);
     let blocks = w.blocks();
     let job = Job { src: &src, height, width, w, wg, row0, rows, epilogue };
