@@ -62,7 +62,10 @@ proptest! {
     }
 
     #[test]
-    fn conv3x3_winograd_matches(height in 1usize..12, width in prop::sample::select(EDGE_SIZES.to_vec()),
+    // Widths past 48 and 64 pixels cross the tiles of 12 and 16 quads (32 and
+    // 16 outputs), so the later tile columns and their inner quads run too.
+    fn conv3x3_winograd_matches(height in 1usize..12,
+                                width in prop::sample::select([&EDGE_SIZES[..], &[47, 48, 49, 63, 64, 65, 101, 130]].concat()),
                                 ca in 1usize..40, cb in prop::sample::select(vec![0usize, 1, 3, 16, 17, 32, 64]),
                                 cout in prop::sample::select(vec![1usize, 15, 16, 17, 32, 48, 64, 80]),
                                 exact: bool, epi: u8, seed: u64, band in 0usize..3) {
