@@ -22,13 +22,13 @@
 use crate::buffers::{BandScratch, BufferPlan, Rows, Slabs, Window};
 use crate::error::{Error, Result};
 use crate::model::Model;
-use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len};
+use fdscs_kernels::cost::{CostSide, DISPARITIES, FEATURES, cost_scratch_len};
 use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
 use fdscs_kernels::{
     AlignedBuf, Concat, ConvWeights, Epilogue,
     amx::conv::{self as amx, LayerOut},
     amx::int8::{self, Enc0Int8},
-    census, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle, upsample, winograd,
+    census, clamped, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle, upsample, winograd,
 };
 use rayon::prelude::*;
 use std::sync::Mutex;
@@ -112,6 +112,9 @@ struct Kernels {
     links: Option<LinkKernels>,
     /// The fast path's enc0: raw u8 costs, then the int8 layer (`None`: fp32 costs and `conv1x1`).
     int8_enc0: Option<(RawCostKernel, Enc0Int8Kernel)>,
+    /// The exact path's enc0 for pixels `x < 127`: the row's clamped-disparity
+    /// sums, then only the in-row disparities (`clamped`; `None`: every tile whole).
+    clamped_enc0: Option<(SuffixSumsKernel, PrefixOntoKernel)>,
     maxpool: fn(&[f32], usize, usize, usize, &mut [f32]),
     learned_upsampling: fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]),
     reflect_pad: fn(Concat, usize, usize, &mut [f32], usize),
@@ -158,6 +161,8 @@ type PadMap<T> = fn(&[T], usize, usize, usize, usize, &mut [T], usize);
 type RawCostKernel = fn(CostSide, CostSide, usize, usize, usize, &mut [u8], &mut [u32]);
 /// enc0 on int8, into enc1's staged bf16 input.
 type Enc0Int8Kernel = fn(&[u8], usize, &Enc0Int8, &mut [u16]);
+type SuffixSumsKernel = fn(CostSide, CostSide, usize, usize, &ConvWeights, &mut [f32]);
+type PrefixOntoKernel = fn(&[f32], usize, &ConvWeights, usize, Epilogue, &mut [f32]);
 
 impl Kernels {
     fn of(set: KernelSet, precision: Precision) -> Kernels {
@@ -216,6 +221,7 @@ impl Kernels {
                 conv3x3: winograd::conv3x3_winograd,
                 links: None,
                 int8_enc0: None,
+                clamped_enc0: Some((clamped::clamped_suffix_sums, conv1x1::conv1x1_prefix_onto)),
                 maxpool: pool::maxpool2x2,
                 learned_upsampling: shuffle::conv1x1_depth_to_space,
                 reflect_pad: pad::reflect_pad16,
@@ -230,6 +236,7 @@ impl Kernels {
                 conv3x3: conv3x3::conv3x3_reference,
                 links: None,
                 int8_enc0: None,
+                clamped_enc0: Some((clamped::clamped_suffix_sums_reference, conv1x1::conv1x1_prefix_onto_reference)),
                 maxpool: pool::maxpool2x2_reference,
                 learned_upsampling: shuffle::conv1x1_depth_to_space_reference,
                 reflect_pad: pad::reflect_pad16_reference,
@@ -301,6 +308,8 @@ struct SignatureScratch {
     costs: AlignedBuf<f32>,
     /// The fast path's raw u8 costs (whole 32-pixel jobs).
     raw_costs: AlignedBuf<u8>,
+    /// The row's clamped-disparity sums of enc0, pixels x < 127 (`clamped`).
+    clamped: AlignedBuf<f32>,
     enc0: AlignedBuf<f32>,
     enc1: AlignedBuf<f32>,
     enc2: AlignedBuf<f32>,
@@ -328,6 +337,7 @@ impl Workspace {
         let scratch = || SignatureScratch {
             costs: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * FEATURES),
             raw_costs: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * FEATURES),
+            clamped: AlignedBuf::zeroed(clamped::CLAMPED_PIXELS * 192),
             enc0: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * 192),
             enc1: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * 96),
             enc2: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * 48),
@@ -452,9 +462,15 @@ impl Engine {
             .thread_name(|i| format!("fdscs-{i}"))
             .build()
             .map_err(|e| Error::InvalidArgument(format!("cannot start {threads} threads: {e}")))?;
+        let mut kernels = Kernels::of(options.kernels, precision);
+        if keep_reference_layout {
+            // The calibration engine: plain enc0 tiles, as for its 3×3 layers, so
+            // that the fast path's weights do not depend on the exact path's sums.
+            kernels.clamped_enc0 = None;
+        }
         Ok(Engine {
             model,
-            kernels: Kernels::of(options.kernels, precision),
+            kernels,
             precision,
             notice,
             pool,
@@ -689,6 +705,7 @@ impl Frame<'_, '_> {
         let macs = enc.iter().map(|l| layer_macs(l, h * w)).sum();
         let (cost, conv) = (self.kernels.cost, self.kernels.conv1x1);
         let int8_enc0 = self.kernels.int8_enc0.zip(self.model.enc0_int8()).zip(self.kernels.links);
+        let clamped_enc0 = self.kernels.clamped_enc0;
         let bf16_signature = self.signature_in_bf16(ws);
         let p = &ws.plan;
         let [yl, yr, cl, cr, signature] = ws.slabs.regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.signature]);
@@ -727,8 +744,29 @@ impl Frame<'_, '_> {
                             k(e2, n, enc[3], Epilogue::Relu, LayerOut::Map(&mut row[x0 * 32..(x0 + n) * 32]));
                         }
                     } else {
-                        cost(left, right, w, y, x0, &mut s.costs[..n * FEATURES], &mut s.cost_words);
-                        conv(&s.costs[..n * FEATURES], n, enc[0], Epilogue::Relu, &mut s.enc0[..n * 192]);
+                        let costs = &mut s.costs[..n * FEATURES];
+                        cost(left, right, w, y, x0, costs, &mut s.cost_words);
+                        match clamped_enc0 {
+                            Some((suffix_sums, prefix_onto)) if x0 < clamped::CLAMPED_PIXELS => {
+                                // Pixels x < 127: their clamped disparities' share is the
+                                // row's suffix sum; enc0 runs on the in-row ones only.
+                                if x0 == 0 {
+                                    suffix_sums(left, right, w, y, enc[0], &mut s.clamped);
+                                }
+                                let disparities = (x0 + n).min(DISPARITIES);
+                                clamped::zero_clamped_costs(costs, x0, disparities);
+                                for (p, start) in s.enc0[..n * 192].chunks_exact_mut(192).enumerate() {
+                                    let x = x0 + p;
+                                    if x < clamped::CLAMPED_PIXELS {
+                                        start.copy_from_slice(&s.clamped[x * 192..(x + 1) * 192]);
+                                    } else {
+                                        start.fill(0.0);
+                                    }
+                                }
+                                prefix_onto(costs, n, enc[0], 3 * disparities, Epilogue::Relu, &mut s.enc0[..n * 192]);
+                            }
+                            _ => conv(costs, n, enc[0], Epilogue::Relu, &mut s.enc0[..n * 192]),
+                        }
                         conv(&s.enc0[..n * 192], n, enc[1], Epilogue::Relu, &mut s.enc1[..n * 96]);
                         conv(&s.enc1[..n * 96], n, enc[2], Epilogue::Relu, &mut s.enc2[..n * 48]);
                         conv(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, &mut row[x0 * 32..(x0 + n) * 32]);

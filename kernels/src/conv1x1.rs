@@ -108,50 +108,111 @@ const K_CHUNK: usize = 64;
 /// result is bitwise that of the unsplit loop; only the weights' trips from L2
 /// to L1 drop, from once per 6-pixel tile to once per call.
 fn conv1x1_split(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue, out: &mut [f32]) {
+    split_panels(input, pixels, w, w.cin, epilogue, false, out);
+}
+
+/// Scalar oracle of [`conv1x1_prefix_onto`].
+pub fn conv1x1_prefix_onto_reference(
+    input: &[f32],
+    pixels: usize,
+    w: &ConvWeights,
+    channels: usize,
+    epilogue: Epilogue,
+    out: &mut [f32],
+) {
+    check(input, pixels, w, out);
+    assert!(channels <= w.cin, "a prefix of the input channels");
+    let (cin, cout) = (w.cin, w.cout);
+    for p in 0..pixels {
+        for co in 0..cout {
+            let mut acc = out[p * cout + co];
+            for ci in 0..channels {
+                acc = input[p * cin + ci].mul_add(w.hwio[ci * cout + co], acc);
+            }
+            out[p * cout + co] = epilogue.apply(acc + w.bias2[co]);
+        }
+    }
+}
+
+/// The first `channels` input channels of a 1×1 layer added onto partial
+/// sums: `out[p][co] = epilogue(out[p][co] + Σ_{ci < channels} in[p][ci] ·
+/// W[ci][co] + 2·b[co])`, in increasing `ci` from the value already in `out`
+/// (the exact path's enc0 for pixels `x < 127`, whose costs past their
+/// in-row disparities come in as a precomputed sum: `clamped`). `in` holds
+/// all `cin` channels a pixel. Needs `cout` in whole 16-channel blocks and
+/// `channels ≥ 1`.
+pub fn conv1x1_prefix_onto(
+    input: &[f32],
+    pixels: usize,
+    w: &ConvWeights,
+    channels: usize,
+    epilogue: Epilogue,
+    out: &mut [f32],
+) {
+    check(input, pixels, w, out);
+    assert!((1..=w.cin).contains(&channels) && w.cout.is_multiple_of(LANES), "a prefix, whole output blocks");
+    split_panels(input, pixels, w, channels, epilogue, true, out);
+}
+
+/// The panels of [`conv1x1_split`] over input channels `0 .. channels`;
+/// with `resume`, every sum starts from the value in `out` instead of zero.
+fn split_panels(
+    input: &[f32],
+    pixels: usize,
+    w: &ConvWeights,
+    channels: usize,
+    epilogue: Epilogue,
+    resume: bool,
+    out: &mut [f32],
+) {
     let blocks = w.blocks();
     let mut b = 0;
     while b < blocks {
         let nb = (blocks - b).min(PANEL_BLOCKS);
+        let k = (channels, resume);
         match nb {
-            4 => split_panel::<{ pixels_for(4) }, 4>(input, pixels, w, b, epilogue, out),
-            3 => split_panel::<{ pixels_for(3) }, 3>(input, pixels, w, b, epilogue, out),
-            2 => split_panel::<{ pixels_for(2) }, 2>(input, pixels, w, b, epilogue, out),
-            _ => split_panel::<{ pixels_for(1) }, 1>(input, pixels, w, b, epilogue, out),
+            4 => split_panel::<{ pixels_for(4) }, 4>(input, pixels, w, b, k, epilogue, out),
+            3 => split_panel::<{ pixels_for(3) }, 3>(input, pixels, w, b, k, epilogue, out),
+            2 => split_panel::<{ pixels_for(2) }, 2>(input, pixels, w, b, k, epilogue, out),
+            _ => split_panel::<{ pixels_for(1) }, 1>(input, pixels, w, b, k, epilogue, out),
         }
         b += nb;
     }
 }
 
+/// One panel; `(channels, resume)` as in [`split_panels`].
 #[inline(always)]
 fn split_panel<const P: usize, const NB: usize>(
     input: &[f32],
     pixels: usize,
     w: &ConvWeights,
     b0: usize,
+    (channels, resume): (usize, bool),
     epilogue: Epilogue,
     out: &mut [f32],
 ) {
-    for c0 in (0..w.cin).step_by(K_CHUNK) {
-        let chunk = K_CHUNK.min(w.cin - c0);
-        let last = c0 + chunk == w.cin;
+    for c0 in (0..channels).step_by(K_CHUNK) {
+        let chunk = K_CHUNK.min(channels - c0);
+        let last = c0 + chunk == channels;
+        let parked = c0 > 0 || resume;
         let mut p = 0;
         while p + P <= pixels {
-            split_tile::<P, NB>(input, p, w, b0, c0, chunk, last, epilogue, out);
+            split_tile::<P, NB>(input, p, w, b0, c0, chunk, parked, last, epilogue, out);
             p += P;
         }
         while p + 4 <= pixels {
-            split_tile::<4, NB>(input, p, w, b0, c0, chunk, last, epilogue, out);
+            split_tile::<4, NB>(input, p, w, b0, c0, chunk, parked, last, epilogue, out);
             p += 4;
         }
         while p < pixels {
-            split_tile::<1, NB>(input, p, w, b0, c0, chunk, last, epilogue, out);
+            split_tile::<1, NB>(input, p, w, b0, c0, chunk, parked, last, epilogue, out);
             p += 1;
         }
     }
 }
 
-/// One register tile, one chunk of input channels: resume from the parked
-/// partial sums (unless first), accumulate, then park them again or finish.
+/// One register tile, one chunk of input channels: resume from the partial
+/// sums parked in `out` (if `parked`), accumulate, then park them again or finish.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn split_tile<const P: usize, const NB: usize>(
@@ -161,6 +222,7 @@ fn split_tile<const P: usize, const NB: usize>(
     b0: usize,
     c0: usize,
     chunk: usize,
+    parked: bool,
     last: bool,
     epilogue: Epilogue,
     out: &mut [f32],
@@ -168,7 +230,7 @@ fn split_tile<const P: usize, const NB: usize>(
     let cout = w.cout;
     let at = |p: usize, j: usize| (p0 + p) * cout + (b0 + j) * LANES;
     let mut acc = [[V::ZERO; NB]; P];
-    if c0 > 0 {
+    if parked {
         for (p, row) in acc.iter_mut().enumerate() {
             for (j, v) in row.iter_mut().enumerate() {
                 *v = load(out, at(p, j));

@@ -7,9 +7,10 @@
 //! that grows with the dot-product length.
 
 use fdscs_kernels::census::{census, census_reference, census_scratch_len};
-use fdscs_kernels::conv1x1::{conv1x1, conv1x1_reference};
+use fdscs_kernels::clamped::{CLAMPED_PIXELS, clamped_suffix_sums, clamped_suffix_sums_reference, zero_clamped_costs};
+use fdscs_kernels::conv1x1::{conv1x1, conv1x1_prefix_onto, conv1x1_prefix_onto_reference, conv1x1_reference};
 use fdscs_kernels::conv3x3::{conv3x3, conv3x3_reference};
-use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume, cost_volume_reference};
+use fdscs_kernels::cost::{CostSide, DISPARITIES, FEATURES, cost_scratch_len, cost_volume, cost_volume_reference};
 use fdscs_kernels::pad::{
     padded_len, reflect_pad16, reflect_pad16_map, reflect_pad16_map_reference, reflect_pad16_reference,
 };
@@ -232,6 +233,74 @@ proptest! {
         cost_volume(left, right, width, 1, x0, &mut a, &mut scratch);
         cost_volume_reference(left, right, width, 1, x0, &mut b, &mut scratch);
         assert_close(&a, &b, true, 1);
+    }
+
+    #[test]
+    fn conv1x1_prefix_onto_is_bit_exact(pixels in prop::sample::select(EDGE_SIZES.to_vec()),
+                                        cin in prop::sample::select(vec![1usize, 16, 64, 65, 130, 384]),
+                                        cout in prop::sample::select(vec![16usize, 32, 48, 64, 192]),
+                                        prefix_frac in 0.0f64..1.0, epi: u8, seed: u64) {
+        let mut r = rng(seed);
+        let w = weights(&mut r, 1, cin, cout, false);
+        let channels = ((cin as f64 * prefix_frac) as usize).clamp(1, cin);
+        let x = floats(&mut r, pixels * cin);
+        let start = floats(&mut r, pixels * cout);
+        let (mut a, mut b) = (start.clone(), start);
+        conv1x1_prefix_onto(&x, pixels, &w, channels, epilogue(epi), &mut a);
+        conv1x1_prefix_onto_reference(&x, pixels, &w, channels, epilogue(epi), &mut b);
+        // The same fused multiply-adds in the same order, from the same start.
+        assert_close(&a, &b, true, 1);
+    }
+
+    #[test]
+    fn clamped_suffix_sums_are_bit_exact(width in prop::sample::select(vec![1usize, 9, 100, 127, 128, 200]),
+                                         cout in prop::sample::select(vec![16usize, 17, 48, 192]), seed: u64) {
+        let mut r = rng(seed);
+        let height = 2;
+        let codes = |r: &mut Rng| (0..height * width).map(|_| r.u32() & 0x01FF_FFFE).collect::<Vec<u32>>();
+        let (cl, cr) = (codes(&mut r), codes(&mut r));
+        let (yl, yr) = (floats(&mut r, height * width * 3), floats(&mut r, height * width * 3));
+        let (left, right) = (CostSide { census: &cl, yuv: &yl }, CostSide { census: &cr, yuv: &yr });
+        let w = weights(&mut r, 1, FEATURES, cout, false);
+        let (mut a, mut b) = (vec![f32::NAN; CLAMPED_PIXELS * cout], vec![f32::NAN; CLAMPED_PIXELS * cout]);
+        clamped_suffix_sums(left, right, width, 1, &w, &mut a);
+        clamped_suffix_sums_reference(left, right, width, 1, &w, &mut b);
+        assert_close(&a, &b, true, 1);
+    }
+
+    /// The exact path's enc0 for pixels x < 127 — the row's clamped sums, the
+    /// tile's clamped costs zeroed, enc0 on the in-row disparities only — is
+    /// enc0 on the whole cost volume, to rounding.
+    #[test]
+    fn enc0_from_clamped_sums_is_enc0(width in prop::sample::select(vec![5usize, 40, 127, 150, 300]),
+                                      x0_frac in 0.0f64..1.0, n in 1usize..30, seed: u64) {
+        let mut r = rng(seed);
+        let height = 2;
+        let codes = |r: &mut Rng| (0..height * width).map(|_| r.u32() & 0x01FF_FFFE).collect::<Vec<u32>>();
+        let (cl, cr) = (codes(&mut r), codes(&mut r));
+        let (yl, yr) = (floats(&mut r, height * width * 3), floats(&mut r, height * width * 3));
+        let (left, right) = (CostSide { census: &cl, yuv: &yl }, CostSide { census: &cr, yuv: &yr });
+        let x0 = ((width.min(CLAMPED_PIXELS) as f64 * x0_frac) as usize).min(width - 1);
+        let n = n.min(width - x0);
+        let cout = 32;
+        let w = weights(&mut r, 1, FEATURES, cout, false);
+        let mut scratch = vec![0u32; cost_scratch_len(width)];
+        let mut costs = vec![0.0f32; n * FEATURES];
+        cost_volume(left, right, width, 1, x0, &mut costs, &mut scratch);
+        let mut whole = vec![0.0f32; n * cout];
+        conv1x1_reference(&costs, n, &w, Epilogue::Relu, &mut whole);
+        let mut sums = vec![0.0f32; CLAMPED_PIXELS * cout];
+        clamped_suffix_sums(left, right, width, 1, &w, &mut sums);
+        let disparities = (x0 + n).min(DISPARITIES);
+        zero_clamped_costs(&mut costs, x0, disparities);
+        let mut split: Vec<f32> = (0..n * cout)
+            .map(|i| { let x = x0 + i / cout; if x < CLAMPED_PIXELS { sums[x * cout + i % cout] } else { 0.0 } })
+            .collect();
+        conv1x1_prefix_onto(&costs, n, &w, 3 * disparities, Epilogue::Relu, &mut split);
+        let scale = whole.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+        for (i, (&s, &d)) in split.iter().zip(&whole).enumerate() {
+            prop_assert!((s - d).abs() <= 1e-6 * FEATURES as f32 * scale, "output {}: {} vs {}", i, s, d);
+        }
     }
 
     #[test]
