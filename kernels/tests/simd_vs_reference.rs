@@ -256,11 +256,8 @@ proptest! {
     fn clamped_suffix_sums_are_bit_exact(width in prop::sample::select(vec![1usize, 9, 100, 127, 128, 200]),
                                          cout in prop::sample::select(vec![16usize, 17, 48, 192]), seed: u64) {
         let mut r = rng(seed);
-        let height = 2;
-        let codes = |r: &mut Rng| (0..height * width).map(|_| r.u32() & 0x01FF_FFFE).collect::<Vec<u32>>();
-        let (cl, cr) = (codes(&mut r), codes(&mut r));
-        let (yl, yr) = (floats(&mut r, height * width * 3), floats(&mut r, height * width * 3));
-        let (left, right) = (CostSide { census: &cl, yuv: &yl }, CostSide { census: &cr, yuv: &yr });
+        let rows = Rows2::random(&mut r, width);
+        let (left, right) = rows.sides();
         let w = weights(&mut r, 1, FEATURES, cout, false);
         let (mut a, mut b) = (vec![f32::NAN; CLAMPED_PIXELS * cout], vec![f32::NAN; CLAMPED_PIXELS * cout]);
         clamped_suffix_sums(left, right, width, 1, &w, &mut a);
@@ -275,11 +272,8 @@ proptest! {
     fn enc0_from_clamped_sums_is_enc0(width in prop::sample::select(vec![5usize, 40, 127, 150, 300]),
                                       x0_frac in 0.0f64..1.0, n in 1usize..30, seed: u64) {
         let mut r = rng(seed);
-        let height = 2;
-        let codes = |r: &mut Rng| (0..height * width).map(|_| r.u32() & 0x01FF_FFFE).collect::<Vec<u32>>();
-        let (cl, cr) = (codes(&mut r), codes(&mut r));
-        let (yl, yr) = (floats(&mut r, height * width * 3), floats(&mut r, height * width * 3));
-        let (left, right) = (CostSide { census: &cl, yuv: &yl }, CostSide { census: &cr, yuv: &yr });
+        let rows = Rows2::random(&mut r, width);
+        let (left, right) = rows.sides();
         let x0 = ((width.min(CLAMPED_PIXELS) as f64 * x0_frac) as usize).min(width - 1);
         let n = n.min(width - x0);
         let cout = 32;
@@ -316,5 +310,27 @@ proptest! {
         upsample_select_crop(&half, h, w, height, width, &mut a, row0);
         upsample_select_crop_reference(&half, h, w, height, width, &mut b, row0);
         assert_close(&a, &b, true, 1);
+    }
+}
+
+/// Census codes (24 bits at most) and YUV of two rows of a left and a right image.
+struct Rows2 {
+    census: [Vec<u32>; 2],
+    yuv: [Vec<f32>; 2],
+}
+
+impl Rows2 {
+    fn random(r: &mut Rng, width: usize) -> Rows2 {
+        let codes = |r: &mut Rng| (0..2 * width).map(|_| r.u32() & 0x01FF_FFFE).collect::<Vec<u32>>();
+        let census = [codes(r), codes(r)];
+        let yuv = [floats(r, 2 * width * 3), floats(r, 2 * width * 3)];
+        Rows2 { census, yuv }
+    }
+
+    fn sides(&self) -> (CostSide<'_>, CostSide<'_>) {
+        (
+            CostSide { census: &self.census[0], yuv: &self.yuv[0] },
+            CostSide { census: &self.census[1], yuv: &self.yuv[1] },
+        )
     }
 }
