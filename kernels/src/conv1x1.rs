@@ -346,12 +346,18 @@ pub(crate) fn finish<const P: usize, const NB: usize>(
     let bias: [V; NB] = std::array::from_fn(|j| load(&w.packed_bias2, (b0 + j) * LANES));
     for row in acc.iter_mut() {
         for (v, &b) in row.iter_mut().zip(bias.iter()) {
-            *v = match epilogue {
-                Epilogue::Relu => (*v + b).max(V::ZERO),
-                Epilogue::Linear => *v + b,
-                Epilogue::ReluAfterOffset(o) => ((*v + b) + V::splat(o)).max(V::ZERO),
-            };
+            *v = with_bias(epilogue, *v, b);
         }
     }
     acc
+}
+
+/// `epilogue.apply(sum + bias)` on 16 lanes: the store of every fp32 SIMD convolution.
+#[inline(always)]
+pub(crate) fn with_bias(epilogue: Epilogue, sum: V, bias: V) -> V {
+    match epilogue {
+        Epilogue::Relu => (sum + bias).max(V::ZERO),
+        Epilogue::Linear => sum + bias,
+        Epilogue::ReluAfterOffset(o) => ((sum + bias) + V::splat(o)).max(V::ZERO),
+    }
 }

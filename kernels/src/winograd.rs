@@ -22,6 +22,7 @@
 //! an f64 oracle the error is about twice the direct kernel's
 //! (docs/kernels.md), far inside the golden tolerances.
 
+use crate::conv1x1::with_bias;
 use crate::conv3x3::check;
 use crate::microkernel::{TileInput, accumulate, pixels_for};
 use crate::vector::{V, load_partial, store};
@@ -235,12 +236,7 @@ impl Job<'_> {
                 let co = (b0 + j) * LANES;
                 let lanes = (cout - co).min(LANES);
                 for (i, &v) in outputs.iter().enumerate().take(width - x0) {
-                    let v = match self.epilogue {
-                        Epilogue::Relu => (v + bias).max(V::ZERO),
-                        Epilogue::Linear => v + bias,
-                        Epilogue::ReluAfterOffset(o) => ((v + bias) + V::splat(o)).max(V::ZERO),
-                    };
-                    store(out_row, (x0 + i) * cout + co, v, lanes);
+                    store(out_row, (x0 + i) * cout + co, with_bias(self.epilogue, v, bias), lanes);
                 }
             }
         }
