@@ -22,7 +22,7 @@
 use crate::buffers::{BandScratch, BufferPlan, Rows, Slabs, Window};
 use crate::error::{Error, Result};
 use crate::model::Model;
-use fdscs_kernels::cost::{CostSide, DISPARITIES, FEATURES, cost_scratch_len};
+use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len};
 use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
 use fdscs_kernels::{
     AlignedBuf, Concat, ConvWeights, Epilogue,
@@ -114,7 +114,7 @@ struct Kernels {
     int8_enc0: Option<(RawCostKernel, Enc0Int8Kernel)>,
     /// The exact path's enc0 for pixels `x < 127`: the row's clamped-disparity
     /// sums, then only the in-row disparities (`clamped`; `None`: every tile whole).
-    clamped_enc0: Option<(SuffixSumsKernel, PrefixOntoKernel)>,
+    clamped_enc0: Option<(SuffixSumsKernel, ClampedTileKernel)>,
     maxpool: fn(&[f32], usize, usize, usize, &mut [f32]),
     learned_upsampling: fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]),
     reflect_pad: fn(Concat, usize, usize, &mut [f32], usize),
@@ -162,7 +162,7 @@ type RawCostKernel = fn(CostSide, CostSide, usize, usize, usize, &mut [u8], &mut
 /// enc0 on int8, into enc1's staged bf16 input.
 type Enc0Int8Kernel = fn(&[u8], usize, &Enc0Int8, &mut [u16]);
 type SuffixSumsKernel = fn(CostSide, CostSide, usize, usize, &ConvWeights, &mut [f32]);
-type PrefixOntoKernel = fn(&[f32], usize, &ConvWeights, usize, Epilogue, &mut [f32]);
+type ClampedTileKernel = fn(&mut [f32], usize, &[f32], &ConvWeights, &mut [f32]);
 
 impl Kernels {
     fn of(set: KernelSet, precision: Precision) -> Kernels {
@@ -221,7 +221,7 @@ impl Kernels {
                 conv3x3: winograd::conv3x3_winograd,
                 links: None,
                 int8_enc0: None,
-                clamped_enc0: Some((clamped::clamped_suffix_sums, conv1x1::conv1x1_prefix_onto)),
+                clamped_enc0: Some((clamped::clamped_suffix_sums, clamped::enc0_clamped_tile)),
                 maxpool: pool::maxpool2x2,
                 learned_upsampling: shuffle::conv1x1_depth_to_space,
                 reflect_pad: pad::reflect_pad16,
@@ -236,7 +236,7 @@ impl Kernels {
                 conv3x3: conv3x3::conv3x3_reference,
                 links: None,
                 int8_enc0: None,
-                clamped_enc0: Some((clamped::clamped_suffix_sums_reference, conv1x1::conv1x1_prefix_onto_reference)),
+                clamped_enc0: Some((clamped::clamped_suffix_sums_reference, clamped::enc0_clamped_tile_reference)),
                 maxpool: pool::maxpool2x2_reference,
                 learned_upsampling: shuffle::conv1x1_depth_to_space_reference,
                 reflect_pad: pad::reflect_pad16_reference,
@@ -747,23 +747,13 @@ impl Frame<'_, '_> {
                         let costs = &mut s.costs[..n * FEATURES];
                         cost(left, right, w, y, x0, costs, &mut s.cost_words);
                         match clamped_enc0 {
-                            Some((suffix_sums, prefix_onto)) if x0 < clamped::CLAMPED_PIXELS => {
+                            Some((suffix_sums, clamped_tile)) if x0 < clamped::CLAMPED_PIXELS => {
                                 // Pixels x < 127: their clamped disparities' share is the
                                 // row's suffix sum; enc0 runs on the in-row ones only.
                                 if x0 == 0 {
                                     suffix_sums(left, right, w, y, enc[0], &mut s.clamped);
                                 }
-                                let disparities = (x0 + n).min(DISPARITIES);
-                                clamped::zero_clamped_costs(costs, x0, disparities);
-                                for (p, start) in s.enc0[..n * 192].chunks_exact_mut(192).enumerate() {
-                                    let x = x0 + p;
-                                    if x < clamped::CLAMPED_PIXELS {
-                                        start.copy_from_slice(&s.clamped[x * 192..(x + 1) * 192]);
-                                    } else {
-                                        start.fill(0.0);
-                                    }
-                                }
-                                prefix_onto(costs, n, enc[0], 3 * disparities, Epilogue::Relu, &mut s.enc0[..n * 192]);
+                                clamped_tile(costs, x0, &s.clamped, enc[0], &mut s.enc0[..n * 192]);
                             }
                             _ => conv(costs, n, enc[0], Epilogue::Relu, &mut s.enc0[..n * 192]),
                         }

@@ -52,8 +52,9 @@ pub fn match_columns(x: usize, d: usize, width: usize) -> (usize, usize) {
     }
 }
 
+/// SPEC's three normalised costs of left column `lx` against right column `rx` of a row.
 #[inline(always)]
-fn cost_scalar(left: &CostSide, right: &CostSide, row: usize, lx: usize, rx: usize) -> [f32; 3] {
+pub(crate) fn cost_scalar(left: &CostSide, right: &CostSide, row: usize, lx: usize, rx: usize) -> [f32; 3] {
     let (l, r) = (row + lx, row + rx);
     let hamming = (left.census[l] ^ right.census[r]).count_ones() as f32;
     let du = (left.yuv[l * 3 + 1] - right.yuv[r * 3 + 1]).abs();

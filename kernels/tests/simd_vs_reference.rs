@@ -7,10 +7,12 @@
 //! that grows with the dot-product length.
 
 use fdscs_kernels::census::{census, census_reference, census_scratch_len};
-use fdscs_kernels::clamped::{CLAMPED_PIXELS, clamped_suffix_sums, clamped_suffix_sums_reference, zero_clamped_costs};
+use fdscs_kernels::clamped::{
+    CLAMPED_PIXELS, clamped_suffix_sums, clamped_suffix_sums_reference, enc0_clamped_tile, enc0_clamped_tile_reference,
+};
 use fdscs_kernels::conv1x1::{conv1x1, conv1x1_prefix_onto, conv1x1_prefix_onto_reference, conv1x1_reference};
 use fdscs_kernels::conv3x3::{conv3x3, conv3x3_reference};
-use fdscs_kernels::cost::{CostSide, DISPARITIES, FEATURES, cost_scratch_len, cost_volume, cost_volume_reference};
+use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume, cost_volume_reference};
 use fdscs_kernels::pad::{
     padded_len, reflect_pad16, reflect_pad16_map, reflect_pad16_map_reference, reflect_pad16_reference,
 };
@@ -285,12 +287,12 @@ proptest! {
         conv1x1_reference(&costs, n, &w, Epilogue::Relu, &mut whole);
         let mut sums = vec![0.0f32; CLAMPED_PIXELS * cout];
         clamped_suffix_sums(left, right, width, 1, &w, &mut sums);
-        let disparities = (x0 + n).min(DISPARITIES);
-        zero_clamped_costs(&mut costs, x0, disparities);
-        let mut split: Vec<f32> = (0..n * cout)
-            .map(|i| { let x = x0 + i / cout; if x < CLAMPED_PIXELS { sums[x * cout + i % cout] } else { 0.0 } })
-            .collect();
-        conv1x1_prefix_onto(&costs, n, &w, 3 * disparities, Epilogue::Relu, &mut split);
+        let (mut split, mut oracle) = (vec![f32::NAN; n * cout], vec![f32::NAN; n * cout]);
+        let mut oracle_costs = costs.clone();
+        enc0_clamped_tile(&mut costs, x0, &sums, &w, &mut split);
+        // The tile kernel bit for bit against its reference (same fused multiply-adds).
+        enc0_clamped_tile_reference(&mut oracle_costs, x0, &sums, &w, &mut oracle);
+        assert_close(&split, &oracle, true, 1);
         let scale = whole.iter().fold(1.0f32, |m, v| m.max(v.abs()));
         for (i, (&s, &d)) in split.iter().zip(&whole).enumerate() {
             prop_assert!((s - d).abs() <= 1e-6 * FEATURES as f32 * scale, "output {}: {} vs {}", i, s, d);
