@@ -18,9 +18,9 @@
 //! whichever rows a thread is handed (results independent of the split).
 //!
 //! Numerics: `G` holds 1/4, 1/6, 1/12, 1/24 (rounded once, from f64, into the
-//! packed weights); `Bᵀ` and `Aᵀ` hold small integers (×2, ×4, ×5, ×8). Against
-//! an f64 oracle the error is about twice the direct kernel's
-//! (docs/kernels.md), far inside the golden tolerances.
+//! packed weights); `Bᵀ` and `Aᵀ` hold small integers (×2, ×4, ×5, ×8). The
+//! error is about twice the direct kernel's (the proptest's bound; the golden
+//! tensors in docs/kernels.md), far inside the golden tolerances.
 
 use crate::conv1x1::with_bias;
 use crate::conv3x3::check;
