@@ -401,7 +401,11 @@ impl Engine {
         self.model
     }
 
-    fn build(model: Model, options: EngineOptions, keep_reference_layout: bool) -> Result<Engine> {
+    /// `calibrating`: the fast path's calibration engine ([`Engine::for_calibration`]):
+    /// the model keeps its HWIO layout, and the exact path runs its plain form
+    /// (direct 3×3, whole enc0 tiles), so that the fast path's calibrated
+    /// weights do not depend on the exact path's kernel choices.
+    fn build(model: Model, options: EngineOptions, calibrating: bool) -> Result<Engine> {
         let threads = match options.threads {
             Some(0) => {
                 return Err(Error::InvalidArgument("thread count must be at least 1".into()));
@@ -443,13 +447,11 @@ impl Engine {
             model = calibrated;
             model.prepare_fast(&means);
         }
-        if options.kernels == KernelSet::Simd && precision == Precision::Exact && !keep_reference_layout {
-            // The exact path's 3×3 layers run by Winograd F(4, 3). Not for the
-            // calibration engine: the fast path's weights are then calibrated by
-            // the direct kernel, independently of this choice.
+        if options.kernels == KernelSet::Simd && precision == Precision::Exact && !calibrating {
+            // The exact path's 3×3 layers run by Winograd F(4, 3).
             model.prepare_exact();
         }
-        if options.kernels == KernelSet::Simd && !keep_reference_layout {
+        if options.kernels == KernelSet::Simd && !calibrating {
             // The SIMD kernels read only the packed layout: keep one copy of the weights.
             model.drop_reference_layout();
             if precision == Precision::Fast {
@@ -463,9 +465,7 @@ impl Engine {
             .build()
             .map_err(|e| Error::InvalidArgument(format!("cannot start {threads} threads: {e}")))?;
         let mut kernels = Kernels::of(options.kernels, precision);
-        if keep_reference_layout {
-            // The calibration engine: plain enc0 tiles, as for its 3×3 layers, so
-            // that the fast path's weights do not depend on the exact path's sums.
+        if calibrating {
             kernels.clamped_enc0 = None;
         }
         Ok(Engine {
