@@ -1,11 +1,15 @@
 //! `fdscs fetch-weights`: download the authors' weights, verify their sha256.
-//! The engine itself never downloads (on a robot a silent network call is a bug).
+//! The engine itself never downloads (on a robot a silent network call is a bug);
+//! the download needs the `cli` feature, so an embedder links no network code.
 
-use crate::error::{Error, Result};
-use crate::weights::MAX_WEIGHTS_FILE_BYTES;
 use sha2::{Digest, Sha256};
-use std::io::{Read, Write};
-use std::path::Path;
+#[cfg(feature = "cli")]
+use {
+    crate::error::{Error, Result},
+    crate::weights::MAX_WEIGHTS_FILE_BYTES,
+    std::io::{Read, Write},
+    std::path::Path,
+};
 
 /// Lower-case hex sha256 of a byte slice.
 pub fn sha256_hex(bytes: &[u8]) -> String {
@@ -16,6 +20,7 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 /// printing progress to stderr when `progress` is set, and checks its sha256
 /// against `expected_sha256` (normally [`crate::WEIGHTS_SHA256`]). On a mismatch the
 /// file is deleted and the error says so.
+#[cfg(feature = "cli")]
 pub fn fetch_weights(url: &str, dest: &Path, expected_sha256: &str, progress: bool) -> Result<()> {
     let download_err = |reason: String| Error::Download { url: url.to_string(), reason };
     if let Some(dir) = dest.parent().filter(|d| !d.as_os_str().is_empty()) {

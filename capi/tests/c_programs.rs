@@ -1,0 +1,263 @@
+//! The C library from C: `examples/c/stereo.c` built with the README's command
+//! gives `fdscs run`'s PFM byte for byte on every shared pair; `api.c` checks
+//! the interface's contract; both run clean under AddressSanitizer and
+//! LeakSanitizer (valgrind 3.19 cannot decode the AVX-512 the native build uses).
+//!
+//! Needs `target/release/libfdscs.so` and the `fdscs` binary beside this test:
+//! `cargo test --release --workspace` builds both.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn in_ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
+}
+
+fn shared_dir() -> PathBuf {
+    std::env::var_os("FDSCS_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// `target/release`: where cargo put this test's own crate (libfdscs.so) and the CLI.
+fn out_dir() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    exe.parent().and_then(Path::parent).unwrap().to_path_buf()
+}
+
+/// The weights, or a visible skip (a failure under CI).
+fn weights() -> Option<PathBuf> {
+    let path =
+        std::env::var_os("FDSCS_WEIGHTS").map(PathBuf::from).unwrap_or_else(|| shared_dir().join("weights/bn600k.npz"));
+    if path.exists() {
+        return Some(path);
+    }
+    assert!(!in_ci(), "required test file missing under CI: {}", path.display());
+    println!("SKIPPED: {} not found (set FDSCS_SHARED)", path.display());
+    None
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("fdscs-capi-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Compiles a C program against include/ and target/release/libfdscs.so.
+fn compile(source: &Path, exe: &Path, extra: &[&str]) {
+    let lib = out_dir();
+    assert!(
+        lib.join("libfdscs.so").exists() && lib.join("libfdscs.a").exists(),
+        "{} lacks libfdscs.so / libfdscs.a: build with `cargo build --release --workspace`",
+        lib.display()
+    );
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let o = Command::new(&cc)
+        .args(["-O2", "-Wall", "-Werror"])
+        .args(extra)
+        .arg(source)
+        .arg("-I")
+        .arg(repo().join("include"))
+        .arg("-L")
+        .arg(&lib)
+        .args(["-lfdscs", "-o"])
+        .arg(exe)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run the C compiler `{cc}`: {e}"));
+    assert!(o.status.success(), "{} does not compile:\n{}", source.display(), String::from_utf8_lossy(&o.stderr));
+}
+
+/// Runs a compiled C program with the library on its search path.
+fn run_c(exe: &Path, args: &[&Path], env: &[(&str, &str)]) -> Output {
+    let mut c = Command::new(exe);
+    c.args(args).env("LD_LIBRARY_PATH", out_dir());
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    c.output().unwrap()
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// Writes a binary PPM of `png`, cropped to `crop` (w, h) from the top left when given.
+fn ppm_of(png: &Path, out: &Path, crop: Option<(u32, u32)>) {
+    let mut img = image::open(png).unwrap_or_else(|e| panic!("{}: {e}", png.display())).to_rgb8();
+    if let Some((w, h)) = crop {
+        img = image::imageops::crop_imm(&img, 0, 0, w, h).to_image();
+    }
+    let mut bytes = format!("P6\n{} {}\n255\n", img.width(), img.height()).into_bytes();
+    bytes.extend_from_slice(img.as_raw());
+    std::fs::write(out, bytes).unwrap();
+}
+
+/// The shared pairs as PPM (left, right), written under `dir`.
+fn shared_pairs(dir: &Path, crop: Option<(u32, u32)>) -> Vec<(String, PathBuf, PathBuf, PathBuf, PathBuf)> {
+    let data = shared_dir().join("data");
+    let mut pairs = Vec::new();
+    for set in ["kitti2015", "kitti2012", "middlebury2001", "middlebury2003", "middlebury2014"] {
+        let Ok(entries) = std::fs::read_dir(data.join(set)) else {
+            assert!(!in_ci(), "shared pairs missing under CI: {}", data.join(set).display());
+            println!("SKIPPED: {} not found", data.join(set).display());
+            continue;
+        };
+        let mut ids: Vec<PathBuf> =
+            entries.map(|e| e.unwrap().path()).filter(|p| p.join("left.png").exists()).collect();
+        ids.sort();
+        for case in ids {
+            let name = format!("{set}-{}", case.file_name().unwrap().to_string_lossy());
+            let (l, r) = (dir.join(format!("{name}-l.ppm")), dir.join(format!("{name}-r.ppm")));
+            ppm_of(&case.join("left.png"), &l, crop);
+            ppm_of(&case.join("right.png"), &r, crop);
+            pairs.push((name, case.join("left.png"), case.join("right.png"), l, r));
+        }
+    }
+    pairs
+}
+
+#[test]
+fn example_gives_the_cli_pfm_byte_for_byte_on_every_shared_pair() {
+    let Some(weights) = weights() else { return };
+    let dir = temp_dir("example");
+    let exe = dir.join("stereo");
+    compile(&repo().join("examples/c/stereo.c"), &exe, &[]);
+    let pairs = shared_pairs(&dir, None);
+    assert!(!pairs.is_empty() || !in_ci(), "no shared pairs");
+    let w = weights.to_str().unwrap();
+    for (i, (name, lpng, rpng, lppm, rppm)) in pairs.iter().enumerate() {
+        // Every pair exact; the first also on the fast path (whichever tier this CPU has).
+        let precisions: &[&str] = if i == 0 { &["exact", "fast"] } else { &["exact"] };
+        for precision in precisions {
+            let (ours, theirs) =
+                (dir.join(format!("{name}-{precision}-c.pfm")), dir.join(format!("{name}-{precision}.pfm")));
+            let o = run_c(
+                &exe,
+                &[lppm, rppm, &ours, "--threads".as_ref(), "2".as_ref(), "--precision".as_ref(), precision.as_ref()],
+                &[("FDSCS_WEIGHTS", w)],
+            );
+            assert!(o.status.success(), "{name} {precision}: stereo failed: {}", text(&o.stderr));
+            let cli = Command::new(out_dir().join("fdscs"))
+                .arg("run")
+                .args([lpng, rpng])
+                .arg("-o")
+                .arg(dir.join(format!("{name}.png")))
+                .arg("--pfm")
+                .arg(&theirs)
+                .args(["--weights", w, "--threads", "2", "--precision", precision])
+                .output()
+                .expect("the fdscs binary beside this test (cargo test --workspace builds it)");
+            assert!(cli.status.success(), "{name}: fdscs run failed: {}", text(&cli.stderr));
+            let (a, b) = (std::fs::read(&ours).unwrap(), std::fs::read(&theirs).unwrap());
+            assert!(
+                a.len() > 100 && a == b,
+                "{name} {precision}: the C example's PFM differs from `fdscs run --pfm`'s"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn example_fails_with_the_library_message() {
+    let Some(weights) = weights() else { return };
+    let dir = temp_dir("errors");
+    let exe = dir.join("stereo");
+    compile(&repo().join("examples/c/stereo.c"), &exe, &[]);
+    let kitti = shared_dir().join("data/kitti2015/000000");
+    let Some(kitti) = Some(kitti).filter(|k| k.exists() || in_ci()) else {
+        println!("SKIPPED: the KITTI pair is missing");
+        return;
+    };
+    let (l, r, small) = (dir.join("l.ppm"), dir.join("r.ppm"), dir.join("small.ppm"));
+    ppm_of(&kitti.join("left.png"), &l, Some((200, 100)));
+    ppm_of(&kitti.join("right.png"), &r, Some((200, 100)));
+    ppm_of(&kitti.join("right.png"), &small, Some((199, 100)));
+    let out = dir.join("o.pfm");
+    let one_error = |o: &Output, needle: &str| {
+        let err = text(&o.stderr);
+        assert!(!o.status.success(), "expected a failure, stderr: {err}");
+        assert!(err.starts_with("error: ") && err.trim_end().lines().count() == 1, "one error line: {err:?}");
+        assert!(err.contains(needle), "{err:?} lacks {needle:?}");
+        assert!(!out.exists(), "a failed run wrote its output");
+    };
+    // No weights anywhere: the library's own message, naming where it looked.
+    let nowhere = dir.join("nowhere");
+    let o = run_c(
+        &exe,
+        &[&l, &r, &out],
+        &[("FDSCS_WEIGHTS", ""), ("XDG_DATA_HOME", nowhere.to_str().unwrap()), ("HOME", nowhere.to_str().unwrap())],
+    );
+    one_error(&o, "weights file bn600k.npz not found");
+    let w = weights.to_str().unwrap();
+    let o = run_c(&exe, &[&l, &dir.join("absent.ppm"), &out], &[("FDSCS_WEIGHTS", w)]);
+    one_error(&o, "absent.ppm");
+    std::fs::write(dir.join("bad.ppm"), b"P5\n2 2\n255\n\0\0\0\0").unwrap();
+    let o = run_c(&exe, &[&l, &dir.join("bad.ppm"), &out], &[("FDSCS_WEIGHTS", w)]);
+    one_error(&o, "not a binary 8-bit PPM");
+    let o = run_c(&exe, &[&l, &small, &out], &[("FDSCS_WEIGHTS", w)]);
+    one_error(&o, "a rectified pair has one size");
+    let o = run_c(&exe, &[&l, &r, &out, "--threads".as_ref(), "0".as_ref()], &[("FDSCS_WEIGHTS", w)]);
+    one_error(&o, "--threads");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// api.c's checks, on a crop of the KITTI pair (its own "N passed, M failed").
+fn api_checks(sanitize: bool) {
+    let Some(weights) = weights() else { return };
+    let dir = temp_dir(if sanitize { "api-asan" } else { "api" });
+    let kitti = shared_dir().join("data/kitti2015/000000");
+    if !kitti.exists() {
+        assert!(!in_ci(), "the KITTI pair is missing under CI");
+        println!("SKIPPED: {} not found", kitti.display());
+        return;
+    }
+    let (l, r) = (dir.join("l.ppm"), dir.join("r.ppm"));
+    ppm_of(&kitti.join("left.png"), &l, Some((160, 96)));
+    ppm_of(&kitti.join("right.png"), &r, Some((160, 96)));
+    let exe = dir.join("api");
+    let mut flags = vec!["-pthread"];
+    if sanitize {
+        flags.extend(["-g", "-fsanitize=address", "-fno-omit-frame-pointer"]);
+    }
+    compile(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/api.c"), &exe, &flags);
+    let o = run_c(
+        &exe,
+        &[&l, &r],
+        &[("FDSCS_WEIGHTS", weights.to_str().unwrap()), ("ASAN_OPTIONS", "detect_leaks=1:halt_on_error=1")],
+    );
+    let (out, err) = (text(&o.stdout), text(&o.stderr));
+    print!("{out}");
+    assert!(o.status.success(), "api checks failed:\n{out}\n{err}");
+    let last = out.trim_end().lines().last().unwrap_or("");
+    assert!(last.ends_with(" failed") && last.contains(" passed, 0 failed"), "api.c summary: {last:?}");
+    assert!(!err.contains("Sanitizer"), "sanitizer report:\n{err}");
+    if sanitize {
+        // The example too: a full run, every buffer freed.
+        let stereo = dir.join("stereo");
+        compile(&repo().join("examples/c/stereo.c"), &stereo, &flags);
+        let o = run_c(
+            &stereo,
+            &[&l, &r, &dir.join("o.pfm"), "--runs".as_ref(), "2".as_ref()],
+            &[("FDSCS_WEIGHTS", weights.to_str().unwrap()), ("ASAN_OPTIONS", "detect_leaks=1:halt_on_error=1")],
+        );
+        let err = text(&o.stderr);
+        assert!(o.status.success() && !err.contains("Sanitizer"), "stereo under ASan/LSan:\n{err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn api_contract_holds_from_c() {
+    api_checks(false);
+}
+
+#[test]
+fn api_and_example_are_clean_under_address_and_leak_sanitizers() {
+    api_checks(true);
+}
