@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# The whole test suite, one command: the Rust workspace (engine, kernels, and
+# the C library driven from C), the embedder's dependency check, the Python
+# package in a fresh virtual environment, then the Rust suite again with the
+# GPU backend. Golden data, weights and pairs come from ../shared or
+# $FDSCS_SHARED. Exits non-zero at the first failure.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export FDSCS_SHARED="${FDSCS_SHARED:-$(pwd)/../shared}"
+
+step() { printf '\n== %s\n' "$*"; }
+
+step "build: the CLI, libfdscs.so and libfdscs.a (target/release)"
+cargo build --release --workspace
+
+step "Rust and C tests (default build)"
+cargo test --release --workspace
+
+step "what an embedder links: no network or terminal code"
+for package in fdscs fdscs-capi; do
+  flags=(-p "$package" -e normal)
+  [ "$package" = fdscs ] && flags+=(--no-default-features)
+  if cargo tree "${flags[@]}" | grep -E '\b(ureq|rustls|aws-lc-rs|indicatif)\b'; then
+    echo "error: cargo tree ${flags[*]} pulls in the crates above" >&2
+    exit 1
+  fi
+done
+cargo tree --manifest-path python/Cargo.toml -e normal | grep -E '\b(ureq|rustls|aws-lc-rs|indicatif)\b' && {
+  echo "error: the Python package pulls in the crates above" >&2
+  exit 1
+}
+echo "ok: no ureq, rustls, aws-lc-rs or indicatif"
+
+step "Python package: pip install ./python in a fresh venv, then pytest"
+venv=target/test-venv
+python3 -m venv --clear "$venv"
+"$venv/bin/pip" install --quiet --disable-pip-version-check numpy pytest pillow
+# The engine's compiled dependencies are shared with the Rust build above.
+CARGO_TARGET_DIR="$(pwd)/target" "$venv/bin/pip" install --quiet --disable-pip-version-check ./python
+FDSCS_BIN="$(pwd)/target/release/fdscs" "$venv/bin/python" -m pytest -q -p no:cacheprovider python/tests
+
+step "Rust tests with the GPU backend (feature wgpu)"
+cargo test --release --workspace --features wgpu
