@@ -251,9 +251,11 @@ fn the_gpu_pipeline_matches_the_golden_files() {
 }
 
 #[test]
-fn gpu_backend_through_the_engine_and_cli_reproduces_the_cpu_on_kitti() {
+fn gpu_backend_through_the_engine_and_cli_reproduces_the_cpu_on_a_real_pair() {
+    // Tsukuba (384×288), not a KITTI frame: the golden test already runs two
+    // KITTI-size frames, and on lavapipe each costs minutes of a 2-core CI run.
     let Some(_) = gpu() else { return };
-    let Some(dir) = require(shared_dir().join("data/kitti2015/000000")) else { return };
+    let Some(dir) = require(shared_dir().join("data/middlebury2001/tsukuba")) else { return };
     let Some(model) = model() else { return };
     let (l, r) = pair(&dir);
     let cpu = fdscs::Engine::new(model.clone()).unwrap().infer(&l.view(), &r.view()).unwrap();
@@ -261,7 +263,7 @@ fn gpu_backend_through_the_engine_and_cli_reproduces_the_cpu_on_kitti() {
     let mut engine = fdscs::Engine::with_options(model, opts).unwrap();
     assert!(engine.gpu_adapter().is_some());
     let gpu = engine.infer(&l.view(), &r.view()).unwrap();
-    assert_gpu_close("kitti2015/000000 gpu vs cpu", &gpu, &cpu);
+    assert_gpu_close("tsukuba gpu vs cpu", &gpu, &cpu);
     // The CLI with --backend gpu writes the same map.
     let out = std::env::temp_dir().join(format!("fdscs-gpu-{}.pfm", std::process::id()));
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_fdscs"))

@@ -48,7 +48,12 @@ fn temp_dir(tag: &str) -> PathBuf {
     dir
 }
 
-/// Compiles a C program against include/ and target/release/libfdscs.so.
+/// The system libraries a program linked with libfdscs.a needs besides libc
+/// (what `cargo rustc --print native-static-libs` lists for it).
+const STATIC_LIBS: [&str; 6] = ["-lgcc_s", "-lutil", "-lrt", "-lpthread", "-lm", "-ldl"];
+
+/// Compiles a C program against include/ and target/release/libfdscs.so
+/// (or libfdscs.a when `extra` names it).
 fn compile(source: &Path, exe: &Path, extra: &[&str]) {
     let lib = out_dir();
     assert!(
@@ -160,6 +165,47 @@ fn example_gives_the_cli_pfm_byte_for_byte_on_every_shared_pair() {
             );
         }
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn example_links_statically_too() {
+    let Some(weights) = weights() else { return };
+    let dir = temp_dir("static");
+    let kitti = shared_dir().join("data/middlebury2001/tsukuba");
+    if !kitti.exists() {
+        assert!(!in_ci(), "the tsukuba pair is missing under CI");
+        println!("SKIPPED: {} not found", kitti.display());
+        return;
+    }
+    let (l, r) = (dir.join("l.ppm"), dir.join("r.ppm"));
+    ppm_of(&kitti.join("left.png"), &l, None);
+    ppm_of(&kitti.join("right.png"), &r, None);
+    let (dynamic, fixed) = (dir.join("stereo"), dir.join("stereo_static"));
+    compile(&repo().join("examples/c/stereo.c"), &dynamic, &[]);
+    let archive = out_dir().join("libfdscs.a");
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let o = Command::new(&cc)
+        .args(["-O2", "-Wall", "-Werror"])
+        .arg(repo().join("examples/c/stereo.c"))
+        .arg("-I")
+        .arg(repo().join("include"))
+        .arg(&archive)
+        .args(STATIC_LIBS)
+        .arg("-o")
+        .arg(&fixed)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "static link failed:\n{}", text(&o.stderr));
+    let w = weights.to_str().unwrap();
+    let (a, b) = (dir.join("a.pfm"), dir.join("b.pfm"));
+    // No LD_LIBRARY_PATH for the static one: it must not need libfdscs.so.
+    let o =
+        Command::new(&fixed).args([&l, &r, &b]).env("FDSCS_WEIGHTS", w).env_remove("LD_LIBRARY_PATH").output().unwrap();
+    assert!(o.status.success(), "static stereo failed: {}", text(&o.stderr));
+    let o = run_c(&dynamic, &[&l, &r, &a], &[("FDSCS_WEIGHTS", w)]);
+    assert!(o.status.success(), "stereo failed: {}", text(&o.stderr));
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), "static and dynamic builds differ");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
