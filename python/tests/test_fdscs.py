@@ -180,6 +180,10 @@ def test_weights_errors(tmp_path, monkeypatch):
     with pytest.raises(fdscs.WeightsError, match="archive") as info:
         fdscs.Engine(weights=junk)
     assert not isinstance(info.value, ValueError)
+    # An unreadable "file" (a folder): the base class, neither ValueError nor FileNotFoundError.
+    with pytest.raises(fdscs.Error) as info:
+        fdscs.Engine(weights=tmp_path)
+    assert type(info.value) is fdscs.Error and str(tmp_path) in str(info.value)
 
 
 def test_depth_is_the_cli_s(engine, cli, weights):
