@@ -35,7 +35,7 @@ impl Camera {
     /// Reads KITTI's `calib_cam_to_cam.txt`: `P_rect_02` gives f, cx, cy, and the
     /// baseline is `(P_rect_02[3] − P_rect_03[3]) / f` (the colour cameras 2 and 3).
     pub fn from_kitti_calib(path: &Path) -> Result<Camera> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+        let text = crate::files::read_text(path)?;
         let bad = |why: &str| Error::InvalidArgument(format!("{}: {why}", path.display()));
         let row = |key: &str| -> Result<Vec<f64>> {
             let line =
@@ -78,8 +78,7 @@ pub fn write_depth_png_mm(path: &Path, depth_m: &[f32], width: usize, height: us
         .collect();
     let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(width as u32, height as u32, mm)
         .ok_or_else(|| Error::ImageEncode { path: path.to_path_buf(), reason: "size mismatch".into() })?;
-    img.save_with_format(path, image::ImageFormat::Png)
-        .map_err(|e| Error::ImageEncode { path: path.to_path_buf(), reason: e.to_string() })
+    crate::io::write_png(path, &img)
 }
 
 /// One coloured 3-D point, metres.
@@ -113,8 +112,7 @@ pub fn point_cloud(disparity: &[f32], rgb: &[u8], width: usize, camera: &Camera,
 /// little endian or ASCII.
 pub fn write_ply(path: &Path, points: &[Point], ascii: bool) -> Result<()> {
     let err = |e: std::io::Error| Error::ImageEncode { path: path.to_path_buf(), reason: e.to_string() };
-    let file = std::fs::File::create(path).map_err(err)?;
-    let mut w = std::io::BufWriter::new(file);
+    let mut w = Vec::with_capacity(200 + points.len() * 15);
     let format = if ascii { "ascii" } else { "binary_little_endian" };
     write!(
         w,
@@ -133,5 +131,5 @@ pub fn write_ply(path: &Path, points: &[Point], ascii: bool) -> Result<()> {
             w.write_all(&p.rgb).map_err(err)?;
         }
     }
-    w.flush().map_err(err)
+    crate::files::write_atomic(path, &w)
 }

@@ -54,6 +54,10 @@ pub enum Error {
     Download { url: String, reason: String },
     /// A downloaded file's checksum is wrong (the file was deleted).
     ChecksumMismatch { expected: String, found: String },
+    /// A file holds more bytes than any valid file of its kind (or never ends: a device).
+    FileTooLarge { path: PathBuf, limit: u64 },
+    /// An error about the contents of a file, with the file's name.
+    InFile { path: PathBuf, source: Box<Error> },
     /// A bad argument (thread count, option value, …).
     InvalidArgument(String),
     /// The GPU backend was requested but this build has no `wgpu` feature.
@@ -125,9 +129,36 @@ impl fmt::Display for Error {
             ChecksumMismatch { expected, found } => {
                 write!(f, "downloaded weights have sha256 {found}, expected {expected}; the file was deleted")
             }
+            FileTooLarge { path, limit } => {
+                write!(f, "{}: more than {limit} bytes, larger than any file of its kind; not read", path.display())
+            }
+            InFile { path, source } => write!(f, "{}: {source}", path.display()),
             InvalidArgument(msg) => write!(f, "{msg}"),
             GpuNotCompiled => write!(f, "the GPU backend needs a build with `--features wgpu`"),
             GpuUnavailable(why) => write!(f, "GPU backend: {why}"),
+        }
+    }
+}
+
+impl Error {
+    /// The error itself, beneath any [`Error::InFile`] naming its file: what to match on.
+    pub fn root(&self) -> &Error {
+        match self {
+            Error::InFile { source, .. } => source.root(),
+            e => e,
+        }
+    }
+
+    /// `self` about the contents of `path`.
+    pub fn in_file(self, path: &std::path::Path) -> Error {
+        match self {
+            // Errors that already name their file keep their own message.
+            e @ (Error::Io { .. }
+            | Error::FileTooLarge { .. }
+            | Error::ImageDecode { .. }
+            | Error::ImageEncode { .. }
+            | Error::InFile { .. }) => e,
+            e => Error::InFile { path: path.to_path_buf(), source: Box::new(e) },
         }
     }
 }
@@ -136,6 +167,7 @@ impl std::error::Error for Error {
     fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
         match self {
             Error::Io { source, .. } => Some(source),
+            Error::InFile { source, .. } => Some(source.as_ref()),
             _ => None,
         }
     }

@@ -246,8 +246,7 @@ pub fn load_truth(sample: &Sample) -> Result<Truth> {
         crate::io::read_kitti_png(&sample.truth)?
     };
     let mask = |path: &Path, eight_bit_rule: fn(u16) -> bool| -> Result<Vec<bool>> {
-        let img =
-            image::open(path).map_err(|e| Error::ImageDecode { path: path.to_path_buf(), reason: e.to_string() })?;
+        let img = crate::io::decode_image(path, crate::io::MAX_TRUTH_PIXELS)?;
         if (img.width() as usize, img.height() as usize) != (width, height) {
             return Err(Error::ImageDecode {
                 path: path.to_path_buf(),

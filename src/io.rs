@@ -2,7 +2,6 @@
 //! visualisations out.
 
 use crate::error::{Error, Result};
-use std::io::Write;
 use std::path::Path;
 
 /// An owned 8-bit RGB image as decoded from a file, with what was converted.
@@ -40,7 +39,9 @@ pub fn load_rgb_limited(path: &Path, max_pixels: usize) -> Result<RgbImage> {
     if path.is_dir() {
         return Err(decode_err("is a directory, not an image file".into()));
     }
-    let reader = image::ImageReader::open(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    // The whole file, read through a bound (a device or FIFO has no size to trust).
+    let bytes = crate::files::read_bounded(path, crate::files::max_image_file_bytes(max_pixels))?;
+    let reader = image::ImageReader::new(std::io::Cursor::new(&bytes[..]));
     let mut reader = reader.with_guessed_format().map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
     if reader.format().is_none() {
         return Err(decode_err("not a PNG or JPEG file".into()));
@@ -51,18 +52,18 @@ pub fn load_rgb_limited(path: &Path, max_pixels: usize) -> Result<RgbImage> {
     // 8 bytes a pixel covers 16-bit RGBA, the widest format decoded.
     limits.max_alloc = Some((max_pixels as u64).saturating_mul(8).saturating_add(1 << 20));
     reader.limits(limits);
-    let header = image::ImageReader::open(path)
-        .and_then(|r| r.with_guessed_format())
+    let header = image::ImageReader::new(std::io::Cursor::new(&bytes[..]))
+        .with_guessed_format()
         .map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
     let (width, height) = header.into_dimensions().map_err(|e| decode_err(e.to_string()))?;
     let (width, height) = (width as usize, height as usize);
     if width.saturating_mul(height) > max_pixels {
-        return Err(Error::ImageTooLarge { width, height, limit: max_pixels });
+        return Err(Error::ImageTooLarge { width, height, limit: max_pixels }.in_file(path));
     }
     let img = reader.decode().map_err(|e| decode_err(e.to_string()))?;
     let name = path.display();
     let mut notices = Vec::new();
-    if is_palette_png(path) {
+    if is_palette_png(&bytes) {
         notices.push(format!("{name}: palette image expanded to RGB"));
     }
     use image::DynamicImage as D;
@@ -81,12 +82,8 @@ pub fn load_rgb_limited(path: &Path, max_pixels: usize) -> Result<RgbImage> {
 }
 
 /// True for a PNG whose IHDR colour type is 3 (indexed); the decoder expands those silently.
-fn is_palette_png(path: &Path) -> bool {
-    use std::io::Read;
-    let mut head = [0u8; 26];
-    std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut head)).is_ok()
-        && head[..8] == *b"\x89PNG\r\n\x1a\n"
-        && head[25] == 3
+fn is_palette_png(bytes: &[u8]) -> bool {
+    bytes.len() >= 26 && bytes[..8] == *b"\x89PNG\r\n\x1a\n" && bytes[25] == 3
 }
 
 fn encode_err(path: &Path, e: impl std::fmt::Display) -> Error {
@@ -103,12 +100,48 @@ pub fn write_kitti_png(path: &Path, disp: &[f32], width: usize, height: usize) -
     let data: Vec<u16> = disp.iter().map(|&d| kitti_value(d)).collect();
     let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(width as u32, height as u32, data)
         .ok_or_else(|| encode_err(path, "size mismatch"))?;
-    img.save_with_format(path, image::ImageFormat::Png).map_err(|e| encode_err(path, e))
+    write_png(path, &img)
+}
+
+/// Encodes a PNG in memory and writes it atomically ([`crate::files::write_atomic`]).
+pub(crate) fn write_png<P: image::PixelWithColorType, C: std::ops::Deref<Target = [P::Subpixel]>>(
+    path: &Path,
+    img: &image::ImageBuffer<P, C>,
+) -> Result<()>
+where
+    [P::Subpixel]: image::EncodableLayout,
+{
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, image::ImageFormat::Png).map_err(|e| encode_err(path, e))?;
+    crate::files::write_atomic(path, bytes.get_ref())
+}
+
+/// Largest ground-truth or mask image `eval` decodes, pixels (a full-size
+/// Middlebury 2014 map is 6 MP).
+pub const MAX_TRUTH_PIXELS: usize = 64 << 20;
+
+/// Decodes any image file read through a byte bound, with the decoder's
+/// allocation limited to `max_pixels` 16-bit RGBA pixels.
+pub(crate) fn decode_image(path: &Path, max_pixels: usize) -> Result<image::DynamicImage> {
+    let decode_err = |reason: String| Error::ImageDecode { path: path.to_path_buf(), reason };
+    let bytes = crate::files::read_bounded(path, crate::files::max_image_file_bytes(max_pixels))?;
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(&bytes[..]))
+        .with_guessed_format()
+        .map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    if reader.format().is_none() {
+        return Err(decode_err("not an image file".into()));
+    }
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_DECODE_SIDE);
+    limits.max_image_height = Some(MAX_DECODE_SIDE);
+    limits.max_alloc = Some((max_pixels as u64).saturating_mul(8).saturating_add(1 << 20));
+    reader.limits(limits);
+    reader.decode().map_err(|e| decode_err(e.to_string()))
 }
 
 /// Reads a KITTI 16-bit disparity PNG: `v / 256`, 0 → NaN (no ground truth).
 pub fn read_kitti_png(path: &Path) -> Result<(Vec<f32>, usize, usize)> {
-    let img = image::open(path).map_err(|e| Error::ImageDecode { path: path.to_path_buf(), reason: e.to_string() })?;
+    let img = decode_image(path, MAX_TRUTH_PIXELS)?;
     let gray = img.to_luma16();
     let (w, h) = (gray.width() as usize, gray.height() as usize);
     Ok((gray.into_raw().into_iter().map(|v| if v == 0 { f32::NAN } else { v as f32 / 256.0 }).collect(), w, h))
@@ -123,14 +156,14 @@ pub fn write_pfm(path: &Path, disp: &[f32], width: usize, height: usize) -> Resu
             bytes.extend_from_slice(&v.to_le_bytes());
         }
     }
-    let mut f = std::fs::File::create(path).map_err(|e| encode_err(path, e))?;
-    f.write_all(&bytes).map_err(|e| encode_err(path, e))
+    crate::files::write_atomic(path, &bytes)
 }
 
 /// Reads a single-channel PFM (either endianness) into top-to-bottom rows.
 pub fn read_pfm(path: &Path) -> Result<(Vec<f32>, usize, usize)> {
     let bad = |reason: &str| Error::ImageDecode { path: path.to_path_buf(), reason: reason.into() };
-    let bytes = std::fs::read(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    let limit = (MAX_TRUTH_PIXELS as u64) * 4 + 4096;
+    let bytes = crate::files::read_bounded(path, limit)?;
     let mut fields = Vec::new();
     let mut at = 0;
     while fields.len() < 4 {
@@ -214,13 +247,7 @@ pub fn color_image(disp: &[f32], max: Option<f32>) -> Vec<u8> {
 
 /// Writes an 8-bit RGB PNG.
 pub fn write_rgb_png(path: &Path, rgb: &[u8], width: usize, height: usize) -> Result<()> {
-    image::save_buffer_with_format(
-        path,
-        rgb,
-        width as u32,
-        height as u32,
-        image::ExtendedColorType::Rgb8,
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| encode_err(path, e))
+    let img = image::ImageBuffer::<image::Rgb<u8>, &[u8]>::from_raw(width as u32, height as u32, rgb)
+        .ok_or_else(|| encode_err(path, "size mismatch"))?;
+    write_png(path, &img)
 }

@@ -19,6 +19,7 @@ pub mod depth;
 pub mod error;
 pub mod eval;
 pub mod fetch;
+pub mod files;
 #[cfg(feature = "wgpu")]
 pub mod gpu;
 pub mod io;

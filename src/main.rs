@@ -1,32 +1,15 @@
-//! The `fdscs` command line: run, bench, fetch-weights, demo.
+//! The `fdscs` command line: run, eval, bench, fetch-weights, demo, completions.
 
+use clap::Parser;
 use fdscs::depth::Camera;
 use fdscs::eval::Scores;
 use fdscs::io::{color_image, load_rgb_limited, write_kitti_png, write_pfm, write_rgb_png};
 use fdscs::{Engine, EngineOptions, Error, KernelSet, Model, Precision, Result};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
-
-const USAGE: &str = "\
-fdscs — fast deep stereo (FDSCS, Yee & Chakrabarti, WACV 2020) on the CPU
-
-usage:
-  fdscs run LEFT RIGHT -o OUT.png [--pfm OUT.pfm] [--color OUT.png] [--weights FILE] [--threads N] [--max-pixels N]
-  fdscs bench LEFT RIGHT | --synthetic WxH  [--runs N] [--threads N] [--json] [--kernels simd|reference] [--weights FILE]
-
-run, bench and eval take --backend cpu|gpu (gpu needs a build with --features wgpu) and
---precision exact|fast (fast: bf16 on AMX, see docs/PERFORMANCE.md; fp32 without AMX).
-  fdscs run --left-dir L --right-dir R --out-dir O [--weights FILE] [--threads N]
-  fdscs eval DIR [--json FILE] [--csv FILE] [--errors DIR] [--weights FILE] [--threads N]
-  fdscs fetch-weights [--to FILE] [--force]
-  fdscs demo [--out DIR] [--offline] [--weights FILE] [--threads N]
-
-OUT.png is KITTI's 16-bit format (disparity × 256); --pfm writes float disparity;
---color writes the KITTI devkit colour map. Depth for robots: --depth OUT(.png: mm,
-.pfm: m) and --ply OUT.ply [--ply-ascii] [--max-depth M (80)], with --calib
-calib_cam_to_cam.txt or --focal PX --baseline M. Weights: --weights, then $FDSCS_WEIGHTS,
-then the default location (fdscs fetch-weights puts them there).";
 
 /// `println!` for the CLI's results, except that a closed stdout (`fdscs bench |
 /// head -1`) ends the process quietly instead of panicking, as Unix tools do.
@@ -48,6 +31,15 @@ fn stdout_failed(e: std::io::Error) -> ! {
     std::process::exit(1);
 }
 
+#[path = "cli/args.rs"]
+mod args;
+#[path = "cli/report.rs"]
+mod report;
+
+use args::{
+    BackendArg, BenchArgs, Cli, Command, DemoArgs, EngineArgs, EvalArgs, FetchArgs, KernelsArg, PrecisionArg, RunArgs,
+};
+
 fn main() -> ExitCode {
     if let Some(missing) = missing_cpu_feature() {
         eprintln!(
@@ -56,13 +48,84 @@ fn main() -> ExitCode {
         );
         return ExitCode::from(3);
     }
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    match dispatch(&args) {
-        Ok(()) => ExitCode::SUCCESS,
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return clap_exit(e),
+    };
+    let result = match cli.command {
+        Command::Run(a) => run(*a),
+        Command::Eval(a) => eval(a),
+        Command::Bench(a) => bench(a),
+        Command::FetchWeights(a) => fetch(a),
+        Command::Demo(a) => demo(a),
+        Command::Completions { shell } => {
+            let mut command = <Cli as clap::CommandFactory>::command();
+            clap_complete::generate(shell, &mut command, "fdscs", &mut std::io::stdout());
+            Ok(())
+        }
+    };
+    match result {
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::FAILURE
         }
+        Ok(()) if SIGNALS.interrupted() => ExitCode::from(SIGNALS.exit_status()),
+        Ok(()) => ExitCode::SUCCESS,
+    }
+}
+
+/// clap's help and version go to stdout as usual; its errors become the one
+/// `error:` line every failure of this program prints (with clap's suggestion).
+fn clap_exit(e: clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    match e.kind() {
+        ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => {
+            use std::io::Write;
+            let mut stdout = std::io::stdout();
+            if let Err(err) = write!(stdout, "{}", e.render()).and_then(|_| stdout.flush()) {
+                stdout_failed(err);
+            }
+            return ExitCode::SUCCESS;
+        }
+        ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand | ErrorKind::MissingSubcommand => {
+            eprintln!("error: no command given (run, eval, bench, fetch-weights, demo, completions); see fdscs --help");
+            return ExitCode::from(2);
+        }
+        _ => {}
+    }
+    let text = e.render().to_string();
+    let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
+    let first = lines.next().unwrap_or("bad arguments").trim_start_matches("error: ").to_string();
+    let tip =
+        text.lines().map(str::trim).find(|l| l.starts_with("tip:")).map(|t| format!(" ({t})")).unwrap_or_default();
+    eprintln!("error: {first}{tip}; see --help");
+    ExitCode::from(2)
+}
+
+/// SIGINT / SIGTERM as flags that `run` checks between pairs: a batch stops
+/// after the pair it is writing, leaves no temporary file, and exits 130 / 143.
+/// A second signal of the same kind ends the process at once.
+struct Signals {
+    int: Arc<AtomicBool>,
+    term: Arc<AtomicBool>,
+}
+
+static SIGNALS: std::sync::LazyLock<Signals> = std::sync::LazyLock::new(|| {
+    let s = Signals { int: Arc::new(AtomicBool::new(false)), term: Arc::new(AtomicBool::new(false)) };
+    for (sig, flag) in [(signal_hook::consts::SIGINT, &s.int), (signal_hook::consts::SIGTERM, &s.term)] {
+        // The conditional shutdown runs first: on a second signal the flag is already set.
+        let _ = signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, Arc::clone(flag));
+        let _ = signal_hook::flag::register(sig, Arc::clone(flag));
+    }
+    s
+});
+
+impl Signals {
+    fn interrupted(&self) -> bool {
+        self.int.load(Ordering::Relaxed) || self.term.load(Ordering::Relaxed)
+    }
+    fn exit_status(&self) -> u8 {
+        if self.int.load(Ordering::Relaxed) { 130 } else { 143 }
     }
 }
 
@@ -82,111 +145,40 @@ fn missing_cpu_feature() -> Option<&'static str> {
     None
 }
 
-/// Parsed command-line words: positionals, `--flag value` options and bare switches.
-struct Args {
-    positional: Vec<String>,
-    options: Vec<(String, String)>,
-    switches: Vec<String>,
-}
-
-impl Args {
-    fn parse(words: &[String], with_value: &[&str], bare: &[&str]) -> Result<Args> {
-        let mut args = Args { positional: vec![], options: vec![], switches: vec![] };
-        let mut it = words.iter();
-        while let Some(w) = it.next() {
-            if with_value.contains(&w.as_str()) {
-                let v = it.next().ok_or_else(|| Error::InvalidArgument(format!("{w} needs a value")))?;
-                args.options.push((w.clone(), v.clone()));
-            } else if bare.contains(&w.as_str()) {
-                args.switches.push(w.clone());
-            } else if w.starts_with('-') && w.len() > 1 {
-                return Err(Error::InvalidArgument(format!("unknown option {w}\n{USAGE}")));
-            } else {
-                args.positional.push(w.clone());
-            }
-        }
-        Ok(args)
-    }
-
-    fn get(&self, name: &str) -> Option<&str> {
-        self.options.iter().rev().find(|(k, _)| k == name).map(|(_, v)| v.as_str())
-    }
-
-    fn path(&self, name: &str) -> Option<PathBuf> {
-        self.get(name).map(PathBuf::from)
-    }
-
-    fn has(&self, name: &str) -> bool {
-        self.switches.iter().any(|s| s == name)
-    }
-
-    fn number(&self, name: &str) -> Result<Option<usize>> {
-        self.get(name)
-            .map(|v| {
-                v.parse::<usize>()
-                    .map_err(|_| Error::InvalidArgument(format!("{name} expects a whole number, got {v:?}")))
-            })
-            .transpose()
-    }
-
-    fn pair(&self, command: &str) -> Result<(PathBuf, PathBuf)> {
-        match self.positional.as_slice() {
-            [l, r] => Ok((PathBuf::from(l), PathBuf::from(r))),
-            _ => Err(Error::InvalidArgument(format!("{command} needs LEFT and RIGHT image paths\n{USAGE}"))),
-        }
-    }
-}
-
-fn dispatch(words: &[String]) -> Result<()> {
-    let (command, rest) = match words.split_first() {
-        Some((c, rest)) => (c.as_str(), rest),
-        None => return Err(Error::InvalidArgument(format!("no command given\n{USAGE}"))),
+fn engine(args: &EngineArgs, kernels: KernelsArg) -> Result<Engine> {
+    let model = Model::load_default(args.weights.as_deref())?;
+    let options = EngineOptions {
+        backend: match args.backend {
+            BackendArg::Cpu => fdscs::Backend::Cpu,
+            BackendArg::Gpu => fdscs::Backend::Gpu,
+        },
+        threads: args.threads.map(|t| t as usize),
+        kernels: match kernels {
+            KernelsArg::Simd => KernelSet::Simd,
+            KernelsArg::Reference => KernelSet::Reference,
+        },
+        precision: match args.precision {
+            PrecisionArg::Exact => Precision::Exact,
+            PrecisionArg::Fast => Precision::Fast,
+        },
+        max_pixels: args.max_pixels.map_or(fdscs::network::DEFAULT_MAX_PIXELS, |m| m as usize),
     };
-    match command {
-        "run" => run(rest),
-        "bench" => bench(rest),
-        "fetch-weights" => fetch(rest),
-        "demo" => demo(rest),
-        "eval" => eval(rest),
-        "-h" | "--help" | "help" => {
-            out!("{USAGE}");
-            Ok(())
-        }
-        "-V" | "--version" => {
-            out!("fdscs {}", env!("CARGO_PKG_VERSION"));
-            Ok(())
-        }
-        other => Err(Error::InvalidArgument(format!("unknown command {other:?}\n{USAGE}"))),
-    }
-}
-
-fn engine(args: &Args, kernels: KernelSet) -> Result<Engine> {
-    let threads = args.number("--threads")?;
-    let max_pixels = args.number("--max-pixels")?.unwrap_or(fdscs::network::DEFAULT_MAX_PIXELS);
-    let model = Model::load_default(args.path("--weights").as_deref())?;
-    let backend = match args.get("--backend").unwrap_or("cpu") {
-        "cpu" => fdscs::Backend::Cpu,
-        "gpu" => fdscs::Backend::Gpu,
-        other => return Err(Error::InvalidArgument(format!("--backend is cpu or gpu, not {other:?}"))),
-    };
-    let precision = match args.get("--precision").unwrap_or("exact") {
-        "exact" => Precision::Exact,
-        "fast" => Precision::Fast,
-        other => return Err(Error::InvalidArgument(format!("--precision is exact or fast, not {other:?}"))),
-    };
-    let engine = Engine::with_options(model, EngineOptions { backend, threads, kernels, precision, max_pixels })?;
+    let engine = Engine::with_options(model, options)?;
     if let Some(notice) = engine.notice() {
         eprintln!("note: {notice}");
     }
     Ok(engine)
 }
 
-/// Loads a pair (each refused from its header if over `max_pixels`), reporting conversions on stderr.
+/// Loads a pair (each refused from its header if over `max_pixels`), reporting
+/// conversions on stderr; a pair the network cannot take names its files.
 fn load_pair(left: &Path, right: &Path, max_pixels: usize) -> Result<(fdscs::io::RgbImage, fdscs::io::RgbImage)> {
     let (l, r) = (load_rgb_limited(left, max_pixels)?, load_rgb_limited(right, max_pixels)?);
     for notice in l.notices.iter().chain(&r.notices) {
         eprintln!("note: {notice}");
     }
+    fdscs::validate_pair(&l.view(), &r.view(), max_pixels)
+        .map_err(|e| e.in_file(&PathBuf::from(format!("{} and {}", left.display(), right.display()))))?;
     Ok((l, r))
 }
 
@@ -202,64 +194,57 @@ fn check_output(path: &Path) -> Result<()> {
     Ok(())
 }
 
-const RUN_OPTIONS: [&str; 17] = [
-    "--precision",
-    "--backend",
-    "-o",
-    "--pfm",
-    "--color",
-    "--weights",
-    "--threads",
-    "--max-pixels",
-    "--left-dir",
-    "--right-dir",
-    "--out-dir",
-    "--depth",
-    "--focal",
-    "--baseline",
-    "--calib",
-    "--ply",
-    "--max-depth",
-];
-
-fn run(words: &[String]) -> Result<()> {
-    let args = Args::parse(words, &RUN_OPTIONS, &["--ply-ascii"])?;
-    if args.get("--left-dir").is_some() || args.get("--right-dir").is_some() || args.get("--out-dir").is_some() {
+fn run(args: RunArgs) -> Result<()> {
+    // Install the signal flags before any output is written.
+    std::sync::LazyLock::force(&SIGNALS);
+    if args.left_dir.is_some() || args.right_dir.is_some() || args.out_dir.is_some() {
         return run_batch(&args);
     }
-    let (left, right) = args.pair("run")?;
-    let out = args.path("-o").ok_or_else(|| Error::InvalidArgument("run needs -o OUT.png".into()))?;
-    let outputs =
-        [Some(out.clone()), args.path("--pfm"), args.path("--color"), args.path("--depth"), args.path("--ply")];
-    for p in outputs.iter().flatten() {
+    let (Some(left), Some(right)) = (args.left.clone(), args.right.clone()) else {
+        return Err(Error::InvalidArgument("run needs LEFT and RIGHT image paths; see fdscs run --help".into()));
+    };
+    let out = args.out.clone().ok_or_else(|| Error::InvalidArgument("run needs -o OUT.png".into()))?;
+    let outputs: Vec<(&str, PathBuf)> = [
+        ("-o", Some(out.clone())),
+        ("--pfm", args.pfm.clone()),
+        ("--color", args.color.clone()),
+        ("--depth", args.depth.clone()),
+        ("--ply", args.ply.clone()),
+    ]
+    .into_iter()
+    .filter_map(|(k, p)| p.map(|p| (k, p)))
+    .collect();
+    for (_, p) in &outputs {
         check_output(p)?;
     }
-    let mut engine = engine(&args, KernelSet::Simd)?;
+    let mut inputs: Vec<(&str, &Path)> = vec![("left image", &left), ("right image", &right)];
+    if let Some(w) = args.engine.weights.as_deref() {
+        inputs.push(("weights file", w));
+    }
+    if let Some(c) = args.calib.as_deref() {
+        inputs.push(("calibration file", c));
+    }
+    let outs: Vec<(&str, &Path)> = outputs.iter().map(|(k, p)| (*k, p.as_path())).collect();
+    fdscs::files::check_distinct(&inputs, &outs)?;
+    let mut engine = engine(&args.engine, KernelsArg::Simd)?;
     let (l, r) = load_pair(&left, &right, engine.max_pixels())?;
     let camera = camera(&args, l.width, l.height)?;
     let disp = engine.infer(&l.view(), &r.view())?;
     write_kitti_png(&out, &disp, l.width, l.height)?;
-    if let Some(p) = args.path("--pfm") {
-        write_pfm(&p, &disp, l.width, l.height)?;
+    if let Some(p) = &args.pfm {
+        write_pfm(p, &disp, l.width, l.height)?;
     }
-    if let Some(p) = args.path("--color") {
-        write_rgb_png(&p, &color_image(&disp, None), l.width, l.height)?;
+    if let Some(p) = &args.color {
+        write_rgb_png(p, &color_image(&disp, None), l.width, l.height)?;
     }
     write_depth_outputs(&args, camera.as_ref(), &disp, &l)
 }
 
 /// The camera for `--depth` / `--ply`: `--calib FILE` (KITTI) or `--focal PX --baseline M`.
-fn camera(args: &Args, width: usize, height: usize) -> Result<Option<Camera>> {
-    let wanted = args.get("--depth").is_some() || args.get("--ply").is_some();
-    let number = |name: &str| -> Result<Option<f64>> {
-        args.get(name)
-            .map(|v| {
-                v.parse::<f64>().map_err(|_| Error::InvalidArgument(format!("{name} expects a number, got {v:?}")))
-            })
-            .transpose()
-    };
-    let camera = match (args.path("--calib"), number("--focal")?, number("--baseline")?) {
-        (Some(calib), None, None) => Some(Camera::from_kitti_calib(&calib)?),
+fn camera(args: &RunArgs, width: usize, height: usize) -> Result<Option<Camera>> {
+    let wanted = args.depth.is_some() || args.ply.is_some();
+    let camera = match (&args.calib, args.focal, args.baseline) {
+        (Some(calib), None, None) => Some(Camera::from_kitti_calib(calib)?),
         (None, Some(f), Some(b)) => Some(Camera::new(f, b, width, height)?),
         (None, None, None) => None,
         _ => return Err(Error::InvalidArgument("give either --calib FILE or both --focal PX and --baseline M".into())),
@@ -274,44 +259,54 @@ fn camera(args: &Args, width: usize, height: usize) -> Result<Option<Camera>> {
 /// disparity of under 5 px, where 0.1 px of error moves a point by metres.
 const DEFAULT_MAX_DEPTH_M: f64 = 80.0;
 
-fn write_depth_outputs(args: &Args, camera: Option<&Camera>, disp: &[f32], left: &fdscs::io::RgbImage) -> Result<()> {
+fn write_depth_outputs(
+    args: &RunArgs,
+    camera: Option<&Camera>,
+    disp: &[f32],
+    left: &fdscs::io::RgbImage,
+) -> Result<()> {
     let Some(camera) = camera else { return Ok(()) };
-    if let Some(p) = args.path("--depth") {
+    if let Some(p) = &args.depth {
         let depth = fdscs::depth::depth_map(disp, camera);
         if p.extension().is_some_and(|e| e == "pfm") {
-            write_pfm(&p, &depth, left.width, left.height)?;
+            write_pfm(p, &depth, left.width, left.height)?;
         } else {
-            fdscs::depth::write_depth_png_mm(&p, &depth, left.width, left.height)?;
+            fdscs::depth::write_depth_png_mm(p, &depth, left.width, left.height)?;
         }
     }
-    if let Some(p) = args.path("--ply") {
-        let max_depth = match args.get("--max-depth") {
-            Some(v) => v
-                .parse::<f64>()
-                .ok()
-                .filter(|m| *m > 0.0)
-                .ok_or_else(|| Error::InvalidArgument(format!("--max-depth expects metres > 0, got {v:?}")))?,
-            None => DEFAULT_MAX_DEPTH_M,
-        };
+    if let Some(p) = &args.ply {
+        let max_depth = args.max_depth.unwrap_or(DEFAULT_MAX_DEPTH_M);
         let points = fdscs::depth::point_cloud(disp, &left.rgb, left.width, camera, max_depth);
-        fdscs::depth::write_ply(&p, &points, args.has("--ply-ascii"))?;
+        fdscs::depth::write_ply(p, &points, args.ply_ascii)?;
     }
     Ok(())
 }
 
 /// `run --left-dir L --right-dir R --out-dir O`: every left image with a right
 /// image of the same name, in name order, through one engine. Writes
-/// `O/<stem>.png` (KITTI 16-bit), `O/<stem>.pfm` and `O/<stem>_color.png`; a bad
-/// pair is reported and skipped; the exit status is non-zero if any was.
-fn run_batch(args: &Args) -> Result<()> {
-    let need = |name: &str| {
-        args.path(name).ok_or_else(|| {
+/// `O/<stem>.png` (KITTI 16-bit), `O/<stem>.pfm` and `O/<stem>_color.png`
+/// (atomically); a bad pair is reported and skipped, and the exit status is
+/// non-zero if any was. SIGINT/SIGTERM stop it after the current pair;
+/// `--skip-existing` then lets a rerun finish the folder.
+fn run_batch(args: &RunArgs) -> Result<()> {
+    let need = |p: &Option<PathBuf>, name: &str| {
+        p.clone().ok_or_else(|| {
             Error::InvalidArgument(format!("batch runs need --left-dir, --right-dir and --out-dir ({name} missing)"))
         })
     };
-    let (left_dir, right_dir, out_dir) = (need("--left-dir")?, need("--right-dir")?, need("--out-dir")?);
+    let (left_dir, right_dir, out_dir) =
+        (need(&args.left_dir, "--left-dir")?, need(&args.right_dir, "--right-dir")?, need(&args.out_dir, "--out-dir")?);
     if !out_dir.is_dir() {
         return Err(Error::ImageEncode { path: out_dir, reason: "output folder does not exist".into() });
+    }
+    let canonical = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
+    for (what, dir) in [("--left-dir", &left_dir), ("--right-dir", &right_dir)] {
+        if canonical(dir) == canonical(&out_dir) {
+            return Err(Error::InvalidArgument(format!(
+                "--out-dir {} is the {what}; outputs could overwrite inputs, give another folder",
+                out_dir.display()
+            )));
+        }
     }
     let mut lefts: Vec<PathBuf> = std::fs::read_dir(&left_dir)
         .map_err(|e| Error::Io { path: left_dir.clone(), source: e })?
@@ -319,24 +314,37 @@ fn run_batch(args: &Args) -> Result<()> {
         .filter(|p| p.is_file())
         .collect();
     lefts.sort();
-    let mut engine = engine(args, KernelSet::Simd)?;
+    let mut engine = engine(&args.engine, KernelsArg::Simd)?;
     let bar = progress_bar(lefts.len() as u64);
-    let mut skipped = Vec::new();
-    let mut done = 0;
+    let (mut skipped, mut done, mut existing) = (Vec::new(), 0, 0);
     for left in &lefts {
+        if SIGNALS.interrupted() {
+            break;
+        }
         bar.inc(1);
         let Some(name) = left.file_name() else { continue };
         let right = right_dir.join(name);
         let stem = left.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let outs = [
+            out_dir.join(format!("{stem}.png")),
+            out_dir.join(format!("{stem}.pfm")),
+            out_dir.join(format!("{stem}_color.png")),
+        ];
+        if args.skip_existing && outs.iter().all(|p| p.is_file()) {
+            existing += 1;
+            continue;
+        }
         let result = (|| -> Result<()> {
             if !right.exists() {
                 return Err(Error::InvalidArgument("no right image of that name".into()));
             }
+            let named: Vec<(&str, &Path)> = outs.iter().map(|p| ("output", p.as_path())).collect();
+            fdscs::files::check_distinct(&[("left image", left), ("right image", &right)], &named)?;
             let (l, r) = load_pair(left, &right, engine.max_pixels())?;
             let disp = engine.infer(&l.view(), &r.view())?;
-            write_kitti_png(&out_dir.join(format!("{stem}.png")), &disp, l.width, l.height)?;
-            write_pfm(&out_dir.join(format!("{stem}.pfm")), &disp, l.width, l.height)?;
-            write_rgb_png(&out_dir.join(format!("{stem}_color.png")), &color_image(&disp, None), l.width, l.height)
+            write_kitti_png(&outs[0], &disp, l.width, l.height)?;
+            write_pfm(&outs[1], &disp, l.width, l.height)?;
+            write_rgb_png(&outs[2], &color_image(&disp, None), l.width, l.height)
         })();
         match result {
             Ok(()) => done += 1,
@@ -344,9 +352,13 @@ fn run_batch(args: &Args) -> Result<()> {
         }
     }
     bar.finish_and_clear();
-    eprintln!("{done} pairs written to {}, {} skipped", out_dir.display(), skipped.len());
+    let already = if existing > 0 { format!(", {existing} already done") } else { String::new() };
+    eprintln!("{done} pairs written to {}{already}, {} skipped", out_dir.display(), skipped.len());
     for s in &skipped {
         eprintln!("skipped {s}");
+    }
+    if SIGNALS.interrupted() {
+        eprintln!("note: interrupted; rerun with --skip-existing to finish the folder");
     }
     if skipped.is_empty() {
         Ok(())
@@ -370,16 +382,8 @@ fn progress_bar(len: u64) -> indicatif::ProgressBar {
     bar
 }
 
-fn eval(words: &[String]) -> Result<()> {
-    let args = Args::parse(
-        words,
-        &["--json", "--csv", "--errors", "--weights", "--threads", "--max-pixels", "--backend", "--precision"],
-        &[],
-    )?;
-    let [dir] = args.positional.as_slice() else {
-        return Err(Error::InvalidArgument(format!("eval needs one dataset folder\n{USAGE}")));
-    };
-    let dir = PathBuf::from(dir);
+fn eval(args: EvalArgs) -> Result<()> {
+    let dir = args.dir.clone();
     let samples = fdscs::eval::discover(&dir)?;
     if samples.is_empty() {
         return Err(Error::InvalidArgument(format!(
@@ -387,10 +391,22 @@ fn eval(words: &[String]) -> Result<()> {
             dir.display()
         )));
     }
-    if let Some(errors) = args.path("--errors") {
-        std::fs::create_dir_all(&errors).map_err(|e| Error::Io { path: errors.clone(), source: e })?;
+    // Scores never overwrite a dataset file or each other.
+    let inputs: Vec<(&str, &Path)> = samples
+        .iter()
+        .flat_map(|s| [Some(&s.left), Some(&s.right), Some(&s.truth), s.noc.as_ref(), s.obj_map.as_ref()])
+        .flatten()
+        .map(|p| ("dataset file", p.as_path()))
+        .collect();
+    let outputs: Vec<(&str, &Path)> = [("--json", args.json.as_deref()), ("--csv", args.csv.as_deref())]
+        .into_iter()
+        .filter_map(|(k, p)| Some((k, p?)))
+        .collect();
+    fdscs::files::check_distinct(&inputs, &outputs)?;
+    if let Some(errors) = &args.errors {
+        std::fs::create_dir_all(errors).map_err(|e| Error::Io { path: errors.clone(), source: e })?;
     }
-    let mut engine = engine(&args, KernelSet::Simd)?;
+    let mut engine = engine(&args.engine, KernelsArg::Simd)?;
     let bar = progress_bar(samples.len() as u64);
     let mut rows = Vec::new();
     let mut total = Scores::default();
@@ -409,7 +425,7 @@ fn eval(words: &[String]) -> Result<()> {
             let start = Instant::now();
             let disp = engine.infer(&l.view(), &r.view())?;
             let ms = start.elapsed().as_secs_f64() * 1e3;
-            if let Some(errors) = args.path("--errors") {
+            if let Some(errors) = &args.errors {
                 let stem = sample.name.replace(['/', '\\'], "_");
                 let max = truth.all.iter().copied().filter(|v| v.is_finite()).fold(0.0, f32::max);
                 write_rgb_png(
@@ -440,12 +456,12 @@ fn eval(words: &[String]) -> Result<()> {
     }
     bar.finish_and_clear();
     let mean_ms = rows.iter().map(|r| r.2).sum::<f64>() / rows.len().max(1) as f64;
-    print_eval_table(&rows, &total, mean_ms);
-    if let Some(p) = args.path("--json") {
-        write_text(&p, &eval_json(&rows, &total, mean_ms))?;
+    report::print_eval_table(&rows, &total, mean_ms);
+    if let Some(p) = &args.json {
+        write_text(p, &report::eval_json(&rows, &total, mean_ms))?;
     }
-    if let Some(p) = args.path("--csv") {
-        write_text(&p, &eval_csv(&rows, &total, mean_ms))?;
+    if let Some(p) = &args.csv {
+        write_text(p, &report::eval_csv(&rows, &total, mean_ms))?;
     }
     if skipped > 0 {
         return Err(Error::InvalidArgument(format!("{skipped} of {} samples skipped", samples.len())));
@@ -454,95 +470,7 @@ fn eval(words: &[String]) -> Result<()> {
 }
 
 fn write_text(path: &Path, text: &str) -> Result<()> {
-    std::fs::write(path, text).map_err(|e| Error::ImageEncode { path: path.to_path_buf(), reason: e.to_string() })
-}
-
-/// The columns of a result row: (header, value) pairs; `None` prints as empty / null.
-fn eval_columns(s: &Scores, ms: f64) -> Vec<(&'static str, Option<f64>)> {
-    let noc = s.noc.as_ref();
-    vec![
-        ("pixels", Some(s.all.pixels as f64)),
-        ("epe", Some(s.all.epe())),
-        ("out_all_2", Some(s.all.out(2))),
-        ("out_all_3", Some(s.all.out(3))),
-        ("out_all_4", Some(s.all.out(4))),
-        ("out_all_5", Some(s.all.out(5))),
-        ("epe_noc", noc.map(|c| c.epe())),
-        ("out_noc_2", noc.map(|c| c.out(2))),
-        ("out_noc_3", noc.map(|c| c.out(3))),
-        ("out_noc_4", noc.map(|c| c.out(4))),
-        ("out_noc_5", noc.map(|c| c.out(5))),
-        ("d1_all", Some(s.all.d1())),
-        ("d1_noc", noc.map(|c| c.d1())),
-        ("d1_bg", s.bg.as_ref().map(|c| c.d1())),
-        ("d1_fg", s.fg.as_ref().map(|c| c.d1())),
-        ("ms", Some(ms)),
-    ]
-}
-
-fn print_eval_table(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) {
-    let cell = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
-    out!(
-        "{:<34} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8}",
-        "sample",
-        "pixels",
-        "EPE",
-        ">2px",
-        ">3px",
-        ">3 noc",
-        "D1-all",
-        "D1-noc",
-        "D1-bg",
-        "D1-fg",
-        "ms"
-    );
-    let line = |name: &str, s: &Scores, ms: f64| {
-        let c: Vec<Option<f64>> = eval_columns(s, ms).into_iter().map(|c| c.1).collect();
-        out!(
-            "{name:<34} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8.1}",
-            s.all.pixels,
-            cell(c[1]),
-            cell(c[2]),
-            cell(c[3]),
-            cell(c[8]),
-            cell(c[11]),
-            cell(c[12]),
-            cell(c[13]),
-            cell(c[14]),
-            ms
-        );
-    };
-    for (name, s, ms) in rows {
-        line(name, s, *ms);
-    }
-    line("all (pixel-pooled)", total, mean_ms);
-}
-
-fn eval_json(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) -> String {
-    let object = |name: &str, s: &Scores, ms: f64| {
-        let fields: Vec<String> = eval_columns(s, ms)
-            .into_iter()
-            .map(|(k, v)| format!("\"{k}\":{}", v.map_or("null".into(), |v| format!("{v}"))))
-            .collect();
-        format!("{{\"name\":{:?},{}}}", name, fields.join(","))
-    };
-    let samples: Vec<String> = rows.iter().map(|(n, s, ms)| object(n, s, *ms)).collect();
-    format!("{{\"samples\":[{}],\"overall\":{}}}\n", samples.join(","), object("all", total, mean_ms))
-}
-
-fn eval_csv(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) -> String {
-    let header: Vec<&str> = eval_columns(total, 0.0).into_iter().map(|c| c.0).collect();
-    let mut out = format!("name,{}\n", header.join(","));
-    let mut line = |name: &str, s: &Scores, ms: f64| {
-        let cells: Vec<String> =
-            eval_columns(s, ms).into_iter().map(|(_, v)| v.map_or(String::new(), |v| format!("{v}"))).collect();
-        out.push_str(&format!("{},{}\n", name.replace(',', ";"), cells.join(",")));
-    };
-    for (n, s, ms) in rows {
-        line(n, s, *ms);
-    }
-    line("all", total, mean_ms);
-    out
+    fdscs::files::write_atomic(path, text.as_bytes())
 }
 
 /// Peak resident set size of this process, in MB (Linux; 0 elsewhere).
@@ -561,30 +489,17 @@ fn median(v: &mut [f64]) -> f64 {
     if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
 }
 
-fn bench(words: &[String]) -> Result<()> {
-    let args = Args::parse(
-        words,
-        &["--runs", "--threads", "--weights", "--kernels", "--synthetic", "--backend", "--precision"],
-        &["--json"],
-    )?;
-    let runs = args.number("--runs")?.unwrap_or(10);
-    if runs == 0 {
-        return Err(Error::InvalidArgument("--runs must be at least 1".into()));
-    }
-    let kernels = match args.get("--kernels").unwrap_or("simd") {
-        "simd" => KernelSet::Simd,
-        "reference" => KernelSet::Reference,
-        other => {
-            return Err(Error::InvalidArgument(format!("--kernels is simd or reference, not {other:?}")));
-        }
+fn bench(args: BenchArgs) -> Result<()> {
+    let runs = args.runs as usize; // 1..=MAX_RUNS, checked by the parser
+    let pair = match (&args.synthetic, &args.left, &args.right) {
+        (Some(_), None, None) | (None, Some(_), Some(_)) => (args.left.clone(), args.right.clone()),
+        _ => return Err(Error::InvalidArgument("bench needs LEFT and RIGHT image paths, or --synthetic WxH".into())),
     };
-    let mut engine = engine(&args, kernels)?;
-    let (l, r) = match args.get("--synthetic") {
-        Some(size) => synthetic_pair(size)?,
-        None => {
-            let (left, right) = args.pair("bench")?;
-            load_pair(&left, &right, engine.max_pixels())?
-        }
+    let mut engine = engine(&args.engine, args.kernels)?;
+    let (l, r) = match (args.synthetic, pair) {
+        (Some(size), _) => synthetic_pair(size, engine.max_pixels())?,
+        (None, (Some(left), Some(right))) => load_pair(&left, &right, engine.max_pixels())?,
+        _ => unreachable!("checked above"),
     };
     let mut out = vec![0.0; l.width * l.height];
     for _ in 0..2 {
@@ -624,7 +539,7 @@ fn bench(words: &[String]) -> Result<()> {
             (*name, ms, if ms > 0.0 { *macs as f64 / (ms * 1e-3) / 1e9 } else { 0.0 })
         })
         .collect();
-    if args.has("--json") {
+    if args.json {
         let layer_json: Vec<String> = layers
             .iter()
             .map(|(n, ms, g)| format!("{{\"name\":\"{n}\",\"ms\":{ms:.4},\"gmacs_per_s\":{g:.3}}}"))
@@ -653,26 +568,22 @@ fn bench(words: &[String]) -> Result<()> {
 }
 
 /// The demo's synthetic scene rendered at `WxH` (for timing at any size).
-fn synthetic_pair(size: &str) -> Result<(fdscs::io::RgbImage, fdscs::io::RgbImage)> {
-    let bad = || Error::InvalidArgument(format!("--synthetic expects WIDTHxHEIGHT, got {size:?}"));
-    let (w, h) = size.split_once('x').ok_or_else(bad)?;
-    let (width, height): (usize, usize) = (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?);
-    if width.saturating_mul(height) > fdscs::network::DEFAULT_MAX_PIXELS {
-        return Err(Error::ImageTooLarge { width, height, limit: fdscs::network::DEFAULT_MAX_PIXELS });
+fn synthetic_pair(
+    (width, height): (usize, usize),
+    max_pixels: usize,
+) -> Result<(fdscs::io::RgbImage, fdscs::io::RgbImage)> {
+    if width.saturating_mul(height) > max_pixels {
+        return Err(Error::ImageTooLarge { width, height, limit: max_pixels });
     }
     let scene = fdscs::scene::render(width, height, &fdscs::scene::demo_layers(width, height));
     let image = |rgb| fdscs::io::RgbImage { width, height, rgb, notices: Vec::new() };
     Ok((image(scene.left), image(scene.right)))
 }
 
-fn fetch(words: &[String]) -> Result<()> {
-    let args = Args::parse(words, &["--to"], &["--force"])?;
-    if !args.positional.is_empty() {
-        return Err(Error::InvalidArgument(format!("fetch-weights takes no paths\n{USAGE}")));
-    }
-    let dest = args.path("--to").unwrap_or_else(fdscs::default_weights_path);
-    if dest.exists() && !args.has("--force") {
-        let bytes = std::fs::read(&dest).map_err(|e| Error::Io { path: dest.clone(), source: e })?;
+fn fetch(args: FetchArgs) -> Result<()> {
+    let dest = args.to.unwrap_or_else(fdscs::default_weights_path);
+    if dest.exists() && !args.force {
+        let bytes = fdscs::files::read_bounded(&dest, fdscs::weights::MAX_WEIGHTS_FILE_BYTES)?;
         if fdscs::fetch::sha256_hex(&bytes) == fdscs::WEIGHTS_SHA256 {
             eprintln!("weights already at {} (sha256 verified)", dest.display());
             return Ok(());
@@ -686,12 +597,11 @@ fn fetch(words: &[String]) -> Result<()> {
     Ok(())
 }
 
-fn demo(words: &[String]) -> Result<()> {
-    let args = Args::parse(words, &["--out", "--weights", "--threads"], &["--offline"])?;
-    let out_dir = args.path("--out").unwrap_or_else(|| PathBuf::from("demo"));
-    let explicit = args.path("--weights");
+fn demo(args: DemoArgs) -> Result<()> {
+    let out_dir = args.out.clone();
+    let explicit = args.weights.clone();
     if fdscs::locate_weights(explicit.as_deref()).is_err() {
-        if args.has("--offline") || explicit.is_some() {
+        if args.offline || explicit.is_some() {
             fdscs::locate_weights(explicit.as_deref())?;
         }
         let dest = fdscs::default_weights_path();
@@ -699,7 +609,14 @@ fn demo(words: &[String]) -> Result<()> {
         fdscs::fetch::fetch_weights(&fdscs::fetch::weights_url(), &dest, fdscs::WEIGHTS_SHA256, true)?;
     }
     std::fs::create_dir_all(&out_dir).map_err(|e| Error::Io { path: out_dir.clone(), source: e })?;
-    let mut engine = engine(&args, KernelSet::Simd)?;
+    let engine_args = EngineArgs {
+        weights: args.weights,
+        threads: args.threads,
+        max_pixels: None,
+        backend: BackendArg::Cpu,
+        precision: PrecisionArg::Exact,
+    };
+    let mut engine = engine(&engine_args, KernelsArg::Simd)?;
 
     let (width, height) = (1242, 375);
     let scene = fdscs::scene::render(width, height, &fdscs::scene::demo_layers(width, height));

@@ -73,9 +73,10 @@ pub struct Model {
 }
 
 impl Model {
-    /// Loads `bn600k.npz` from `path`.
+    /// Loads `bn600k.npz` from `path`; errors about its contents name the file.
     pub fn load(path: impl AsRef<Path>) -> Result<Model> {
-        Model::from_tensors(read_npz_file(path.as_ref())?)
+        let path = path.as_ref();
+        Model::from_tensors(read_npz_file(path)?).map_err(|e| e.in_file(path))
     }
 
     /// Loads from the first of `--weights`-style explicit path, `FDSCS_WEIGHTS`, the default location.

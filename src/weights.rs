@@ -20,24 +20,12 @@ pub struct Tensor {
     pub data: Vec<f32>,
 }
 
-/// Reads a weights file from disk (bounded size) and decodes all its tensors.
+/// Reads a weights file from disk (at most [`MAX_WEIGHTS_FILE_BYTES`] read,
+/// whatever its metadata says) and decodes all its tensors. Errors about the
+/// contents name the file ([`Error::InFile`]).
 pub fn read_npz_file(path: &Path) -> Result<Vec<Tensor>> {
-    let io = |source| Error::Io { path: path.to_path_buf(), source };
-    let meta = std::fs::metadata(path).map_err(io)?;
-    if meta.is_dir() {
-        return Err(Error::Io {
-            path: path.to_path_buf(),
-            source: std::io::Error::other("is a directory, not a weights file"),
-        });
-    }
-    if meta.len() > MAX_WEIGHTS_FILE_BYTES {
-        return Err(Error::CorruptArchive {
-            offset: 0,
-            reason: format!("file is {} bytes, far larger than any FDSCS weights file", meta.len()),
-        });
-    }
-    let bytes = std::fs::read(path).map_err(io)?;
-    read_npz(&bytes)
+    let bytes = crate::files::read_bounded(path, MAX_WEIGHTS_FILE_BYTES)?;
+    read_npz(&bytes).map_err(|e| e.in_file(path))
 }
 
 fn corrupt(offset: u64, reason: impl Into<String>) -> Error {

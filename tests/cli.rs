@@ -153,15 +153,63 @@ fn bad_thread_counts_and_options_fail() {
     let Some(o) = run(&l, &r, &dir.join("o.png"), &["--threads", "0"]) else {
         return;
     };
-    assert_fails_with(&o, "thread count must be at least 1");
+    assert_fails_with(&o, "'0' for '--threads <N>': 0 is not in 1..=1024");
     let Some(o) = run(&l, &r, &dir.join("o.png"), &["--threads", "two"]) else {
         return;
     };
-    assert_fails_with(&o, "--threads expects a whole number");
+    assert_fails_with(&o, "invalid value 'two' for '--threads <N>'");
     let o = fdscs().args(["run", "a.png"]).output().unwrap();
-    assert!(!o.status.success() && stderr(&o).contains("needs LEFT and RIGHT"));
+    assert_fails_with(&o, "needs LEFT and RIGHT");
     let o = fdscs().args(["frobnicate"]).output().unwrap();
-    assert!(!o.status.success() && stderr(&o).contains("unknown command"));
+    assert_fails_with(&o, "unrecognized subcommand 'frobnicate'");
+}
+
+/// Every number the command line takes is range-checked with one `error:` line
+/// (`--runs 18446744073709551615` used to abort with "capacity overflow").
+#[test]
+fn numbers_out_of_range_are_one_line_errors() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["bench", "--synthetic", "64x48", "--runs", "18446744073709551615"], "not in 1..=100000"),
+        (&["bench", "--synthetic", "64x48", "--runs", "0"], "not in 1..=100000"),
+        (&["bench", "--synthetic", "64x48", "--threads", "100000"], "not in 1..=1024"),
+        (&["bench", "--synthetic", "9x9"], "each 32 to 32768"),
+        (&["bench", "--synthetic", "99999x64"], "each 32 to 32768"),
+        (&["bench", "--synthetic", "64x48", "--max-pixels", "5"], "not in 1024.."),
+        (&["run", "a", "b", "-o", "c", "--focal", "-3", "--baseline", "0.5"], "expects pixels in (0, 1000000]"),
+        (&["run", "a", "b", "-o", "c", "--focal", "700", "--baseline", "nan"], "expects metres in (0, 1000]"),
+        (&["run", "a", "b", "-o", "c", "--max-depth", "0"], "expects metres in (0, 1000000]"),
+        (&["run", "a", "b", "-o", "c", "--precision", "half"], "invalid value 'half' for '--precision"),
+        (&["eval", "d", "--backend", "tpu"], "invalid value 'tpu' for '--backend"),
+    ];
+    for (words, needle) in cases {
+        let o = fdscs().args(*words).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{words:?}: {}", stderr(&o));
+        assert_fails_with(&o, needle);
+        assert!(!stderr(&o).contains("panicked"), "{words:?}");
+    }
+}
+
+#[test]
+fn every_command_has_help_and_misspelt_flags_get_a_suggestion() {
+    for command in ["run", "eval", "bench", "fetch-weights", "demo", "completions"] {
+        let o = fdscs().args([command, "--help"]).output().unwrap();
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success() && text.contains("Usage: fdscs"), "{command} --help: {text}");
+    }
+    let o = fdscs().args(["run", "l.png", "r.png", "-o", "o.png", "--pfn", "o.pfm"]).output().unwrap();
+    assert_fails_with(&o, "'--pfn'");
+    assert!(stderr(&o).contains("a similar argument exists: '--pfm'"), "{}", stderr(&o));
+    let o = fdscs().args(["completions", "bash"]).output().unwrap();
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("--skip-existing"));
+    // A repeated flag keeps its last value, as before the move to clap.
+    let Some(w) = weights_path() else { return };
+    let o = fdscs()
+        .args(["bench", "--synthetic", "64x48", "--runs", "5", "--runs", "1", "--json", "--weights"])
+        .arg(w)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("\"runs\":1"), "{}", String::from_utf8_lossy(&o.stdout));
 }
 
 #[test]

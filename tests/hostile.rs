@@ -162,7 +162,8 @@ fn over_the_pixel_limit_is_a_typed_error_from_the_header() {
     assert!(matches!(e, Error::ImageTooLarge { width: 285, height: 61, limit: 10_000 }), "{e}");
     // Image front end: refused from the PNG header.
     let e = fdscs::io::load_rgb_limited(&dir.join("left.png"), 10_000).unwrap_err();
-    assert!(matches!(e, Error::ImageTooLarge { .. }), "{e}");
+    assert!(matches!(e.root(), Error::ImageTooLarge { .. }), "{e}");
+    assert!(e.to_string().starts_with(&format!("{}: ", dir.join("left.png").display())), "names the file: {e}");
     // CLI.
     let out = temp_file("limit.png");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_fdscs"))
@@ -190,5 +191,5 @@ fn a_png_header_claiming_a_huge_image_is_refused_without_decoding() {
     let path = temp_file("huge.png");
     std::fs::write(&path, &bytes).unwrap();
     let e = fdscs::io::load_rgb(&path).unwrap_err();
-    assert!(matches!(e, Error::ImageTooLarge { .. } | Error::ImageDecode { .. }), "{e}");
+    assert!(matches!(e.root(), Error::ImageTooLarge { .. } | Error::ImageDecode { .. }), "{e}");
 }

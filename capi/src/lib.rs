@@ -174,7 +174,7 @@ fn guard(body: impl FnOnce() -> CallResult) -> fdscs_status {
 }
 
 fn status_of(e: &Error) -> fdscs_status {
-    match e {
+    match e.root() {
         Error::WeightsNotFound { .. } => FDSCS_ERR_WEIGHTS_NOT_FOUND,
         Error::CorruptArchive { .. }
         | Error::CompressedEntry { .. }
@@ -192,7 +192,7 @@ fn status_of(e: &Error) -> fdscs_status {
         | Error::SizeMismatch { .. }
         | Error::BadPixelBuffer { .. }
         | Error::ImageDecode { .. } => FDSCS_ERR_BAD_IMAGE,
-        Error::Io { .. } => FDSCS_ERR_IO,
+        Error::Io { .. } | Error::FileTooLarge { .. } => FDSCS_ERR_IO,
         Error::InvalidArgument(_) => FDSCS_ERR_INVALID_ARGUMENT,
         Error::GpuNotCompiled | Error::GpuUnavailable(_) => FDSCS_ERR_UNSUPPORTED,
         _ => FDSCS_ERR_INTERNAL,

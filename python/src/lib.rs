@@ -31,7 +31,7 @@ fn raise(py: Python<'_>, name: &str, message: String) -> PyErr {
 /// The exception for an engine error: `ValueError`s for bad input,
 /// `FileNotFoundError` for missing weights, `fdscs.Error` for the rest.
 fn engine_error(py: Python<'_>, e: Error) -> PyErr {
-    let class = match &e {
+    let class = match e.root() {
         Error::WeightsNotFound { .. } => "WeightsNotFoundError",
         Error::ImageTooSmall { .. }
         | Error::ImageTooLarge { .. }

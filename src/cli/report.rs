@@ -1,0 +1,92 @@
+//! `eval`'s table, JSON and CSV.
+
+use super::stdout_failed;
+use fdscs::eval::Scores;
+
+/// The columns of a result row: (header, value) pairs; `None` prints as empty / null.
+fn eval_columns(s: &Scores, ms: f64) -> Vec<(&'static str, Option<f64>)> {
+    let noc = s.noc.as_ref();
+    vec![
+        ("pixels", Some(s.all.pixels as f64)),
+        ("epe", Some(s.all.epe())),
+        ("out_all_2", Some(s.all.out(2))),
+        ("out_all_3", Some(s.all.out(3))),
+        ("out_all_4", Some(s.all.out(4))),
+        ("out_all_5", Some(s.all.out(5))),
+        ("epe_noc", noc.map(|c| c.epe())),
+        ("out_noc_2", noc.map(|c| c.out(2))),
+        ("out_noc_3", noc.map(|c| c.out(3))),
+        ("out_noc_4", noc.map(|c| c.out(4))),
+        ("out_noc_5", noc.map(|c| c.out(5))),
+        ("d1_all", Some(s.all.d1())),
+        ("d1_noc", noc.map(|c| c.d1())),
+        ("d1_bg", s.bg.as_ref().map(|c| c.d1())),
+        ("d1_fg", s.fg.as_ref().map(|c| c.d1())),
+        ("ms", Some(ms)),
+    ]
+}
+
+pub fn print_eval_table(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) {
+    let cell = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+    out!(
+        "{:<34} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8}",
+        "sample",
+        "pixels",
+        "EPE",
+        ">2px",
+        ">3px",
+        ">3 noc",
+        "D1-all",
+        "D1-noc",
+        "D1-bg",
+        "D1-fg",
+        "ms"
+    );
+    let line = |name: &str, s: &Scores, ms: f64| {
+        let c: Vec<Option<f64>> = eval_columns(s, ms).into_iter().map(|c| c.1).collect();
+        out!(
+            "{name:<34} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8.1}",
+            s.all.pixels,
+            cell(c[1]),
+            cell(c[2]),
+            cell(c[3]),
+            cell(c[8]),
+            cell(c[11]),
+            cell(c[12]),
+            cell(c[13]),
+            cell(c[14]),
+            ms
+        );
+    };
+    for (name, s, ms) in rows {
+        line(name, s, *ms);
+    }
+    line("all (pixel-pooled)", total, mean_ms);
+}
+
+pub fn eval_json(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) -> String {
+    let object = |name: &str, s: &Scores, ms: f64| {
+        let fields: Vec<String> = eval_columns(s, ms)
+            .into_iter()
+            .map(|(k, v)| format!("\"{k}\":{}", v.map_or("null".into(), |v| format!("{v}"))))
+            .collect();
+        format!("{{\"name\":{:?},{}}}", name, fields.join(","))
+    };
+    let samples: Vec<String> = rows.iter().map(|(n, s, ms)| object(n, s, *ms)).collect();
+    format!("{{\"samples\":[{}],\"overall\":{}}}\n", samples.join(","), object("all", total, mean_ms))
+}
+
+pub fn eval_csv(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) -> String {
+    let header: Vec<&str> = eval_columns(total, 0.0).into_iter().map(|c| c.0).collect();
+    let mut out = format!("name,{}\n", header.join(","));
+    let mut line = |name: &str, s: &Scores, ms: f64| {
+        let cells: Vec<String> =
+            eval_columns(s, ms).into_iter().map(|(_, v)| v.map_or(String::new(), |v| format!("{v}"))).collect();
+        out.push_str(&format!("{},{}\n", name.replace(',', ";"), cells.join(",")));
+    };
+    for (n, s, ms) in rows {
+        line(n, s, *ms);
+    }
+    line("all", total, mean_ms);
+    out
+}

@@ -1,0 +1,304 @@
+//! Files, as a user meets them: reads bounded by the bytes really read, no
+//! output over an input, atomic writes (and what is written in place),
+//! SIGINT/SIGTERM in a batch, errors that name their file.
+
+mod common;
+
+use common::*;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn fdscs() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_fdscs"));
+    c.env_remove("FDSCS_WEIGHTS_URL");
+    c
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("fdscs-files-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn one_error(o: &Output, needle: &str) {
+    let err = stderr(o);
+    assert!(!o.status.success(), "expected failure, stderr: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "one-line error expected, got: {err}");
+    assert!(err.starts_with("error: ") && err.contains(needle), "stderr {err:?} lacks {needle:?}");
+}
+
+/// Runs with a deadline: a read that never ends must not hang the test run.
+fn output_within(mut c: Command, limit: Duration) -> Output {
+    let mut child = c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            panic!("still running after {limit:?}: an unbounded read");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn no_temp_files(dir: &Path) {
+    let left: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(fdscs::files::TEMP_MARKER))
+        .collect();
+    assert!(left.is_empty(), "temporary files left behind: {left:?}");
+}
+
+#[test]
+fn a_device_with_no_end_is_refused_after_a_bounded_read() {
+    let Some(case) = golden_case("min_32x32") else { return };
+    let Some(w) = weights_path() else { return };
+    let dir = temp_dir("zero");
+    let (l, r) = (case.join("left.png"), case.join("right.png"));
+    let mut c = fdscs();
+    c.arg("run").arg(&l).arg(&r).arg("-o").arg(dir.join("o.png")).args(["--weights", "/dev/zero"]);
+    one_error(&output_within(c, Duration::from_secs(60)), "/dev/zero: more than 67108864 bytes");
+    for (left, right) in [(Path::new("/dev/zero"), r.as_path()), (l.as_path(), Path::new("/dev/urandom"))] {
+        let mut c = fdscs();
+        c.arg("run").arg(left).arg(right).arg("-o").arg(dir.join("o.png")).arg("--weights").arg(&w);
+        one_error(&output_within(c, Duration::from_secs(60)), "more than");
+    }
+    let mut c = fdscs();
+    c.arg("run").arg(&l).arg(&r).arg("-o").arg(dir.join("o.png")).arg("--weights").arg(&w);
+    c.args(["--depth", "d.png", "--calib", "/dev/zero"]);
+    one_error(&output_within(c, Duration::from_secs(60)), "/dev/zero: more than 1048576 bytes");
+    // The library's reader, too.
+    let e = fdscs::Model::load("/dev/zero").unwrap_err();
+    assert!(matches!(e, fdscs::Error::FileTooLarge { .. }), "{e}");
+    assert!(!dir.join("o.png").exists());
+}
+
+#[test]
+fn an_output_that_is_an_input_or_another_output_is_refused_before_any_work() {
+    let Some(case) = golden_case("min_32x32") else { return };
+    let Some(w) = weights_path() else { return };
+    let dir = temp_dir("clobber");
+    let (l, r) = (dir.join("l.png"), dir.join("r.png"));
+    std::fs::copy(case.join("left.png"), &l).unwrap();
+    std::fs::copy(case.join("right.png"), &r).unwrap();
+    let before = (std::fs::read(&l).unwrap(), std::fs::read(&r).unwrap());
+    std::fs::hard_link(&l, dir.join("hard.png")).unwrap();
+    std::os::unix::fs::symlink(&r, dir.join("soft.png")).unwrap();
+    let run = |extra: &[&str]| {
+        fdscs().current_dir(&dir).args(["run", "l.png", "r.png"]).args(extra).arg("--weights").arg(&w).output().unwrap()
+    };
+    one_error(&run(&["-o", "l.png"]), "-o l.png is the left image l.png");
+    one_error(&run(&["-o", "o.png", "--pfm", "r.png"]), "--pfm r.png is the right image r.png");
+    one_error(&run(&["-o", "./l.png"]), "is the left image");
+    one_error(&run(&["-o", "hard.png"]), "is the left image");
+    one_error(&run(&["-o", "soft.png"]), "is the right image");
+    one_error(&run(&["-o", "o.png", "--color", "o.png"]), "--color and -o name the same file");
+    std::fs::copy(&w, dir.join("w.npz")).unwrap();
+    let o = fdscs()
+        .current_dir(&dir)
+        .args(["run", "l.png", "r.png", "-o", "w.npz", "--weights", "w.npz"])
+        .output()
+        .unwrap();
+    one_error(&o, "-o w.npz is the weights file w.npz");
+    assert_eq!((std::fs::read(&l).unwrap(), std::fs::read(&r).unwrap()), before, "an input was written");
+    // A batch whose output folder is an input folder.
+    let o = fdscs()
+        .current_dir(&dir)
+        .args(["run", "--left-dir", ".", "--right-dir", ".", "--out-dir", "./"])
+        .arg("--weights")
+        .arg(&w)
+        .output()
+        .unwrap();
+    one_error(&o, "is the --left-dir");
+    // Non-regular files may be named twice (both written in place).
+    let ok = run(&["-o", "/dev/null", "--pfm", "/dev/null"]);
+    assert!(ok.status.success(), "{}", stderr(&ok));
+}
+
+#[test]
+fn writes_are_atomic_and_special_files_are_written_in_place() {
+    let Some(case) = golden_case("min_32x32") else { return };
+    let Some(w) = weights_path() else { return };
+    let dir = temp_dir("atomic");
+    let (l, r) = (case.join("left.png"), case.join("right.png"));
+    let run = |extra: &[&str]| {
+        fdscs().current_dir(&dir).arg("run").arg(&l).arg(&r).args(extra).arg("--weights").arg(&w).output().unwrap()
+    };
+    // Overwriting an existing output replaces it whole (a new inode, never a truncated old one).
+    std::fs::write(dir.join("o.pfm"), b"old contents").unwrap();
+    let o = run(&["-o", "o.png", "--pfm", "o.pfm"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (disp, w32, h32) = fdscs::io::read_pfm(&dir.join("o.pfm")).unwrap();
+    assert_eq!((w32, h32, disp.len()), (32, 32, 1024));
+    no_temp_files(&dir);
+    // A link to a regular file stays a link; the file it names gets the output.
+    std::fs::write(dir.join("target.pfm"), b"x").unwrap();
+    std::os::unix::fs::symlink("target.pfm", dir.join("link.pfm")).unwrap();
+    let o = run(&["-o", "o.png", "--pfm", "link.pfm"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::symlink_metadata(dir.join("link.pfm")).unwrap().file_type().is_symlink());
+    assert_eq!(std::fs::read(dir.join("target.pfm")).unwrap(), std::fs::read(dir.join("o.pfm")).unwrap());
+    // A FIFO is written through, not replaced.
+    let fifo = dir.join("fifo.pfm");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::read(fifo).unwrap())
+    };
+    let o = run(&["-o", "o.png", "--pfm", "fifo.pfm"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(reader.join().unwrap(), std::fs::read(dir.join("o.pfm")).unwrap(), "the FIFO's reader got the PFM");
+    assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo_like());
+    // /dev/stdout: the PFM reaches the pipe.
+    let o = run(&["-o", "o.png", "--pfm", "/dev/stdout"]);
+    assert!(o.status.success() && o.stdout.starts_with(b"Pf\n32 32\n"), "{}", stderr(&o));
+    no_temp_files(&dir);
+}
+
+trait FifoLike {
+    fn is_fifo_like(&self) -> bool;
+}
+impl FifoLike for std::fs::FileType {
+    fn is_fifo_like(&self) -> bool {
+        use std::os::unix::fs::FileTypeExt;
+        self.is_fifo()
+    }
+}
+
+/// A batch of `n` copies of a KITTI crop, for the signal tests.
+fn batch_folder(tag: &str, n: usize) -> Option<(PathBuf, PathBuf, PathBuf, PathBuf)> {
+    let kitti = require(shared_dir().join("data/kitti2015/000000"))?;
+    let dir = temp_dir(tag);
+    let (ld, rd, od) = (dir.join("L"), dir.join("R"), dir.join("O"));
+    for d in [&ld, &rd, &od] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    for (side, folder) in [("left", &ld), ("right", &rd)] {
+        let img = image::open(kitti.join(format!("{side}.png"))).unwrap().to_rgb8();
+        let crop = image::imageops::crop_imm(&img, 0, 0, 480, 240).to_image();
+        for i in 0..n {
+            crop.save(folder.join(format!("{i:03}.png"))).unwrap();
+        }
+    }
+    Some((dir, ld, rd, od))
+}
+
+fn signal_stops_a_batch_cleanly(signal: &str, status: i32) {
+    let Some(w) = weights_path() else { return };
+    let Some((_dir, ld, rd, od)) = batch_folder(&format!("signal-{signal}"), 12) else { return };
+    let mut child = fdscs()
+        .args(["run", "--threads", "1", "--left-dir"])
+        .arg(&ld)
+        .arg("--right-dir")
+        .arg(&rd)
+        .arg("--out-dir")
+        .arg(&od)
+        .arg("--weights")
+        .arg(&w)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while !od.join("000_color.png").exists() {
+        assert!(start.elapsed() < Duration::from_secs(120), "no output after two minutes");
+        assert!(child.try_wait().unwrap().is_none(), "the batch ended before it was signalled");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let kill = Command::new("kill").arg(format!("-{signal}")).arg(child.id().to_string()).status().unwrap();
+    assert!(kill.success());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(status), "{}", stderr(&o));
+    assert!(stderr(&o).contains("rerun with --skip-existing"), "{}", stderr(&o));
+    no_temp_files(&od);
+    // Every output there is whole, and pairs are either complete or absent.
+    let written: Vec<PathBuf> = std::fs::read_dir(&od).unwrap().map(|e| e.unwrap().path()).collect();
+    assert!(written.len().is_multiple_of(3) && written.len() < 36, "{} outputs", written.len());
+    for p in written.iter().filter(|p| p.extension().is_some_and(|e| e == "pfm")) {
+        let (d, w, h) = fdscs::io::read_pfm(p).unwrap();
+        assert_eq!((w, h, d.len()), (480, 240, 480 * 240), "{}", p.display());
+    }
+    // A rerun finishes the folder, skipping what is done.
+    let o = fdscs()
+        .args(["run", "--skip-existing", "--left-dir"])
+        .arg(&ld)
+        .arg("--right-dir")
+        .arg(&rd)
+        .arg("--out-dir")
+        .arg(&od)
+        .arg("--weights")
+        .arg(&w)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let done = written.len() / 3;
+    assert!(stderr(&o).contains(&format!("{} pairs written", 12 - done)), "{}", stderr(&o));
+    assert!(stderr(&o).contains(&format!("{done} already done")), "{}", stderr(&o));
+    assert_eq!(std::fs::read_dir(&od).unwrap().count(), 36);
+}
+
+#[test]
+fn sigint_stops_a_batch_after_the_current_pair() {
+    signal_stops_a_batch_cleanly("INT", 130);
+}
+
+#[test]
+fn sigterm_stops_a_batch_after_the_current_pair() {
+    signal_stops_a_batch_cleanly("TERM", 143);
+}
+
+#[test]
+fn errors_about_a_file_name_it() {
+    let Some(case) = golden_case("min_32x32") else { return };
+    let Some(w) = weights_path() else { return };
+    let dir = temp_dir("names");
+    // Weights with a NaN: the message names the file and the tensor.
+    let mut bytes = std::fs::read(&w).unwrap();
+    let model = fdscs::Model::load(&w).unwrap();
+    drop(model);
+    let nan = f32::NAN.to_le_bytes();
+    // The first stored entry's data starts after its local header and the .npy header.
+    let name_len = u16::from_le_bytes([bytes[26], bytes[27]]) as usize;
+    let extra = u16::from_le_bytes([bytes[28], bytes[29]]) as usize;
+    let npy = 30 + name_len + extra;
+    let header_len = u16::from_le_bytes([bytes[npy + 8], bytes[npy + 9]]) as usize;
+    let data = npy + 10 + header_len;
+    bytes[data..data + 4].copy_from_slice(&nan);
+    let bad = dir.join("nan.npz");
+    std::fs::write(&bad, &bytes).unwrap();
+    let e = fdscs::Model::load(&bad).unwrap_err();
+    let text = e.to_string();
+    assert!(text.starts_with(&format!("{}: ", bad.display())), "{text}");
+    assert!(text.contains("non-finite") || text.contains("CRC"), "{text}");
+    // A pair the network cannot take names both images.
+    let small = dir.join("small.png");
+    image::RgbImage::new(20, 20).save(&small).unwrap();
+    let o = fdscs()
+        .arg("run")
+        .arg(&small)
+        .arg(&small)
+        .arg("-o")
+        .arg(dir.join("o.png"))
+        .arg("--weights")
+        .arg(&w)
+        .output()
+        .unwrap();
+    one_error(&o, &format!("{} and {}: image is 20x20", small.display(), small.display()));
+    let o = fdscs()
+        .arg("run")
+        .arg(case.join("left.png"))
+        .arg(&small)
+        .arg("-o")
+        .arg(dir.join("o.png"))
+        .arg("--weights")
+        .arg(&w)
+        .output()
+        .unwrap();
+    one_error(&o, "small.png: left image is 32x32 but right image is 20x20");
+}
