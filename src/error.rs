@@ -60,6 +60,8 @@ pub enum Error {
     InFile { path: PathBuf, source: Box<Error> },
     /// A bad argument (thread count, option value, …).
     InvalidArgument(String),
+    /// This build was compiled for CPU features the running CPU lacks.
+    UnsupportedCpu { missing: Vec<String> },
     /// The GPU backend was requested but this build has no `wgpu` feature.
     GpuNotCompiled,
     /// No usable GPU adapter, or a GPU operation failed.
@@ -134,6 +136,12 @@ impl fmt::Display for Error {
             }
             InFile { path, source } => write!(f, "{}: {source}", path.display()),
             InvalidArgument(msg) => write!(f, "{msg}"),
+            UnsupportedCpu { missing } => write!(
+                f,
+                "this fdscs build was compiled for CPU features this CPU lacks ({}); rebuild it on this machine, \
+                 or for a fleet with RUSTFLAGS=\"-C target-cpu=x86-64-v3\" (see docs/PERFORMANCE.md)",
+                missing.join(", ")
+            ),
             GpuNotCompiled => write!(f, "the GPU backend needs a build with `--features wgpu`"),
             GpuUnavailable(why) => write!(f, "GPU backend: {why}"),
         }

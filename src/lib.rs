@@ -15,6 +15,7 @@
 
 mod buffers;
 pub mod calibration;
+pub mod cpu;
 pub mod depth;
 pub mod error;
 pub mod eval;

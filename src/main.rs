@@ -41,11 +41,9 @@ use args::{
 };
 
 fn main() -> ExitCode {
-    if let Some(missing) = missing_cpu_feature() {
-        eprintln!(
-            "error: this fdscs binary was built for a CPU with {missing}, which this CPU lacks; \
-             rebuild it for this machine (see docs/PERFORMANCE.md)"
-        );
+    // Every feature the build enabled, before anything else runs.
+    if let Err(e) = fdscs::cpu::check() {
+        eprintln!("error: {e}");
         return ExitCode::from(3);
     }
     let cli = match Cli::try_parse() {
@@ -127,22 +125,6 @@ impl Signals {
     fn exit_status(&self) -> u8 {
         if self.int.load(Ordering::Relaxed) { 130 } else { 143 }
     }
-}
-
-/// The first SIMD feature the binary was compiled for that the running CPU lacks.
-fn missing_cpu_feature() -> Option<&'static str> {
-    #[cfg(target_arch = "x86_64")]
-    {
-        macro_rules! require {
-            ($($f:tt),*) => {$(
-                if cfg!(target_feature = $f) && !std::arch::is_x86_feature_detected!($f) {
-                    return Some($f);
-                }
-            )*};
-        }
-        require!("sse4.2", "popcnt", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512dq", "avx512vl");
-    }
-    None
 }
 
 fn engine(args: &EngineArgs, kernels: KernelsArg) -> Result<Engine> {

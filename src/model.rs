@@ -75,6 +75,7 @@ pub struct Model {
 impl Model {
     /// Loads `bn600k.npz` from `path`; errors about its contents name the file.
     pub fn load(path: impl AsRef<Path>) -> Result<Model> {
+        crate::cpu::check()?;
         let path = path.as_ref();
         Model::from_tensors(read_npz_file(path)?).map_err(|e| e.in_file(path))
     }

@@ -406,6 +406,8 @@ impl Engine {
     /// (direct 3×3, whole enc0 tiles), so that the fast path's calibrated
     /// weights do not depend on the exact path's kernel choices.
     fn build(model: Model, options: EngineOptions, calibrating: bool) -> Result<Engine> {
+        // A build for newer CPU features than this CPU has: a typed error, not SIGILL later.
+        crate::cpu::check()?;
         let threads = match options.threads {
             Some(0) => {
                 return Err(Error::InvalidArgument("thread count must be at least 1".into()));

@@ -194,7 +194,7 @@ fn status_of(e: &Error) -> fdscs_status {
         | Error::ImageDecode { .. } => FDSCS_ERR_BAD_IMAGE,
         Error::Io { .. } | Error::FileTooLarge { .. } => FDSCS_ERR_IO,
         Error::InvalidArgument(_) => FDSCS_ERR_INVALID_ARGUMENT,
-        Error::GpuNotCompiled | Error::GpuUnavailable(_) => FDSCS_ERR_UNSUPPORTED,
+        Error::GpuNotCompiled | Error::GpuUnavailable(_) | Error::UnsupportedCpu { .. } => FDSCS_ERR_UNSUPPORTED,
         _ => FDSCS_ERR_INTERNAL,
     }
 }
