@@ -94,9 +94,14 @@ fn clap_exit(e: clap::Error) -> ExitCode {
     let text = e.render().to_string();
     let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
     let first = lines.next().unwrap_or("bad arguments").trim_start_matches("error: ").to_string();
-    let tip =
-        text.lines().map(str::trim).find(|l| l.starts_with("tip:")).map(|t| format!(" ({t})")).unwrap_or_default();
-    eprintln!("error: {first}{tip}; see --help");
+    // clap's hints (the possible values, a similar flag) sit on later lines: keep them on this one.
+    let hints: String = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| l.starts_with("tip:") || l.starts_with("[possible values:"))
+        .map(|t| format!(" ({})", t.trim_start_matches('[').trim_end_matches(']')))
+        .collect();
+    eprintln!("error: {first}{hints}; see --help");
     ExitCode::from(2)
 }
 

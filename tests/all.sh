@@ -10,6 +10,20 @@ export FDSCS_SHARED="${FDSCS_SHARED:-$(pwd)/../shared}"
 
 step() { printf '\n== %s\n' "$*"; }
 
+# Every skipped check is logged here by the tests (tests/common/skips.rs) and
+# listed at the end, pass or fail: cargo hides what passing tests print.
+export FDSCS_SKIP_LOG="$(pwd)/target/test-skips.log"
+mkdir -p target && : > "$FDSCS_SKIP_LOG"
+summary() {
+  if [ -s "$FDSCS_SKIP_LOG" ]; then
+    printf '\n== skipped checks (%s):\n' "$(wc -l < "$FDSCS_SKIP_LOG")"
+    sort "$FDSCS_SKIP_LOG" | uniq -c | sed 's/^ *\([0-9]*\) /  [x\1] /'
+  else
+    printf '\n== no check was skipped\n'
+  fi
+}
+trap summary EXIT
+
 step "build: the CLI, libfdscs.so and libfdscs.a (target/release)"
 cargo build --release --workspace
 

@@ -353,7 +353,7 @@ fn a_reader_that_goes_away_ends_the_output_quietly() {
 fn a_failing_stdout_is_a_one_line_error() {
     // /dev/full takes every write with ENOSPC (Linux).
     let Ok(full) = std::fs::OpenOptions::new().write(true).open("/dev/full") else {
-        eprintln!("no /dev/full here: nothing to check");
+        skip_because("no /dev/full here: a failing stdout cannot be made");
         return;
     };
     let o = fdscs().arg("--version").stdout(full).output().unwrap();

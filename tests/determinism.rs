@@ -10,7 +10,7 @@ use fdscs::{Engine, EngineOptions};
 fn results_are_bitwise_identical_for_1_2_and_3_threads() {
     let Some(model) = model() else { return };
     for case in ["synth_37x261", "motorcycle"] {
-        let Some(dir) = golden_case(case) else { return };
+        let Some(dir) = golden_case(case) else { continue };
         let (l, r) = pair(&dir);
         let mut results = Vec::new();
         for threads in [1, 2, 3] {
@@ -30,7 +30,7 @@ fn probing_does_not_change_the_result() {
     // streams bands of rows. Both must give the same bits.
     let Some(model) = model() else { return };
     for case in ["synth_61x285", "motorcycle"] {
-        let Some(dir) = golden_case(case) else { return };
+        let Some(dir) = golden_case(case) else { continue };
         let (l, r) = pair(&dir);
         let mut engine = Engine::new(model.clone()).unwrap();
         let plain = engine.infer(&l.view(), &r.view()).unwrap();

@@ -17,7 +17,7 @@ use std::process::Command;
 fn amx() -> bool {
     let ok = fdscs_kernels::amx::available();
     if !ok {
-        eprintln!("no AMX here: the fast path's tiles cannot run (the emulation is tested instead)");
+        skip_cpu_feature("AMX", cpu_has_amx(), "the fast path's tiles cannot run (the emulation is tested instead)");
     }
     ok
 }
@@ -112,7 +112,7 @@ fn fast_path_is_bitwise_independent_of_threads_and_probing() {
     }
     // min_32x32: maps so narrow that the up paths' staged links fall back to fp32 rows.
     for case in ["synth_37x261", "synth_61x285", "min_32x32"] {
-        let Some(dir) = golden_case(case) else { return };
+        let Some(dir) = golden_case(case) else { continue };
         let (l, r) = pair(&dir);
         let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
         let runs: Vec<Vec<u32>> = [1, 2, 3]
@@ -219,7 +219,7 @@ fn fast_falls_back_to_fp32_without_amx() {
         .arg(&weights)
         .output()
         .unwrap();
-    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("exact or fast"));
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("possible values: exact, fast"));
 }
 
 /// Tiny and odd sizes (the U-Net's coarsest levels are 1–2 pixels wide, bands
@@ -237,7 +237,7 @@ fn fast_path_tracks_fp32_on_tiny_and_odd_sizes() {
     let mut fast = engine(&model, Precision::Fast, KernelSet::Simd, 2);
     let mut exact = Engine::new(model.clone()).unwrap();
     for case in ["min_32x32", "narrow_40x101", "synth_37x261"] {
-        let Some(dir) = golden_case(case) else { return };
+        let Some(dir) = golden_case(case) else { continue };
         let (l, r) = pair(&dir);
         let (f, e) = (fast.infer(&l.view(), &r.view()).unwrap(), exact.infer(&l.view(), &r.view()).unwrap());
         assert!(f.iter().all(|v| v.is_finite() && *v >= 0.0), "{case}: non-finite fast output");

@@ -64,7 +64,7 @@ fn f32_of<'a>(seen: &'a HashMap<String, Captured>, name: &str) -> &'a [f32] {
 #[test]
 fn preprocessing_and_census_are_bit_exact() {
     for case in DETAILED {
-        let Some(dir) = golden_case(case) else { return };
+        let Some(dir) = golden_case(case) else { continue };
         let (_, seen) = run_case(&dir, KernelSet::Simd);
         for name in ["lrl", "yuv_l", "yuv_r"] {
             let golden = golden_f32(&dir, name);
@@ -106,7 +106,7 @@ fn cost_volume_of(dir: &Path, simd: bool) -> Vec<f32> {
 #[test]
 fn cost_volume_is_bit_exact() {
     for case in DETAILED {
-        let Some(dir) = golden_case(case) else { return };
+        let Some(dir) = golden_case(case) else { continue };
         let golden = golden_f32(&dir, "cv");
         for simd in [true, false] {
             let ours = cost_volume_of(&dir, simd);
@@ -120,7 +120,7 @@ fn cost_volume_is_bit_exact() {
 fn signature_layers_match() {
     let Some(model) = model() else { return };
     for case in DETAILED {
-        let Some(dir) = golden_case(case) else { return };
+        let Some(dir) = golden_case(case) else { continue };
         let mut input = golden_f32(&dir, "cv");
         let pixels = input.len() / FEATURES;
         for name in ["enc0", "enc1", "enc2", "enc3"] {
@@ -147,7 +147,7 @@ fn tolerance(name: &str) -> f32 {
 #[test]
 fn network_tensors_match() {
     for case in DETAILED {
-        let Some(dir) = golden_case(case) else { return };
+        let Some(dir) = golden_case(case) else { continue };
         let (_, seen) = run_case(&dir, KernelSet::Simd);
         let mut names: Vec<String> =
             vec!["enc3".into(), "cenc".into(), "cenc1".into(), "cenc2".into(), "unet_in_padded".into()];
@@ -191,7 +191,7 @@ fn network_tensors_match() {
 #[test]
 fn final_upsampling_matches_golden() {
     for case in DETAILED {
-        let Some(dir) = golden_case(case) else { return };
+        let Some(dir) = golden_case(case) else { continue };
         let half = read_npy(&dir.join("out_half.npy"));
         let (h, w) = (half.shape[0], half.shape[1]);
         let half = half.f32();
@@ -223,7 +223,7 @@ fn assert_disparity_close(case: &str, ours: &[f32], golden: &[f32]) {
 #[test]
 fn disparity_matches_on_every_case() {
     for case in ALL {
-        let Some(dir) = golden_case(case) else { return };
+        let Some(dir) = golden_case(case) else { continue };
         let (disp, seen) = run_case(&dir, KernelSet::Simd);
         let err = max_abs_error(f32_of(&seen, "out_half"), &golden_f32(&dir, "out_half"));
         assert!(err <= 0.02, "{case}: out_half max |Δ| {err} px");
@@ -239,7 +239,7 @@ fn disparity_matches_on_every_case() {
 #[test]
 fn reference_kernels_match_on_small_cases() {
     for case in ["min_32x32", "narrow_40x101", "synth_37x261"] {
-        let Some(dir) = golden_case(case) else { return };
+        let Some(dir) = golden_case(case) else { continue };
         let (disp, seen) = run_case(&dir, KernelSet::Reference);
         let err = max_abs_error(f32_of(&seen, "out_half"), &golden_f32(&dir, "out_half"));
         assert!(err <= 0.02, "{case}: reference out_half max |Δ| {err} px");

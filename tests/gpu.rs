@@ -22,7 +22,7 @@ fn gpu() -> Option<&'static Gpu> {
         }
         Err(e) if in_ci() => panic!("no GPU adapter under CI (is mesa-vulkan-drivers installed?): {e}"),
         Err(e) => {
-            eprintln!("SKIPPED: no GPU adapter: {e}");
+            skip_because(&format!("no GPU adapter: {e}"));
             None
         }
     })

@@ -9,9 +9,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-fn in_ci() -> bool {
-    std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
-}
+#[path = "../../tests/common/skips.rs"]
+mod skips;
+use skips::{in_ci, skip_missing};
 
 fn shared_dir() -> PathBuf {
     std::env::var_os("FDSCS_SHARED")
@@ -36,8 +36,7 @@ fn weights() -> Option<PathBuf> {
     if path.exists() {
         return Some(path);
     }
-    assert!(!in_ci(), "required test file missing under CI: {}", path.display());
-    println!("SKIPPED: {} not found (set FDSCS_SHARED)", path.display());
+    skip_missing(&path.display().to_string());
     None
 }
 
@@ -108,8 +107,7 @@ fn shared_pairs(dir: &Path, crop: Option<(u32, u32)>) -> Vec<(String, PathBuf, P
     let mut pairs = Vec::new();
     for set in ["kitti2015", "kitti2012", "middlebury2001", "middlebury2003", "middlebury2014"] {
         let Ok(entries) = std::fs::read_dir(data.join(set)) else {
-            assert!(!in_ci(), "shared pairs missing under CI: {}", data.join(set).display());
-            println!("SKIPPED: {} not found", data.join(set).display());
+            skip_missing(&data.join(set).display().to_string());
             continue;
         };
         let mut ids: Vec<PathBuf> =
@@ -174,8 +172,7 @@ fn example_links_statically_too() {
     let dir = temp_dir("static");
     let kitti = shared_dir().join("data/middlebury2001/tsukuba");
     if !kitti.exists() {
-        assert!(!in_ci(), "the tsukuba pair is missing under CI");
-        println!("SKIPPED: {} not found", kitti.display());
+        skip_missing(&kitti.display().to_string());
         return;
     }
     let (l, r) = (dir.join("l.ppm"), dir.join("r.ppm"));
@@ -216,10 +213,10 @@ fn example_fails_with_the_library_message() {
     let exe = dir.join("stereo");
     compile(&repo().join("examples/c/stereo.c"), &exe, &[]);
     let kitti = shared_dir().join("data/kitti2015/000000");
-    let Some(kitti) = Some(kitti).filter(|k| k.exists() || in_ci()) else {
-        println!("SKIPPED: the KITTI pair is missing");
+    if !kitti.exists() {
+        skip_missing(&kitti.display().to_string());
         return;
-    };
+    }
     let (l, r, small) = (dir.join("l.ppm"), dir.join("r.ppm"), dir.join("small.ppm"));
     ppm_of(&kitti.join("left.png"), &l, Some((200, 100)));
     ppm_of(&kitti.join("right.png"), &r, Some((200, 100)));
@@ -259,8 +256,7 @@ fn api_checks(sanitize: bool) {
     let dir = temp_dir(if sanitize { "api-asan" } else { "api" });
     let kitti = shared_dir().join("data/kitti2015/000000");
     if !kitti.exists() {
-        assert!(!in_ci(), "the KITTI pair is missing under CI");
-        println!("SKIPPED: {} not found", kitti.display());
+        skip_missing(&kitti.display().to_string());
         return;
     }
     let (l, r) = (dir.join("l.ppm"), dir.join("r.ppm"));

@@ -42,10 +42,13 @@ fn tiled(rng: &mut Rng, k: usize, cin: usize, cout: usize, exact: bool) -> ConvW
     w
 }
 
+#[path = "../../tests/common/skips.rs"]
+mod skips;
+
 fn amx() -> bool {
     let ok = fdscs_kernels::amx::available();
     if !ok {
-        eprintln!("no AMX on this CPU/kernel: the fast-path kernels cannot run here");
+        skips::skip_cpu_feature("AMX", skips::cpu_has_amx(), "the fast-path kernels cannot run here");
     }
     ok
 }

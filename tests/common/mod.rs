@@ -4,6 +4,10 @@
 use fdscs::Model;
 use std::path::{Path, PathBuf};
 
+#[path = "skips.rs"]
+mod skips;
+pub use skips::*;
+
 /// `$FDSCS_SHARED`, else `../shared` beside the repository.
 pub fn shared_dir() -> PathBuf {
     std::env::var_os("FDSCS_SHARED")
@@ -11,20 +15,12 @@ pub fn shared_dir() -> PathBuf {
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared"))
 }
 
-/// True under CI, where a missing golden or weights file must fail, never skip.
-pub fn in_ci() -> bool {
-    std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
-}
-
 /// `Some(path)` if it exists; otherwise panics under CI and prints a visible skip elsewhere.
 pub fn require(path: PathBuf) -> Option<PathBuf> {
     if path.exists() {
         return Some(path);
     }
-    if in_ci() {
-        panic!("required test file missing under CI: {}", path.display());
-    }
-    eprintln!("SKIPPED: {} not found (set FDSCS_SHARED)", path.display());
+    skip_missing(&path.display().to_string());
     None
 }
 
