@@ -36,25 +36,28 @@ impl Camera {
     /// baseline is `(P_rect_02[3] − P_rect_03[3]) / f` (the colour cameras 2 and 3).
     pub fn from_kitti_calib(path: &Path) -> Result<Camera> {
         let text = crate::files::read_text(path)?;
-        let bad = |why: &str| Error::InvalidArgument(format!("{}: {why}", path.display()));
-        let row = |key: &str| -> Result<Vec<f64>> {
-            let line =
-                text.lines().find(|l| l.starts_with(&format!("{key}:"))).ok_or_else(|| bad(&format!("no {key}")))?;
+        Camera::parse_kitti_calib(&text).map_err(|why| Error::InvalidArgument(format!("{}: {why}", path.display())))
+    }
+
+    /// [`Camera::from_kitti_calib`] on the file's text (the fuzzed entry point).
+    pub fn parse_kitti_calib(text: &str) -> std::result::Result<Camera, String> {
+        let row = |key: &str| -> std::result::Result<Vec<f64>, String> {
+            let line = text.lines().find(|l| l.starts_with(&format!("{key}:"))).ok_or_else(|| format!("no {key}"))?;
             let values: Vec<f64> = line[key.len() + 1..]
                 .split_whitespace()
                 .map(str::parse)
                 .collect::<std::result::Result<_, _>>()
-                .map_err(|_| bad(&format!("{key} is not numeric")))?;
+                .map_err(|_| format!("{key} is not numeric"))?;
             if values.len() != 12 {
-                return Err(bad(&format!("{key} needs 12 values")));
+                return Err(format!("{key} needs 12 values"));
             }
             Ok(values)
         };
         let (p2, p3) = (row("P_rect_02")?, row("P_rect_03")?);
         let focal = p2[0];
         let camera = Camera { focal, baseline: (p2[3] - p3[3]) / focal, cx: p2[2], cy: p2[6] };
-        if !(camera.focal > 0.0 && camera.baseline > 0.0) {
-            return Err(bad("focal length and baseline must be positive"));
+        if !(camera.focal.is_finite() && camera.focal > 0.0 && camera.baseline.is_finite() && camera.baseline > 0.0) {
+            return Err("focal length and baseline must be positive".into());
         }
         Ok(camera)
     }

@@ -35,35 +35,36 @@ pub fn load_rgb(path: &Path) -> Result<RgbImage> {
 /// As [`load_rgb`], refusing images of more than `max_pixels` pixels from their
 /// header, before any pixel memory is allocated.
 pub fn load_rgb_limited(path: &Path, max_pixels: usize) -> Result<RgbImage> {
-    let decode_err = |reason: String| Error::ImageDecode { path: path.to_path_buf(), reason };
     if path.is_dir() {
-        return Err(decode_err("is a directory, not an image file".into()));
+        return Err(Error::ImageDecode {
+            path: path.to_path_buf(),
+            reason: "is a directory, not an image file".into(),
+        });
     }
     // The whole file, read through a bound (a device or FIFO has no size to trust).
     let bytes = crate::files::read_bounded(path, crate::files::max_image_file_bytes(max_pixels))?;
-    let reader = image::ImageReader::new(std::io::Cursor::new(&bytes[..]));
-    let mut reader = reader.with_guessed_format().map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
-    if reader.format().is_none() {
-        return Err(decode_err("not a PNG or JPEG file".into()));
-    }
-    let mut limits = image::Limits::default();
-    limits.max_image_width = Some(MAX_DECODE_SIDE);
-    limits.max_image_height = Some(MAX_DECODE_SIDE);
-    // 8 bytes a pixel covers 16-bit RGBA, the widest format decoded.
-    limits.max_alloc = Some((max_pixels as u64).saturating_mul(8).saturating_add(1 << 20));
-    reader.limits(limits);
-    let header = image::ImageReader::new(std::io::Cursor::new(&bytes[..]))
+    rgb_from_bytes(&bytes, max_pixels, path)
+}
+
+/// [`load_rgb_limited`] on a file's bytes (the fuzzed entry point); `path`
+/// names the image in errors and notices.
+pub fn rgb_from_bytes(bytes: &[u8], max_pixels: usize, path: &Path) -> Result<RgbImage> {
+    let decode_err = |reason: String| Error::ImageDecode { path: path.to_path_buf(), reason };
+    let header = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    if header.format().is_none() {
+        return Err(decode_err("not a PNG or JPEG file".into()));
+    }
     let (width, height) = header.into_dimensions().map_err(|e| decode_err(e.to_string()))?;
     let (width, height) = (width as usize, height as usize);
     if width.saturating_mul(height) > max_pixels {
         return Err(Error::ImageTooLarge { width, height, limit: max_pixels }.in_file(path));
     }
-    let img = reader.decode().map_err(|e| decode_err(e.to_string()))?;
+    let img = decode_bytes(bytes, max_pixels).map_err(decode_err)?;
     let name = path.display();
     let mut notices = Vec::new();
-    if is_palette_png(&bytes) {
+    if is_palette_png(bytes) {
         notices.push(format!("{name}: palette image expanded to RGB"));
     }
     use image::DynamicImage as D;
@@ -123,28 +124,29 @@ pub const MAX_TRUTH_PIXELS: usize = 64 << 20;
 /// Decodes any image file read through a byte bound, with the decoder's
 /// allocation limited to `max_pixels` 16-bit RGBA pixels.
 pub(crate) fn decode_image(path: &Path, max_pixels: usize) -> Result<image::DynamicImage> {
-    let decode_err = |reason: String| Error::ImageDecode { path: path.to_path_buf(), reason };
     let bytes = crate::files::read_bounded(path, crate::files::max_image_file_bytes(max_pixels))?;
-    let mut reader = image::ImageReader::new(std::io::Cursor::new(&bytes[..]))
-        .with_guessed_format()
-        .map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    decode_bytes(&bytes, max_pixels).map_err(|reason| Error::ImageDecode { path: path.to_path_buf(), reason })
+}
+
+/// Decodes an image in memory, the decoder's allocation limited to
+/// `max_pixels` 16-bit RGBA pixels and each side to [`MAX_DECODE_SIDE`].
+fn decode_bytes(bytes: &[u8], max_pixels: usize) -> std::result::Result<image::DynamicImage, String> {
+    let mut reader =
+        image::ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format().map_err(|e| e.to_string())?;
     if reader.format().is_none() {
-        return Err(decode_err("not an image file".into()));
+        return Err("not an image file".into());
     }
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_DECODE_SIDE);
     limits.max_image_height = Some(MAX_DECODE_SIDE);
     limits.max_alloc = Some((max_pixels as u64).saturating_mul(8).saturating_add(1 << 20));
     reader.limits(limits);
-    reader.decode().map_err(|e| decode_err(e.to_string()))
+    reader.decode().map_err(|e| e.to_string())
 }
 
 /// Reads a KITTI 16-bit disparity PNG: `v / 256`, 0 → NaN (no ground truth).
 pub fn read_kitti_png(path: &Path) -> Result<(Vec<f32>, usize, usize)> {
-    let img = decode_image(path, MAX_TRUTH_PIXELS)?;
-    let gray = img.to_luma16();
-    let (w, h) = (gray.width() as usize, gray.height() as usize);
-    Ok((gray.into_raw().into_iter().map(|v| if v == 0 { f32::NAN } else { v as f32 / 256.0 }).collect(), w, h))
+    Ok(kitti_values(decode_image(path, MAX_TRUTH_PIXELS)?))
 }
 
 /// Writes a Middlebury PFM: `Pf`, size, scale −1 (little endian), rows bottom to top.
@@ -161,9 +163,14 @@ pub fn write_pfm(path: &Path, disp: &[f32], width: usize, height: usize) -> Resu
 
 /// Reads a single-channel PFM (either endianness) into top-to-bottom rows.
 pub fn read_pfm(path: &Path) -> Result<(Vec<f32>, usize, usize)> {
-    let bad = |reason: &str| Error::ImageDecode { path: path.to_path_buf(), reason: reason.into() };
     let limit = (MAX_TRUTH_PIXELS as u64) * 4 + 4096;
     let bytes = crate::files::read_bounded(path, limit)?;
+    parse_pfm(&bytes).map_err(|reason| Error::ImageDecode { path: path.to_path_buf(), reason })
+}
+
+/// [`read_pfm`] on the file's bytes (the fuzzed entry point).
+pub fn parse_pfm(bytes: &[u8]) -> std::result::Result<(Vec<f32>, usize, usize), String> {
+    let bad = |reason: &str| reason.to_string();
     let mut fields = Vec::new();
     let mut at = 0;
     while fields.len() < 4 {
@@ -186,24 +193,35 @@ pub fn read_pfm(path: &Path) -> Result<(Vec<f32>, usize, usize)> {
     let (w, h): (usize, usize) =
         (fields[1].parse().map_err(|_| bad("bad width"))?, fields[2].parse().map_err(|_| bad("bad height"))?);
     let scale: f32 = fields[3].parse().map_err(|_| bad("bad scale"))?;
+    if !(scale.is_finite() && scale != 0.0) {
+        return Err(bad("bad scale"));
+    }
     let data = bytes.get(at..).ok_or_else(|| bad("no data"))?;
     if w.checked_mul(h).and_then(|n| n.checked_mul(4)) != Some(data.len()) {
         return Err(bad("data size does not match the header"));
     }
-    let mut rows: Vec<f32> = data
-        .chunks_exact(4)
-        .map(|c| {
+    let mut rows = Vec::with_capacity(w * h);
+    // Bottom-to-top on disk.
+    for row in data.chunks_exact(4 * w.max(1)).rev() {
+        rows.extend(row.chunks_exact(4).map(|c| {
             let b: [u8; 4] = c.try_into().expect("4 bytes");
             if scale < 0.0 { f32::from_le_bytes(b) } else { f32::from_be_bytes(b) }
-        })
-        .collect();
-    // Bottom-to-top on disk.
-    let mut flipped = Vec::with_capacity(rows.len());
-    for row in rows.chunks_exact(w.max(1)).rev() {
-        flipped.extend_from_slice(row);
+        }));
     }
-    rows = flipped;
     Ok((rows, w, h))
+}
+
+/// Decodes a KITTI 16-bit disparity PNG from memory (the fuzzed entry point of
+/// [`read_kitti_png`]).
+pub fn parse_kitti_png(bytes: &[u8]) -> std::result::Result<(Vec<f32>, usize, usize), String> {
+    let img = decode_bytes(bytes, MAX_TRUTH_PIXELS)?;
+    Ok(kitti_values(img))
+}
+
+fn kitti_values(img: image::DynamicImage) -> (Vec<f32>, usize, usize) {
+    let gray = img.to_luma16();
+    let (w, h) = (gray.width() as usize, gray.height() as usize);
+    (gray.into_raw().into_iter().map(|v| if v == 0 { f32::NAN } else { v as f32 / 256.0 }).collect(), w, h)
 }
 
 /// The KITTI devkit's disparity colour map (`disp_to_color`): eight control colours

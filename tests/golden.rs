@@ -10,12 +10,17 @@
 //!   with the exact path's Winograd F(4, 3) one (its transforms round a little
 //!   more: `docs/kernels.md`). The bounds are 1e-5 through the context layers and
 //!   2e-4 in the U-Net, leaving headroom for other SIMD widths;
-//! - half-res disparity `out_half`: max |Δ| ≤ 0.02 px;
+//! - half-res disparity `out_half`: max |Δ| ≤ 0.01 px, the figure README publishes
+//!   ([`PUBLISHED_HALF_RES_PX`]; 0.0098 px is the largest seen, on synth_375x1242,
+//!   with both AVX-512 and AVX2 builds);
 //! - final `disp`: 99.9th percentile |Δ| ≤ 0.002 px, and every pixel within 0.02 px
 //!   except where SPEC §8's nearest/bilinear choice flipped (those move by ~1 px):
 //!   at most 0.001 % of pixels, at least one allowed.
 
 mod common;
+
+/// README: "matching the authors' trained model to within 0.01 px at half resolution".
+const PUBLISHED_HALF_RES_PX: f32 = 0.01;
 
 use common::*;
 use fdscs::{Engine, EngineOptions, KernelSet, Probe};
@@ -184,7 +189,7 @@ fn network_tensors_match() {
             assert!(err <= 2e-4, "{case}/u1u3_{level}: relative error {err:e}");
         }
         let err = max_abs_error(f32_of(&seen, "out_half"), &golden_f32(&dir, "out_half"));
-        assert!(err <= 0.02, "{case}/out_half: max |Δ| {err} px");
+        assert!(err <= PUBLISHED_HALF_RES_PX, "{case}/out_half: max |Δ| {err} px");
     }
 }
 
@@ -226,7 +231,7 @@ fn disparity_matches_on_every_case() {
         let Some(dir) = golden_case(case) else { continue };
         let (disp, seen) = run_case(&dir, KernelSet::Simd);
         let err = max_abs_error(f32_of(&seen, "out_half"), &golden_f32(&dir, "out_half"));
-        assert!(err <= 0.02, "{case}: out_half max |Δ| {err} px");
+        assert!(err <= PUBLISHED_HALF_RES_PX, "{case}: out_half max |Δ| {err} px");
         let golden = golden_f32(&dir, "disp");
         eprintln!(
             "{case}: out_half max |Δ| {err:.5} px, disp p99.9 |Δ| {:.6} px",
@@ -242,7 +247,7 @@ fn reference_kernels_match_on_small_cases() {
         let Some(dir) = golden_case(case) else { continue };
         let (disp, seen) = run_case(&dir, KernelSet::Reference);
         let err = max_abs_error(f32_of(&seen, "out_half"), &golden_f32(&dir, "out_half"));
-        assert!(err <= 0.02, "{case}: reference out_half max |Δ| {err} px");
+        assert!(err <= PUBLISHED_HALF_RES_PX, "{case}: reference out_half max |Δ| {err} px");
         assert_disparity_close(case, &disp, &golden_f32(&dir, "disp"));
     }
 }

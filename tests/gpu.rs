@@ -1,5 +1,6 @@
-//! The wgpu backend: each shader against its CPU reference kernel on random
-//! shapes, and the whole pipeline against the golden files. Needs
+//! The wgpu backend: each shader against its CPU reference kernel on fixed
+//! edge shapes and (proptest) random ragged ones, and the whole pipeline against
+//! the golden files within the figure README publishes. Needs
 //! `--features wgpu`. Without an adapter the tests fail under CI (which installs
 //! Mesa's lavapipe) and skip with a visible message elsewhere.
 #![cfg(feature = "wgpu")]
@@ -214,7 +215,11 @@ fn layout_shaders_match_the_references() {
     }
 }
 
-/// GPU tolerances: half-res max |Δ| ≤ 0.05 px; final p99.9 ≤ 0.005 px and at most
+/// README: the GPU backend "matches the golden files within 0.0086 px at half
+/// resolution" (largest seen: 0.00854 px, synth_375x1242 on lavapipe).
+const PUBLISHED_GPU_HALF_RES_PX: f32 = 0.0086;
+
+/// GPU tolerances: half-res max |Δ| ≤ [`PUBLISHED_GPU_HALF_RES_PX`]; final p99.9 ≤ 0.005 px and at most
 /// 0.001 % of pixels (at least one) off by more than 0.05 px (nearest/bilinear flips).
 fn assert_gpu_close(case: &str, disp: &[f32], golden: &[f32]) {
     let p999 = quantile_abs_error(disp, golden, 0.999);
@@ -245,7 +250,7 @@ fn the_gpu_pipeline_matches_the_golden_files() {
         let half = engine.read_half_res().unwrap();
         let err = max_abs_error(&half, &golden_f32(&dir, "out_half"));
         eprintln!("{case}: GPU out_half max |Δ| {err:.5} px");
-        assert!(err <= 0.05, "{case}: out_half max |Δ| {err}");
+        assert!(err <= PUBLISHED_GPU_HALF_RES_PX, "{case}: out_half max |Δ| {err}");
         assert_gpu_close(case, &disp, &golden_f32(&dir, "disp"));
     }
 }
@@ -281,4 +286,72 @@ fn gpu_backend_through_the_engine_and_cli_reproduces_the_cpu_on_a_real_pair() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (cli, _, _) = fdscs::io::read_pfm(&out).unwrap();
     assert_eq!(cli, gpu, "CLI and library GPU runs agree");
+}
+
+fn gpu_cases() -> u32 {
+    std::env::var("FDSCS_GPU_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(48)
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig {
+        cases: gpu_cases(),
+        failure_persistence: None,
+        ..proptest::prelude::ProptestConfig::default()
+    })]
+
+    /// Every compute shader against its CPU reference on random ragged shapes and
+    /// channel counts (`FDSCS_GPU_CASES`, default 48); exact
+    /// quarter-valued data must match bit for bit, random floats within 1e-5.
+    #[test]
+    fn shaders_match_the_references_on_random_shapes(
+        h in 1usize..20, w in 1usize..36, ca in 1usize..33, cb in 0usize..33, cout in 1usize..49,
+        exact in proptest::prelude::any::<bool>(), seed in proptest::prelude::any::<u64>(),
+    ) {
+        let Some(g) = gpu() else { return Ok(()) };
+        let mut r = Rng(seed);
+        let draw = |r: &mut Rng, n: usize| if exact { r.quarters(n) } else { r.floats(n) };
+        let tol = if exact { 0.0 } else { 1e-5 };
+        // 3×3 on the concatenation [a, b].
+        let wts = ConvWeights::new(3, 3, ca + cb, cout, &draw(&mut r, 9 * (ca + cb) * cout), &draw(&mut r, cout));
+        let (a, b) = (draw(&mut r, h * w * ca), draw(&mut r, h * w * cb));
+        let mut cpu = vec![0.0; h * w * cout];
+        conv3x3::conv3x3_reference(Concat::pair(&a, ca, &b, cb), h, w, &wts, Epilogue::Relu, &mut cpu, 0);
+        let b_or_dummy = if cb == 0 { vec![0.0f32; 4] } else { b.clone() };
+        let params = [h as u32, w as u32, ca as u32, cb as u32, cout as u32];
+        let inputs: [&[u8]; 4] = [bytes(&a), bytes(&b_or_dummy), bytes(&wts.hwio), bytes(&wts.bias2)];
+        let out = floats(g.run_once(Shader::Conv3x3, &params, (h * w * cout) as u32, &inputs, h * w * cout).unwrap());
+        assert_close(&out, &cpu, tol, &format!("conv3x3 {h}x{w} {ca}+{cb}->{cout}"));
+        // 1×1, the epilogue drawn too.
+        let cin = ca + cb;
+        let wts = ConvWeights::new(1, 1, cin, cout, &draw(&mut r, cin * cout), &draw(&mut r, cout));
+        let x = draw(&mut r, h * w * cin);
+        let (code, epi) = [(0u32, Epilogue::Relu), (1, Epilogue::Linear), (2, Epilogue::ReluAfterOffset(128.0))]
+            [(seed % 3) as usize];
+        let mut cpu = vec![0.0; h * w * cout];
+        conv1x1::conv1x1_reference(&x, h * w, &wts, epi, &mut cpu);
+        let params = [(h * w) as u32, cin as u32, cout as u32, 0, 0, code, 128f32.to_bits()];
+        let inputs: [&[u8]; 3] = [bytes(&x), bytes(&wts.hwio), bytes(&wts.bias2)];
+        let out = floats(g.run_once(Shader::Conv1x1, &params, (h * w * cout) as u32, &inputs, h * w * cout).unwrap());
+        assert_close(&out, &cpu, tol, &format!("conv1x1 {h}x{w} {cin}->{cout}"));
+        // Max-pooling of a 2h × 2w map of `ca` channels, and the census of an h × w YUV map.
+        let x = r.floats(4 * h * w * ca);
+        let mut cpu = vec![0.0; h * w * ca];
+        pool::maxpool2x2_reference(&x, 2 * h, 2 * w, ca, &mut cpu);
+        let params = [2 * h as u32, 2 * w as u32, ca as u32];
+        let out = floats(g.run_once(Shader::Maxpool, &params, cpu.len() as u32, &[bytes(&x)], cpu.len()).unwrap());
+        assert_eq!(out, cpu, "maxpool {}x{} c{}", 2 * h, 2 * w, ca);
+        let yuv = r.floats(h * w * 3);
+        let mut codes = vec![0u32; h * w];
+        census::census_reference(&yuv, h, w, &mut codes);
+        let gpu_codes = g.run_once(Shader::Census, &[h as u32, w as u32], (h * w) as u32, &[bytes(&yuv)], h * w).unwrap();
+        assert_eq!(gpu_codes, codes, "census {h}x{w}");
+        // The final upsampling to a full-resolution size whose half is h × w.
+        let (height, width) = (2 * h - (seed as usize >> 8) % 2, 2 * w - (seed as usize >> 9) % 2);
+        let half: Vec<f32> = (0..h * w).map(|_| (r.next() % 8) as f32 * 0.5).collect();
+        let mut cpu = vec![0.0; height * width];
+        upsample::upsample_select_crop_reference(&half, h, w, height, width, &mut cpu, 0);
+        let params = [h, w, height, width].map(|v| v as u32);
+        let out = floats(g.run_once(Shader::Upsample, &params, cpu.len() as u32, &[bytes(&half)], cpu.len()).unwrap());
+        assert_eq!(out, cpu, "final upsampling {height}x{width}");
+    }
 }

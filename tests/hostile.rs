@@ -12,7 +12,7 @@ use common::*;
 use fdscs::weights::{parse_npy, read_npz};
 use fdscs::{Engine, EngineOptions, Error, Image, Model, Precision};
 use proptest::prelude::*;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 fn cases() -> u32 {
@@ -31,6 +31,29 @@ fn weights_bytes() -> Option<&'static [u8]> {
 fn small_png() -> Option<&'static [u8]> {
     static BYTES: OnceLock<Option<Vec<u8>>> = OnceLock::new();
     BYTES.get_or_init(|| golden_case("min_32x32").map(|d| std::fs::read(d.join("left.png")).unwrap())).as_deref()
+}
+
+/// A 16-bit KITTI-style ground-truth PNG (40×12) and a small JPEG, made once.
+fn small_kitti_png() -> Option<&'static [u8]> {
+    static PNG: OnceLock<Vec<u8>> = OnceLock::new();
+    Some(PNG.get_or_init(|| {
+        let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(40, 12, |x, y| {
+            image::Luma([(x * 997 + y * 131) as u16])
+        });
+        let mut out = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut out, image::ImageFormat::Png).unwrap();
+        out.into_inner()
+    }))
+}
+
+fn small_jpeg() -> Option<&'static [u8]> {
+    static JPEG: OnceLock<Vec<u8>> = OnceLock::new();
+    Some(JPEG.get_or_init(|| {
+        let img = image::RgbImage::from_fn(48, 40, |x, y| image::Rgb([(x * 5) as u8, (y * 6) as u8, (x ^ y) as u8]));
+        let mut out = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut out, image::ImageFormat::Jpeg).unwrap();
+        out.into_inner()
+    }))
 }
 
 fn temp_file(tag: &str) -> PathBuf {
@@ -85,6 +108,45 @@ proptest! {
         npy.extend((0..6).flat_map(|i| (i as f32).to_le_bytes()));
         prop_assert!(parse_npy("w", &npy).is_ok());
         let _ = parse_npy("w", &mutate(&npy, &edits));
+    }
+
+    #[test]
+    fn random_and_mutated_pfms_are_an_error_or_a_map(bytes in prop::collection::vec(any::<u8>(), 0..256),
+                                                     edits in prop::collection::vec((any::<usize>(), any::<u8>(), any::<u8>()), 1..6),
+                                                     w in 0usize..9, h in 0usize..9, big_endian in any::<bool>()) {
+        let _ = fdscs::io::parse_pfm(&bytes);
+        let mut valid = format!("Pf\n{w} {h}\n{}\n", if big_endian { "1.0" } else { "-1.0" }).into_bytes();
+        valid.extend((0..w * h).flat_map(|i| (i as f32).to_le_bytes()));
+        let (d, pw, ph) = fdscs::io::parse_pfm(&valid).unwrap();
+        prop_assert_eq!((d.len(), pw, ph), (w * h, w, h));
+        if let Ok((d, pw, ph)) = fdscs::io::parse_pfm(&mutate(&valid, &edits)) {
+            prop_assert_eq!(d.len(), pw * ph);
+        }
+    }
+
+    #[test]
+    fn random_and_mutated_calibrations_are_an_error_or_a_camera(text in "[ -~\n]{0,300}",
+                                                                edits in prop::collection::vec((any::<usize>(), any::<u8>(), any::<u8>()), 1..6)) {
+        let _ = fdscs::depth::Camera::parse_kitti_calib(&text);
+        let row = |k: &str, t: f64| format!("{k}: 721.5 0 609.6 {t} 0 721.5 172.9 0 0 0 1 0\n");
+        let valid = format!("calib_time: x\n{}{}", row("P_rect_02", 44.9), row("P_rect_03", -339.5));
+        let c = fdscs::depth::Camera::parse_kitti_calib(&valid).unwrap();
+        prop_assert!((c.baseline - 0.5328).abs() < 1e-3);
+        let mutated = String::from_utf8_lossy(&mutate(valid.as_bytes(), &edits)).into_owned();
+        if let Ok(c) = fdscs::depth::Camera::parse_kitti_calib(&mutated) {
+            prop_assert!(c.focal > 0.0 && c.baseline > 0.0 && c.focal.is_finite() && c.baseline.is_finite());
+        }
+    }
+
+    #[test]
+    fn mutated_kitti_pngs_and_jpegs_are_an_error_or_an_image(edits in prop::collection::vec((any::<usize>(), any::<u8>(), any::<u8>()), 1..6)) {
+        let (Some(png16), Some(jpeg)) = (small_kitti_png(), small_jpeg()) else { return Ok(()) };
+        if let Ok((d, w, h)) = fdscs::io::parse_kitti_png(&mutate(png16, &edits)) {
+            prop_assert_eq!(d.len(), w * h);
+        }
+        if let Ok(img) = fdscs::io::rgb_from_bytes(&mutate(jpeg, &edits), 1 << 20, Path::new("fuzz.jpg")) {
+            prop_assert_eq!(img.rgb.len(), img.width * img.height * 3);
+        }
     }
 
     #[test]
@@ -192,4 +254,38 @@ fn a_png_header_claiming_a_huge_image_is_refused_without_decoding() {
     std::fs::write(&path, &bytes).unwrap();
     let e = fdscs::io::load_rgb(&path).unwrap_err();
     assert!(matches!(e.root(), Error::ImageTooLarge { .. } | Error::ImageDecode { .. }), "{e}");
+}
+
+/// The checked-in corpus (tests/corpus/<parser>/): edge cases and every input
+/// that ever broke a parser, replayed on every run. `valid-*` files must parse;
+/// the others must be an error or a consistent value, never a panic. A crash
+/// found by the proptest targets or `cargo fuzz` (docs/reliability.md) goes here.
+#[test]
+fn the_corpus_replays_through_every_parser() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/corpus");
+    let mut seen = 0;
+    for parser in ["pfm", "calib", "kitti_png", "image"] {
+        let mut files: Vec<PathBuf> =
+            std::fs::read_dir(root.join(parser)).unwrap().map(|e| e.unwrap().path()).collect();
+        files.sort();
+        assert!(!files.is_empty(), "empty corpus for {parser}");
+        for file in files {
+            let bytes = std::fs::read(&file).unwrap();
+            let valid = file.file_name().unwrap().to_string_lossy().starts_with("valid");
+            let ok = match parser {
+                "pfm" => fdscs::io::parse_pfm(&bytes).map(|(d, w, h)| assert_eq!(d.len(), w * h)).is_ok(),
+                "calib" => {
+                    let text = String::from_utf8_lossy(&bytes);
+                    fdscs::depth::Camera::parse_kitti_calib(&text).map(|c| assert!(c.baseline > 0.0)).is_ok()
+                }
+                "kitti_png" => fdscs::io::parse_kitti_png(&bytes).map(|(d, w, h)| assert_eq!(d.len(), w * h)).is_ok(),
+                _ => fdscs::io::rgb_from_bytes(&bytes, 1 << 20, &file)
+                    .map(|i| assert_eq!(i.rgb.len(), i.width * i.height * 3))
+                    .is_ok(),
+            };
+            assert_eq!(ok, valid, "{}: parsed {ok}, expected {valid}", file.display());
+            seen += 1;
+        }
+    }
+    assert!(seen >= 20, "{seen} corpus files");
 }
