@@ -533,7 +533,7 @@ impl Engine {
     /// As [`Engine::infer`], into a caller's `width × height` buffer (no allocation
     /// once the engine has seen this image size).
     pub fn infer_into(&mut self, left: &Image, right: &Image, out: &mut [f32]) -> Result<()> {
-        self.run(left, right, out, None)
+        self.run(left, right, out, None, false)
     }
 
     /// As [`Engine::infer_into`], handing every intermediate tensor to `probe`
@@ -541,10 +541,36 @@ impl Engine {
     /// run as one band with whole-map windows (allocated for the call): the same
     /// kernels and the same arithmetic, so the result equals `infer_into`'s bit for bit.
     pub fn infer_probed(&mut self, left: &Image, right: &Image, out: &mut [f32], probe: &mut ProbeFn) -> Result<()> {
-        self.run(left, right, out, Some(probe))
+        self.run(left, right, out, Some(probe), false)
     }
 
-    fn run(&mut self, left: &Image, right: &Image, out: &mut [f32], probe: Option<&mut ProbeFn>) -> Result<()> {
+    /// As [`Engine::infer_into`] — the production path itself, in bands with
+    /// carried rows — handing `probe` the tensors that path holds whole (the
+    /// inputs, census codes, signature `enc3`, context `cenc2`, every U-Net
+    /// level's skip, pooled input and output, `out_half`), so tests can check
+    /// the streamed stages against the golden files and against
+    /// [`Engine::infer_probed`]. Exact precision, CPU backend only.
+    pub fn infer_probed_streamed(
+        &mut self,
+        left: &Image,
+        right: &Image,
+        out: &mut [f32],
+        probe: &mut ProbeFn,
+    ) -> Result<()> {
+        if self.precision != Precision::Exact {
+            return Err(Error::InvalidArgument("streamed probing runs on the exact precision only".into()));
+        }
+        self.run(left, right, out, Some(probe), true)
+    }
+
+    fn run(
+        &mut self,
+        left: &Image,
+        right: &Image,
+        out: &mut [f32],
+        probe: Option<&mut ProbeFn>,
+        streamed_probe: bool,
+    ) -> Result<()> {
         validate_pair(left, right, self.max_pixels)?;
         if out.len() != left.width * left.height {
             return Err(Error::BadPixelBuffer { expected: left.width * left.height, found: out.len() });
@@ -566,7 +592,7 @@ impl Engine {
         self.profile.clear();
         let Engine { pool, model, kernels, profile, .. } = self;
         let tuning = Tuning::of(self.precision);
-        let mut run = Frame { model, kernels, tuning, profile, probe };
+        let mut run = Frame { model, kernels, tuning, profile, probe, streamed_probe };
         pool.install(|| run.frame(&mut ws, left, right, out));
         if !reuse && self.precision == Precision::Fast {
             // The fast kernels' per-thread bf16 staging grew during this first
@@ -585,6 +611,9 @@ struct Frame<'a, 'p> {
     tuning: Tuning,
     profile: &'a mut Vec<StageTime>,
     probe: Option<&'a mut ProbeFn<'p>>,
+    /// The probe sees only the maps the production path holds whole, and the
+    /// path is the production one (bands, links): [`Engine::infer_probed_streamed`].
+    streamed_probe: bool,
 }
 
 /// Tile and band sizes that suit each precision's kernels (the arithmetic of
@@ -622,6 +651,12 @@ impl Frame<'_, '_> {
         self.full_resolution(ws, out);
     }
 
+    /// Probing with whole maps: the streamed chains run as one band so that
+    /// every tensor exists whole (the same arithmetic).
+    fn whole_probe(&self) -> bool {
+        self.probe.is_some() && !self.streamed_probe
+    }
+
     fn probe(&mut self, name: &str, tensor: Probe) {
         if let Some(p) = self.probe.as_mut() {
             p(name, tensor);
@@ -631,7 +666,7 @@ impl Frame<'_, '_> {
     /// Band height of the streamed chains: whole maps while probing (so every
     /// tensor exists whole), else [`CARRIED_BAND_ROWS`].
     fn band_rows(&self) -> usize {
-        if self.probe.is_some() { usize::MAX / 4 } else { CARRIED_BAND_ROWS }
+        if self.whole_probe() { usize::MAX / 4 } else { CARRIED_BAND_ROWS }
     }
 
     fn timed<T>(&mut self, name: &'static str, macs: u64, f: impl FnOnce() -> T) -> T {
@@ -673,7 +708,7 @@ impl Frame<'_, '_> {
     fn signature_in_bf16(&self, ws: &Workspace) -> bool {
         let first_window = BandScratch::first_len(CARRIED_BAND_ROWS, padded_len(ws.w));
         self.kernels.int8_enc0.is_some()
-            && self.probe.is_none()
+            && !self.whole_probe()
             && Link::stages(self.kernels, first_window, ws.w, 32, Some(self.band_rows() + 4))
     }
 
@@ -684,7 +719,7 @@ impl Frame<'_, '_> {
     fn context_in_bf16(&self, ws: &Workspace) -> bool {
         let pw = padded_len(ws.w);
         self.kernels.links.is_some()
-            && self.probe.is_none()
+            && !self.whole_probe()
             && Link::stages(
                 self.kernels,
                 BandScratch::second_len(CARRIED_BAND_ROWS, pw),
@@ -697,7 +732,7 @@ impl Frame<'_, '_> {
     /// Whether skip₅ is stored as bf16 ([`bf16_in_slot`]): on the fast path when
     /// not probing — written so by the head (`unet`), read so by the tail.
     fn skip5_in_bf16(&self) -> bool {
-        self.kernels.links.is_some() && self.probe.is_none()
+        self.kernels.links.is_some() && !self.whole_probe()
     }
 
     /// §4–5: cost volume and the four 1×1 signature layers, fused per tile of a row.
@@ -816,7 +851,7 @@ impl Frame<'_, '_> {
         if let Some(p) = &pooled {
             assert!(rows.is_multiple_of(2) && p.len() == rows / 2 * (row_len / 2), "a pooled map of whole row pairs");
         }
-        if self.probe.is_some() {
+        if self.whole_probe() {
             let mut whole = BandScratch::new(rows, map_width);
             task(0, out, pooled, &mut whole);
             return;
@@ -853,7 +888,7 @@ impl Frame<'_, '_> {
         let [lrl, signature, context] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, ws.plan.context]);
         let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
         let start = Instant::now();
-        let (band_rows, kernels, probing) = (self.band_rows(), self.kernels, self.probe.is_some());
+        let (band_rows, kernels, probing) = (self.band_rows(), self.kernels, self.whole_probe());
         let input = Concat::pair(lrl, 3, signature, 32);
         self.chunked(&ws.band_scratch, context, w * 32, w, |c0, chunk, s| {
             // Walk down this chunk in small bands; cenc (±2 rows) and cenc1 (±1
@@ -894,7 +929,7 @@ impl Frame<'_, '_> {
             }
         });
         self.profile.push(StageTime { name: "context cenc..cenc2", time: start.elapsed(), macs });
-        if self.probe.is_some() {
+        if self.whole_probe() {
             // Recompute the first two layers whole for the probe (tests only).
             let mut a = vec![0.0; h * w * 32];
             let mut b = vec![0.0; h * w * 32];
@@ -902,8 +937,9 @@ impl Frame<'_, '_> {
             k(Concat::single(&a, 32), h, w, layers[1], Epilogue::Relu, &mut b, 0);
             self.probe("cenc", Probe::F32(&a));
             self.probe("cenc1", Probe::F32(&b));
-            self.probe("cenc2", Probe::F32(context));
         }
+        // The context map is whole in production too.
+        self.probe("cenc2", Probe::F32(context));
     }
 
     /// §6–7: the U-Net. Level 5's first half (reflect pad, u1u1_5, u2_5) is
@@ -923,7 +959,7 @@ impl Frame<'_, '_> {
         let [lrl, context, skip5, input4] =
             ws.slabs.regions([ws.plan.lrl, ws.plan.context, ws.plan.skip5, levels[3].input]);
         let (lrl, context): (&[f32], &[f32]) = (lrl, context);
-        let probing = self.probe.is_some();
+        let probing = self.whole_probe();
         let skip5_bf16 = self.skip5_in_bf16();
         let mut padded_probe = Vec::new();
         let start = Instant::now();
@@ -971,8 +1007,8 @@ impl Frame<'_, '_> {
             k(Concat::single(&padded_probe, 35), ph, pw, u1u1, Epilogue::Relu, &mut first, 0);
             self.probe("unet_in_padded", Probe::F32(&padded_probe));
             self.probe("u1u1_5", Probe::F32(&first));
-            self.probe("u2_5", Probe::F32(skip5));
         }
+        self.probe("u2_5", Probe::F32(skip5));
         self.probe(NAMES.pooled[4], Probe::F32(input4));
 
         let scratch = &ws.band_scratch;
@@ -997,7 +1033,7 @@ impl Frame<'_, '_> {
             let coarse = if level == 2 { lower.skip } else { lower.up };
             let [coarse, skip, output] = ws.slabs.regions([coarse, l.skip, l.up]);
             let layers = [NAMES.upsample[level], NAMES.merge[level], NAMES.refine[level]];
-            if self.probe.is_some() {
+            if self.whole_probe() {
                 // The three layers whole, one after the other, for the probes.
                 let mut up = vec![0.0; l.height * l.width * l.channels];
                 self.learned_upsampling(layers[0], coarse, lower.height, lower.width, &mut up);
@@ -1026,6 +1062,7 @@ impl Frame<'_, '_> {
                 path.stream(span, CARRIED_BAND_ROWS, s, Some(chunk), |_, _| {});
             });
             self.profile.push(StageTime { name: NAMES.up_chain[level], time: start.elapsed(), macs });
+            self.probe(layers[2], Probe::F32(output));
         }
     }
 
@@ -1050,7 +1087,7 @@ impl Frame<'_, '_> {
     ) {
         let [first, second] = names.map(|n| self.model.weights(n));
         let kernels = self.kernels;
-        if self.probe.is_some() {
+        if self.whole_probe() {
             let mut whole = vec![0.0; height * width * first.cout];
             self.conv3x3(names[0], src, height, width, &mut whole);
             self.conv3x3(names[1], Concat::single(&whole, first.cout), height, width, out);
@@ -1077,6 +1114,8 @@ impl Frame<'_, '_> {
             }
         });
         self.profile.push(StageTime { name: profile_name, time: start.elapsed(), macs });
+        // The second layer's map (a skip, or a level's output) is whole.
+        self.probe(names[1], Probe::F32(out));
     }
 
     /// 1×1 to 4n channels + depth_to_space, over row bands of the coarse map.
@@ -1119,7 +1158,7 @@ impl Frame<'_, '_> {
             skip: skip5,
             height: ph,
             width: pw,
-            probing: self.probe.is_some(),
+            probing: self.whole_probe(),
             skip_bf16: self.skip5_in_bf16(),
         };
         // The half-res disparity of the refined rows inside the crop; `out_rows`
@@ -1133,7 +1172,7 @@ impl Frame<'_, '_> {
         };
         let start = Instant::now();
         let half = &mut ws.half_disp;
-        if self.probe.is_some() {
+        if self.whole_probe() {
             // One band over the whole padded map, so that every tensor is whole.
             let mut s = BandScratch::new(ph, pw);
             up.stream(Rows { start: 0, end: ph }, usize::MAX / 4, &mut s, None, |rows, refined| {

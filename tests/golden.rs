@@ -251,3 +251,49 @@ fn reference_kernels_match_on_small_cases() {
         assert_disparity_close(case, &disp, &golden_f32(&dir, "disp"));
     }
 }
+
+/// The production path's own tensors: every map it holds whole (`infer_probed_streamed`
+/// runs the bands and carried rows of `infer_into`) equals the whole-map probed run's
+/// bit for bit — so the golden comparisons above, made on the probed run, hold for the
+/// streamed stages too — and its output equals `infer_into`'s. Names that exist only
+/// as bands in production (cenc, cenc1, u1u1_*, u4_*, u1u3_*) are absent from it.
+#[test]
+fn streamed_stages_equal_the_probed_ones_bit_for_bit() {
+    for case in ALL {
+        let Some(dir) = golden_case(case) else { continue };
+        let (probed_out, probed) = run_case(&dir, KernelSet::Simd);
+        let model = model().expect("weights");
+        let (l, r) = pair(&dir);
+        let mut engine =
+            Engine::with_options(model, EngineOptions { threads: Some(2), ..EngineOptions::default() }).unwrap();
+        let mut out = vec![0.0; l.width * l.height];
+        let mut names = Vec::new();
+        let mut mismatched = Vec::new();
+        engine
+            .infer_probed_streamed(&l.view(), &r.view(), &mut out, &mut |name, t| {
+                let same = match (t, probed.get(name)) {
+                    (Probe::F32(s), Some(Captured::F32(v))) => {
+                        s.iter().map(|x| x.to_bits()).eq(v.iter().map(|x| x.to_bits()))
+                    }
+                    (Probe::U32(s), Some(Captured::U32(v))) => s == &v[..],
+                    _ => false,
+                };
+                if !same {
+                    mismatched.push(name.to_string());
+                }
+                names.push(name.to_string());
+            })
+            .unwrap();
+        assert!(mismatched.is_empty(), "{case}: streamed stages differ from the probed ones: {mismatched:?}");
+        for must in ["lrl", "census_l", "enc3", "cenc2", "u2_5", "u2_1", "u1u5_2", "u1u5_4", "out_half"] {
+            assert!(names.iter().any(|n| n == must), "{case}: {must} not probed on the streamed path ({names:?})");
+        }
+        for band_only in ["cenc", "cenc1", "u1u1_5", "u4_5", "u1u3_5"] {
+            assert!(!names.iter().any(|n| n == band_only), "{case}: {band_only} should exist only in bands");
+        }
+        let mut plain = vec![0.0; out.len()];
+        engine.infer_into(&l.view(), &r.view(), &mut plain).unwrap();
+        assert!(out.iter().map(|x| x.to_bits()).eq(plain.iter().map(|x| x.to_bits())), "{case}: output");
+        assert!(out.iter().map(|x| x.to_bits()).eq(probed_out.iter().map(|x| x.to_bits())), "{case}: probed output");
+    }
+}
