@@ -148,7 +148,55 @@ impl fmt::Display for Error {
     }
 }
 
+/// What an error is about, for callers that map errors onto their own codes
+/// (the C status codes, the Python exception classes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ErrorKind {
+    /// No weights file at any place searched.
+    WeightsNotFound,
+    /// A weights file that is not the authors' weights.
+    BadWeights,
+    /// A pair the network cannot take, or an undecodable image.
+    BadImage,
+    /// A file could not be read or is larger than any of its kind.
+    Io,
+    /// A bad option or argument.
+    InvalidArgument,
+    /// Not available in this build or on this machine (GPU, CPU features).
+    Unsupported,
+    /// Anything else (downloads, writes).
+    Other,
+}
+
 impl Error {
+    /// What this error is about (see [`ErrorKind`]), beneath any [`Error::InFile`].
+    pub fn kind(&self) -> ErrorKind {
+        use Error::*;
+        match self.root() {
+            WeightsNotFound { .. } => ErrorKind::WeightsNotFound,
+            CorruptArchive { .. }
+            | CompressedEntry { .. }
+            | MissingTensor { .. }
+            | UnexpectedTensor { .. }
+            | DuplicateTensor { .. }
+            | BadTensorHeader { .. }
+            | WrongDtype { .. }
+            | FortranOrder { .. }
+            | WrongShape { .. }
+            | WrongDataSize { .. }
+            | NonFinite { .. } => ErrorKind::BadWeights,
+            ImageTooSmall { .. }
+            | ImageTooLarge { .. }
+            | SizeMismatch { .. }
+            | BadPixelBuffer { .. }
+            | ImageDecode { .. } => ErrorKind::BadImage,
+            Io { .. } | FileTooLarge { .. } => ErrorKind::Io,
+            InvalidArgument(_) => ErrorKind::InvalidArgument,
+            GpuNotCompiled | GpuUnavailable(_) | UnsupportedCpu { .. } => ErrorKind::Unsupported,
+            _ => ErrorKind::Other,
+        }
+    }
+
     /// The error itself, beneath any [`Error::InFile`] naming its file: what to match on.
     pub fn root(&self) -> &Error {
         match self {

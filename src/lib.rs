@@ -29,7 +29,7 @@ pub mod network;
 pub mod scene;
 pub mod weights;
 
-pub use error::{Error, Result, WEIGHTS_SHA256, WEIGHTS_URL};
+pub use error::{Error, ErrorKind, Result, WEIGHTS_SHA256, WEIGHTS_URL};
 pub use model::{LAYERS, LayerSpec, Model, default_weights_path, locate_weights};
 pub use network::{
     Backend, Engine, EngineOptions, Image, KernelSet, MIN_SIDE, Precision, Probe, StageTime, validate_pair,

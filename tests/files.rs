@@ -193,18 +193,13 @@ fn batch_folder(tag: &str, n: usize) -> Option<(PathBuf, PathBuf, PathBuf, PathB
 fn signal_stops_a_batch_cleanly(signal: &str, status: i32) {
     let Some(w) = weights_path() else { return };
     let Some((_dir, ld, rd, od)) = batch_folder(&format!("signal-{signal}"), 12) else { return };
-    let mut child = fdscs()
-        .args(["run", "--threads", "1", "--left-dir"])
-        .arg(&ld)
-        .arg("--right-dir")
-        .arg(&rd)
-        .arg("--out-dir")
-        .arg(&od)
-        .arg("--weights")
-        .arg(&w)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let batch = |extra: &str| {
+        let mut c = fdscs();
+        c.args(["run", extra, "--left-dir"]).arg(&ld).arg("--right-dir").arg(&rd).arg("--out-dir").arg(&od);
+        c.arg("--weights").arg(&w);
+        c
+    };
+    let mut child = batch("--threads=1").stderr(Stdio::piped()).spawn().unwrap();
     let start = Instant::now();
     while !od.join("000_color.png").exists() {
         assert!(start.elapsed() < Duration::from_secs(120), "no output after two minutes");
@@ -225,17 +220,7 @@ fn signal_stops_a_batch_cleanly(signal: &str, status: i32) {
         assert_eq!((w, h, d.len()), (480, 240, 480 * 240), "{}", p.display());
     }
     // A rerun finishes the folder, skipping what is done.
-    let o = fdscs()
-        .args(["run", "--skip-existing", "--left-dir"])
-        .arg(&ld)
-        .arg("--right-dir")
-        .arg(&rd)
-        .arg("--out-dir")
-        .arg(&od)
-        .arg("--weights")
-        .arg(&w)
-        .output()
-        .unwrap();
+    let o = batch("--skip-existing").output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let done = written.len() / 3;
     assert!(stderr(&o).contains(&format!("{} pairs written", 12 - done)), "{}", stderr(&o));

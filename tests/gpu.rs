@@ -62,6 +62,49 @@ fn assert_close(gpu: &[f32], cpu: &[f32], tol: f32, what: &str) {
     }
 }
 
+fn draw(r: &mut Rng, n: usize, exact: bool) -> Vec<f32> {
+    if exact { r.quarters(n) } else { r.floats(n) }
+}
+
+/// The 3×3 shader on the concatenation [a, b] (`ca` + `cb` → `cout` channels) against the reference.
+fn check_conv3x3(
+    g: &Gpu,
+    r: &mut Rng,
+    (h, w, ca, cb, cout): (usize, usize, usize, usize, usize),
+    exact: bool,
+    tol: f32,
+    epi: Epilogue,
+) {
+    let wts = ConvWeights::new(3, 3, ca + cb, cout, &draw(r, 9 * (ca + cb) * cout, exact), &draw(r, cout, exact));
+    let (a, b) = (draw(r, h * w * ca, exact), draw(r, h * w * cb, exact));
+    let mut cpu = vec![0.0; h * w * cout];
+    conv3x3::conv3x3_reference(Concat::pair(&a, ca, &b, cb), h, w, &wts, epi, &mut cpu, 0);
+    let b_or_dummy = if cb == 0 { vec![0.0f32; 4] } else { b.clone() };
+    let params = [h as u32, w as u32, ca as u32, cb as u32, cout as u32];
+    let inputs: [&[u8]; 4] = [bytes(&a), bytes(&b_or_dummy), bytes(&wts.hwio), bytes(&wts.bias2)];
+    let out = floats(g.run_once(Shader::Conv3x3, &params, (h * w * cout) as u32, &inputs, h * w * cout).unwrap());
+    assert_close(&out, &cpu, tol, &format!("conv3x3 {h}x{w} {ca}+{cb}->{cout}"));
+}
+
+/// The 1×1 shader on `x` (`pixels` × `cin` → `cout`) with one epilogue (its shader code and kind).
+fn check_conv1x1(
+    g: &Gpu,
+    r: &mut Rng,
+    x: &[f32],
+    (pixels, cin, cout): (usize, usize, usize),
+    exact: bool,
+    tol: f32,
+    (code, epi): (u32, Epilogue),
+) {
+    let wts = ConvWeights::new(1, 1, cin, cout, &draw(r, cin * cout, exact), &draw(r, cout, exact));
+    let mut cpu = vec![0.0; pixels * cout];
+    conv1x1::conv1x1_reference(x, pixels, &wts, epi, &mut cpu);
+    let params = [pixels as u32, cin as u32, cout as u32, 0, 0, code, 128f32.to_bits()];
+    let inputs: [&[u8]; 3] = [bytes(x), bytes(&wts.hwio), bytes(&wts.bias2)];
+    let out = floats(g.run_once(Shader::Conv1x1, &params, (pixels * cout) as u32, &inputs, pixels * cout).unwrap());
+    assert_close(&out, &cpu, tol, &format!("conv1x1 {pixels}px {cin}->{cout}"));
+}
+
 const SHAPES: [(usize, usize); 5] = [(1, 1), (2, 7), (9, 16), (13, 17), (19, 33)];
 
 #[test]
@@ -136,28 +179,12 @@ fn convolutions_match_the_references() {
         let (ca, cb, cout) = ([1, 3, 16, 17, 32][i], [0, 5, 0, 16, 32][i], [1, 16, 17, 32, 48][i]);
         let exact = i % 2 == 0;
         let draw = |r: &mut Rng, n: usize| if exact { r.quarters(n) } else { r.floats(n) };
-        // 3×3 on [a, b]
-        let wts = ConvWeights::new(3, 3, ca + cb, cout, &draw(&mut r, 9 * (ca + cb) * cout), &draw(&mut r, cout));
-        let (a, b) = (draw(&mut r, h * w * ca), draw(&mut r, h * w * cb));
-        let mut cpu = vec![0.0; h * w * cout];
-        conv3x3::conv3x3_reference(Concat::pair(&a, ca, &b, cb), h, w, &wts, Epilogue::Relu, &mut cpu, 0);
-        let b_or_dummy = if cb == 0 { vec![0.0f32; 4] } else { b.clone() };
-        let params = [h as u32, w as u32, ca as u32, cb as u32, cout as u32];
-        let inputs: [&[u8]; 4] = [bytes(&a), bytes(&b_or_dummy), bytes(&wts.hwio), bytes(&wts.bias2)];
-        let out = floats(g.run_once(Shader::Conv3x3, &params, (h * w * cout) as u32, &inputs, h * w * cout).unwrap());
-        assert_close(&out, &cpu, if exact { 0.0 } else { 1e-5 }, "conv3x3");
-        // 1×1 with each epilogue
+        let tol = if exact { 0.0 } else { 1e-5 };
+        check_conv3x3(g, &mut r, (h, w, ca, cb, cout), exact, tol, Epilogue::Relu);
         let cin = ca + cb;
-        let wts = ConvWeights::new(1, 1, cin, cout, &draw(&mut r, cin * cout), &draw(&mut r, cout));
         let x = draw(&mut r, h * w * cin);
         for (code, epi) in [(0u32, Epilogue::Relu), (1, Epilogue::Linear), (2, Epilogue::ReluAfterOffset(128.0))] {
-            let mut cpu = vec![0.0; h * w * cout];
-            conv1x1::conv1x1_reference(&x, h * w, &wts, epi, &mut cpu);
-            let params = [(h * w) as u32, cin as u32, cout as u32, 0, 0, code, 128f32.to_bits()];
-            let inputs: [&[u8]; 3] = [bytes(&x), bytes(&wts.hwio), bytes(&wts.bias2)];
-            let out =
-                floats(g.run_once(Shader::Conv1x1, &params, (h * w * cout) as u32, &inputs, h * w * cout).unwrap());
-            assert_close(&out, &cpu, if exact { 0.0 } else { 1e-5 }, "conv1x1");
+            check_conv1x1(g, &mut r, &x, (h * w, cin, cout), exact, tol, (code, epi));
         }
         // learned upsampling to n = cout channels
         let n = cout;
@@ -311,28 +338,12 @@ proptest::proptest! {
         let mut r = Rng(seed);
         let draw = |r: &mut Rng, n: usize| if exact { r.quarters(n) } else { r.floats(n) };
         let tol = if exact { 0.0 } else { 1e-5 };
-        // 3×3 on the concatenation [a, b].
-        let wts = ConvWeights::new(3, 3, ca + cb, cout, &draw(&mut r, 9 * (ca + cb) * cout), &draw(&mut r, cout));
-        let (a, b) = (draw(&mut r, h * w * ca), draw(&mut r, h * w * cb));
-        let mut cpu = vec![0.0; h * w * cout];
-        conv3x3::conv3x3_reference(Concat::pair(&a, ca, &b, cb), h, w, &wts, Epilogue::Relu, &mut cpu, 0);
-        let b_or_dummy = if cb == 0 { vec![0.0f32; 4] } else { b.clone() };
-        let params = [h as u32, w as u32, ca as u32, cb as u32, cout as u32];
-        let inputs: [&[u8]; 4] = [bytes(&a), bytes(&b_or_dummy), bytes(&wts.hwio), bytes(&wts.bias2)];
-        let out = floats(g.run_once(Shader::Conv3x3, &params, (h * w * cout) as u32, &inputs, h * w * cout).unwrap());
-        assert_close(&out, &cpu, tol, &format!("conv3x3 {h}x{w} {ca}+{cb}->{cout}"));
-        // 1×1, the epilogue drawn too.
+        check_conv3x3(g, &mut r, (h, w, ca, cb, cout), exact, tol, Epilogue::Relu);
         let cin = ca + cb;
-        let wts = ConvWeights::new(1, 1, cin, cout, &draw(&mut r, cin * cout), &draw(&mut r, cout));
         let x = draw(&mut r, h * w * cin);
-        let (code, epi) = [(0u32, Epilogue::Relu), (1, Epilogue::Linear), (2, Epilogue::ReluAfterOffset(128.0))]
+        let epilogue = [(0u32, Epilogue::Relu), (1, Epilogue::Linear), (2, Epilogue::ReluAfterOffset(128.0))]
             [(seed % 3) as usize];
-        let mut cpu = vec![0.0; h * w * cout];
-        conv1x1::conv1x1_reference(&x, h * w, &wts, epi, &mut cpu);
-        let params = [(h * w) as u32, cin as u32, cout as u32, 0, 0, code, 128f32.to_bits()];
-        let inputs: [&[u8]; 3] = [bytes(&x), bytes(&wts.hwio), bytes(&wts.bias2)];
-        let out = floats(g.run_once(Shader::Conv1x1, &params, (h * w * cout) as u32, &inputs, h * w * cout).unwrap());
-        assert_close(&out, &cpu, tol, &format!("conv1x1 {h}x{w} {cin}->{cout}"));
+        check_conv1x1(g, &mut r, &x, (h * w, cin, cout), exact, tol, epilogue);
         // Max-pooling of a 2h × 2w map of `ca` channels, and the census of an h × w YUV map.
         let x = r.floats(4 * h * w * ca);
         let mut cpu = vec![0.0; h * w * ca];

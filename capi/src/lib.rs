@@ -17,7 +17,7 @@
 
 #![allow(non_camel_case_types)]
 
-use engine::{Engine, EngineOptions, Error, Image, Model, Precision};
+use engine::{Engine, EngineOptions, Error, ErrorKind, Image, Model, Precision};
 use std::cell::RefCell;
 use std::collections::HashMap;
 use std::ffi::{CStr, CString, c_char};
@@ -174,28 +174,14 @@ fn guard(body: impl FnOnce() -> CallResult) -> fdscs_status {
 }
 
 fn status_of(e: &Error) -> fdscs_status {
-    match e.root() {
-        Error::WeightsNotFound { .. } => FDSCS_ERR_WEIGHTS_NOT_FOUND,
-        Error::CorruptArchive { .. }
-        | Error::CompressedEntry { .. }
-        | Error::MissingTensor { .. }
-        | Error::UnexpectedTensor { .. }
-        | Error::DuplicateTensor { .. }
-        | Error::BadTensorHeader { .. }
-        | Error::WrongDtype { .. }
-        | Error::FortranOrder { .. }
-        | Error::WrongShape { .. }
-        | Error::WrongDataSize { .. }
-        | Error::NonFinite { .. } => FDSCS_ERR_BAD_WEIGHTS,
-        Error::ImageTooSmall { .. }
-        | Error::ImageTooLarge { .. }
-        | Error::SizeMismatch { .. }
-        | Error::BadPixelBuffer { .. }
-        | Error::ImageDecode { .. } => FDSCS_ERR_BAD_IMAGE,
-        Error::Io { .. } | Error::FileTooLarge { .. } => FDSCS_ERR_IO,
-        Error::InvalidArgument(_) => FDSCS_ERR_INVALID_ARGUMENT,
-        Error::GpuNotCompiled | Error::GpuUnavailable(_) | Error::UnsupportedCpu { .. } => FDSCS_ERR_UNSUPPORTED,
-        _ => FDSCS_ERR_INTERNAL,
+    match e.kind() {
+        ErrorKind::WeightsNotFound => FDSCS_ERR_WEIGHTS_NOT_FOUND,
+        ErrorKind::BadWeights => FDSCS_ERR_BAD_WEIGHTS,
+        ErrorKind::BadImage => FDSCS_ERR_BAD_IMAGE,
+        ErrorKind::Io => FDSCS_ERR_IO,
+        ErrorKind::InvalidArgument => FDSCS_ERR_INVALID_ARGUMENT,
+        ErrorKind::Unsupported => FDSCS_ERR_UNSUPPORTED,
+        ErrorKind::Other => FDSCS_ERR_INTERNAL,
     }
 }
 

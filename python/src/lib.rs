@@ -6,7 +6,7 @@
 //! is released while the network runs, so engines in different Python threads
 //! run at once. Errors are the package's exception classes (`fdscs.errors`).
 
-use fdscs::{Engine as RustEngine, EngineOptions, Error, Image, Model, Precision};
+use fdscs::{Engine as RustEngine, EngineOptions, Error, ErrorKind, Image, Model, Precision};
 use numpy::{IntoPyArray, PyArray2, PyArray3, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -31,25 +31,12 @@ fn raise(py: Python<'_>, name: &str, message: String) -> PyErr {
 /// The exception for an engine error: `ValueError`s for bad input,
 /// `FileNotFoundError` for missing weights, `fdscs.Error` for the rest.
 fn engine_error(py: Python<'_>, e: Error) -> PyErr {
-    let class = match e.root() {
-        Error::WeightsNotFound { .. } => "WeightsNotFoundError",
-        Error::ImageTooSmall { .. }
-        | Error::ImageTooLarge { .. }
-        | Error::SizeMismatch { .. }
-        | Error::BadPixelBuffer { .. }
-        | Error::InvalidArgument(_) => "InvalidInputError",
-        Error::CorruptArchive { .. }
-        | Error::CompressedEntry { .. }
-        | Error::MissingTensor { .. }
-        | Error::UnexpectedTensor { .. }
-        | Error::DuplicateTensor { .. }
-        | Error::BadTensorHeader { .. }
-        | Error::WrongDtype { .. }
-        | Error::FortranOrder { .. }
-        | Error::WrongShape { .. }
-        | Error::WrongDataSize { .. }
-        | Error::NonFinite { .. } => "WeightsError",
-        _ => "Error",
+    let class = match e.kind() {
+        ErrorKind::WeightsNotFound => "WeightsNotFoundError",
+        // A decode failure of an input array cannot happen here: arrays are not decoded.
+        ErrorKind::BadImage | ErrorKind::InvalidArgument => "InvalidInputError",
+        ErrorKind::BadWeights => "WeightsError",
+        ErrorKind::Io | ErrorKind::Unsupported | ErrorKind::Other => "Error",
     };
     raise(py, class, e.to_string())
 }
