@@ -14,6 +14,9 @@ step() { printf '\n== %s\n' "$*"; }
 # listed at the end, pass or fail: cargo hides what passing tests print.
 export FDSCS_SKIP_LOG="$(pwd)/target/test-skips.log"
 mkdir -p target && : > "$FDSCS_SKIP_LOG"
+# Every runner's output is also kept here, for the closing count.
+RESULTS="$(pwd)/target/test-results.log"
+: > "$RESULTS"
 summary() {
   if [ -s "$FDSCS_SKIP_LOG" ]; then
     printf '\n== skipped checks (%s):\n' "$(wc -l < "$FDSCS_SKIP_LOG")"
@@ -21,6 +24,20 @@ summary() {
   else
     printf '\n== no check was skipped\n'
   fi
+  # One closing line over every runner: cargo's "test result:" lines and pytest's summary.
+  python3 - "$RESULTS" "$FDSCS_SKIP_LOG" <<'PY'
+import re, sys
+text = open(sys.argv[1], errors="replace").read()
+passed = failed = 0
+for m in re.finditer(r"test result: \w+\. (\d+) passed; (\d+) failed", text):
+    passed, failed = passed + int(m[1]), failed + int(m[2])
+for line in text.splitlines():
+    if re.match(r"^=*\s*\d+ (passed|failed)", line.strip("= ")) or re.search(r"\d+ passed in [\d.]+s", line):
+        passed += sum(int(n) for n in re.findall(r"(\d+) passed", line))
+        failed += sum(int(n) for n in re.findall(r"(\d+) failed", line))
+skipped = len({l.split(": ", 1)[0] for l in open(sys.argv[2]) if l.strip()})
+print(f"\ntotal: {passed} passed, {failed} failed, {skipped} skipped")
+PY
 }
 trap summary EXIT
 
@@ -28,7 +45,7 @@ step "build: the CLI, libfdscs.so and libfdscs.a (target/release)"
 cargo build --release --workspace
 
 step "Rust and C tests (default build)"
-cargo test --release --workspace
+cargo test --release --workspace 2>&1 | tee -a "$RESULTS"
 
 step "what an embedder links: no network or terminal code"
 for package in fdscs fdscs-capi; do
@@ -51,7 +68,8 @@ python3 -m venv --clear "$venv"
 "$venv/bin/pip" install --quiet --disable-pip-version-check numpy pytest pillow
 # The engine's compiled dependencies are shared with the Rust build above.
 CARGO_TARGET_DIR="$(pwd)/target" "$venv/bin/pip" install --quiet --disable-pip-version-check ./python
-FDSCS_BIN="$(pwd)/target/release/fdscs" "$venv/bin/python" -m pytest -q -p no:cacheprovider python/tests
+FDSCS_BIN="$(pwd)/target/release/fdscs" "$venv/bin/python" -m pytest -q -p no:cacheprovider python/tests 2>&1 |
+  tee -a "$RESULTS"
 
 step "Rust tests with the GPU backend (feature wgpu)"
-cargo test --release --workspace --features wgpu
+cargo test --release --workspace --features wgpu 2>&1 | tee -a "$RESULTS"
