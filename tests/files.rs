@@ -264,26 +264,10 @@ fn errors_about_a_file_name_it() {
     // A pair the network cannot take names both images.
     let small = dir.join("small.png");
     image::RgbImage::new(20, 20).save(&small).unwrap();
-    let o = fdscs()
-        .arg("run")
-        .arg(&small)
-        .arg(&small)
-        .arg("-o")
-        .arg(dir.join("o.png"))
-        .arg("--weights")
-        .arg(&w)
-        .output()
-        .unwrap();
-    one_error(&o, &format!("{} and {}: image is 20x20", small.display(), small.display()));
-    let o = fdscs()
-        .arg("run")
-        .arg(case.join("left.png"))
-        .arg(&small)
-        .arg("-o")
-        .arg(dir.join("o.png"))
-        .arg("--weights")
-        .arg(&w)
-        .output()
-        .unwrap();
+    let run = |left: &Path, right: &Path| {
+        fdscs().arg("run").arg(left).arg(right).arg("-o").arg(dir.join("o.png")).arg("--weights").arg(&w).output()
+    };
+    one_error(&run(&small, &small).unwrap(), &format!("{} and {}: image is 20x20", small.display(), small.display()));
+    let o = run(&case.join("left.png"), &small).unwrap();
     one_error(&o, "small.png: left image is 32x32 but right image is 20x20");
 }

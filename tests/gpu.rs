@@ -105,6 +105,17 @@ fn check_conv1x1(
     assert_close(&out, &cpu, tol, &format!("conv1x1 {pixels}px {cin}->{cout}"));
 }
 
+/// The final upsampling shader to `height × width` from a random half-resolution map, bit for bit.
+fn check_upsample(g: &Gpu, r: &mut Rng, height: usize, width: usize) {
+    let (h, w) = (height.div_ceil(2), width.div_ceil(2));
+    let half: Vec<f32> = (0..h * w).map(|_| (r.next() % 8) as f32 * 0.5).collect();
+    let mut cpu = vec![0.0; height * width];
+    upsample::upsample_select_crop_reference(&half, h, w, height, width, &mut cpu, 0);
+    let params = [h, w, height, width].map(|v| v as u32);
+    let out = floats(g.run_once(Shader::Upsample, &params, cpu.len() as u32, &[bytes(&half)], cpu.len()).unwrap());
+    assert_eq!(out, cpu, "final upsampling {height}x{width}");
+}
+
 const SHAPES: [(usize, usize); 5] = [(1, 1), (2, 7), (9, 16), (13, 17), (19, 33)];
 
 #[test]
@@ -232,13 +243,7 @@ fn layout_shaders_match_the_references() {
         assert_eq!(cropped, b, "crop undoes the padding");
     }
     for &(height, width) in &[(1usize, 1usize), (3, 4), (17, 30)] {
-        let (h, w) = (height.div_ceil(2), width.div_ceil(2));
-        let half: Vec<f32> = (0..h * w).map(|_| (r.next() % 8) as f32 * 0.5).collect();
-        let mut cpu = vec![0.0; height * width];
-        upsample::upsample_select_crop_reference(&half, h, w, height, width, &mut cpu, 0);
-        let params = [h, w, height, width].map(|v| v as u32);
-        let out = floats(g.run_once(Shader::Upsample, &params, cpu.len() as u32, &[bytes(&half)], cpu.len()).unwrap());
-        assert_eq!(out, cpu, "final upsampling {height}x{width}");
+        check_upsample(g, &mut r, height, width);
     }
 }
 
@@ -357,12 +362,6 @@ proptest::proptest! {
         let gpu_codes = g.run_once(Shader::Census, &[h as u32, w as u32], (h * w) as u32, &[bytes(&yuv)], h * w).unwrap();
         assert_eq!(gpu_codes, codes, "census {h}x{w}");
         // The final upsampling to a full-resolution size whose half is h × w.
-        let (height, width) = (2 * h - (seed as usize >> 8) % 2, 2 * w - (seed as usize >> 9) % 2);
-        let half: Vec<f32> = (0..h * w).map(|_| (r.next() % 8) as f32 * 0.5).collect();
-        let mut cpu = vec![0.0; height * width];
-        upsample::upsample_select_crop_reference(&half, h, w, height, width, &mut cpu, 0);
-        let params = [h, w, height, width].map(|v| v as u32);
-        let out = floats(g.run_once(Shader::Upsample, &params, cpu.len() as u32, &[bytes(&half)], cpu.len()).unwrap());
-        assert_eq!(out, cpu, "final upsampling {height}x{width}");
+        check_upsample(g, &mut r, 2 * h - (seed as usize >> 8) % 2, 2 * w - (seed as usize >> 9) % 2);
     }
 }
