@@ -34,7 +34,7 @@
 //! so the carving fits for every image size; [`Slabs::regions`] checks at run
 //! time that the regions a stage uses at once are disjoint.
 
-use crate::model::unet_channels;
+use crate::layers::unet_channels;
 use fdscs_kernels::AlignedBuf;
 
 /// Which slab a region lives in.
@@ -199,25 +199,6 @@ impl BufferPlan {
     }
 }
 
-/// Rows `start .. end` of a map.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) struct Rows {
-    pub start: usize,
-    pub end: usize,
-}
-
-impl Rows {
-    pub fn len(&self) -> usize {
-        self.end - self.start
-    }
-
-    /// These rows grown by `k` on each side, clipped to `0 .. height`: the rows a
-    /// chain of `k` 3×3 layers needs to produce these.
-    pub fn grow(&self, k: usize, height: usize) -> Rows {
-        Rows { start: self.start.saturating_sub(k), end: (self.end + k).min(height) }
-    }
-}
-
 /// Per-thread windows for a streamed chain: `first` up to 35 channels (or, on
 /// the fast path's up paths, the staged rows of a merge layer's 64-channel
 /// input), the others 32; `up_pair` the two fine rows of one learned-upsampled
@@ -268,55 +249,4 @@ fn merge_input_link(band_rows: usize, width: usize) -> usize {
         })
         .max()
         .unwrap_or(0)
-}
-
-/// The rows `rows` of one layer's output, kept at the front of `buf` while a
-/// thread walks down its chunk of rows band by band: rows still needed by the
-/// next band are moved to the front instead of being recomputed.
-pub(crate) struct Window<'a, T = f32> {
-    buf: &'a mut [T],
-    row_len: usize,
-    rows: Rows,
-}
-
-impl<'a, T: Copy> Window<'a, T> {
-    pub fn new(buf: &'a mut [T], row_len: usize) -> Window<'a, T> {
-        Window { buf, row_len, rows: Rows { start: 0, end: 0 } }
-    }
-
-    /// Makes the window hold `need` (rows only ever move down): keeps the rows
-    /// already computed, and returns the rows still to compute.
-    pub fn slide(&mut self, need: Rows) -> Rows {
-        if need.start < self.rows.start || need.start >= self.rows.end {
-            self.rows = Rows { start: need.start, end: need.start };
-        } else {
-            let drop = (need.start - self.rows.start) * self.row_len;
-            self.buf.copy_within(drop..self.rows.len() * self.row_len, 0);
-            self.rows.start = need.start;
-        }
-        Rows { start: self.rows.end, end: need.end }
-    }
-
-    /// Room for rows `todo` (which `slide` returned); they count as held afterwards.
-    pub fn append(&mut self, todo: Rows) -> &mut [T] {
-        let at = (todo.start - self.rows.start) * self.row_len;
-        self.rows.end = todo.end;
-        &mut self.buf[at..at + todo.len() * self.row_len]
-    }
-
-    /// Elements of one row.
-    pub fn row_len(&self) -> usize {
-        self.row_len
-    }
-
-    /// Rows `r` (held by the window).
-    pub fn rows(&self, r: Rows) -> &[T] {
-        self.rows_and_spare(r, 0)
-    }
-
-    /// Rows `r` and the `spare` buffer rows after them (whatever they hold).
-    pub fn rows_and_spare(&self, r: Rows, spare: usize) -> &[T] {
-        debug_assert!(r.start >= self.rows.start && r.end <= self.rows.end, "rows held");
-        &self.buf[(r.start - self.rows.start) * self.row_len..(r.end + spare - self.rows.start) * self.row_len]
-    }
 }

@@ -11,9 +11,11 @@
 //! 160×64 plus the engine's set-up), on the model itself, so it holds no second
 //! copy of the weights.
 
+use crate::engine::Engine;
 use crate::error::Result;
-use crate::model::{LAYERS, Model, unet_channels};
-use crate::network::{Engine, Probe};
+use crate::frame::Probe;
+use crate::layers::{LAYERS, unet_channels};
+use crate::model::Model;
 use crate::scene;
 use std::collections::HashMap;
 

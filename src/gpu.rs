@@ -10,7 +10,8 @@
 //! 65,535 workgroups a dimension.
 
 use crate::error::{Error, Result};
-use crate::model::{LAYERS, Model, unet_channels};
+use crate::layers::{LAYERS, unet_channels};
+use crate::model::Model;
 use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
 use wgpu::util::DeviceExt;
 

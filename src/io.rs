@@ -29,7 +29,7 @@ pub const MAX_DECODE_SIDE: u32 = 1 << 15;
 /// palette expanded; 16-bit channels scaled to 8 bits as `round(v / 257)`, i.e.
 /// `v / 65535` of full range; float images clamped to [0, 1] then scaled.
 pub fn load_rgb(path: &Path) -> Result<RgbImage> {
-    load_rgb_limited(path, crate::network::DEFAULT_MAX_PIXELS)
+    load_rgb_limited(path, crate::frame::DEFAULT_MAX_PIXELS)
 }
 
 /// As [`load_rgb`], refusing images of more than `max_pixels` pixels from their

@@ -17,20 +17,26 @@ mod buffers;
 pub mod calibration;
 pub mod cpu;
 pub mod depth;
+pub mod engine;
 pub mod error;
 pub mod eval;
 pub mod fetch;
 pub mod files;
+pub mod frame;
 #[cfg(feature = "wgpu")]
 pub mod gpu;
 pub mod io;
+pub mod layers;
 pub mod model;
-pub mod network;
+mod pipeline;
 pub mod scene;
+mod streaming;
 pub mod weights;
+mod workspace;
 
+pub use engine::{Backend, Engine, EngineOptions};
 pub use error::{Error, ErrorKind, Result, WEIGHTS_SHA256, WEIGHTS_URL};
-pub use model::{LAYERS, LayerSpec, Model, default_weights_path, locate_weights};
-pub use network::{
-    Backend, Engine, EngineOptions, Image, KernelSet, MIN_SIDE, Precision, Probe, StageTime, validate_pair,
-};
+pub use fdscs_kernels::table::{KernelSet, Precision};
+pub use frame::{Image, MIN_SIDE, Probe, StageTime, validate_pair};
+pub use layers::{LAYERS, LayerSpec};
+pub use model::{Model, default_weights_path, locate_weights};

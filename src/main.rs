@@ -148,7 +148,7 @@ fn engine(args: &EngineArgs, kernels: KernelsArg) -> Result<Engine> {
             PrecisionArg::Exact => Precision::Exact,
             PrecisionArg::Fast => Precision::Fast,
         },
-        max_pixels: args.max_pixels.map_or(fdscs::network::DEFAULT_MAX_PIXELS, |m| m as usize),
+        max_pixels: args.max_pixels.map_or(fdscs::frame::DEFAULT_MAX_PIXELS, |m| m as usize),
     };
     let engine = Engine::with_options(model, options)?;
     if let Some(notice) = engine.notice() {

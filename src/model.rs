@@ -1,68 +1,12 @@
-//! The network's layer table and the loaded model.
+//! The loaded model: every layer's weights, checked against the layer table.
 
 use crate::calibration::InputMeans;
 use crate::error::{Error, Result};
+use crate::layers::LAYERS;
 use crate::weights::{Tensor, read_npz, read_npz_file};
 use fdscs_kernels::ConvWeights;
 use fdscs_kernels::amx::int8::Enc0Int8;
 use std::path::{Path, PathBuf};
-
-/// One convolution of FDSCS: `name_w` is `[k, k, cin, cout]` (HWIO), `name_b` `[cout]`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct LayerSpec {
-    pub name: &'static str,
-    pub kernel: usize,
-    pub cin: usize,
-    pub cout: usize,
-}
-
-const fn layer(name: &'static str, kernel: usize, cin: usize, cout: usize) -> LayerSpec {
-    LayerSpec { name, kernel, cin, cout }
-}
-
-/// Channels of U-Net level `L` (5 = full U-Net size … 1 = coarsest): `32 + 16·(5 − L)`.
-pub const fn unet_channels(level: usize) -> usize {
-    32 + 16 * (5 - level)
-}
-
-/// Every layer of FDSCS in the order the data meet them (SPEC §5, §7).
-pub const LAYERS: [LayerSpec; 30] = [
-    // Signature: per-pixel 1×1 layers over the 384 matching costs.
-    layer("enc0", 1, 384, 192),
-    layer("enc1", 1, 192, 96),
-    layer("enc2", 1, 96, 48),
-    layer("enc3", 1, 48, 32),
-    // Context: 3×3 layers over [lrl, signature].
-    layer("cenc", 3, 35, 32),
-    layer("cenc1", 3, 32, 32),
-    layer("cenc2", 3, 32, 32),
-    // U-Net, going down: two 3×3 layers a level.
-    layer("u1u1_5", 3, 35, 32),
-    layer("u2_5", 3, 32, 32),
-    layer("u1u1_4", 3, 32, 48),
-    layer("u2_4", 3, 48, 48),
-    layer("u1u1_3", 3, 48, 64),
-    layer("u2_3", 3, 64, 64),
-    layer("u1u1_2", 3, 64, 80),
-    layer("u2_2", 3, 80, 80),
-    layer("u1u1_1", 3, 80, 96),
-    layer("u2_1", 3, 96, 96),
-    // U-Net, going up: learned upsampling (1×1 to 4n, depth_to_space), then two 3×3.
-    layer("u1u3_2", 1, 96, 320),
-    layer("u4_2", 3, 160, 80),
-    layer("u1u5_2", 3, 80, 80),
-    layer("u1u3_3", 1, 80, 256),
-    layer("u4_3", 3, 128, 64),
-    layer("u1u5_3", 3, 64, 64),
-    layer("u1u3_4", 1, 64, 192),
-    layer("u4_4", 3, 96, 48),
-    layer("u1u5_4", 3, 48, 48),
-    layer("u1u3_5", 1, 48, 128),
-    layer("u4_5", 3, 64, 32),
-    layer("u1u5_5", 3, 32, 32),
-    // Output: one disparity per pixel.
-    layer("out", 1, 32, 1),
-];
 
 /// The trained network: every layer's weights in reference and packed layouts.
 #[derive(Clone, Debug)]

@@ -26,6 +26,7 @@ pub mod pad;
 pub mod pool;
 pub mod preprocess;
 pub mod shuffle;
+pub mod table;
 pub mod upsample;
 mod vector;
 mod weights;

@@ -1,0 +1,285 @@
+//! The public engine: options, backend choice, and the calls that run a frame.
+
+use crate::error::{Error, Result};
+use crate::frame::{DEFAULT_MAX_PIXELS, Image, MIN_SIDE, ProbeFn, StageTime, validate_pair};
+use crate::model::Model;
+use crate::pipeline::{Frame, Tuning};
+use crate::workspace::Workspace;
+use fdscs_kernels::amx::conv as amx;
+use fdscs_kernels::table::{KernelSet, Kernels, Precision};
+#[cfg(feature = "wgpu")]
+use std::time::Instant;
+
+/// Where the network runs. `Gpu` needs a build with the `wgpu` feature; without
+/// it, asking for it is the typed error [`Error::GpuNotCompiled`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Backend {
+    #[default]
+    Cpu,
+    Gpu,
+}
+
+/// Options fixed when an engine is built.
+#[derive(Clone, Copy, Debug)]
+pub struct EngineOptions {
+    pub backend: Backend,
+    /// Worker threads; `None` = one per available core.
+    pub threads: Option<usize>,
+    pub kernels: KernelSet,
+    pub precision: Precision,
+    /// Largest `width × height` accepted; larger input is an error, not an out-of-memory abort.
+    pub max_pixels: usize,
+}
+
+impl Default for EngineOptions {
+    fn default() -> Self {
+        EngineOptions {
+            backend: Backend::Cpu,
+            threads: None,
+            kernels: KernelSet::Simd,
+            precision: Precision::Exact,
+            max_pixels: DEFAULT_MAX_PIXELS,
+        }
+    }
+}
+
+/// A loaded model plus the buffers and threads to run it. Reuse one engine for
+/// many frames: buffers are kept for the last image size.
+pub struct Engine {
+    model: Model,
+    kernels: Kernels,
+    precision: Precision,
+    notice: Option<String>,
+    pool: rayon::ThreadPool,
+    threads: usize,
+    max_pixels: usize,
+    workspace: Option<Workspace>,
+    profile: Vec<StageTime>,
+    #[cfg(feature = "wgpu")]
+    gpu: Option<crate::gpu::GpuEngine>,
+}
+
+impl Engine {
+    /// An engine with default options (SIMD kernels, one thread per core).
+    pub fn new(model: Model) -> Result<Engine> {
+        Engine::with_options(model, EngineOptions::default())
+    }
+
+    pub fn with_options(model: Model, options: EngineOptions) -> Result<Engine> {
+        Engine::build(model, options, false)
+    }
+
+    /// The fast path's calibration engine: exact, SIMD kernels, the model's
+    /// HWIO layout kept so that [`Engine::into_model`] gives it back whole.
+    pub(crate) fn for_calibration(model: Model, threads: usize) -> Result<Engine> {
+        let options = EngineOptions { threads: Some(threads), ..EngineOptions::default() };
+        Engine::build(model, options, true)
+    }
+
+    /// The engine's model (with both layouts when built by [`Engine::for_calibration`]).
+    pub(crate) fn into_model(self) -> Model {
+        self.model
+    }
+
+    /// `calibrating`: the fast path's calibration engine ([`Engine::for_calibration`]):
+    /// the model keeps its HWIO layout, and the exact path runs its plain form
+    /// (direct 3×3, whole enc0 tiles), so that the fast path's calibrated
+    /// weights do not depend on the exact path's kernel choices.
+    fn build(model: Model, options: EngineOptions, calibrating: bool) -> Result<Engine> {
+        // A build for newer CPU features than this CPU has: a typed error, not SIGILL later.
+        crate::cpu::check()?;
+        let threads = match options.threads {
+            Some(0) => {
+                return Err(Error::InvalidArgument("thread count must be at least 1".into()));
+            }
+            Some(n) if n > 1024 => {
+                return Err(Error::InvalidArgument(format!("{n} threads is more than 1024")));
+            }
+            Some(n) => n,
+            None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        };
+        if options.max_pixels < MIN_SIDE * MIN_SIDE {
+            return Err(Error::InvalidArgument(format!("pixel limit {} is below one 32×32 frame", options.max_pixels)));
+        }
+        #[cfg(feature = "wgpu")]
+        let gpu = match options.backend {
+            Backend::Gpu => Some(crate::gpu::GpuEngine::new(&model)?),
+            Backend::Cpu => None,
+        };
+        #[cfg(not(feature = "wgpu"))]
+        if options.backend == Backend::Gpu {
+            return Err(Error::GpuNotCompiled);
+        }
+        let (precision, notice) = match (options.precision, options.backend) {
+            (Precision::Fast, Backend::Gpu) => {
+                return Err(Error::InvalidArgument("the fast precision runs on the CPU backend only".into()));
+            }
+            (Precision::Fast, Backend::Cpu)
+                if options.kernels == KernelSet::Simd && !fdscs_kernels::amx::available() =>
+            {
+                (Precision::Exact, Some("no AMX on this CPU (or the kernel refused it): running fp32".to_string()))
+            }
+            (p, _) => (p, None),
+        };
+        let mut model = model;
+        if precision == Precision::Fast {
+            // The means do not depend on the thread count; a few threads suffice
+            // for the small calibration frame.
+            let (means, calibrated) = crate::calibration::InputMeans::measure(model, threads.min(4))?;
+            model = calibrated;
+            model.prepare_fast(&means);
+        }
+        if options.kernels == KernelSet::Simd && precision == Precision::Exact && !calibrating {
+            // The exact path's 3×3 layers run by Winograd F(4, 3).
+            model.prepare_exact();
+        }
+        if options.kernels == KernelSet::Simd && !calibrating {
+            // The SIMD kernels read only the packed layout: keep one copy of the weights.
+            model.drop_reference_layout();
+            if precision == Precision::Fast {
+                // ... and the fast path only the tiles, but for `out` (fp32).
+                model.drop_unused_by_fast_path();
+            }
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("fdscs-{i}"))
+            .build()
+            .map_err(|e| Error::InvalidArgument(format!("cannot start {threads} threads: {e}")))?;
+        let mut kernels = Kernels::of(options.kernels, precision);
+        if calibrating {
+            kernels.clamped_enc0 = None;
+        }
+        Ok(Engine {
+            model,
+            kernels,
+            precision,
+            notice,
+            pool,
+            threads,
+            max_pixels: options.max_pixels,
+            workspace: None,
+            profile: Vec::with_capacity(64),
+            #[cfg(feature = "wgpu")]
+            gpu,
+        })
+    }
+
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// The precision this engine runs (`Exact` when `Fast` was asked for without AMX).
+    pub fn precision(&self) -> Precision {
+        self.precision
+    }
+
+    /// Why the engine runs differently from what its options asked, if it does.
+    pub fn notice(&self) -> Option<&str> {
+        self.notice.as_deref()
+    }
+
+    /// The GPU adapter this engine runs on, if it runs on one.
+    pub fn gpu_adapter(&self) -> Option<&str> {
+        #[cfg(feature = "wgpu")]
+        if let Some(g) = self.gpu.as_ref() {
+            return Some(g.adapter_name());
+        }
+        None
+    }
+
+    /// The largest `width × height` this engine accepts.
+    pub fn max_pixels(&self) -> usize {
+        self.max_pixels
+    }
+
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// Per-stage times of the last frame.
+    pub fn last_profile(&self) -> &[StageTime] {
+        &self.profile
+    }
+
+    /// Disparity of a rectified pair: `height × width` f32, in left-image pixels.
+    pub fn infer(&mut self, left: &Image, right: &Image) -> Result<Vec<f32>> {
+        validate_pair(left, right, self.max_pixels)?;
+        let mut out = vec![0.0; left.width * left.height];
+        self.infer_into(left, right, &mut out)?;
+        Ok(out)
+    }
+
+    /// As [`Engine::infer`], into a caller's `width × height` buffer (no allocation
+    /// once the engine has seen this image size).
+    pub fn infer_into(&mut self, left: &Image, right: &Image, out: &mut [f32]) -> Result<()> {
+        self.run(left, right, out, None, false)
+    }
+
+    /// As [`Engine::infer_into`], handing every intermediate tensor to `probe`
+    /// under its golden-file name. To make each tensor whole, the streamed chains
+    /// run as one band with whole-map windows (allocated for the call): the same
+    /// kernels and the same arithmetic, so the result equals `infer_into`'s bit for bit.
+    pub fn infer_probed(&mut self, left: &Image, right: &Image, out: &mut [f32], probe: &mut ProbeFn) -> Result<()> {
+        self.run(left, right, out, Some(probe), false)
+    }
+
+    /// As [`Engine::infer_into`] — the production path itself, in bands with
+    /// carried rows — handing `probe` the tensors that path holds whole (the
+    /// inputs, census codes, signature `enc3`, context `cenc2`, every U-Net
+    /// level's skip, pooled input and output, `out_half`), so tests can check
+    /// the streamed stages against the golden files and against
+    /// [`Engine::infer_probed`]. Exact precision, CPU backend only.
+    pub fn infer_probed_streamed(
+        &mut self,
+        left: &Image,
+        right: &Image,
+        out: &mut [f32],
+        probe: &mut ProbeFn,
+    ) -> Result<()> {
+        if self.precision != Precision::Exact {
+            return Err(Error::InvalidArgument("streamed probing runs on the exact precision only".into()));
+        }
+        self.run(left, right, out, Some(probe), true)
+    }
+
+    fn run(
+        &mut self,
+        left: &Image,
+        right: &Image,
+        out: &mut [f32],
+        probe: Option<&mut ProbeFn>,
+        streamed_probe: bool,
+    ) -> Result<()> {
+        validate_pair(left, right, self.max_pixels)?;
+        if out.len() != left.width * left.height {
+            return Err(Error::BadPixelBuffer { expected: left.width * left.height, found: out.len() });
+        }
+        #[cfg(feature = "wgpu")]
+        if let Some(gpu) = self.gpu.as_mut() {
+            let start = Instant::now();
+            gpu.infer_into(left, right, out)?;
+            self.profile.clear();
+            self.profile.push(StageTime { name: "gpu frame", time: start.elapsed(), macs: 25_560_600_000 });
+            return Ok(());
+        }
+        let reuse = self.workspace.as_ref().is_some_and(|ws| (ws.height, ws.width) == (left.height, left.width));
+        if !reuse {
+            self.workspace = None; // free the old size's buffers before allocating the new
+            self.workspace = Some(Workspace::new(left.height, left.width, self.threads));
+        }
+        let mut ws = self.workspace.take().expect("workspace");
+        self.profile.clear();
+        let Engine { pool, model, kernels, profile, .. } = self;
+        let tuning = Tuning::of(self.precision);
+        let mut run = Frame { model, kernels, tuning, profile, probe, streamed_probe };
+        pool.install(|| run.frame(&mut ws, left, right, out));
+        if !reuse && self.precision == Precision::Fast {
+            // The fast kernels' per-thread bf16 staging grew during this first
+            // frame; give every worker the largest, so no later frame allocates.
+            self.pool.broadcast(|_| amx::reserve_staging());
+        }
+        self.workspace = Some(ws);
+        Ok(())
+    }
+}

@@ -1,0 +1,678 @@
+//! The FDSCS test-time pipeline, top to bottom, exactly as SPEC.md reads.
+//!
+//! ```text
+//! left, right (u8 RGB, H×W)
+//!  §1–2  half resolution + YUV          → yuv_l, yuv_r (h×w×3), lrl (h×w×3, left only)
+//!  §3    census of Y                    → census_l, census_r (h×w, u32)
+//!  §4–5  cost volume → enc0…enc3        → signature (h×w×32)   fused tile by tile:
+//!                                          the 384-channel volume never exists whole
+//!  §5    context cenc, cenc1, cenc2     → context (h×w×32), input [lrl, signature]
+//!  §6    reflect pad [lrl, context]     → unet_in (Hp×Wp×35)
+//!  §7    U-Net, 5 levels down then up   → level-5 output (Hp×Wp×32)
+//!  §5    crop + out (1×1) + relu(·+128) → half_disp (h×w)
+//!  §8    nearest / bilinear / select, crop → disparity (H×W)
+//! ```
+//! [`Precision::Fast`] runs the same stages with the AMX entries of the kernel
+//! table (raw u8 costs into an int8 enc0, bf16 convolutions; docs/fast-path.md).
+//! Every buffer lives in a `Workspace` sized once per image size and reused, so a
+//! steady-state frame allocates nothing. Work is split across threads by row
+//! bands only; each output value is computed by the same instructions whatever the
+//! split, so results are bitwise identical for any thread count.
+
+use crate::buffers::BandScratch;
+use crate::frame::{Image, Probe, ProbeFn, StageTime};
+use crate::layers::{LEVELS, NAMES, layer_macs};
+use crate::model::Model;
+use crate::streaming::{Link, LinkRows, PaddedInput, Rows, UpPath, conv_into};
+use crate::workspace::{Workspace, bf16_in_slot_mut};
+use fdscs_kernels::cost::{CostSide, FEATURES};
+use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
+use fdscs_kernels::table::{Kernels, Precision};
+use fdscs_kernels::{
+    Concat, Epilogue,
+    amx::conv::{self as amx, LayerOut},
+    amx::int8,
+    clamped,
+};
+use rayon::prelude::*;
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// Pixels of a row the fused cost/signature stage processes at once: a multiple of
+/// the tile widths enc0…enc3 use (6, 8, 12), and small enough that a 64-channel
+/// chunk of the tile, its partial sums and its weights share L1 (measured ~6 %
+/// faster than 48 on this stage).
+pub(crate) const SIGNATURE_TILE: usize = 24;
+/// The same on the fast path: whole 32-pixel AMX jobs.
+pub(crate) const FAST_SIGNATURE_TILE: usize = 128;
+/// Band height of chains whose windows carry rows between bands (no recompute):
+/// small, so that a band's windows, staging and output stay in L2. On the fast
+/// path too, although its kernels stage a halo row each side of every call:
+/// 4-row bands ran the context and U-Net-head chains 10–15 % faster than 8 or
+/// 16 (alternating runs); a 3×3 32 → 32 call runs ~425 GMAC/s on 4 or 8 rows
+/// and ~240 on 16 (`microbench`), where its working set leaves L2.
+pub(crate) const CARRIED_BAND_ROWS: usize = 4;
+/// Smallest band of a whole-map 3×3 layer on the fast path (see [`Tuning`]).
+pub(crate) const FAST_MIN_BAND_ROWS: usize = 4;
+
+/// One frame's run: the stages in order, borrowing the engine's parts.
+pub(crate) struct Frame<'a, 'p> {
+    pub model: &'a Model,
+    pub kernels: &'a Kernels,
+    pub tuning: Tuning,
+    pub profile: &'a mut Vec<StageTime>,
+    pub probe: Option<&'a mut ProbeFn<'p>>,
+    /// The probe sees only the maps the production path holds whole, and the
+    /// path is the production one (bands, links): [`Engine::infer_probed_streamed`].
+    pub streamed_probe: bool,
+}
+
+/// Tile and band sizes that suit each precision's kernels (the arithmetic of
+/// an output never depends on them).
+#[derive(Clone, Copy)]
+pub(crate) struct Tuning {
+    signature_tile: usize,
+    /// Smallest band of a whole-map 3×3 layer: the fast kernels stage a halo row
+    /// each side of every band, so they get at least this many rows.
+    min_band_rows: usize,
+}
+
+impl Tuning {
+    pub(crate) fn of(precision: Precision) -> Tuning {
+        match precision {
+            Precision::Exact => Tuning { signature_tile: SIGNATURE_TILE, min_band_rows: 1 },
+            Precision::Fast => Tuning { signature_tile: FAST_SIGNATURE_TILE, min_band_rows: FAST_MIN_BAND_ROWS },
+        }
+    }
+}
+
+impl Frame<'_, '_> {
+    pub(crate) fn frame(&mut self, ws: &mut Workspace, left: &Image, right: &Image, out: &mut [f32]) {
+        self.half_resolution(ws, left, right);
+        self.census(ws);
+        self.signature(ws);
+        self.context(ws);
+        self.unet(ws);
+        self.unet_tail(ws);
+        self.full_resolution(ws, out);
+    }
+
+    /// Probing with whole maps: the streamed chains run as one band so that
+    /// every tensor exists whole (the same arithmetic).
+    fn whole_probe(&self) -> bool {
+        self.probe.is_some() && !self.streamed_probe
+    }
+
+    fn probe(&mut self, name: &str, tensor: Probe) {
+        if let Some(p) = self.probe.as_mut() {
+            p(name, tensor);
+        }
+    }
+
+    /// Band height of the streamed chains: whole maps while probing (so every
+    /// tensor exists whole), else [`CARRIED_BAND_ROWS`].
+    fn band_rows(&self) -> usize {
+        if self.whole_probe() { usize::MAX / 4 } else { CARRIED_BAND_ROWS }
+    }
+
+    fn timed<T>(&mut self, name: &'static str, macs: u64, f: impl FnOnce() -> T) -> T {
+        let start = Instant::now();
+        let result = f();
+        self.profile.push(StageTime { name, time: start.elapsed(), macs });
+        result
+    }
+
+    /// §1–2: half resolution, lrl and YUV of both images.
+    fn half_resolution(&mut self, ws: &mut Workspace, left: &Image, right: &Image) {
+        let k = self.kernels.half_res_yuv;
+        let (height, width) = (ws.height, ws.width);
+        let [yuv_l, yuv_r, lrl] = ws.slabs.regions([ws.plan.yuv_l, ws.plan.yuv_r, ws.plan.lrl]);
+        self.timed("half_res_yuv", 0, || {
+            rayon::join(|| k(left.rgb, height, width, lrl, yuv_l), || k(right.rgb, height, width, &mut [], yuv_r))
+        });
+        self.probe("lrl", Probe::F32(lrl));
+        self.probe("yuv_l", Probe::F32(yuv_l));
+        self.probe("yuv_r", Probe::F32(yuv_r));
+    }
+
+    /// §3: census codes of Y.
+    fn census(&mut self, ws: &mut Workspace) {
+        let k = self.kernels.census;
+        let (h, w) = (ws.h, ws.w);
+        let p = &ws.plan;
+        let [yl, yr, cl, cr, luma_l, luma_r] =
+            ws.slabs.regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.luma_l, p.luma_r]);
+        let (cl, cr) = (bytemuck::cast_slice_mut::<f32, u32>(cl), bytemuck::cast_slice_mut::<f32, u32>(cr));
+        self.timed("census", 0, || rayon::join(|| k(yl, h, w, cl, luma_l), || k(yr, h, w, cr, luma_r)));
+        self.probe("census_l", Probe::U32(cl));
+        self.probe("census_r", Probe::U32(cr));
+    }
+
+    /// Whether the signature map is stored as bf16 ([`bf16_in_slot`]): on the
+    /// fast path, when not probing and cenc's link (`context`, in the band
+    /// scratch's first window) stages, whose staging would round it anyway.
+    fn signature_in_bf16(&self, ws: &Workspace) -> bool {
+        let first_window = BandScratch::first_len(CARRIED_BAND_ROWS, padded_len(ws.w));
+        self.kernels.int8_enc0.is_some()
+            && !self.whole_probe()
+            && Link::stages(self.kernels, first_window, ws.w, 32, Some(self.band_rows() + 4))
+    }
+
+    /// Whether the context map is stored as bf16 ([`bf16_in_slot`]): on the
+    /// fast path when not probing and u1u1_5's link (the head's, in the band
+    /// scratch's second window) stages — then u1u1_5 reads the padded context
+    /// as it is (written so by `context`, read so by `unet`).
+    fn context_in_bf16(&self, ws: &Workspace) -> bool {
+        let pw = padded_len(ws.w);
+        self.kernels.links.is_some()
+            && !self.whole_probe()
+            && Link::stages(
+                self.kernels,
+                BandScratch::second_len(CARRIED_BAND_ROWS, pw),
+                pw,
+                32,
+                Some(self.band_rows() + 2),
+            )
+    }
+
+    /// Whether skip₅ is stored as bf16 ([`bf16_in_slot`]): on the fast path when
+    /// not probing — written so by the head (`unet`), read so by the tail.
+    fn skip5_in_bf16(&self) -> bool {
+        self.kernels.links.is_some() && !self.whole_probe()
+    }
+
+    /// §4–5: cost volume and the four 1×1 signature layers, fused per tile of a row.
+    fn signature(&mut self, ws: &mut Workspace) {
+        let (h, w) = (ws.h, ws.w);
+        let enc = ["enc0", "enc1", "enc2", "enc3"].map(|n| self.model.weights(n));
+        let macs = enc.iter().map(|l| layer_macs(l, h * w)).sum();
+        let (cost, conv) = (self.kernels.cost, self.kernels.conv1x1);
+        let int8_enc0 = self.kernels.int8_enc0.zip(self.model.enc0_int8()).zip(self.kernels.links);
+        let clamped_enc0 = self.kernels.clamped_enc0;
+        let bf16_signature = self.signature_in_bf16(ws);
+        let p = &ws.plan;
+        let [yl, yr, cl, cr, signature] = ws.slabs.regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.signature]);
+        let (cl, cr) = (bytemuck::cast_slice::<f32, u32>(cl), bytemuck::cast_slice::<f32, u32>(cr));
+        let left = CostSide { census: cl, yuv: yl };
+        let right = CostSide { census: cr, yuv: yr };
+        let scratch = &ws.signature_scratch;
+        let tile = self.tuning.signature_tile;
+        self.timed("cost+enc0..enc3", macs, || {
+            signature.par_chunks_mut(w * 32).enumerate().for_each(|(y, row)| {
+                let slot = rayon::current_thread_index().unwrap_or(0) % scratch.len();
+                let mut guard = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
+                let s = &mut *guard;
+                for x0 in (0..w).step_by(tile) {
+                    let n = tile.min(w - x0);
+                    if let Some((((raw_costs, enc0_int8), quantised), links)) = int8_enc0 {
+                        // Fast path: raw u8 costs, int8 enc0, then the bf16 1×1s, each
+                        // layer storing straight into the next one's staged input.
+                        raw_costs(left, right, w, y, x0, &mut s.raw_costs[..n * FEATURES], &mut s.cost_words);
+                        let jobs = n.div_ceil(int8::JOB_PIXELS) * int8::JOB_PIXELS;
+                        fn staged(buf: &mut [f32], pixels: usize, channels: usize) -> &mut [u16] {
+                            &mut bytemuck::cast_slice_mut(buf)[..amx::staged_flat_len(pixels, channels)]
+                        }
+                        let (e0, e1, e2) =
+                            (staged(&mut s.enc0, n, 192), staged(&mut s.enc1, n, 96), staged(&mut s.enc2, n, 48));
+                        enc0_int8(&s.raw_costs[..jobs * FEATURES], n, quantised, e0);
+                        let k = links.conv1x1_from_staged;
+                        k(e0, n, enc[1], Epilogue::Relu, LayerOut::Staged(e1));
+                        k(e1, n, enc[2], Epilogue::Relu, LayerOut::Staged(e2));
+                        if bf16_signature {
+                            // Rounded as it is stored, as cenc's staging would round it (see `context`).
+                            let bf16 = &mut bf16_in_slot_mut(row)[x0 * 32..(x0 + n) * 32];
+                            let stride = bf16.len();
+                            k(e2, n, enc[3], Epilogue::Relu, LayerOut::Bf16Rows { rows: bf16, stride });
+                        } else {
+                            k(e2, n, enc[3], Epilogue::Relu, LayerOut::Map(&mut row[x0 * 32..(x0 + n) * 32]));
+                        }
+                    } else {
+                        let costs = &mut s.costs[..n * FEATURES];
+                        cost(left, right, w, y, x0, costs, &mut s.cost_words);
+                        match clamped_enc0 {
+                            Some((suffix_sums, clamped_tile)) if x0 < clamped::CLAMPED_PIXELS => {
+                                // Pixels x < 127: their clamped disparities' share is the
+                                // row's suffix sum; enc0 runs on the in-row ones only.
+                                if x0 == 0 {
+                                    suffix_sums(left, right, w, y, enc[0], &mut s.clamped);
+                                }
+                                clamped_tile(costs, x0, &s.clamped, enc[0], &mut s.enc0[..n * 192]);
+                            }
+                            _ => conv(costs, n, enc[0], Epilogue::Relu, &mut s.enc0[..n * 192]),
+                        }
+                        conv(&s.enc0[..n * 192], n, enc[1], Epilogue::Relu, &mut s.enc1[..n * 96]);
+                        conv(&s.enc1[..n * 96], n, enc[2], Epilogue::Relu, &mut s.enc2[..n * 48]);
+                        conv(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, &mut row[x0 * 32..(x0 + n) * 32]);
+                    }
+                }
+            });
+        });
+        self.probe("enc3", Probe::F32(signature));
+    }
+
+    /// A 3×3 layer over row bands in parallel.
+    fn conv3x3(&mut self, name: &'static str, src: Concat, height: usize, width: usize, out: &mut [f32]) {
+        let weights = self.model.weights(name);
+        let k = self.kernels.conv3x3;
+        let row_len = width * weights.cout;
+        // Bands of at least ~0.5 MMAC keep rayon's overhead small on tiny levels.
+        let band_rows =
+            (500_000 / (row_len * 9 * weights.cin).max(1)).max(self.tuning.min_band_rows).clamp(1, height.max(1));
+        self.timed(name, layer_macs(weights, height * width), || {
+            out.par_chunks_mut(band_rows * row_len).enumerate().for_each(|(band, rows)| {
+                k(src, height, width, weights, Epilogue::Relu, rows, band * band_rows);
+            });
+        });
+        self.probe(name, Probe::F32(out));
+    }
+
+    /// Runs `task` on chunks of rows of `out` (rows of `row_len` floats), two
+    /// chunks a thread, each with its thread's [`BandScratch`]; while probing, one
+    /// chunk of every row with a whole-map scratch (allocated here).
+    fn chunked(
+        &self,
+        ws_scratch: &[Mutex<BandScratch>],
+        out: &mut [f32],
+        row_len: usize,
+        map_width: usize,
+        task: impl Fn(usize, &mut [f32], &mut BandScratch) + Sync,
+    ) {
+        self.chunked_pooled(ws_scratch, out, row_len, map_width, None, |c0, chunk, _, s| task(c0, chunk, s));
+    }
+
+    /// As [`Frame::chunked`], with `pooled` — the 2×2 max-pool of `out`: half
+    /// the rows, each half as long — split alongside: chunks of whole row
+    /// pairs, each task given its chunk's pooled rows, so that a band can be
+    /// pooled while it is still in cache.
+    fn chunked_pooled(
+        &self,
+        ws_scratch: &[Mutex<BandScratch>],
+        out: &mut [f32],
+        row_len: usize,
+        map_width: usize,
+        pooled: Option<&mut [f32]>,
+        task: impl Fn(usize, &mut [f32], Option<&mut [f32]>, &mut BandScratch) + Sync,
+    ) {
+        let rows = out.len() / row_len.max(1);
+        if let Some(p) = &pooled {
+            assert!(rows.is_multiple_of(2) && p.len() == rows / 2 * (row_len / 2), "a pooled map of whole row pairs");
+        }
+        if self.whole_probe() {
+            let mut whole = BandScratch::new(rows, map_width);
+            task(0, out, pooled, &mut whole);
+            return;
+        }
+        let mut chunk_rows = rows.div_ceil(2 * ws_scratch.len()).max(1);
+        if pooled.is_some() {
+            chunk_rows = chunk_rows.next_multiple_of(2);
+        }
+        let run = |i: usize, chunk: &mut [f32], pooled: Option<&mut [f32]>| {
+            let slot = rayon::current_thread_index().unwrap_or(0) % ws_scratch.len();
+            let mut guard = ws_scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
+            task(i * chunk_rows, chunk, pooled, &mut guard);
+        };
+        let chunks = out.par_chunks_mut(chunk_rows * row_len);
+        match pooled {
+            Some(p) => chunks
+                .zip(p.par_chunks_mut(chunk_rows / 2 * (row_len / 2)))
+                .enumerate()
+                .for_each(|(i, (chunk, p))| run(i, chunk, Some(p))),
+            None => chunks.enumerate().for_each(|(i, chunk)| run(i, chunk, None)),
+        }
+    }
+
+    /// §5: the three context layers, streamed: each band of context rows computes
+    /// cenc (±2 rows) and cenc1 (±1 row) into its thread's windows, then cenc2.
+    /// cenc reads [lrl, signature] without a copy.
+    fn context(&mut self, ws: &mut Workspace) {
+        let (h, w) = (ws.h, ws.w);
+        let layers = ["cenc", "cenc1", "cenc2"].map(|n| self.model.weights(n));
+        let macs = layers.iter().map(|l| layer_macs(l, h * w)).sum();
+        let k = self.kernels.conv3x3;
+        let bf16_signature = self.signature_in_bf16(ws);
+        let bf16_context = self.context_in_bf16(ws);
+        let [lrl, signature, context] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, ws.plan.context]);
+        let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
+        let start = Instant::now();
+        let (band_rows, kernels, probing) = (self.band_rows(), self.kernels, self.whole_probe());
+        let input = Concat::pair(lrl, 3, signature, 32);
+        self.chunked(&ws.band_scratch, context, w * 32, w, |c0, chunk, s| {
+            // Walk down this chunk in small bands; cenc (±2 rows) and cenc1 (±1
+            // row) live in links that carry their overlapping rows downwards.
+            let c1 = c0 + chunk.len() / (w * 32);
+            let held = |halo: usize| (!probing).then_some(band_rows + 2 * halo);
+            let mut cenc = Link::new(kernels, &mut s.first, h, w, 32, held(2));
+            let mut cenc1 = Link::new(kernels, &mut s.second, h, w, 32, held(1));
+            for y0 in (c0..c1).step_by(band_rows) {
+                let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
+                cenc.fill(rows.grow(2, h), |todo, out| {
+                    let src_rows = todo.grow(1, h);
+                    match (out, kernels.links.filter(|_| bf16_signature)) {
+                        // The signature's rows are bf16, each in the first half of its fp32 slot.
+                        (LinkRows::Staged(o), Some(links)) => {
+                            let lrl = &lrl[src_rows.start * w * 3..src_rows.end * w * 3];
+                            let body = bytemuck::cast_slice::<f32, u16>(&signature[src_rows.start * w * 32..]);
+                            let row0 = todo.start - src_rows.start;
+                            let f = links.to_staged_bf16_body;
+                            f(lrl, body, w * 64, src_rows.len(), w, layers[0], Epilogue::Relu, o, row0);
+                        }
+                        (out, None) => {
+                            let src = input.pixels(src_rows.start * w..src_rows.end * w);
+                            conv_into(kernels, layers[0], src, src_rows, w, out.into(), todo);
+                        }
+                        (LinkRows::Map(_), Some(_)) => unreachable!("a bf16 signature goes with a staged cenc link"),
+                    }
+                });
+                cenc1.fill(rows.grow(1, h), |todo, out| cenc.feed(kernels, layers[1], todo, w, out.into()));
+                let out = &mut chunk[(rows.start - c0) * w * 32..(rows.end - c0) * w * 32];
+                if bf16_context {
+                    // Fast path: the context stored as bf16, each row in the first half of its slot.
+                    let rows_out = LayerOut::Bf16Rows { rows: bytemuck::cast_slice_mut(out), stride: 2 * w * 32 };
+                    cenc1.feed(kernels, layers[2], rows, w, rows_out);
+                } else {
+                    cenc1.feed(kernels, layers[2], rows, w, LayerOut::Map(out));
+                }
+            }
+        });
+        self.profile.push(StageTime { name: "context cenc..cenc2", time: start.elapsed(), macs });
+        if self.whole_probe() {
+            // Recompute the first two layers whole for the probe (tests only).
+            let mut a = vec![0.0; h * w * 32];
+            let mut b = vec![0.0; h * w * 32];
+            k(Concat::pair(lrl, 3, signature, 32), h, w, layers[0], Epilogue::Relu, &mut a, 0);
+            k(Concat::single(&a, 32), h, w, layers[1], Epilogue::Relu, &mut b, 0);
+            self.probe("cenc", Probe::F32(&a));
+            self.probe("cenc1", Probe::F32(&b));
+        }
+        // The context map is whole in production too.
+        self.probe("cenc2", Probe::F32(context));
+    }
+
+    /// §6–7: the U-Net. Level 5's first half (reflect pad, u1u1_5, u2_5) is
+    /// streamed band by band into the skip map; levels 4…1 go down (two 3×3
+    /// layers streamed as a pair, then max-pool) and up ([`UpPath`]: learned
+    /// upsampling of the level below, 3×3 on [skip, upsampled], 3×3, streamed
+    /// into the level's `up` map); level 5's up path and `out` are streamed in
+    /// [`Frame::unet_tail`].
+    fn unet(&mut self, ws: &mut Workspace) {
+        let (h, w) = (ws.h, ws.w);
+        let (ph, pw) = (padded_len(h), padded_len(w));
+        let (pad, k) = (self.kernels.reflect_pad, self.kernels.conv3x3);
+        let (u1u1, u2) = (self.model.weights("u1u1_5"), self.model.weights("u2_5"));
+        let macs = layer_macs(u1u1, ph * pw) + layer_macs(u2, ph * pw);
+        let levels = ws.plan.levels;
+        let context_links = self.kernels.links.filter(|_| self.context_in_bf16(ws));
+        let [lrl, context, skip5, input4] =
+            ws.slabs.regions([ws.plan.lrl, ws.plan.context, ws.plan.skip5, levels[3].input]);
+        let (lrl, context): (&[f32], &[f32]) = (lrl, context);
+        let probing = self.whole_probe();
+        let skip5_bf16 = self.skip5_in_bf16();
+        let mut padded_probe = Vec::new();
+        let start = Instant::now();
+        let band_rows = self.band_rows();
+        let kernels = self.kernels;
+        let row_len = pw * 32;
+        self.chunked_pooled(&ws.band_scratch, skip5, row_len, pw, Some(input4), |c0, chunk, mut pooled, s| {
+            // Padded input (±2 rows) in a window and u1u1_5 (±1 row) in a link, carried down the chunk.
+            let c1 = c0 + chunk.len() / row_len;
+            let mut padded = PaddedInput::new(&mut s.first, pw, context_links);
+            let mut first = Link::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2));
+            for y0 in (c0..c1).step_by(band_rows) {
+                let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
+                padded.hold(rows.grow(2, ph), kernels, lrl, context, h, w);
+                first.fill(rows.grow(1, ph), |todo, out| padded.first_layer(kernels, u1u1, todo, ph, pw, out));
+                let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
+                match kernels.links.filter(|_| skip5_bf16) {
+                    // Fast path: skip₅ stored as bf16 (`bf16_in_slot`) and pooled from those
+                    // rows while they are in cache (level 4's first layer rounds its input,
+                    // and the max of rounded values is the rounding of the max).
+                    Some(links) => {
+                        let bf16 = bytemuck::cast_slice_mut::<f32, u16>(out);
+                        first.feed(kernels, u2, rows, pw, LayerOut::Bf16Rows { rows: bf16, stride: 2 * row_len });
+                        if let Some(p) = pooled.as_deref_mut() {
+                            debug_assert!(
+                                rows.start.is_multiple_of(2) && c0.is_multiple_of(2) && rows.len().is_multiple_of(2)
+                            );
+                            let at = (rows.start - c0) / 2 * (row_len / 2);
+                            let p = &mut p[at..at + rows.len() / 2 * (row_len / 2)];
+                            (links.maxpool_bf16)(bytemuck::cast_slice(out), 2 * row_len, rows.len(), pw, 32, p);
+                        }
+                    }
+                    None => {
+                        first.feed(kernels, u2, rows, pw, LayerOut::Map(out));
+                        pool_band(kernels, out, rows, c0, pw, 32, pooled.as_deref_mut());
+                    }
+                }
+            }
+        });
+        self.profile.push(StageTime { name: "pad+u1u1_5+u2_5+pool", time: start.elapsed(), macs });
+        if probing {
+            padded_probe.resize(ph * pw * 35, 0.0);
+            pad(Concat::pair(lrl, 3, context, 32), h, w, &mut padded_probe, 0);
+            let mut first = vec![0.0; ph * pw * 32];
+            k(Concat::single(&padded_probe, 35), ph, pw, u1u1, Epilogue::Relu, &mut first, 0);
+            self.probe("unet_in_padded", Probe::F32(&padded_probe));
+            self.probe("u1u1_5", Probe::F32(&first));
+        }
+        self.probe("u2_5", Probe::F32(skip5));
+        self.probe(NAMES.pooled[4], Probe::F32(input4));
+
+        let scratch = &ws.band_scratch;
+        for level in (1..LEVELS).rev() {
+            let l = levels[level - 1];
+            let layers = [NAMES.first[level], NAMES.second[level]];
+            if level > 1 {
+                // The pooled skip map is the input of the level below.
+                let [input, skip, next] = ws.slabs.regions([l.input, l.skip, levels[level - 2].input]);
+                let src = Concat::single(input, l.input_channels);
+                self.conv3x3_pair(scratch, layers, NAMES.down_pair[level], src, l.height, l.width, skip, Some(next));
+                self.probe(NAMES.pooled[level - 1], Probe::F32(next));
+            } else {
+                let [input, skip] = ws.slabs.regions([l.input, l.skip]);
+                let src = Concat::single(input, l.input_channels);
+                self.conv3x3_pair(scratch, layers, NAMES.down_pair[level], src, l.height, l.width, skip, None);
+            }
+        }
+        for level in 2..LEVELS {
+            // A level's output (after its refine layer) is in its `up` region.
+            let (lower, l) = (levels[level - 2], levels[level - 1]);
+            let coarse = if level == 2 { lower.skip } else { lower.up };
+            let [coarse, skip, output] = ws.slabs.regions([coarse, l.skip, l.up]);
+            let layers = [NAMES.upsample[level], NAMES.merge[level], NAMES.refine[level]];
+            if self.whole_probe() {
+                // The three layers whole, one after the other, for the probes.
+                let mut up = vec![0.0; l.height * l.width * l.channels];
+                self.learned_upsampling(layers[0], coarse, lower.height, lower.width, &mut up);
+                let skip_and_up = Concat::pair(skip, l.channels, &up, l.channels);
+                self.conv3x3_pair(scratch, [layers[1], layers[2]], "", skip_and_up, l.height, l.width, output, None);
+                continue;
+            }
+            let path = UpPath {
+                kernels: self.kernels,
+                layers: layers.map(|n| self.model.weights(n)),
+                coarse,
+                coarse_width: lower.width,
+                skip,
+                height: l.height,
+                width: l.width,
+                probing: false,
+                skip_bf16: false,
+            };
+            let [up_layer, merge, refine] = path.layers;
+            let (fine, coarse_pixels) = (l.height * l.width, lower.height * lower.width);
+            let macs = layer_macs(up_layer, coarse_pixels) + layer_macs(merge, fine) + layer_macs(refine, fine);
+            let row_len = l.width * l.channels;
+            let start = Instant::now();
+            self.chunked(scratch, output, row_len, l.width, |c0, chunk, s| {
+                let span = Rows { start: c0, end: c0 + chunk.len() / row_len };
+                path.stream(span, CARRIED_BAND_ROWS, s, Some(chunk), |_, _| {});
+            });
+            self.profile.push(StageTime { name: NAMES.up_chain[level], time: start.elapsed(), macs });
+            self.probe(layers[2], Probe::F32(output));
+        }
+    }
+
+    /// Two 3×3 layers streamed over row bands, as the level-5 chains: the first
+    /// on `src` into a window that carries its rows downwards (±1 row), the
+    /// second on that window into `out` — and, given `pooled`, each band's 2×2
+    /// max-pool into it while the band is in cache — so that the intermediate
+    /// map never exists whole and stays in L2. While probing, the two layers
+    /// run whole, one after the other (the same arithmetic), so that both
+    /// tensors can be probed.
+    #[allow(clippy::too_many_arguments)]
+    fn conv3x3_pair(
+        &mut self,
+        scratch: &[Mutex<BandScratch>],
+        names: [&'static str; 2],
+        profile_name: &'static str,
+        src: Concat,
+        height: usize,
+        width: usize,
+        out: &mut [f32],
+        pooled: Option<&mut [f32]>,
+    ) {
+        let [first, second] = names.map(|n| self.model.weights(n));
+        let kernels = self.kernels;
+        if self.whole_probe() {
+            let mut whole = vec![0.0; height * width * first.cout];
+            self.conv3x3(names[0], src, height, width, &mut whole);
+            self.conv3x3(names[1], Concat::single(&whole, first.cout), height, width, out);
+            pool_band(kernels, out, Rows { start: 0, end: height }, 0, width, second.cout, pooled);
+            return;
+        }
+        let macs = layer_macs(first, height * width) + layer_macs(second, height * width);
+        let band_rows = self.band_rows();
+        let row_len = width * second.cout;
+        let start = Instant::now();
+        self.chunked_pooled(scratch, out, row_len, width, pooled, |c0, chunk, mut pooled, s| {
+            let c1 = c0 + chunk.len() / row_len;
+            let mut link = Link::new(kernels, &mut s.second, height, width, first.cout, Some(band_rows + 2));
+            for y0 in (c0..c1).step_by(band_rows) {
+                let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
+                link.fill(rows.grow(1, height), |todo, out| {
+                    let src_rows = todo.grow(1, height);
+                    let src = src.pixels(src_rows.start * width..src_rows.end * width);
+                    conv_into(kernels, first, src, src_rows, width, out.into(), todo);
+                });
+                let dst = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
+                link.feed(kernels, second, rows, width, LayerOut::Map(dst));
+                pool_band(kernels, dst, rows, c0, width, second.cout, pooled.as_deref_mut());
+            }
+        });
+        self.profile.push(StageTime { name: profile_name, time: start.elapsed(), macs });
+        // The second layer's map (a skip, or a level's output) is whole.
+        self.probe(names[1], Probe::F32(out));
+    }
+
+    /// 1×1 to 4n channels + depth_to_space, over row bands of the coarse map.
+    fn learned_upsampling(&mut self, name: &'static str, coarse: &[f32], height: usize, width: usize, out: &mut [f32]) {
+        let weights = self.model.weights(name);
+        let k = self.kernels.learned_upsampling;
+        let (in_row, out_row) = (width * weights.cin, 4 * width * weights.cout / 4);
+        self.timed(name, layer_macs(weights, height * width), || {
+            coarse.par_chunks(in_row).zip(out.par_chunks_mut(out_row)).for_each(|(rows_in, rows_out)| {
+                k(rows_in, width, weights, Epilogue::Relu, rows_out);
+            });
+        });
+        self.probe(name, Probe::F32(out));
+    }
+
+    /// Level 5's second half and the output layer, streamed over the rows that
+    /// survive the crop in small bands whose windows carry rows downwards: the
+    /// learned upsampling of level 4's output (±2 rows, whole coarse rows), u4_5
+    /// on [skip₅, upsampled] (±1 row), u1u5_5, then `out` (`relu(conv1x1 + 2b +
+    /// 128)`) on the cropped columns into the half-res disparity.
+    fn unet_tail(&mut self, ws: &mut Workspace) {
+        let (h, w) = (ws.h, ws.w);
+        let (ph, pw) = (padded_len(h), padded_len(w));
+        let (pad_top, _) = reflect_pad_amounts(h);
+        let (pad_left, _) = reflect_pad_amounts(w);
+        let names = ["u1u3_5", "u4_5", "u1u5_5", "out"];
+        let [up_layer, merge, refine, out_layer] = names.map(|n| self.model.weights(n));
+        let macs = layer_macs(up_layer, ph * pw / 4)
+            + layer_macs(merge, ph * pw)
+            + layer_macs(refine, ph * pw)
+            + layer_macs(out_layer, h * w);
+        let k1 = self.kernels.output_layer;
+        let l4 = ws.plan.levels[3];
+        let [skip5, up4] = ws.slabs.regions([ws.plan.skip5, l4.up]);
+        let up = UpPath {
+            kernels: self.kernels,
+            layers: [up_layer, merge, refine],
+            coarse: up4,
+            coarse_width: l4.width,
+            skip: skip5,
+            height: ph,
+            width: pw,
+            probing: self.whole_probe(),
+            skip_bf16: self.skip5_in_bf16(),
+        };
+        // The half-res disparity of the refined rows inside the crop; `out_rows`
+        // starts at padded row `first`.
+        let output_layer = |rows: Rows, refined: &[f32], out_rows: &mut [f32], first: usize| {
+            for y in rows.start.max(pad_top)..rows.end.min(pad_top + h) {
+                let at = ((y - rows.start) * pw + pad_left) * 32;
+                let dst = &mut out_rows[(y - first) * w..][..w];
+                k1(&refined[at..at + w * 32], w, out_layer, Epilogue::ReluAfterOffset(128.0), dst);
+            }
+        };
+        let start = Instant::now();
+        let half = &mut ws.half_disp;
+        if self.whole_probe() {
+            // One band over the whole padded map, so that every tensor is whole.
+            let mut s = BandScratch::new(ph, pw);
+            up.stream(Rows { start: 0, end: ph }, usize::MAX / 4, &mut s, None, |rows, refined| {
+                output_layer(rows, refined, half, pad_top)
+            });
+            self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
+            let m = ph * pw * 32;
+            self.probe("u1u3_5", Probe::F32(&s.first[..m]));
+            self.probe("u4_5", Probe::F32(&s.second[..m]));
+            self.probe("u1u5_5", Probe::F32(&s.third[..m]));
+        } else {
+            self.chunked(&ws.band_scratch, half, w, pw, |c0, chunk, s| {
+                let span = Rows { start: pad_top + c0, end: pad_top + c0 + chunk.len() / w };
+                up.stream(span, CARRIED_BAND_ROWS, s, None, |rows, refined| {
+                    output_layer(rows, refined, chunk, span.start)
+                });
+            });
+            self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
+        }
+        self.probe("out_half", Probe::F32(&ws.half_disp));
+    }
+
+    /// §8: back to full resolution.
+    fn full_resolution(&mut self, ws: &mut Workspace, out: &mut [f32]) {
+        let k = self.kernels.upsample;
+        let (h, w, height, width) = (ws.h, ws.w, ws.height, ws.width);
+        let half = &ws.half_disp;
+        // Row bands, two a thread: every output pixel is computed alone, so
+        // the bands change nothing but who computes them.
+        let band_rows = height.div_ceil(2 * rayon::current_num_threads()).max(1);
+        self.timed("upsample", 0, || {
+            out.par_chunks_mut(band_rows * width)
+                .enumerate()
+                .for_each(|(i, band)| k(half, h, w, height, width, band, i * band_rows))
+        });
+    }
+}
+
+/// The 2×2 max-pool of the rows `rows` of a map (`band`: those rows, `width ×
+/// channels` each; `rows.start` even) into `pooled` — the pooled rows of the
+/// chunk that starts at map row `c0` (even) — when given.
+pub(crate) fn pool_band(
+    k: &Kernels,
+    band: &[f32],
+    rows: Rows,
+    c0: usize,
+    width: usize,
+    channels: usize,
+    pooled: Option<&mut [f32]>,
+) {
+    if let Some(p) = pooled {
+        debug_assert!(rows.start.is_multiple_of(2) && c0.is_multiple_of(2) && rows.len().is_multiple_of(2));
+        let pooled_row = width / 2 * channels;
+        let at = (rows.start - c0) / 2 * pooled_row;
+        (k.maxpool)(band, rows.len(), width, channels, &mut p[at..at + rows.len() / 2 * pooled_row]);
+    }
+}

@@ -1,0 +1,455 @@
+//! Bands and carried rows: how a chain of 3×3 layers walks down a thread's
+//! rows band by band, keeping the rows the next band needs instead of
+//! recomputing them.
+
+use crate::buffers::BandScratch;
+use crate::workspace::bf16_in_slot;
+use fdscs_kernels::amx::conv::{self as amx, LayerOut};
+use fdscs_kernels::table::{Conv3x3Kernel, Kernels, LinkKernels};
+use fdscs_kernels::{Concat, ConvWeights, Epilogue};
+
+/// Rows `start .. end` of a map.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Rows {
+    pub start: usize,
+    pub end: usize,
+}
+
+impl Rows {
+    pub fn len(&self) -> usize {
+        self.end - self.start
+    }
+
+    /// These rows grown by `k` on each side, clipped to `0 .. height`: the rows a
+    /// chain of `k` 3×3 layers needs to produce these.
+    pub fn grow(&self, k: usize, height: usize) -> Rows {
+        Rows { start: self.start.saturating_sub(k), end: (self.end + k).min(height) }
+    }
+}
+
+/// The rows `rows` of one layer's output, kept at the front of `buf` while a
+/// thread walks down its chunk of rows band by band: rows still needed by the
+/// next band are moved to the front instead of being recomputed.
+pub(crate) struct Window<'a, T = f32> {
+    buf: &'a mut [T],
+    row_len: usize,
+    rows: Rows,
+}
+
+impl<'a, T: Copy> Window<'a, T> {
+    pub fn new(buf: &'a mut [T], row_len: usize) -> Window<'a, T> {
+        Window { buf, row_len, rows: Rows { start: 0, end: 0 } }
+    }
+
+    /// Makes the window hold `need` (rows only ever move down): keeps the rows
+    /// already computed, and returns the rows still to compute.
+    pub fn slide(&mut self, need: Rows) -> Rows {
+        if need.start < self.rows.start || need.start >= self.rows.end {
+            self.rows = Rows { start: need.start, end: need.start };
+        } else {
+            let drop = (need.start - self.rows.start) * self.row_len;
+            self.buf.copy_within(drop..self.rows.len() * self.row_len, 0);
+            self.rows.start = need.start;
+        }
+        Rows { start: self.rows.end, end: need.end }
+    }
+
+    /// Room for rows `todo` (which `slide` returned); they count as held afterwards.
+    pub fn append(&mut self, todo: Rows) -> &mut [T] {
+        let at = (todo.start - self.rows.start) * self.row_len;
+        self.rows.end = todo.end;
+        &mut self.buf[at..at + todo.len() * self.row_len]
+    }
+
+    /// Elements of one row.
+    pub fn row_len(&self) -> usize {
+        self.row_len
+    }
+
+    /// Rows `r` (held by the window).
+    pub fn rows(&self, r: Rows) -> &[T] {
+        self.rows_and_spare(r, 0)
+    }
+
+    /// Rows `r` and the `spare` buffer rows after them (whatever they hold).
+    pub fn rows_and_spare(&self, r: Rows, spare: usize) -> &[T] {
+        debug_assert!(r.start >= self.rows.start && r.end <= self.rows.end, "rows held");
+        &self.buf[(r.start - self.rows.start) * self.row_len..(r.end + spare - self.rows.start) * self.row_len]
+    }
+}
+
+/// A 3×3 layer on a window: `src` holds rows `src_rows` of the input map, which
+/// must be `out_rows` grown by one row each side (clipped to the map), and `out`
+/// receives rows `out_rows`. The kernel sees the window as the whole map: the
+/// window's first/last row is an image border exactly when it is the map's.
+pub(crate) fn conv_window(
+    k: Conv3x3Kernel,
+    w: &ConvWeights,
+    src: Concat,
+    src_rows: Rows,
+    width: usize,
+    out: &mut [f32],
+    out_rows: Rows,
+) {
+    debug_assert!(src_rows.start == out_rows.start.saturating_sub(1) && src_rows.end >= out_rows.end);
+    k(src, src_rows.len(), width, w, Epilogue::Relu, out, out_rows.start - src_rows.start);
+}
+
+/// The U-Net's input `[lrl, context]`, reflect-padded (SPEC §6), in windows a
+/// thread carries down its chunk: one fp32 window of 35 channels — or, with
+/// the context map stored as bf16 (fast path), `lrl` (fp32) and the context
+/// (bf16) padded apart, which u1u1_5's head-layer kernel reads as they are:
+/// no fp32 copy of the context and no rounding when u1u1_5 stages its input.
+pub(crate) enum PaddedInput<'a> {
+    F32(Window<'a>),
+    Split { lrl: Window<'a>, context: Window<'a, u16>, links: LinkKernels },
+}
+
+impl<'a> PaddedInput<'a> {
+    /// Windows in `buf` for padded rows `pw` wide; split when given the fast path's kernels.
+    pub(crate) fn new(buf: &'a mut [f32], pw: usize, bf16_context: Option<LinkKernels>) -> PaddedInput<'a> {
+        match bf16_context {
+            None => PaddedInput::F32(Window::new(buf, pw * 35)),
+            Some(links) => {
+                // A row takes 3 fp32 and 32 bf16 values: the room of 19 floats.
+                let rows = buf.len() / (pw * 19);
+                let (lrl, context) = buf.split_at_mut(rows * pw * 3);
+                let context = Window::new(&mut bytemuck::cast_slice_mut(context)[..rows * pw * 32], pw * 32);
+                PaddedInput::Split { lrl: Window::new(lrl, pw * 3), context, links }
+            }
+        }
+    }
+
+    /// Makes the windows hold padded rows `need`, padding the rows they lack
+    /// from the `h × w` maps `lrl` and `context`.
+    pub(crate) fn hold(&mut self, need: Rows, k: &Kernels, lrl: &[f32], context: &[f32], h: usize, w: usize) {
+        match self {
+            PaddedInput::F32(window) => {
+                let todo = window.slide(need);
+                if todo.len() > 0 {
+                    (k.reflect_pad)(Concat::pair(lrl, 3, context, 32), h, w, window.append(todo), todo.start);
+                }
+            }
+            PaddedInput::Split { lrl: lrl_window, context: context_window, links } => {
+                let todo = lrl_window.slide(need);
+                context_window.slide(need);
+                if todo.len() > 0 {
+                    (links.pad_lrl)(lrl, 3, w * 3, h, w, lrl_window.append(todo), todo.start);
+                    // Each context row is bf16 in its fp32 slot: rows 2·w·32 values apart.
+                    let bf16 = bytemuck::cast_slice::<f32, u16>(context);
+                    (links.pad_context)(bf16, 32, 2 * w * 32, h, w, context_window.append(todo), todo.start);
+                }
+            }
+        }
+    }
+
+    /// u1u1_5 (`weights`) on the held padded rows around `todo` (a band of the
+    /// `ph × pw` padded map) into `out`.
+    pub(crate) fn first_layer(
+        &self,
+        k: &Kernels,
+        weights: &ConvWeights,
+        todo: Rows,
+        ph: usize,
+        pw: usize,
+        out: LinkRows,
+    ) {
+        let src_rows = todo.grow(1, ph);
+        match (self, out) {
+            (PaddedInput::F32(window), out) => {
+                conv_into(k, weights, Concat::single(window.rows(src_rows), 35), src_rows, pw, out.into(), todo)
+            }
+            (PaddedInput::Split { lrl, context, links }, LinkRows::Staged(o)) => {
+                let (head, body, row0) = (lrl.rows(src_rows), context.rows(src_rows), todo.start - src_rows.start);
+                (links.to_staged_bf16_body)(head, body, pw * 32, src_rows.len(), pw, weights, Epilogue::Relu, o, row0)
+            }
+            (PaddedInput::Split { .. }, LinkRows::Map(_)) => {
+                unreachable!("a bf16 context goes with a staged u1u1_5 link")
+            }
+        }
+    }
+}
+
+/// A level's up path, streamed over rows with carried windows: the learned
+/// upsampling of the output of the level below (whole coarse rows: each gives
+/// two fine rows; ±2 rows), `merge` on [skip, upsampled] (±1 row), then
+/// `refine`. Only the refined rows leave it, band by band.
+pub(crate) struct UpPath<'a> {
+    pub(crate) kernels: &'a Kernels,
+    /// Learned upsampling, merge, refine.
+    pub(crate) layers: [&'a ConvWeights; 3],
+    pub(crate) coarse: &'a [f32],
+    pub(crate) coarse_width: usize,
+    pub(crate) skip: &'a [f32],
+    pub(crate) height: usize,
+    pub(crate) width: usize,
+    /// Probing: fp32 links, so that the merged map can be read whole.
+    pub(crate) probing: bool,
+    /// `skip` holds each row as bf16 in the first half of its fp32 slot (level
+    /// 5 on the fast path, see [`Frame::unet`]); read by the staged path only.
+    pub(crate) skip_bf16: bool,
+}
+
+impl UpPath<'_> {
+    /// Walks rows `span` down in bands of `band_rows`, handing each band's
+    /// refined rows to `sink(rows, values)`. The refined rows go to `out` (the
+    /// rows of `span` of the level's output map) when given, else to `s.third`.
+    /// Windows: `s.first` (upsampled), `s.second` (merged).
+    pub(crate) fn stream(
+        &self,
+        span: Rows,
+        band_rows: usize,
+        s: &mut BandScratch,
+        mut out: Option<&mut [f32]>,
+        mut sink: impl FnMut(Rows, &[f32]),
+    ) {
+        if self.kernels.links.is_some() && !self.probing {
+            return self.stream_staged(span, band_rows, s, out, sink);
+        }
+        assert!(!self.skip_bf16, "a bf16 skip map is read by the staged path");
+        let [up_layer, merge, refine] = self.layers;
+        let (height, width, n) = (self.height, self.width, merge.cin / 2);
+        let coarse_row = self.coarse_width * up_layer.cin;
+        let (kernels, kup) = (self.kernels, self.kernels.learned_upsampling);
+        let mut upsampled = Window::new(&mut s.first, width * n);
+        let held = (!self.probing).then_some(band_rows + 2);
+        let mut merged = Link::new(kernels, &mut s.second, height, width, merge.cout, held);
+        for y0 in (span.start..span.end).step_by(band_rows) {
+            let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
+            let r2 = rows.grow(2, height);
+            let todo = upsampled.slide(Rows { start: r2.start / 2 * 2, end: r2.end.div_ceil(2) * 2 });
+            if todo.len() > 0 {
+                let coarse = &self.coarse[todo.start / 2 * coarse_row..todo.end / 2 * coarse_row];
+                kup(coarse, self.coarse_width, up_layer, Epilogue::Relu, upsampled.append(todo));
+            }
+            merged.fill(rows.grow(1, height), |todo, out| {
+                let src_rows = todo.grow(1, height);
+                let skip = &self.skip[src_rows.start * width * n..src_rows.end * width * n];
+                let src = Concat::pair(skip, n, upsampled.rows(src_rows), n);
+                conv_into(kernels, merge, src, src_rows, width, out.into(), todo);
+            });
+            let row_len = width * refine.cout;
+            let refined = match out.as_deref_mut() {
+                Some(map) => &mut map[(rows.start - span.start) * row_len..(rows.end - span.start) * row_len],
+                None => &mut s.third[..rows.len() * row_len],
+            };
+            merged.feed(kernels, refine, rows, width, LayerOut::Map(refined));
+            sink(rows, refined);
+        }
+    }
+
+    /// [`UpPath::stream`] on the fast path: the merge layer's input rows
+    /// `[skip, upsampled]` are staged once each, as they enter a link of their
+    /// own (`s.first`) that carries them down the bands — where staging the
+    /// fp32 rows inside every merge call staged each row 1.5 times (the halo
+    /// rows of 4-row bands) and the upsampled rows went through fp32 maps. Each
+    /// coarse row is upsampled once into `s.up_pair`, its two fine rows staged
+    /// as they are needed. The same arithmetic: each value rounded to bf16 once,
+    /// where the merge kernel would have rounded it.
+    fn stream_staged(
+        &self,
+        span: Rows,
+        band_rows: usize,
+        s: &mut BandScratch,
+        mut out: Option<&mut [f32]>,
+        mut sink: impl FnMut(Rows, &[f32]),
+    ) {
+        let [up_layer, merge, refine] = self.layers;
+        let (height, width, n) = (self.height, self.width, merge.cin / 2);
+        let coarse_row = self.coarse_width * up_layer.cin;
+        let (kernels, kup) = (self.kernels, self.kernels.learned_upsampling);
+        let links = kernels.links.expect("the staged up path runs with links");
+        let BandScratch { first, second, third, up_pair } = s;
+        let up_pair = &mut up_pair[..2 * width * n];
+        let mut upsampled_coarse_row = None;
+        let mut merge_in = Link::new(kernels, first, height, width, 2 * n, Some(band_rows + 4));
+        let mut merged = Link::new(kernels, second, height, width, merge.cout, Some(band_rows + 2));
+        for y0 in (span.start..span.end).step_by(band_rows) {
+            let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
+            merge_in.fill(rows.grow(2, height), |todo, dst| {
+                let row_len = match &dst {
+                    LinkRows::Staged(_) => amx::staged_row_len(width, 2 * n),
+                    LinkRows::Map(_) => width * 2 * n,
+                };
+                let mut dst = dst;
+                for (i, y) in (todo.start..todo.end).enumerate() {
+                    if upsampled_coarse_row != Some(y / 2) {
+                        let coarse = &self.coarse[y / 2 * coarse_row..(y / 2 + 1) * coarse_row];
+                        kup(coarse, self.coarse_width, up_layer, Epilogue::Relu, up_pair);
+                        upsampled_coarse_row = Some(y / 2);
+                    }
+                    let up = &up_pair[(y % 2) * width * n..(y % 2 + 1) * width * n];
+                    let skip = &self.skip[y * width * n..(y + 1) * width * n];
+                    match &mut dst {
+                        LinkRows::Staged(o) => {
+                            let o = &mut o[i * row_len..(i + 1) * row_len];
+                            if self.skip_bf16 {
+                                (links.stage_row_bf16_f32)(bf16_in_slot(skip), n, up, n, width, o);
+                            } else {
+                                (links.stage_row)(Concat::pair(skip, n, up, n), width, o);
+                            }
+                        }
+                        LinkRows::Map(o) => {
+                            // A link too narrow to stage holds fp32 rows: the pairs side by side.
+                            let o = &mut o[i * row_len..(i + 1) * row_len];
+                            for (x, pixel) in o.chunks_exact_mut(2 * n).enumerate() {
+                                if self.skip_bf16 {
+                                    for (d, &h) in pixel[..n].iter_mut().zip(&bf16_in_slot(skip)[x * n..(x + 1) * n]) {
+                                        *d = fdscs_kernels::amx::bf16_to_f32(h);
+                                    }
+                                } else {
+                                    pixel[..n].copy_from_slice(&skip[x * n..(x + 1) * n]);
+                                }
+                                pixel[n..].copy_from_slice(&up[x * n..(x + 1) * n]);
+                            }
+                        }
+                    }
+                }
+            });
+            merged.fill(rows.grow(1, height), |todo, dst| merge_in.feed(kernels, merge, todo, width, dst.into()));
+            let row_len = width * refine.cout;
+            let refined = match out.as_deref_mut() {
+                Some(map) => &mut map[(rows.start - span.start) * row_len..(rows.end - span.start) * row_len],
+                None => &mut third[..rows.len() * row_len],
+            };
+            merged.feed(kernels, refine, rows, width, LayerOut::Map(refined));
+            sink(rows, refined);
+        }
+    }
+}
+
+/// A 3×3 layer on rows `src_rows` of a map (see [`conv_window`]) into either
+/// kind of output: fp32 rows, or the staged rows of a bf16 link.
+pub(crate) fn conv_into(
+    k: &Kernels,
+    w: &ConvWeights,
+    src: Concat,
+    src_rows: Rows,
+    width: usize,
+    out: LayerOut,
+    out_rows: Rows,
+) {
+    match out {
+        LayerOut::Map(o) => conv_window(k.conv3x3, w, src, src_rows, width, o, out_rows),
+        LayerOut::Staged(o) => {
+            let to_staged = k.links.expect("staged links need the link kernels").to_staged;
+            to_staged(src, src_rows.len(), width, w, Epilogue::Relu, o, out_rows.start - src_rows.start);
+        }
+        LayerOut::Bf16Rows { rows, stride } => {
+            let to_bf16_rows = k.links.expect("bf16 rows need the link kernels").to_bf16_rows;
+            to_bf16_rows(src, src_rows.len(), width, w, Epilogue::Relu, rows, stride, out_rows.start - src_rows.start);
+        }
+    }
+}
+
+/// The rows a [`Link`] has a producer write: fp32 map rows, or staged bf16
+/// rows — the two kinds of [`LayerOut`] a link holds.
+pub(crate) enum LinkRows<'a> {
+    Map(&'a mut [f32]),
+    Staged(&'a mut [u16]),
+}
+
+impl<'a> From<LinkRows<'a>> for LayerOut<'a> {
+    fn from(rows: LinkRows<'a>) -> LayerOut<'a> {
+        match rows {
+            LinkRows::Map(o) => LayerOut::Map(o),
+            LinkRows::Staged(o) => LayerOut::Staged(o),
+        }
+    }
+}
+
+/// What one 3×3 layer of a chain hands the next, kept while a thread walks
+/// down its rows band by band: the rows of the layer's output in a `Window`,
+/// as fp32 — or, on the fast path, as bf16 rows in the staged layout the next
+/// layer's tiles read (no staging there, half the bytes), with a zero row
+/// standing for the row above the map and one for the row below it.
+pub(crate) enum Link<'a> {
+    F32 { rows: Window<'a>, channels: usize, height: usize },
+    Staged { rows: Window<'a, u16>, height: usize },
+}
+
+impl<'a> Link<'a> {
+    /// A link for a `height × width × channels` map in `buf`, holding up to
+    /// `held` rows at once (`None`: probing, fp32 so that the map can be read).
+    /// Staged when the kernels have links and `buf` has room for the staged
+    /// rows (the two zero rows and a spare row included: staged rows are
+    /// padded to 32 pixels and 32 channels, so on narrow maps they can take
+    /// more room than fp32 rows).
+    pub(crate) fn new(
+        k: &Kernels,
+        buf: &'a mut [f32],
+        height: usize,
+        width: usize,
+        channels: usize,
+        held: Option<usize>,
+    ) -> Link<'a> {
+        if Link::stages(k, buf.len(), width, channels, held) {
+            let row_len = amx::staged_row_len(width, channels);
+            Link::Staged { rows: Window::new(bytemuck::cast_slice_mut(buf), row_len), height }
+        } else {
+            Link::F32 { rows: Window::new(buf, width * channels), channels, height }
+        }
+    }
+
+    /// Whether [`Link::new`] makes a staged link with a buffer of `buf_len` floats.
+    pub(crate) fn stages(k: &Kernels, buf_len: usize, width: usize, channels: usize, held: Option<usize>) -> bool {
+        let row_len = amx::staged_row_len(width, channels);
+        k.links.is_some() && held.is_some_and(|rows| (rows + 3) * row_len <= 2 * buf_len)
+    }
+
+    /// Makes the link hold map rows `need`; `produce(todo, out)` computes the
+    /// rows `todo` it lacks into `out`.
+    pub(crate) fn fill(&mut self, need: Rows, produce: impl FnOnce(Rows, LinkRows)) {
+        match self {
+            Link::F32 { rows, .. } => {
+                let todo = rows.slide(need);
+                if todo.len() > 0 {
+                    produce(todo, LinkRows::Map(rows.append(todo)));
+                }
+            }
+            Link::Staged { rows, height } => {
+                // Staged row e holds map row e − 1: rows 0 and height + 1 are the zero rows.
+                let h = *height;
+                let start = if need.start == 0 { 0 } else { need.start + 1 };
+                let end = if need.end == h { h + 2 } else { need.end + 1 };
+                let todo = rows.slide(Rows { start, end });
+                if todo.len() == 0 {
+                    return;
+                }
+                let row_len = rows.row_len();
+                let dst = rows.append(todo);
+                if todo.start == 0 {
+                    dst[..row_len].fill(0);
+                }
+                if todo.end == h + 2 {
+                    let last = dst.len() - row_len;
+                    dst[last..].fill(0);
+                }
+                let map = Rows { start: todo.start.max(1) - 1, end: todo.end.min(h + 1) - 1 };
+                if map.len() > 0 {
+                    let at = (map.start + 1 - todo.start) * row_len;
+                    produce(map, LinkRows::Staged(&mut dst[at..at + map.len() * row_len]));
+                }
+            }
+        }
+    }
+
+    /// Runs `w` over the rows around `out_rows` (which the link must hold, grown
+    /// by one each side) into `out`.
+    pub(crate) fn feed(&self, k: &Kernels, w: &ConvWeights, out_rows: Rows, width: usize, out: LayerOut) {
+        match self {
+            Link::F32 { rows, channels, height } => {
+                let src_rows = out_rows.grow(1, *height);
+                conv_into(k, w, Concat::single(rows.rows(src_rows), *channels), src_rows, width, out, out_rows);
+            }
+            Link::Staged { rows, .. } => {
+                // Staged rows out_rows.start ..= out_rows.end + 1 are map rows
+                // out_rows.start − 1 ..= out_rows.end; an odd count reads a spare.
+                let around = Rows { start: out_rows.start, end: out_rows.end + 2 };
+                let staged = rows.rows_and_spare(around, out_rows.len() % 2);
+                let from_staged = k.links.expect("staged links need the link kernels").from_staged;
+                from_staged(staged, width, w, Epilogue::Relu, out);
+            }
+        }
+    }
+}
