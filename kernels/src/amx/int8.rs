@@ -328,12 +328,12 @@ pub fn enc0_int8(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
 }
 
 /// As [`enc0_int8`], into the staged input of enc1 (bf16, see
-/// [`super::conv::staged_flat_len`]; padding channels and pixels zero).
+/// [`super::layout::staged_flat_len`]; padding channels and pixels zero).
 pub fn enc0_int8_staged(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [u16]) {
     let cout = w.cout;
     check_enc0(raw, pixels);
-    assert_eq!(out.len(), super::conv::staged_flat_len(pixels, cout), "staged output size");
-    super::conv::zero_flat_padding(out, pixels, cout);
+    assert_eq!(out.len(), super::layout::staged_flat_len(pixels, cout), "staged output size");
+    super::layout::zero_flat_padding(out, pixels, cout);
     let padded = super::padded_channels(cout);
     enc0_tiles(raw, pixels, w, |p, co, v| {
         let (n, at) = ((cout - co).min(LANES), p * padded + co);
@@ -349,7 +349,7 @@ pub fn enc0_int8_staged(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [u16]
 pub fn enc0_int8_staged_reference(raw: &[u8], pixels: usize, w: &Enc0Int8, out: &mut [u16]) {
     let mut fp32 = vec![0.0; pixels * w.cout];
     enc0_int8_reference(raw, pixels, w, &mut fp32);
-    super::conv::StagedLayout::Flat.stage(&fp32, w.cout, out);
+    super::layout::StagedLayout::Flat.stage(&fp32, w.cout, out);
 }
 
 /// The tiles of [`enc0_int8`], each finished (ReLU'd) 16-output group of a

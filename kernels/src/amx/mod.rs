@@ -14,16 +14,18 @@
 //! commute with monotone rounding), so this is the "bf16 activations" model of
 //! `docs/LOWPREC.md` exactly.
 //!
-//! Weights are packed once, at load, into B tiles (`ConvWeights::pack_tiles`, in `conv.rs`).
+//! Weights are packed once, at load, into B tiles (`ConvWeights::pack_tiles`, in `conv/pack.rs`).
 
 pub mod conv;
 pub mod int8;
+mod layout;
 mod stage;
 mod tiles;
 
+pub use layout::{bf16_to_f32, f32_to_bf16};
 pub use stage::{
-    bf16_to_f32, f32_to_bf16, round_to_bf16, round_to_bf16_reference, stage_row, stage_row_bf16_f32,
-    stage_row_bf16_f32_reference, stage_row_reference,
+    round_to_bf16, round_to_bf16_reference, stage_row, stage_row_bf16_f32, stage_row_bf16_f32_reference,
+    stage_row_reference,
 };
 pub use tiles::{DISABLE_ENV, available};
 

@@ -1,24 +1,8 @@
 //! bf16 rounding and the staging of fp32 rows into zero-padded bf16 tile rows.
 
+use super::layout::{StagedLayout, bf16_to_f32, f32_to_bf16, staged_row_len};
 use crate::Concat;
 use wide::f32x16;
-
-/// fp32 → bf16, round to nearest even; subnormals become zero (AMX treats bf16
-/// subnormal inputs as zero, so the references see what the tiles see).
-#[inline(always)]
-pub fn f32_to_bf16(x: f32) -> u16 {
-    let bits = x.to_bits();
-    let rounded = (bits.wrapping_add(0x7fff + ((bits >> 16) & 1)) >> 16) as u16;
-    let signed_zero = ((bits >> 16) & 0x8000) as u16;
-    // A select, not an early return, so that staging loops vectorise.
-    if bits & 0x7f80_0000 == 0 { signed_zero } else { rounded }
-}
-
-/// bf16 → fp32 (exact).
-#[inline(always)]
-pub fn bf16_to_f32(h: u16) -> f32 {
-    f32::from_bits(u32::from(h) << 16)
-}
 
 /// Rounds `src` into `dst[..src.len()]` as [`f32_to_bf16`] does. With
 /// AVX512-BF16, 32 values an instruction (`vcvtne2ps2bf16`, then one
@@ -232,14 +216,14 @@ fn stage_one_row(src: &Concat, c0: usize, y: usize, width: usize, padded: usize,
 
 /// Stages one row of `width` pixels — all of `src`, whose maps hold just that
 /// row — into `out`, one staged row as a 3×3 layer's tiles read it
-/// ([`super::conv::staged_row_len`]`(width, src.channels())` elements; column
+/// ([`staged_row_len`]`(width, src.channels())` elements; column
 /// `x + 1` holds pixel `x`, rounded to bf16; the border columns and the
 /// channels past `src.channels()` zero). For inputs a driver assembles row by
 /// row, e.g. a merge layer's `[skip, upsampled]`.
 pub fn stage_row(src: Concat, width: usize, out: &mut [u16]) {
     let padded = super::padded_channels(src.channels());
     src.assert_pixels(width);
-    assert_eq!(out.len(), super::conv::staged_row_len(width, src.channels()), "one staged row");
+    assert_eq!(out.len(), staged_row_len(width, src.channels()), "one staged row");
     stage_one_row(&src, 0, 0, width, padded, out);
 }
 
@@ -247,7 +231,7 @@ pub fn stage_row(src: Concat, width: usize, out: &mut [u16]) {
 pub fn stage_row_reference(src: Concat, width: usize, out: &mut [u16]) {
     let channels = src.channels();
     let values: Vec<f32> = (0..width * channels).map(|i| src.at(i / channels, i % channels)).collect();
-    super::conv::StagedLayout::Rows { width }.stage(&values, channels, out);
+    StagedLayout::Rows { width }.stage(&values, channels, out);
 }
 
 /// As [`stage_row`] for a row whose first map is already bf16 (`first`,
@@ -266,7 +250,7 @@ pub fn stage_row_bf16_f32(
     let padded = super::padded_channels(ca + cb);
     assert_eq!(first.len(), width * ca, "first map: one row");
     assert_eq!(second.len(), width * cb, "second map: one row");
-    assert_eq!(out.len(), super::conv::staged_row_len(width, ca + cb), "one staged row");
+    assert_eq!(out.len(), staged_row_len(width, ca + cb), "one staged row");
     out[..padded].fill(0);
     let pixels = &mut out[padded..(width + 1) * padded];
     if ca + cb < padded {
