@@ -1,7 +1,7 @@
 //! The fast path's calibration: the mean of every input channel of every bf16
 //! 3×3 and learned-upsampling layer, measured by running the exact (fp32)
 //! network once on the project's own synthetic scene (`scene::demo_layers` at
-//! [`WIDTH`] × [`HEIGHT`]) when a fast engine is built. The means decide how
+//! [`WIDTH`] × [`HEIGHT`]) when a fast engine is built (`Engine::build`). The means decide how
 //! those layers' weights round to bf16 (`ConvWeights::round_to_bf16_balanced`,
 //! docs/fast-path.md).
 //!
@@ -11,11 +11,8 @@
 //! 160×64 plus the engine's set-up), on the model itself, so it holds no second
 //! copy of the weights.
 
-use crate::engine::Engine;
-use crate::error::Result;
 use crate::frame::Probe;
 use crate::layers::{LAYERS, unet_channels};
-use crate::model::Model;
 use crate::scene;
 use std::collections::HashMap;
 
@@ -31,39 +28,46 @@ pub const HEIGHT: usize = 64;
 pub struct InputMeans(HashMap<&'static str, Vec<f64>>);
 
 impl InputMeans {
-    /// Runs the exact network on the calibration scene with `threads` threads,
-    /// and gives the model back.
-    pub fn measure(model: Model, threads: usize) -> Result<(InputMeans, Model)> {
-        let mut engine = Engine::for_calibration(model, threads)?;
-        let scene = scene::render(WIDTH, HEIGHT, &scene::demo_layers(WIDTH, HEIGHT));
-        let view = |rgb| crate::Image { width: WIDTH, height: HEIGHT, rgb };
-        let mut tensor_means: HashMap<String, Vec<f64>> = HashMap::new();
-        let mut out = vec![0.0; WIDTH * HEIGHT];
-        let mut probe = |name: &str, tensor: Probe| {
-            if let (Probe::F32(values), Some(channels)) = (tensor, probed_channels(name)) {
-                tensor_means.insert(name.to_string(), channel_means(values, channels));
-            }
-        };
-        engine.infer_probed(&view(&scene.left), &view(&scene.right), &mut out, &mut probe)?;
-        let model = engine.into_model();
+    /// The means of `layer`'s input channels, if it is calibrated.
+    pub fn of(&self, layer: &str) -> Option<&[f64]> {
+        self.0.get(layer).map(Vec::as_slice)
+    }
+}
+
+/// The calibration input: the synthetic scene's left and right RGB images, [`WIDTH`] × [`HEIGHT`].
+pub(crate) fn scene_pair() -> (Vec<u8>, Vec<u8>) {
+    let scene = scene::render(WIDTH, HEIGHT, &scene::demo_layers(WIDTH, HEIGHT));
+    (scene.left, scene.right)
+}
+
+/// Collects the channel means of the probed tensors of an exact run on
+/// [`scene_pair`] (the engine hands it every probe), then the layers' means.
+#[derive(Default)]
+pub(crate) struct MeansCollector {
+    tensor_means: HashMap<String, Vec<f64>>,
+}
+
+impl MeansCollector {
+    pub fn record(&mut self, name: &str, tensor: Probe) {
+        if let (Probe::F32(values), Some(channels)) = (tensor, probed_channels(name)) {
+            self.tensor_means.insert(name.to_string(), channel_means(values, channels));
+        }
+    }
+
+    /// The means of every calibrated layer's input channels.
+    pub fn finish(self) -> InputMeans {
         let mut means = HashMap::new();
         for layer in layers_needing_means() {
-            let sources = input_tensors(layer);
-            let mean: Vec<f64> = sources
+            let mean: Vec<f64> = input_tensors(layer)
                 .iter()
                 .flat_map(|s| {
-                    tensor_means.get(s.as_str()).expect("the exact engine probes every calibrated input").iter()
+                    self.tensor_means.get(s.as_str()).expect("the exact engine probes every calibrated input")
                 })
                 .copied()
                 .collect();
             means.insert(layer, mean);
         }
-        Ok((InputMeans(means), model))
-    }
-
-    /// The means of `layer`'s input channels, if it is calibrated.
-    pub fn of(&self, layer: &str) -> Option<&[f64]> {
-        self.0.get(layer).map(Vec::as_slice)
+        InputMeans(means)
     }
 }
 

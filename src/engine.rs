@@ -1,9 +1,10 @@
 //! The public engine: options, backend choice, and the calls that run a frame.
 
+use crate::calibration::{InputMeans, MeansCollector};
 use crate::error::{Error, Result};
 use crate::frame::{DEFAULT_MAX_PIXELS, Image, MIN_SIDE, ProbeFn, StageTime, validate_pair};
 use crate::model::Model;
-use crate::pipeline::{Frame, Tuning};
+use crate::pipeline::Frame;
 use crate::workspace::Workspace;
 use fdscs_kernels::amx::conv as amx;
 use fdscs_kernels::table::{KernelSet, Kernels, Precision};
@@ -71,13 +72,27 @@ impl Engine {
 
     /// The fast path's calibration engine: exact, SIMD kernels, the model's
     /// HWIO layout kept so that [`Engine::into_model`] gives it back whole.
-    pub(crate) fn for_calibration(model: Model, threads: usize) -> Result<Engine> {
+    fn for_calibration(model: Model, threads: usize) -> Result<Engine> {
         let options = EngineOptions { threads: Some(threads), ..EngineOptions::default() };
         Engine::build(model, options, true)
     }
 
+    /// The fast path's calibration (`calibration.rs`): the exact network on the
+    /// calibration scene, every probed tensor's channel means collected; gives
+    /// the model back.
+    fn measure_input_means(model: Model, threads: usize) -> Result<(InputMeans, Model)> {
+        use crate::calibration::{HEIGHT, WIDTH};
+        let mut engine = Engine::for_calibration(model, threads)?;
+        let (left, right) = crate::calibration::scene_pair();
+        let view = |rgb| Image { width: WIDTH, height: HEIGHT, rgb };
+        let mut collector = MeansCollector::default();
+        let mut out = vec![0.0; WIDTH * HEIGHT];
+        engine.infer_probed(&view(&left), &view(&right), &mut out, &mut |name, t| collector.record(name, t))?;
+        Ok((collector.finish(), engine.into_model()))
+    }
+
     /// The engine's model (with both layouts when built by [`Engine::for_calibration`]).
-    pub(crate) fn into_model(self) -> Model {
+    fn into_model(self) -> Model {
         self.model
     }
 
@@ -125,7 +140,7 @@ impl Engine {
         if precision == Precision::Fast {
             // The means do not depend on the thread count; a few threads suffice
             // for the small calibration frame.
-            let (means, calibrated) = crate::calibration::InputMeans::measure(model, threads.min(4))?;
+            let (means, calibrated) = Engine::measure_input_means(model, threads.min(4))?;
             model = calibrated;
             model.prepare_fast(&means);
         }
@@ -266,13 +281,12 @@ impl Engine {
         let reuse = self.workspace.as_ref().is_some_and(|ws| (ws.height, ws.width) == (left.height, left.width));
         if !reuse {
             self.workspace = None; // free the old size's buffers before allocating the new
-            self.workspace = Some(Workspace::new(left.height, left.width, self.threads));
+            self.workspace = Some(Workspace::new(left.height, left.width, self.threads, self.kernels.tuning));
         }
         let mut ws = self.workspace.take().expect("workspace");
         self.profile.clear();
         let Engine { pool, model, kernels, profile, .. } = self;
-        let tuning = Tuning::of(self.precision);
-        let mut run = Frame { model, kernels, tuning, profile, probe, streamed_probe };
+        let mut run = Frame { model, kernels, profile, probe, streamed_probe };
         pool.install(|| run.frame(&mut ws, left, right, out));
         if !reuse && self.precision == Precision::Fast {
             // The fast kernels' per-thread bf16 staging grew during this first

@@ -27,7 +27,7 @@ use crate::streaming::{Link, LinkRows, PaddedInput, Rows, UpPath, conv_into};
 use crate::workspace::{Workspace, bf16_in_slot_mut};
 use fdscs_kernels::cost::{CostSide, FEATURES};
 use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
-use fdscs_kernels::table::{Kernels, Precision};
+use fdscs_kernels::table::Kernels;
 use fdscs_kernels::{
     Concat, Epilogue,
     amx::conv::{self as amx, LayerOut},
@@ -38,52 +38,15 @@ use rayon::prelude::*;
 use std::sync::Mutex;
 use std::time::Instant;
 
-/// Pixels of a row the fused cost/signature stage processes at once: a multiple of
-/// the tile widths enc0…enc3 use (6, 8, 12), and small enough that a 64-channel
-/// chunk of the tile, its partial sums and its weights share L1 (measured ~6 %
-/// faster than 48 on this stage).
-pub(crate) const SIGNATURE_TILE: usize = 24;
-/// The same on the fast path: whole 32-pixel AMX jobs.
-pub(crate) const FAST_SIGNATURE_TILE: usize = 128;
-/// Band height of chains whose windows carry rows between bands (no recompute):
-/// small, so that a band's windows, staging and output stay in L2. On the fast
-/// path too, although its kernels stage a halo row each side of every call:
-/// 4-row bands ran the context and U-Net-head chains 10–15 % faster than 8 or
-/// 16 (alternating runs); a 3×3 32 → 32 call runs ~425 GMAC/s on 4 or 8 rows
-/// and ~240 on 16 (`microbench`), where its working set leaves L2.
-pub(crate) const CARRIED_BAND_ROWS: usize = 4;
-/// Smallest band of a whole-map 3×3 layer on the fast path (see [`Tuning`]).
-pub(crate) const FAST_MIN_BAND_ROWS: usize = 4;
-
 /// One frame's run: the stages in order, borrowing the engine's parts.
 pub(crate) struct Frame<'a, 'p> {
     pub model: &'a Model,
     pub kernels: &'a Kernels,
-    pub tuning: Tuning,
     pub profile: &'a mut Vec<StageTime>,
     pub probe: Option<&'a mut ProbeFn<'p>>,
     /// The probe sees only the maps the production path holds whole, and the
     /// path is the production one (bands, links): [`Engine::infer_probed_streamed`].
     pub streamed_probe: bool,
-}
-
-/// Tile and band sizes that suit each precision's kernels (the arithmetic of
-/// an output never depends on them).
-#[derive(Clone, Copy)]
-pub(crate) struct Tuning {
-    signature_tile: usize,
-    /// Smallest band of a whole-map 3×3 layer: the fast kernels stage a halo row
-    /// each side of every band, so they get at least this many rows.
-    min_band_rows: usize,
-}
-
-impl Tuning {
-    pub(crate) fn of(precision: Precision) -> Tuning {
-        match precision {
-            Precision::Exact => Tuning { signature_tile: SIGNATURE_TILE, min_band_rows: 1 },
-            Precision::Fast => Tuning { signature_tile: FAST_SIGNATURE_TILE, min_band_rows: FAST_MIN_BAND_ROWS },
-        }
-    }
 }
 
 impl Frame<'_, '_> {
@@ -109,10 +72,10 @@ impl Frame<'_, '_> {
         }
     }
 
-    /// Band height of the streamed chains: whole maps while probing (so every
-    /// tensor exists whole), else [`CARRIED_BAND_ROWS`].
-    fn band_rows(&self) -> usize {
-        if self.whole_probe() { usize::MAX / 4 } else { CARRIED_BAND_ROWS }
+    /// Band height of the streamed chains over a map of `map_rows` rows: the
+    /// whole map while probing (so every tensor exists whole), else the table's.
+    fn band_rows(&self, map_rows: usize) -> usize {
+        if self.whole_probe() { map_rows.max(1) } else { self.kernels.tuning.band_rows }
     }
 
     fn timed<T>(&mut self, name: &'static str, macs: u64, f: impl FnOnce() -> T) -> T {
@@ -152,10 +115,10 @@ impl Frame<'_, '_> {
     /// fast path, when not probing and cenc's link (`context`, in the band
     /// scratch's first window) stages, whose staging would round it anyway.
     fn signature_in_bf16(&self, ws: &Workspace) -> bool {
-        let first_window = BandScratch::first_len(CARRIED_BAND_ROWS, padded_len(ws.w));
+        let first_window = BandScratch::first_len(self.kernels.tuning.band_rows, padded_len(ws.w));
         self.kernels.int8_enc0.is_some()
             && !self.whole_probe()
-            && Link::stages(self.kernels, first_window, ws.w, 32, Some(self.band_rows() + 4))
+            && Link::stages(self.kernels, first_window, ws.w, 32, Some(self.kernels.tuning.band_rows + 4))
     }
 
     /// Whether the context map is stored as bf16 ([`bf16_in_slot`]): on the
@@ -168,10 +131,10 @@ impl Frame<'_, '_> {
             && !self.whole_probe()
             && Link::stages(
                 self.kernels,
-                BandScratch::second_len(CARRIED_BAND_ROWS, pw),
+                BandScratch::second_len(self.kernels.tuning.band_rows, pw),
                 pw,
                 32,
-                Some(self.band_rows() + 2),
+                Some(self.kernels.tuning.band_rows + 2),
             )
     }
 
@@ -196,7 +159,7 @@ impl Frame<'_, '_> {
         let left = CostSide { census: cl, yuv: yl };
         let right = CostSide { census: cr, yuv: yr };
         let scratch = &ws.signature_scratch;
-        let tile = self.tuning.signature_tile;
+        let tile = self.kernels.tuning.signature_tile;
         self.timed("cost+enc0..enc3", macs, || {
             signature.par_chunks_mut(w * 32).enumerate().for_each(|(y, row)| {
                 let slot = rayon::current_thread_index().unwrap_or(0) % scratch.len();
@@ -256,8 +219,9 @@ impl Frame<'_, '_> {
         let k = self.kernels.conv3x3;
         let row_len = width * weights.cout;
         // Bands of at least ~0.5 MMAC keep rayon's overhead small on tiny levels.
-        let band_rows =
-            (500_000 / (row_len * 9 * weights.cin).max(1)).max(self.tuning.min_band_rows).clamp(1, height.max(1));
+        let band_rows = (500_000 / (row_len * 9 * weights.cin).max(1))
+            .max(self.kernels.tuning.min_band_rows)
+            .clamp(1, height.max(1));
         self.timed(name, layer_macs(weights, height * width), || {
             out.par_chunks_mut(band_rows * row_len).enumerate().for_each(|(band, rows)| {
                 k(src, height, width, weights, Epilogue::Relu, rows, band * band_rows);
@@ -334,7 +298,7 @@ impl Frame<'_, '_> {
         let [lrl, signature, context] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, ws.plan.context]);
         let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
         let start = Instant::now();
-        let (band_rows, kernels, probing) = (self.band_rows(), self.kernels, self.whole_probe());
+        let (band_rows, kernels, probing) = (self.band_rows(h), self.kernels, self.whole_probe());
         let input = Concat::pair(lrl, 3, signature, 32);
         self.chunked(&ws.band_scratch, context, w * 32, w, |c0, chunk, s| {
             // Walk down this chunk in small bands; cenc (±2 rows) and cenc1 (±1
@@ -409,7 +373,7 @@ impl Frame<'_, '_> {
         let skip5_bf16 = self.skip5_in_bf16();
         let mut padded_probe = Vec::new();
         let start = Instant::now();
-        let band_rows = self.band_rows();
+        let band_rows = self.band_rows(ph);
         let kernels = self.kernels;
         let row_len = pw * 32;
         self.chunked_pooled(&ws.band_scratch, skip5, row_len, pw, Some(input4), |c0, chunk, mut pooled, s| {
@@ -505,7 +469,7 @@ impl Frame<'_, '_> {
             let start = Instant::now();
             self.chunked(scratch, output, row_len, l.width, |c0, chunk, s| {
                 let span = Rows { start: c0, end: c0 + chunk.len() / row_len };
-                path.stream(span, CARRIED_BAND_ROWS, s, Some(chunk), |_, _| {});
+                path.stream(span, self.kernels.tuning.band_rows, s, Some(chunk), |_, _| {});
             });
             self.profile.push(StageTime { name: NAMES.up_chain[level], time: start.elapsed(), macs });
             self.probe(layers[2], Probe::F32(output));
@@ -541,7 +505,7 @@ impl Frame<'_, '_> {
             return;
         }
         let macs = layer_macs(first, height * width) + layer_macs(second, height * width);
-        let band_rows = self.band_rows();
+        let band_rows = self.band_rows(height);
         let row_len = width * second.cout;
         let start = Instant::now();
         self.chunked_pooled(scratch, out, row_len, width, pooled, |c0, chunk, mut pooled, s| {
@@ -617,11 +581,12 @@ impl Frame<'_, '_> {
             }
         };
         let start = Instant::now();
+        let band_rows = self.band_rows(ph);
         let half = &mut ws.half_disp;
         if self.whole_probe() {
             // One band over the whole padded map, so that every tensor is whole.
             let mut s = BandScratch::new(ph, pw);
-            up.stream(Rows { start: 0, end: ph }, usize::MAX / 4, &mut s, None, |rows, refined| {
+            up.stream(Rows { start: 0, end: ph }, self.band_rows(ph), &mut s, None, |rows, refined| {
                 output_layer(rows, refined, half, pad_top)
             });
             self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
@@ -632,9 +597,7 @@ impl Frame<'_, '_> {
         } else {
             self.chunked(&ws.band_scratch, half, w, pw, |c0, chunk, s| {
                 let span = Rows { start: pad_top + c0, end: pad_top + c0 + chunk.len() / w };
-                up.stream(span, CARRIED_BAND_ROWS, s, None, |rows, refined| {
-                    output_layer(rows, refined, chunk, span.start)
-                });
+                up.stream(span, band_rows, s, None, |rows, refined| output_layer(rows, refined, chunk, span.start));
             });
             self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
         }

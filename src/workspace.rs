@@ -1,9 +1,9 @@
 //! Every buffer of one frame at one image size, built once and reused.
 
 use crate::buffers::{BandScratch, BufferPlan, Slabs};
-use crate::pipeline::{CARRIED_BAND_ROWS, FAST_SIGNATURE_TILE};
 use fdscs_kernels::cost::{FEATURES, cost_scratch_len};
 use fdscs_kernels::pad::padded_len;
+use fdscs_kernels::table::Tuning;
 use fdscs_kernels::{AlignedBuf, clamped};
 use std::sync::Mutex;
 
@@ -35,16 +35,17 @@ pub(crate) struct Workspace {
 }
 
 impl Workspace {
-    pub(crate) fn new(height: usize, width: usize, threads: usize) -> Workspace {
+    pub(crate) fn new(height: usize, width: usize, threads: usize, tuning: Tuning) -> Workspace {
+        let tile = tuning.signature_tile;
         let (h, w) = (height.div_ceil(2), width.div_ceil(2));
         let (plan, slabs) = BufferPlan::new(h, w, padded_len(h), padded_len(w));
         let scratch = || SignatureScratch {
-            costs: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * FEATURES),
-            raw_costs: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * FEATURES),
+            costs: AlignedBuf::zeroed(tile * FEATURES),
+            raw_costs: AlignedBuf::zeroed(tile * FEATURES),
             clamped: AlignedBuf::zeroed(clamped::CLAMPED_PIXELS * 192),
-            enc0: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * 192),
-            enc1: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * 96),
-            enc2: AlignedBuf::zeroed(FAST_SIGNATURE_TILE * 48),
+            enc0: AlignedBuf::zeroed(tile * 192),
+            enc1: AlignedBuf::zeroed(tile * 96),
+            enc2: AlignedBuf::zeroed(tile * 48),
             cost_words: vec![0; cost_scratch_len(w)],
         };
         Workspace {
@@ -57,7 +58,7 @@ impl Workspace {
             slabs,
             signature_scratch: (0..threads.max(1)).map(|_| Mutex::new(scratch())).collect(),
             band_scratch: (0..threads.max(1))
-                .map(|_| Mutex::new(BandScratch::new(CARRIED_BAND_ROWS, padded_len(w))))
+                .map(|_| Mutex::new(BandScratch::new(tuning.band_rows, padded_len(w))))
                 .collect(),
         }
     }

@@ -52,7 +52,29 @@ pub struct Kernels {
     pub learned_upsampling: fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]),
     pub reflect_pad: fn(Concat, usize, usize, &mut [f32], usize),
     pub upsample: UpsampleKernel,
+    /// Tile and band sizes that suit these kernels.
+    pub tuning: Tuning,
 }
+
+/// Tile and band sizes that suit a table's kernels: the arithmetic of an
+/// output never depends on them (measurements: docs/perf-log.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Tuning {
+    /// Pixels of a row the fused cost → signature stage takes at once. Exact:
+    /// a multiple of enc0…enc3's tile widths (6, 8, 12), small enough that a
+    /// 64-channel chunk of the tile, its sums and its weights share L1. Fast:
+    /// whole 32-pixel tile jobs.
+    pub signature_tile: usize,
+    /// Smallest band of a whole-map 3×3 layer (the fast kernels stage a halo
+    /// row each side of every call, so they get at least this many rows).
+    pub min_band_rows: usize,
+    /// Band height of the chains that carry rows between bands: small, so
+    /// that a band's windows, staging and output stay in L2.
+    pub band_rows: usize,
+}
+
+const EXACT_TUNING: Tuning = Tuning { signature_tile: 24, min_band_rows: 1, band_rows: 4 };
+const FAST_TUNING: Tuning = Tuning { signature_tile: 128, min_band_rows: 4, band_rows: 4 };
 
 fn census_reference(yuv: &[f32], h: usize, w: usize, codes: &mut [u32], _scratch: &mut [f32]) {
     census::census_reference(yuv, h, w, codes)
@@ -119,6 +141,7 @@ impl Kernels {
                     pad_context: pad::reflect_pad16_map,
                 }),
                 int8_enc0: Some((int8::raw_costs, int8::enc0_int8_staged)),
+                tuning: FAST_TUNING,
                 ..exact
             },
             (Precision::Fast, KernelSet::Reference) => Kernels {
@@ -138,6 +161,7 @@ impl Kernels {
                     pad_context: pad::reflect_pad16_map_reference,
                 }),
                 int8_enc0: Some((int8::raw_costs_reference, int8::enc0_int8_staged_reference)),
+                tuning: FAST_TUNING,
                 ..exact
             },
         }
@@ -159,6 +183,7 @@ impl Kernels {
                 learned_upsampling: shuffle::conv1x1_depth_to_space,
                 reflect_pad: pad::reflect_pad16,
                 upsample: upsample::upsample_select_crop,
+                tuning: EXACT_TUNING,
             },
             KernelSet::Reference => Kernels {
                 half_res_yuv: preprocess::half_res_yuv_reference,
@@ -174,6 +199,7 @@ impl Kernels {
                 learned_upsampling: shuffle::conv1x1_depth_to_space_reference,
                 reflect_pad: pad::reflect_pad16_reference,
                 upsample: upsample::upsample_select_crop_reference,
+                tuning: EXACT_TUNING,
             },
         }
     }
