@@ -1,15 +1,12 @@
 //! The public engine: options, backend choice, and the calls that run a frame.
 
+use crate::backend::{CpuBackend, Executor};
 use crate::calibration::{InputMeans, MeansCollector};
 use crate::error::{Error, Result};
 use crate::frame::{DEFAULT_MAX_PIXELS, Image, MIN_SIDE, ProbeFn, StageTime, validate_pair};
+use crate::frame::{Outputs, Probing};
 use crate::model::Model;
-use crate::pipeline::Frame;
-use crate::workspace::Workspace;
-use fdscs_kernels::amx::conv as amx;
 use fdscs_kernels::table::{KernelSet, Kernels, Precision};
-#[cfg(feature = "wgpu")]
-use std::time::Instant;
 
 /// Where the network runs. `Gpu` needs a build with the `wgpu` feature; without
 /// it, asking for it is the typed error [`Error::GpuNotCompiled`].
@@ -48,16 +45,13 @@ impl Default for EngineOptions {
 /// many frames: buffers are kept for the last image size.
 pub struct Engine {
     model: Model,
-    kernels: Kernels,
+    /// Where frames run: the CPU pipeline or the GPU backend.
+    backend: Box<dyn Executor>,
     precision: Precision,
     notice: Option<String>,
-    pool: rayon::ThreadPool,
     threads: usize,
     max_pixels: usize,
-    workspace: Option<Workspace>,
     profile: Vec<StageTime>,
-    #[cfg(feature = "wgpu")]
-    gpu: Option<crate::gpu::GpuEngine>,
 }
 
 impl Engine {
@@ -117,14 +111,15 @@ impl Engine {
             return Err(Error::InvalidArgument(format!("pixel limit {} is below one 32×32 frame", options.max_pixels)));
         }
         #[cfg(feature = "wgpu")]
-        let gpu = match options.backend {
-            Backend::Gpu => Some(crate::gpu::GpuEngine::new(&model)?),
+        let gpu: Option<Box<dyn Executor>> = match options.backend {
+            Backend::Gpu => Some(Box::new(crate::gpu::GpuEngine::new(&model)?)),
             Backend::Cpu => None,
         };
         #[cfg(not(feature = "wgpu"))]
-        if options.backend == Backend::Gpu {
-            return Err(Error::GpuNotCompiled);
-        }
+        let gpu: Option<Box<dyn Executor>> = match options.backend {
+            Backend::Gpu => return Err(Error::GpuNotCompiled),
+            Backend::Cpu => None,
+        };
         let (precision, notice) = match (options.precision, options.backend) {
             (Precision::Fast, Backend::Gpu) => {
                 return Err(Error::InvalidArgument("the fast precision runs on the CPU backend only".into()));
@@ -156,27 +151,24 @@ impl Engine {
                 model.drop_unused_by_fast_path();
             }
         }
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .thread_name(|i| format!("fdscs-{i}"))
-            .build()
-            .map_err(|e| Error::InvalidArgument(format!("cannot start {threads} threads: {e}")))?;
-        let mut kernels = Kernels::of(options.kernels, precision);
-        if calibrating {
-            kernels.clamped_enc0 = None;
-        }
+        let backend = match gpu {
+            Some(gpu) => gpu,
+            None => {
+                let mut kernels = Kernels::of(options.kernels, precision);
+                if calibrating {
+                    kernels.clamped_enc0 = None;
+                }
+                Box::new(CpuBackend::new(kernels, threads)?)
+            }
+        };
         Ok(Engine {
             model,
-            kernels,
+            backend,
             precision,
             notice,
-            pool,
             threads,
             max_pixels: options.max_pixels,
-            workspace: None,
             profile: Vec::with_capacity(64),
-            #[cfg(feature = "wgpu")]
-            gpu,
         })
     }
 
@@ -196,11 +188,7 @@ impl Engine {
 
     /// The GPU adapter this engine runs on, if it runs on one.
     pub fn gpu_adapter(&self) -> Option<&str> {
-        #[cfg(feature = "wgpu")]
-        if let Some(g) = self.gpu.as_ref() {
-            return Some(g.adapter_name());
-        }
-        None
+        self.backend.gpu_adapter()
     }
 
     /// The largest `width × height` this engine accepts.
@@ -228,7 +216,7 @@ impl Engine {
     /// As [`Engine::infer`], into a caller's `width × height` buffer (no allocation
     /// once the engine has seen this image size).
     pub fn infer_into(&mut self, left: &Image, right: &Image, out: &mut [f32]) -> Result<()> {
-        self.run(left, right, out, None, false)
+        self.run(left, right, Outputs { disparity: out, probe: Probing::Off })
     }
 
     /// As [`Engine::infer_into`], handing every intermediate tensor to `probe`
@@ -236,7 +224,7 @@ impl Engine {
     /// run as one band with whole-map windows (allocated for the call): the same
     /// kernels and the same arithmetic, so the result equals `infer_into`'s bit for bit.
     pub fn infer_probed(&mut self, left: &Image, right: &Image, out: &mut [f32], probe: &mut ProbeFn) -> Result<()> {
-        self.run(left, right, out, Some(probe), false)
+        self.run(left, right, Outputs { disparity: out, probe: Probing::WholeMaps(probe) })
     }
 
     /// As [`Engine::infer_into`] — the production path itself, in bands with
@@ -255,45 +243,18 @@ impl Engine {
         if self.precision != Precision::Exact {
             return Err(Error::InvalidArgument("streamed probing runs on the exact precision only".into()));
         }
-        self.run(left, right, out, Some(probe), true)
+        self.run(left, right, Outputs { disparity: out, probe: Probing::Streamed(probe) })
     }
 
-    fn run(
-        &mut self,
-        left: &Image,
-        right: &Image,
-        out: &mut [f32],
-        probe: Option<&mut ProbeFn>,
-        streamed_probe: bool,
-    ) -> Result<()> {
+    /// Fills the outputs a caller asks for from one pair: the one call every
+    /// `infer*` goes through.
+    pub fn run(&mut self, left: &Image, right: &Image, outputs: Outputs) -> Result<()> {
         validate_pair(left, right, self.max_pixels)?;
-        if out.len() != left.width * left.height {
-            return Err(Error::BadPixelBuffer { expected: left.width * left.height, found: out.len() });
+        let pixels = left.width * left.height;
+        if outputs.disparity.len() != pixels {
+            return Err(Error::BadPixelBuffer { expected: pixels, found: outputs.disparity.len() });
         }
-        #[cfg(feature = "wgpu")]
-        if let Some(gpu) = self.gpu.as_mut() {
-            let start = Instant::now();
-            gpu.infer_into(left, right, out)?;
-            self.profile.clear();
-            self.profile.push(StageTime { name: "gpu frame", time: start.elapsed(), macs: 25_560_600_000 });
-            return Ok(());
-        }
-        let reuse = self.workspace.as_ref().is_some_and(|ws| (ws.height, ws.width) == (left.height, left.width));
-        if !reuse {
-            self.workspace = None; // free the old size's buffers before allocating the new
-            self.workspace = Some(Workspace::new(left.height, left.width, self.threads, self.kernels.tuning));
-        }
-        let mut ws = self.workspace.take().expect("workspace");
         self.profile.clear();
-        let Engine { pool, model, kernels, profile, .. } = self;
-        let mut run = Frame { model, kernels, profile, probe, streamed_probe };
-        pool.install(|| run.frame(&mut ws, left, right, out));
-        if !reuse && self.precision == Precision::Fast {
-            // The fast kernels' per-thread bf16 staging grew during this first
-            // frame; give every worker the largest, so no later frame allocates.
-            self.pool.broadcast(|_| amx::reserve_staging());
-        }
-        self.workspace = Some(ws);
-        Ok(())
+        self.backend.run(&self.model, left, right, outputs, &mut self.profile)
     }
 }

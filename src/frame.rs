@@ -26,6 +26,26 @@ pub enum Probe<'a> {
 /// A probe: called with each intermediate tensor's golden-file name.
 pub type ProbeFn<'a> = dyn FnMut(&str, Probe) + Send + 'a;
 
+/// What a caller asks one frame to fill. The pipeline fills each output
+/// asked for; a new output is one more field and one more stage.
+pub struct Outputs<'o, 'p> {
+    /// Disparity at full resolution, `width × height`, in left-image pixels.
+    pub disparity: &'o mut [f32],
+    /// Intermediate tensors for a probe (tests and debugging).
+    pub probe: Probing<'o, 'p>,
+}
+
+/// Whether and how a frame hands its intermediate tensors to a probe.
+pub enum Probing<'o, 'p> {
+    Off,
+    /// Every tensor, whole: the streamed chains run as one band with whole-map
+    /// windows (the same arithmetic; see `Engine::infer_probed`).
+    WholeMaps(&'o mut ProbeFn<'p>),
+    /// The production path itself, and the tensors it holds whole (see
+    /// `Engine::infer_probed_streamed`). Exact precision, CPU backend only.
+    Streamed(&'o mut ProbeFn<'p>),
+}
+
 /// Time spent in one stage of the last frame, with its multiply-accumulates.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StageTime {

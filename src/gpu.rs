@@ -516,3 +516,27 @@ impl GpuEngine {
 fn packed_rgb_len(pixels: usize) -> usize {
     (pixels * 3).next_multiple_of(4).max(16)
 }
+
+impl crate::backend::Executor for GpuEngine {
+    fn run(
+        &mut self,
+        _model: &Model,
+        left: &crate::Image,
+        right: &crate::Image,
+        outputs: crate::frame::Outputs,
+        profile: &mut Vec<crate::frame::StageTime>,
+    ) -> Result<()> {
+        if !matches!(outputs.probe, crate::frame::Probing::Off) {
+            return Err(Error::InvalidArgument("probes run on the CPU backend only".into()));
+        }
+        let start = std::time::Instant::now();
+        self.infer_into(left, right, outputs.disparity)?;
+        let macs = crate::layers::frame_macs(left.height, left.width);
+        profile.push(crate::frame::StageTime { name: "gpu frame", time: start.elapsed(), macs });
+        Ok(())
+    }
+
+    fn gpu_adapter(&self) -> Option<&str> {
+        Some(self.adapter_name())
+    }
+}

@@ -3,6 +3,7 @@
 //! and the GPU backend alike.
 
 use fdscs_kernels::ConvWeights;
+use fdscs_kernels::pad::padded_len;
 
 /// One convolution of FDSCS: `name_w` is `[k, k, cin, cout]` (HWIO), `name_b` `[cout]`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -93,3 +94,30 @@ pub(crate) const NAMES: UnetNames = UnetNames {
     up_chain: ["", "", "u1u3_2+u4_2+u1u5_2", "u1u3_3+u4_3+u1u5_3", "u1u3_4+u4_4+u1u5_4", ""],
     pooled: ["", "pool_1", "pool_2", "pool_3", "pool_4", ""],
 };
+
+/// The U-Net level of a layer (`u2_3` → 3), `None` outside the U-Net.
+fn unet_level(name: &str) -> Option<usize> {
+    name.rsplit_once('_').and_then(|(_, level)| level.parse().ok())
+}
+
+/// Multiply-accumulates of one frame of `width × height` (SPEC's layers at
+/// their map sizes: half resolution for the signature, context and `out`;
+/// level `L` of the padded U-Net map for its layers, the learned upsampling
+/// at the coarser level it reads). 25.56 GMAC for a KITTI frame.
+pub fn frame_macs(height: usize, width: usize) -> u64 {
+    let (h, w) = (height.div_ceil(2), width.div_ceil(2));
+    let (ph, pw) = (padded_len(h), padded_len(w));
+    LAYERS
+        .iter()
+        .map(|l| {
+            let pixels = match unet_level(l.name) {
+                None => h * w,
+                Some(level) => {
+                    let level = if l.name.starts_with("u1u3") { level - 1 } else { level };
+                    (ph >> (LEVELS - level)) * (pw >> (LEVELS - level))
+                }
+            };
+            (l.kernel * l.kernel * l.cin * l.cout * pixels) as u64
+        })
+        .sum()
+}

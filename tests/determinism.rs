@@ -54,3 +54,19 @@ fn asking_for_the_gpu_without_the_feature_is_a_typed_error() {
     assert!(matches!(e, fdscs::Error::GpuNotCompiled), "{e}");
     assert!(e.to_string().contains("--features wgpu"));
 }
+
+#[test]
+fn the_profile_counts_the_macs_of_the_layer_table() {
+    // The stage table's MAC counts (what `fdscs bench` divides by) add up to
+    // `layers::frame_macs` at odd sizes too, and a KITTI frame is 25.56 GMAC.
+    let Some(model) = model() else { return };
+    let mut engine = Engine::with_options(model, EngineOptions { threads: Some(2), ..Default::default() }).unwrap();
+    for (width, height) in [(97, 45), (160, 64), (61, 285)] {
+        let scene = fdscs::scene::render(width, height, &fdscs::scene::demo_layers(width, height));
+        let view = |rgb| fdscs::Image { width, height, rgb };
+        engine.infer(&view(&scene.left), &view(&scene.right)).unwrap();
+        let counted: u64 = engine.last_profile().iter().map(|s| s.macs).sum();
+        assert_eq!(counted, fdscs::layers::frame_macs(height, width), "{width}×{height}");
+    }
+    assert_eq!(fdscs::layers::frame_macs(375, 1242) / 10_000_000, 2556);
+}

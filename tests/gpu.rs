@@ -301,6 +301,12 @@ fn gpu_backend_through_the_engine_and_cli_reproduces_the_cpu_on_a_real_pair() {
     assert!(engine.gpu_adapter().is_some());
     let gpu = engine.infer(&l.view(), &r.view()).unwrap();
     assert_gpu_close("tsukuba gpu vs cpu", &gpu, &cpu);
+    // Its profile counts the frame's multiply-accumulates at this size.
+    assert_eq!(engine.last_profile().iter().map(|s| s.macs).sum::<u64>(), fdscs::layers::frame_macs(l.height, l.width));
+    // Probes are the CPU pipeline's: a typed error here, not a silent skip.
+    let mut out = vec![0.0; gpu.len()];
+    let e = engine.infer_probed(&l.view(), &r.view(), &mut out, &mut |_, _| {}).unwrap_err();
+    assert!(e.to_string().contains("CPU backend only"), "{e}");
     // The CLI with --backend gpu writes the same map.
     let out = std::env::temp_dir().join(format!("fdscs-gpu-{}.pfm", std::process::id()));
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_fdscs"))
