@@ -6,7 +6,7 @@ use crate::error::{Error, Result};
 use crate::frame::{Image, Outputs, Probing, StageTime};
 use crate::model::Model;
 use crate::pipeline::Frame;
-use crate::workspace::Workspace;
+use crate::workspace::{MapFormats, Workspace};
 use fdscs_kernels::amx::conv as amx;
 use fdscs_kernels::table::Kernels;
 
@@ -60,7 +60,7 @@ impl Executor for CpuBackend {
         let reuse = self.workspace.as_ref().is_some_and(|ws| (ws.height, ws.width) == (left.height, left.width));
         if !reuse {
             self.workspace = None; // free the old size's buffers before allocating the new
-            self.workspace = Some(Workspace::new(left.height, left.width, self.threads, self.kernels.tuning));
+            self.workspace = Some(Workspace::new(left.height, left.width, self.threads, &self.kernels));
         }
         let mut ws = self.workspace.take().expect("workspace");
         let Outputs { disparity, probe } = outputs;
@@ -69,7 +69,8 @@ impl Executor for CpuBackend {
             Probing::WholeMaps(p) => (Some(p), false),
             Probing::Streamed(p) => (Some(p), true),
         };
-        let mut run = Frame { model, kernels: &self.kernels, profile, probe, streamed_probe };
+        let formats = MapFormats::default();
+        let mut run = Frame { model, kernels: &self.kernels, profile, probe, streamed_probe, formats };
         self.pool.install(|| run.frame(&mut ws, left, right, disparity));
         if !reuse && self.kernels.links.is_some() {
             // The fast kernels' per-thread bf16 staging grew during this first

@@ -26,7 +26,7 @@
 //! L4's up path runs; L3's up, carved first, is `[12, 16)`).
 //!
 //! On the fast path the signature, context and skip₅ regions hold their rows as bf16,
-//! each in the first half of its fp32 row slot (`network::bf16_in_slot`): the
+//! each in the first half of its fp32 row slot (`streaming::bf16_in_slot`): the
 //! plan is the same for both precisions, and the fast path leaves the other
 //! halves' pages untouched.
 //!

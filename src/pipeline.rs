@@ -23,8 +23,8 @@ use crate::buffers::BandScratch;
 use crate::frame::{Image, Probe, ProbeFn, StageTime};
 use crate::layers::{LEVELS, NAMES, layer_macs};
 use crate::model::Model;
-use crate::streaming::{Link, LinkRows, PaddedInput, Rows, UpPath, conv_into};
-use crate::workspace::{Workspace, bf16_in_slot_mut};
+use crate::streaming::{Link, LinkRows, PaddedInput, Rows, UpPath, bf16_in_slot_mut, conv_into};
+use crate::workspace::{MapFormats, Workspace};
 use fdscs_kernels::cost::{CostSide, FEATURES};
 use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
 use fdscs_kernels::table::Kernels;
@@ -47,10 +47,14 @@ pub(crate) struct Frame<'a, 'p> {
     /// The probe sees only the maps the production path holds whole, and the
     /// path is the production one (bands, links): [`Engine::infer_probed_streamed`].
     pub streamed_probe: bool,
+    /// How this frame stores the maps only bf16 kernels read (set by `frame`).
+    pub formats: MapFormats,
 }
 
 impl Frame<'_, '_> {
     pub(crate) fn frame(&mut self, ws: &mut Workspace, left: &Image, right: &Image, out: &mut [f32]) {
+        // Whole-map probes read every map as fp32.
+        self.formats = if self.whole_probe() { MapFormats::default() } else { ws.formats };
         self.half_resolution(ws, left, right);
         self.census(ws);
         self.signature(ws);
@@ -111,39 +115,6 @@ impl Frame<'_, '_> {
         self.probe("census_r", Probe::U32(cr));
     }
 
-    /// Whether the signature map is stored as bf16 ([`bf16_in_slot`]): on the
-    /// fast path, when not probing and cenc's link (`context`, in the band
-    /// scratch's first window) stages, whose staging would round it anyway.
-    fn signature_in_bf16(&self, ws: &Workspace) -> bool {
-        let first_window = BandScratch::first_len(self.kernels.tuning.band_rows, padded_len(ws.w));
-        self.kernels.int8_enc0.is_some()
-            && !self.whole_probe()
-            && Link::stages(self.kernels, first_window, ws.w, 32, Some(self.kernels.tuning.band_rows + 4))
-    }
-
-    /// Whether the context map is stored as bf16 ([`bf16_in_slot`]): on the
-    /// fast path when not probing and u1u1_5's link (the head's, in the band
-    /// scratch's second window) stages — then u1u1_5 reads the padded context
-    /// as it is (written so by `context`, read so by `unet`).
-    fn context_in_bf16(&self, ws: &Workspace) -> bool {
-        let pw = padded_len(ws.w);
-        self.kernels.links.is_some()
-            && !self.whole_probe()
-            && Link::stages(
-                self.kernels,
-                BandScratch::second_len(self.kernels.tuning.band_rows, pw),
-                pw,
-                32,
-                Some(self.kernels.tuning.band_rows + 2),
-            )
-    }
-
-    /// Whether skip₅ is stored as bf16 ([`bf16_in_slot`]): on the fast path when
-    /// not probing — written so by the head (`unet`), read so by the tail.
-    fn skip5_in_bf16(&self) -> bool {
-        self.kernels.links.is_some() && !self.whole_probe()
-    }
-
     /// §4–5: cost volume and the four 1×1 signature layers, fused per tile of a row.
     fn signature(&mut self, ws: &mut Workspace) {
         let (h, w) = (ws.h, ws.w);
@@ -152,7 +123,7 @@ impl Frame<'_, '_> {
         let (cost, conv) = (self.kernels.cost, self.kernels.conv1x1);
         let int8_enc0 = self.kernels.int8_enc0.zip(self.model.enc0_int8()).zip(self.kernels.links);
         let clamped_enc0 = self.kernels.clamped_enc0;
-        let bf16_signature = self.signature_in_bf16(ws);
+        let bf16_signature = self.formats.signature_bf16;
         let p = &ws.plan;
         let [yl, yr, cl, cr, signature] = ws.slabs.regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.signature]);
         let (cl, cr) = (bytemuck::cast_slice::<f32, u32>(cl), bytemuck::cast_slice::<f32, u32>(cr));
@@ -293,8 +264,8 @@ impl Frame<'_, '_> {
         let layers = ["cenc", "cenc1", "cenc2"].map(|n| self.model.weights(n));
         let macs = layers.iter().map(|l| layer_macs(l, h * w)).sum();
         let k = self.kernels.conv3x3;
-        let bf16_signature = self.signature_in_bf16(ws);
-        let bf16_context = self.context_in_bf16(ws);
+        let bf16_signature = self.formats.signature_bf16;
+        let bf16_context = self.formats.context_bf16;
         let [lrl, signature, context] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, ws.plan.context]);
         let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
         let start = Instant::now();
@@ -365,12 +336,12 @@ impl Frame<'_, '_> {
         let (u1u1, u2) = (self.model.weights("u1u1_5"), self.model.weights("u2_5"));
         let macs = layer_macs(u1u1, ph * pw) + layer_macs(u2, ph * pw);
         let levels = ws.plan.levels;
-        let context_links = self.kernels.links.filter(|_| self.context_in_bf16(ws));
+        let context_links = self.kernels.links.filter(|_| self.formats.context_bf16);
         let [lrl, context, skip5, input4] =
             ws.slabs.regions([ws.plan.lrl, ws.plan.context, ws.plan.skip5, levels[3].input]);
         let (lrl, context): (&[f32], &[f32]) = (lrl, context);
         let probing = self.whole_probe();
-        let skip5_bf16 = self.skip5_in_bf16();
+        let skip5_bf16 = self.formats.skip5_bf16;
         let mut padded_probe = Vec::new();
         let start = Instant::now();
         let band_rows = self.band_rows(ph);
@@ -569,7 +540,7 @@ impl Frame<'_, '_> {
             height: ph,
             width: pw,
             probing: self.whole_probe(),
-            skip_bf16: self.skip5_in_bf16(),
+            skip_bf16: self.formats.skip5_bf16,
         };
         // The half-res disparity of the refined rows inside the crop; `out_rows`
         // starts at padded row `first`.

@@ -3,7 +3,6 @@
 //! recomputing them.
 
 use crate::buffers::BandScratch;
-use crate::workspace::bf16_in_slot;
 use fdscs_kernels::amx::conv::{self as amx, LayerOut};
 use fdscs_kernels::table::{Conv3x3Kernel, Kernels, LinkKernels};
 use fdscs_kernels::{Concat, ConvWeights, Epilogue};
@@ -449,6 +448,144 @@ impl<'a> Link<'a> {
                 let staged = rows.rows_and_spare(around, out_rows.len() % 2);
                 let from_staged = k.links.expect("staged links need the link kernels").from_staged;
                 from_staged(staged, width, w, Epilogue::Relu, out);
+            }
+        }
+    }
+}
+
+/// A map row kept as bf16 in the first half of its fp32 slot — the fast path's
+/// signature and skip₅, which only bf16 kernels read later. Each row stays in
+/// its own slot, so the chunks a thread writes stay its own; rows of such a
+/// map are `2 ·` (the fp32 row length) bf16 values apart.
+pub(crate) fn bf16_in_slot(slot: &[f32]) -> &[u16] {
+    &bytemuck::cast_slice(slot)[..slot.len()]
+}
+
+/// [`bf16_in_slot`], writable.
+pub(crate) fn bf16_in_slot_mut(slot: &mut [f32]) -> &mut [u16] {
+    let len = slot.len();
+    &mut bytemuck::cast_slice_mut(slot)[..len]
+}
+
+#[cfg(test)]
+mod tests {
+    //! Which held row is which map row: a producer writes each map row's
+    //! number into it, and the consumers must see exactly the rows they ask for.
+    use super::*;
+    use fdscs_kernels::table::{KernelSet, Precision};
+    use std::cell::RefCell;
+
+    /// Marks map row `y` as `y + 1`, so that 0 stands for a zero row.
+    fn mark(y: usize) -> f32 {
+        (y + 1) as f32
+    }
+
+    #[test]
+    fn a_window_holds_the_rows_asked_for_and_computes_each_once() {
+        for (height, band, halo) in [(1, 1, 1), (7, 2, 1), (13, 4, 2), (30, 4, 3), (9, 20, 2)] {
+            let row_len = 3;
+            let mut buf = vec![0.0f32; (band + 2 * halo) * row_len];
+            let mut window = Window::new(&mut buf, row_len);
+            let mut computed = vec![0; height];
+            for y0 in (0..height).step_by(band) {
+                let need = Rows { start: y0, end: (y0 + band).min(height) }.grow(halo, height);
+                let todo = window.slide(need);
+                let rows = window.append(todo);
+                for (i, y) in (todo.start..todo.end).enumerate() {
+                    rows[i * row_len..(i + 1) * row_len].fill(mark(y));
+                    computed[y] += 1;
+                }
+                let held = window.rows(need);
+                let expect: Vec<f32> = (need.start..need.end).flat_map(|y| [mark(y); 3]).collect();
+                assert_eq!(held, &expect[..], "height {height} band {band} halo {halo} at {y0}");
+            }
+            assert!(computed.iter().all(|&c| c == 1), "each row computed once: {computed:?}");
+        }
+    }
+
+    thread_local! {
+        /// The first value of each row a fake kernel was handed.
+        static SEEN: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    }
+
+    fn record_staged(staged: &[u16], width: usize, w: &ConvWeights, _: Epilogue, _: LayerOut) {
+        let row_len = amx::staged_row_len(width, w.cin);
+        // The first pixel's first channel sits one zero column in.
+        let padded = row_len / (width.div_ceil(32) * 32 + 2);
+        let seen = staged.chunks_exact(row_len).map(|r| f32::from(r[padded])).collect();
+        SEEN.with(|s| *s.borrow_mut() = seen);
+    }
+
+    fn record_f32(src: Concat, height: usize, width: usize, w: &ConvWeights, _: Epilogue, _: &mut [f32], row0: usize) {
+        let seen: Vec<f32> = src.first.chunks_exact(width * w.cin).map(|r| r[0]).collect();
+        assert_eq!(seen.len(), height);
+        SEEN.with(|s| *s.borrow_mut() = [vec![row0 as f32], seen].concat());
+    }
+
+    /// Fast reference kernels whose chain kernels record what they read.
+    fn recording_kernels() -> Kernels {
+        let real = Kernels::of(KernelSet::Reference, Precision::Fast);
+        let links = LinkKernels { from_staged: record_staged, ..real.links.unwrap() };
+        Kernels { links: Some(links), conv3x3: record_f32, ..real }
+    }
+
+    #[test]
+    fn a_staged_link_holds_map_row_y_in_staged_row_y_plus_1_between_zero_rows() {
+        let k = recording_kernels();
+        let (width, channels) = (5, 32);
+        let weights = ConvWeights::new(3, 3, channels, channels, &vec![0.0; 9 * channels * channels], &[0.0; 32]);
+        let row_len = amx::staged_row_len(width, channels);
+        for (height, band) in [(1, 4), (2, 1), (9, 4), (12, 3)] {
+            let mut buf = vec![0.0f32; (band + 2 + 3) * row_len];
+            let mut link = Link::new(&k, &mut buf, height, width, channels, Some(band + 2));
+            assert!(matches!(link, Link::Staged { .. }), "room for staged rows");
+            for y0 in (0..height).step_by(band) {
+                let rows = Rows { start: y0, end: (y0 + band).min(height) };
+                link.fill(rows.grow(1, height), |todo, out| {
+                    let LinkRows::Staged(o) = out else { panic!("staged rows") };
+                    assert_eq!(o.len(), todo.len() * row_len, "room for exactly the rows to compute");
+                    for (i, y) in (todo.start..todo.end).enumerate() {
+                        o[i * row_len..(i + 1) * row_len].fill(mark(y) as u16);
+                    }
+                });
+                let mut out = vec![0.0; rows.len() * width * channels];
+                link.feed(&k, &weights, rows, width, LayerOut::Map(&mut out));
+                // Map rows start − 1 ..= end (zero rows beyond the map), and a spare for an odd count.
+                let mut expect: Vec<f32> = (rows.start as isize - 1..=rows.end as isize)
+                    .map(|y| if y < 0 || y as usize >= height { 0.0 } else { mark(y as usize) })
+                    .collect();
+                let seen = SEEN.with(|s| s.borrow().clone());
+                if rows.len() % 2 == 1 {
+                    expect.push(seen[seen.len() - 1]); // whatever the spare holds
+                }
+                assert_eq!(seen, expect, "height {height} band {band}, rows {rows:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn an_f32_link_hands_the_kernel_its_rows_grown_by_one_and_where_the_band_starts() {
+        let k = recording_kernels();
+        let (width, channels) = (3, 2);
+        let weights = ConvWeights::new(3, 3, channels, channels, &vec![0.0; 9 * channels * channels], &[0.0; 2]);
+        for (height, band) in [(1, 4), (6, 4), (10, 3)] {
+            let mut buf = vec![0.0f32; (band + 2) * width * channels];
+            // Probing (`None`): always fp32 rows.
+            let mut link = Link::new(&k, &mut buf, height, width, channels, None);
+            for y0 in (0..height).step_by(band) {
+                let rows = Rows { start: y0, end: (y0 + band).min(height) };
+                link.fill(rows.grow(1, height), |todo, out| {
+                    let LinkRows::Map(o) = out else { panic!("fp32 rows") };
+                    for (i, y) in (todo.start..todo.end).enumerate() {
+                        o[i * width * channels..(i + 1) * width * channels].fill(mark(y));
+                    }
+                });
+                let mut out = vec![0.0; rows.len() * width * channels];
+                link.feed(&k, &weights, rows, width, LayerOut::Map(&mut out));
+                let src = rows.grow(1, height);
+                let expect: Vec<f32> =
+                    [vec![(rows.start - src.start) as f32], (src.start..src.end).map(mark).collect()].concat();
+                assert_eq!(SEEN.with(|s| s.borrow().clone()), expect, "height {height} band {band}, rows {rows:?}");
             }
         }
     }

@@ -1,9 +1,10 @@
 //! Every buffer of one frame at one image size, built once and reused.
 
 use crate::buffers::{BandScratch, BufferPlan, Slabs};
+use crate::streaming::Link;
 use fdscs_kernels::cost::{FEATURES, cost_scratch_len};
 use fdscs_kernels::pad::padded_len;
-use fdscs_kernels::table::Tuning;
+use fdscs_kernels::table::Kernels;
 use fdscs_kernels::{AlignedBuf, clamped};
 use std::sync::Mutex;
 
@@ -32,10 +33,13 @@ pub(crate) struct Workspace {
     pub slabs: Slabs,
     pub signature_scratch: Vec<Mutex<SignatureScratch>>,
     pub band_scratch: Vec<Mutex<BandScratch>>,
+    /// How the maps only bf16 kernels read are stored (decided here, once).
+    pub formats: MapFormats,
 }
 
 impl Workspace {
-    pub(crate) fn new(height: usize, width: usize, threads: usize, tuning: Tuning) -> Workspace {
+    pub(crate) fn new(height: usize, width: usize, threads: usize, kernels: &Kernels) -> Workspace {
+        let tuning = kernels.tuning;
         let tile = tuning.signature_tile;
         let (h, w) = (height.div_ceil(2), width.div_ceil(2));
         let (plan, slabs) = BufferPlan::new(h, w, padded_len(h), padded_len(w));
@@ -56,6 +60,7 @@ impl Workspace {
             half_disp: vec![0.0; h * w],
             plan,
             slabs,
+            formats: MapFormats::of(kernels, w),
             signature_scratch: (0..threads.max(1)).map(|_| Mutex::new(scratch())).collect(),
             band_scratch: (0..threads.max(1))
                 .map(|_| Mutex::new(BandScratch::new(tuning.band_rows, padded_len(w))))
@@ -64,16 +69,30 @@ impl Workspace {
     }
 }
 
-/// A map row kept as bf16 in the first half of its fp32 slot — the fast path's
-/// signature and skip₅, which only bf16 kernels read later. Each row stays in
-/// its own slot, so the chunks a thread writes stay its own; rows of such a
-/// map are `2 ·` (the fp32 row length) bf16 values apart.
-pub(crate) fn bf16_in_slot(slot: &[f32]) -> &[u16] {
-    &bytemuck::cast_slice(slot)[..slot.len()]
+/// How the maps that only bf16 kernels read later are stored: each `true` is
+/// a map kept as bf16 in its fp32 row slots ([`bf16_in_slot`]). Decided once
+/// per workspace from the kernel table and the map width; all `false` (fp32)
+/// for the exact path and for whole-map probes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(crate) struct MapFormats {
+    /// The signature, when cenc's carried rows (the band scratch's first window) are staged: their staging would round it anyway.
+    pub signature_bf16: bool,
+    /// The context, when u1u1_5's carried rows (the second window) are staged: u1u1_5 then reads the padded context as it is.
+    pub context_bf16: bool,
+    /// skip₅ (the U-Net head's output), read by the staged tail only.
+    pub skip5_bf16: bool,
 }
 
-/// [`bf16_in_slot`], writable.
-pub(crate) fn bf16_in_slot_mut(slot: &mut [f32]) -> &mut [u16] {
-    let len = slot.len();
-    &mut bytemuck::cast_slice_mut(slot)[..len]
+impl MapFormats {
+    /// The formats for a half-resolution map `w` wide with `kernels`.
+    pub fn of(kernels: &Kernels, w: usize) -> MapFormats {
+        let (band, pw) = (kernels.tuning.band_rows, padded_len(w));
+        let first_window = BandScratch::first_len(band, pw);
+        let second_window = BandScratch::second_len(band, pw);
+        MapFormats {
+            signature_bf16: kernels.int8_enc0.is_some() && Link::stages(kernels, first_window, w, 32, Some(band + 4)),
+            context_bf16: kernels.links.is_some() && Link::stages(kernels, second_window, pw, 32, Some(band + 2)),
+            skip5_bf16: kernels.links.is_some(),
+        }
+    }
 }
