@@ -5,7 +5,7 @@
 use crate::error::{Error, Result};
 use crate::frame::{Image, Outputs, Probing, StageTime};
 use crate::model::Model;
-use crate::pipeline::Frame;
+use crate::pipeline::Pipeline;
 use crate::workspace::{MapFormats, Workspace};
 use fdscs_kernels::amx::conv as amx;
 use fdscs_kernels::table::Kernels;
@@ -70,9 +70,9 @@ impl Executor for CpuBackend {
             Probing::Streamed(p) => (Some(p), true),
         };
         let formats = MapFormats::default();
-        let mut run = Frame { model, kernels: &self.kernels, profile, probe, streamed_probe, formats };
+        let mut run = Pipeline { model, kernels: &self.kernels, profile, probe, streamed_probe, formats };
         self.pool.install(|| run.frame(&mut ws, left, right, disparity));
-        if !reuse && self.kernels.links.is_some() {
+        if !reuse && self.kernels.chains.is_some() {
             // The fast kernels' per-thread bf16 staging grew during this first
             // frame; give every worker the largest, so no later frame allocates.
             self.pool.broadcast(|_| amx::reserve_staging());

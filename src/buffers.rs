@@ -238,7 +238,7 @@ impl BandScratch {
 /// Floats a fast up path's merge-input link needs (see `UpPath::stream_staged`):
 /// `band_rows + 4` rows of `[skip, upsampled]` at every level 2…5 of a map
 /// `width` wide at level 5 — staged (two zero rows and a spare more) where that
-/// fits, which `Link::new` prefers, else fp32 (narrow levels, where staged rows
+/// fits, which `Carried::new` prefers, else fp32 (narrow levels, where staged rows
 /// are padded to 32 pixels).
 fn merge_input_link(band_rows: usize, width: usize) -> usize {
     (2..=5)

@@ -23,7 +23,7 @@ use crate::buffers::BandScratch;
 use crate::frame::{Image, Probe, ProbeFn, StageTime};
 use crate::layers::{LEVELS, NAMES, layer_macs};
 use crate::model::Model;
-use crate::streaming::{Link, LinkRows, PaddedInput, Rows, UpPath, bf16_in_slot_mut, conv_into};
+use crate::streaming::{Carried, CarriedSlots, PaddedInput, Rows, UpPath, bf16_in_slot_mut, conv_into};
 use crate::workspace::{MapFormats, Workspace};
 use fdscs_kernels::cost::{CostSide, FEATURES};
 use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
@@ -39,7 +39,7 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 /// One frame's run: the stages in order, borrowing the engine's parts.
-pub(crate) struct Frame<'a, 'p> {
+pub(crate) struct Pipeline<'a, 'p> {
     pub model: &'a Model,
     pub kernels: &'a Kernels,
     pub profile: &'a mut Vec<StageTime>,
@@ -51,7 +51,7 @@ pub(crate) struct Frame<'a, 'p> {
     pub formats: MapFormats,
 }
 
-impl Frame<'_, '_> {
+impl Pipeline<'_, '_> {
     pub(crate) fn frame(&mut self, ws: &mut Workspace, left: &Image, right: &Image, out: &mut [f32]) {
         // Whole-map probes read every map as fp32.
         self.formats = if self.whole_probe() { MapFormats::default() } else { ws.formats };
@@ -121,7 +121,7 @@ impl Frame<'_, '_> {
         let enc = ["enc0", "enc1", "enc2", "enc3"].map(|n| self.model.weights(n));
         let macs = enc.iter().map(|l| layer_macs(l, h * w)).sum();
         let (cost, conv) = (self.kernels.cost, self.kernels.conv1x1);
-        let int8_enc0 = self.kernels.int8_enc0.zip(self.model.enc0_int8()).zip(self.kernels.links);
+        let int8_enc0 = self.kernels.int8_enc0.zip(self.model.enc0_int8()).zip(self.kernels.chains);
         let clamped_enc0 = self.kernels.clamped_enc0;
         let bf16_signature = self.formats.signature_bf16;
         let p = &ws.plan;
@@ -138,7 +138,7 @@ impl Frame<'_, '_> {
                 let s = &mut *guard;
                 for x0 in (0..w).step_by(tile) {
                     let n = tile.min(w - x0);
-                    if let Some((((raw_costs, enc0_int8), quantised), links)) = int8_enc0 {
+                    if let Some((((raw_costs, enc0_int8), quantised), chains)) = int8_enc0 {
                         // Fast path: raw u8 costs, int8 enc0, then the bf16 1×1s, each
                         // layer storing straight into the next one's staged input.
                         raw_costs(left, right, w, y, x0, &mut s.raw_costs[..n * FEATURES], &mut s.cost_words);
@@ -149,7 +149,7 @@ impl Frame<'_, '_> {
                         let (e0, e1, e2) =
                             (staged(&mut s.enc0, n, 192), staged(&mut s.enc1, n, 96), staged(&mut s.enc2, n, 48));
                         enc0_int8(&s.raw_costs[..jobs * FEATURES], n, quantised, e0);
-                        let k = links.conv1x1_from_staged;
+                        let k = chains.conv1x1_from_staged;
                         k(e0, n, enc[1], Epilogue::Relu, LayerOut::Staged(e1));
                         k(e1, n, enc[2], Epilogue::Relu, LayerOut::Staged(e2));
                         if bf16_signature {
@@ -215,7 +215,7 @@ impl Frame<'_, '_> {
         self.chunked_pooled(ws_scratch, out, row_len, map_width, None, |c0, chunk, _, s| task(c0, chunk, s));
     }
 
-    /// As [`Frame::chunked`], with `pooled` — the 2×2 max-pool of `out`: half
+    /// As [`Pipeline::chunked`], with `pooled` — the 2×2 max-pool of `out`: half
     /// the rows, each half as long — split alongside: chunks of whole row
     /// pairs, each task given its chunk's pooled rows, so that a band can be
     /// pooled while it is still in cache.
@@ -276,26 +276,28 @@ impl Frame<'_, '_> {
             // row) live in links that carry their overlapping rows downwards.
             let c1 = c0 + chunk.len() / (w * 32);
             let held = |halo: usize| (!probing).then_some(band_rows + 2 * halo);
-            let mut cenc = Link::new(kernels, &mut s.first, h, w, 32, held(2));
-            let mut cenc1 = Link::new(kernels, &mut s.second, h, w, 32, held(1));
+            let mut cenc = Carried::new(kernels, &mut s.first, h, w, 32, held(2));
+            let mut cenc1 = Carried::new(kernels, &mut s.second, h, w, 32, held(1));
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
                 cenc.fill(rows.grow(2, h), |todo, out| {
                     let src_rows = todo.grow(1, h);
-                    match (out, kernels.links.filter(|_| bf16_signature)) {
+                    match (out, kernels.chains.filter(|_| bf16_signature)) {
                         // The signature's rows are bf16, each in the first half of its fp32 slot.
-                        (LinkRows::Staged(o), Some(links)) => {
+                        (CarriedSlots::Staged(o), Some(chains)) => {
                             let lrl = &lrl[src_rows.start * w * 3..src_rows.end * w * 3];
                             let body = bytemuck::cast_slice::<f32, u16>(&signature[src_rows.start * w * 32..]);
                             let row0 = todo.start - src_rows.start;
-                            let f = links.to_staged_bf16_body;
+                            let f = chains.to_staged_bf16_body;
                             f(lrl, body, w * 64, src_rows.len(), w, layers[0], Epilogue::Relu, o, row0);
                         }
                         (out, None) => {
                             let src = input.pixels(src_rows.start * w..src_rows.end * w);
                             conv_into(kernels, layers[0], src, src_rows, w, out.into(), todo);
                         }
-                        (LinkRows::Map(_), Some(_)) => unreachable!("a bf16 signature goes with a staged cenc link"),
+                        (CarriedSlots::Map(_), Some(_)) => {
+                            unreachable!("a bf16 signature goes with a staged cenc link")
+                        }
                     }
                 });
                 cenc1.fill(rows.grow(1, h), |todo, out| cenc.feed(kernels, layers[1], todo, w, out.into()));
@@ -328,7 +330,7 @@ impl Frame<'_, '_> {
     /// layers streamed as a pair, then max-pool) and up ([`UpPath`]: learned
     /// upsampling of the level below, 3×3 on [skip, upsampled], 3×3, streamed
     /// into the level's `up` map); level 5's up path and `out` are streamed in
-    /// [`Frame::unet_tail`].
+    /// [`Pipeline::unet_tail`].
     fn unet(&mut self, ws: &mut Workspace) {
         let (h, w) = (ws.h, ws.w);
         let (ph, pw) = (padded_len(h), padded_len(w));
@@ -336,7 +338,7 @@ impl Frame<'_, '_> {
         let (u1u1, u2) = (self.model.weights("u1u1_5"), self.model.weights("u2_5"));
         let macs = layer_macs(u1u1, ph * pw) + layer_macs(u2, ph * pw);
         let levels = ws.plan.levels;
-        let context_links = self.kernels.links.filter(|_| self.formats.context_bf16);
+        let context_chains = self.kernels.chains.filter(|_| self.formats.context_bf16);
         let [lrl, context, skip5, input4] =
             ws.slabs.regions([ws.plan.lrl, ws.plan.context, ws.plan.skip5, levels[3].input]);
         let (lrl, context): (&[f32], &[f32]) = (lrl, context);
@@ -350,18 +352,18 @@ impl Frame<'_, '_> {
         self.chunked_pooled(&ws.band_scratch, skip5, row_len, pw, Some(input4), |c0, chunk, mut pooled, s| {
             // Padded input (±2 rows) in a window and u1u1_5 (±1 row) in a link, carried down the chunk.
             let c1 = c0 + chunk.len() / row_len;
-            let mut padded = PaddedInput::new(&mut s.first, pw, context_links);
-            let mut first = Link::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2));
+            let mut padded = PaddedInput::new(&mut s.first, pw, context_chains);
+            let mut first = Carried::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2));
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
                 padded.hold(rows.grow(2, ph), kernels, lrl, context, h, w);
                 first.fill(rows.grow(1, ph), |todo, out| padded.first_layer(kernels, u1u1, todo, ph, pw, out));
                 let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
-                match kernels.links.filter(|_| skip5_bf16) {
+                match kernels.chains.filter(|_| skip5_bf16) {
                     // Fast path: skip₅ stored as bf16 (`bf16_in_slot`) and pooled from those
                     // rows while they are in cache (level 4's first layer rounds its input,
                     // and the max of rounded values is the rounding of the max).
-                    Some(links) => {
+                    Some(chains) => {
                         let bf16 = bytemuck::cast_slice_mut::<f32, u16>(out);
                         first.feed(kernels, u2, rows, pw, LayerOut::Bf16Rows { rows: bf16, stride: 2 * row_len });
                         if let Some(p) = pooled.as_deref_mut() {
@@ -370,7 +372,7 @@ impl Frame<'_, '_> {
                             );
                             let at = (rows.start - c0) / 2 * (row_len / 2);
                             let p = &mut p[at..at + rows.len() / 2 * (row_len / 2)];
-                            (links.maxpool_bf16)(bytemuck::cast_slice(out), 2 * row_len, rows.len(), pw, 32, p);
+                            (chains.maxpool_bf16)(bytemuck::cast_slice(out), 2 * row_len, rows.len(), pw, 32, p);
                         }
                     }
                     None => {
@@ -481,7 +483,7 @@ impl Frame<'_, '_> {
         let start = Instant::now();
         self.chunked_pooled(scratch, out, row_len, width, pooled, |c0, chunk, mut pooled, s| {
             let c1 = c0 + chunk.len() / row_len;
-            let mut link = Link::new(kernels, &mut s.second, height, width, first.cout, Some(band_rows + 2));
+            let mut link = Carried::new(kernels, &mut s.second, height, width, first.cout, Some(band_rows + 2));
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
                 link.fill(rows.grow(1, height), |todo, out| {

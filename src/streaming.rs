@@ -4,7 +4,7 @@
 
 use crate::buffers::BandScratch;
 use fdscs_kernels::amx::conv::{self as amx, LayerOut};
-use fdscs_kernels::table::{Conv3x3Kernel, Kernels, LinkKernels};
+use fdscs_kernels::table::{ChainKernels, Conv3x3Kernel, Kernels};
 use fdscs_kernels::{Concat, ConvWeights, Epilogue};
 
 /// Rows `start .. end` of a map.
@@ -29,15 +29,15 @@ impl Rows {
 /// The rows `rows` of one layer's output, kept at the front of `buf` while a
 /// thread walks down its chunk of rows band by band: rows still needed by the
 /// next band are moved to the front instead of being recomputed.
-pub(crate) struct Window<'a, T = f32> {
+pub(crate) struct CarriedBuf<'a, T = f32> {
     buf: &'a mut [T],
     row_len: usize,
     rows: Rows,
 }
 
-impl<'a, T: Copy> Window<'a, T> {
-    pub fn new(buf: &'a mut [T], row_len: usize) -> Window<'a, T> {
-        Window { buf, row_len, rows: Rows { start: 0, end: 0 } }
+impl<'a, T: Copy> CarriedBuf<'a, T> {
+    pub fn new(buf: &'a mut [T], row_len: usize) -> CarriedBuf<'a, T> {
+        CarriedBuf { buf, row_len, rows: Rows { start: 0, end: 0 } }
     }
 
     /// Makes the window hold `need` (rows only ever move down): keeps the rows
@@ -100,21 +100,21 @@ pub(crate) fn conv_window(
 /// (bf16) padded apart, which u1u1_5's head-layer kernel reads as they are:
 /// no fp32 copy of the context and no rounding when u1u1_5 stages its input.
 pub(crate) enum PaddedInput<'a> {
-    F32(Window<'a>),
-    Split { lrl: Window<'a>, context: Window<'a, u16>, links: LinkKernels },
+    F32(CarriedBuf<'a>),
+    Split { lrl: CarriedBuf<'a>, context: CarriedBuf<'a, u16>, chains: ChainKernels },
 }
 
 impl<'a> PaddedInput<'a> {
     /// Windows in `buf` for padded rows `pw` wide; split when given the fast path's kernels.
-    pub(crate) fn new(buf: &'a mut [f32], pw: usize, bf16_context: Option<LinkKernels>) -> PaddedInput<'a> {
+    pub(crate) fn new(buf: &'a mut [f32], pw: usize, bf16_context: Option<ChainKernels>) -> PaddedInput<'a> {
         match bf16_context {
-            None => PaddedInput::F32(Window::new(buf, pw * 35)),
-            Some(links) => {
+            None => PaddedInput::F32(CarriedBuf::new(buf, pw * 35)),
+            Some(chains) => {
                 // A row takes 3 fp32 and 32 bf16 values: the room of 19 floats.
                 let rows = buf.len() / (pw * 19);
                 let (lrl, context) = buf.split_at_mut(rows * pw * 3);
-                let context = Window::new(&mut bytemuck::cast_slice_mut(context)[..rows * pw * 32], pw * 32);
-                PaddedInput::Split { lrl: Window::new(lrl, pw * 3), context, links }
+                let context = CarriedBuf::new(&mut bytemuck::cast_slice_mut(context)[..rows * pw * 32], pw * 32);
+                PaddedInput::Split { lrl: CarriedBuf::new(lrl, pw * 3), context, chains }
             }
         }
     }
@@ -129,14 +129,14 @@ impl<'a> PaddedInput<'a> {
                     (k.reflect_pad)(Concat::pair(lrl, 3, context, 32), h, w, window.append(todo), todo.start);
                 }
             }
-            PaddedInput::Split { lrl: lrl_window, context: context_window, links } => {
+            PaddedInput::Split { lrl: lrl_window, context: context_window, chains } => {
                 let todo = lrl_window.slide(need);
                 context_window.slide(need);
                 if todo.len() > 0 {
-                    (links.pad_lrl)(lrl, 3, w * 3, h, w, lrl_window.append(todo), todo.start);
+                    (chains.pad_lrl)(lrl, 3, w * 3, h, w, lrl_window.append(todo), todo.start);
                     // Each context row is bf16 in its fp32 slot: rows 2·w·32 values apart.
                     let bf16 = bytemuck::cast_slice::<f32, u16>(context);
-                    (links.pad_context)(bf16, 32, 2 * w * 32, h, w, context_window.append(todo), todo.start);
+                    (chains.pad_context)(bf16, 32, 2 * w * 32, h, w, context_window.append(todo), todo.start);
                 }
             }
         }
@@ -151,18 +151,18 @@ impl<'a> PaddedInput<'a> {
         todo: Rows,
         ph: usize,
         pw: usize,
-        out: LinkRows,
+        out: CarriedSlots,
     ) {
         let src_rows = todo.grow(1, ph);
         match (self, out) {
             (PaddedInput::F32(window), out) => {
                 conv_into(k, weights, Concat::single(window.rows(src_rows), 35), src_rows, pw, out.into(), todo)
             }
-            (PaddedInput::Split { lrl, context, links }, LinkRows::Staged(o)) => {
+            (PaddedInput::Split { lrl, context, chains }, CarriedSlots::Staged(o)) => {
                 let (head, body, row0) = (lrl.rows(src_rows), context.rows(src_rows), todo.start - src_rows.start);
-                (links.to_staged_bf16_body)(head, body, pw * 32, src_rows.len(), pw, weights, Epilogue::Relu, o, row0)
+                (chains.to_staged_bf16_body)(head, body, pw * 32, src_rows.len(), pw, weights, Epilogue::Relu, o, row0)
             }
-            (PaddedInput::Split { .. }, LinkRows::Map(_)) => {
+            (PaddedInput::Split { .. }, CarriedSlots::Map(_)) => {
                 unreachable!("a bf16 context goes with a staged u1u1_5 link")
             }
         }
@@ -185,7 +185,7 @@ pub(crate) struct UpPath<'a> {
     /// Probing: fp32 links, so that the merged map can be read whole.
     pub(crate) probing: bool,
     /// `skip` holds each row as bf16 in the first half of its fp32 slot (level
-    /// 5 on the fast path, see [`Frame::unet`]); read by the staged path only.
+    /// 5 on the fast path, see [`Pipeline::unet`]); read by the staged path only.
     pub(crate) skip_bf16: bool,
 }
 
@@ -202,7 +202,7 @@ impl UpPath<'_> {
         mut out: Option<&mut [f32]>,
         mut sink: impl FnMut(Rows, &[f32]),
     ) {
-        if self.kernels.links.is_some() && !self.probing {
+        if self.kernels.chains.is_some() && !self.probing {
             return self.stream_staged(span, band_rows, s, out, sink);
         }
         assert!(!self.skip_bf16, "a bf16 skip map is read by the staged path");
@@ -210,9 +210,9 @@ impl UpPath<'_> {
         let (height, width, n) = (self.height, self.width, merge.cin / 2);
         let coarse_row = self.coarse_width * up_layer.cin;
         let (kernels, kup) = (self.kernels, self.kernels.learned_upsampling);
-        let mut upsampled = Window::new(&mut s.first, width * n);
+        let mut upsampled = CarriedBuf::new(&mut s.first, width * n);
         let held = (!self.probing).then_some(band_rows + 2);
-        let mut merged = Link::new(kernels, &mut s.second, height, width, merge.cout, held);
+        let mut merged = Carried::new(kernels, &mut s.second, height, width, merge.cout, held);
         for y0 in (span.start..span.end).step_by(band_rows) {
             let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
             let r2 = rows.grow(2, height);
@@ -257,18 +257,18 @@ impl UpPath<'_> {
         let (height, width, n) = (self.height, self.width, merge.cin / 2);
         let coarse_row = self.coarse_width * up_layer.cin;
         let (kernels, kup) = (self.kernels, self.kernels.learned_upsampling);
-        let links = kernels.links.expect("the staged up path runs with links");
+        let chains = kernels.chains.expect("the staged up path runs with chains");
         let BandScratch { first, second, third, up_pair } = s;
         let up_pair = &mut up_pair[..2 * width * n];
         let mut upsampled_coarse_row = None;
-        let mut merge_in = Link::new(kernels, first, height, width, 2 * n, Some(band_rows + 4));
-        let mut merged = Link::new(kernels, second, height, width, merge.cout, Some(band_rows + 2));
+        let mut merge_in = Carried::new(kernels, first, height, width, 2 * n, Some(band_rows + 4));
+        let mut merged = Carried::new(kernels, second, height, width, merge.cout, Some(band_rows + 2));
         for y0 in (span.start..span.end).step_by(band_rows) {
             let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
             merge_in.fill(rows.grow(2, height), |todo, dst| {
                 let row_len = match &dst {
-                    LinkRows::Staged(_) => amx::staged_row_len(width, 2 * n),
-                    LinkRows::Map(_) => width * 2 * n,
+                    CarriedSlots::Staged(_) => amx::staged_row_len(width, 2 * n),
+                    CarriedSlots::Map(_) => width * 2 * n,
                 };
                 let mut dst = dst;
                 for (i, y) in (todo.start..todo.end).enumerate() {
@@ -280,15 +280,15 @@ impl UpPath<'_> {
                     let up = &up_pair[(y % 2) * width * n..(y % 2 + 1) * width * n];
                     let skip = &self.skip[y * width * n..(y + 1) * width * n];
                     match &mut dst {
-                        LinkRows::Staged(o) => {
+                        CarriedSlots::Staged(o) => {
                             let o = &mut o[i * row_len..(i + 1) * row_len];
                             if self.skip_bf16 {
-                                (links.stage_row_bf16_f32)(bf16_in_slot(skip), n, up, n, width, o);
+                                (chains.stage_row_bf16_f32)(bf16_in_slot(skip), n, up, n, width, o);
                             } else {
-                                (links.stage_row)(Concat::pair(skip, n, up, n), width, o);
+                                (chains.stage_row)(Concat::pair(skip, n, up, n), width, o);
                             }
                         }
-                        LinkRows::Map(o) => {
+                        CarriedSlots::Map(o) => {
                             // A link too narrow to stage holds fp32 rows: the pairs side by side.
                             let o = &mut o[i * row_len..(i + 1) * row_len];
                             for (x, pixel) in o.chunks_exact_mut(2 * n).enumerate() {
@@ -331,43 +331,43 @@ pub(crate) fn conv_into(
     match out {
         LayerOut::Map(o) => conv_window(k.conv3x3, w, src, src_rows, width, o, out_rows),
         LayerOut::Staged(o) => {
-            let to_staged = k.links.expect("staged links need the link kernels").to_staged;
+            let to_staged = k.chains.expect("staged chains need the link kernels").to_staged;
             to_staged(src, src_rows.len(), width, w, Epilogue::Relu, o, out_rows.start - src_rows.start);
         }
         LayerOut::Bf16Rows { rows, stride } => {
-            let to_bf16_rows = k.links.expect("bf16 rows need the link kernels").to_bf16_rows;
+            let to_bf16_rows = k.chains.expect("bf16 rows need the link kernels").to_bf16_rows;
             to_bf16_rows(src, src_rows.len(), width, w, Epilogue::Relu, rows, stride, out_rows.start - src_rows.start);
         }
     }
 }
 
-/// The rows a [`Link`] has a producer write: fp32 map rows, or staged bf16
+/// The rows a [`Carried`] has a producer write: fp32 map rows, or staged bf16
 /// rows — the two kinds of [`LayerOut`] a link holds.
-pub(crate) enum LinkRows<'a> {
+pub(crate) enum CarriedSlots<'a> {
     Map(&'a mut [f32]),
     Staged(&'a mut [u16]),
 }
 
-impl<'a> From<LinkRows<'a>> for LayerOut<'a> {
-    fn from(rows: LinkRows<'a>) -> LayerOut<'a> {
+impl<'a> From<CarriedSlots<'a>> for LayerOut<'a> {
+    fn from(rows: CarriedSlots<'a>) -> LayerOut<'a> {
         match rows {
-            LinkRows::Map(o) => LayerOut::Map(o),
-            LinkRows::Staged(o) => LayerOut::Staged(o),
+            CarriedSlots::Map(o) => LayerOut::Map(o),
+            CarriedSlots::Staged(o) => LayerOut::Staged(o),
         }
     }
 }
 
 /// What one 3×3 layer of a chain hands the next, kept while a thread walks
-/// down its rows band by band: the rows of the layer's output in a `Window`,
+/// down its rows band by band: the rows of the layer's output in a `CarriedBuf`,
 /// as fp32 — or, on the fast path, as bf16 rows in the staged layout the next
 /// layer's tiles read (no staging there, half the bytes), with a zero row
 /// standing for the row above the map and one for the row below it.
-pub(crate) enum Link<'a> {
-    F32 { rows: Window<'a>, channels: usize, height: usize },
-    Staged { rows: Window<'a, u16>, height: usize },
+pub(crate) enum Carried<'a> {
+    F32 { rows: CarriedBuf<'a>, channels: usize, height: usize },
+    Staged { rows: CarriedBuf<'a, u16>, height: usize },
 }
 
-impl<'a> Link<'a> {
+impl<'a> Carried<'a> {
     /// A link for a `height × width × channels` map in `buf`, holding up to
     /// `held` rows at once (`None`: probing, fp32 so that the map can be read).
     /// Staged when the kernels have links and `buf` has room for the staged
@@ -381,32 +381,32 @@ impl<'a> Link<'a> {
         width: usize,
         channels: usize,
         held: Option<usize>,
-    ) -> Link<'a> {
-        if Link::stages(k, buf.len(), width, channels, held) {
+    ) -> Carried<'a> {
+        if Carried::stages(k, buf.len(), width, channels, held) {
             let row_len = amx::staged_row_len(width, channels);
-            Link::Staged { rows: Window::new(bytemuck::cast_slice_mut(buf), row_len), height }
+            Carried::Staged { rows: CarriedBuf::new(bytemuck::cast_slice_mut(buf), row_len), height }
         } else {
-            Link::F32 { rows: Window::new(buf, width * channels), channels, height }
+            Carried::F32 { rows: CarriedBuf::new(buf, width * channels), channels, height }
         }
     }
 
-    /// Whether [`Link::new`] makes a staged link with a buffer of `buf_len` floats.
+    /// Whether [`Carried::new`] makes a staged link with a buffer of `buf_len` floats.
     pub(crate) fn stages(k: &Kernels, buf_len: usize, width: usize, channels: usize, held: Option<usize>) -> bool {
         let row_len = amx::staged_row_len(width, channels);
-        k.links.is_some() && held.is_some_and(|rows| (rows + 3) * row_len <= 2 * buf_len)
+        k.chains.is_some() && held.is_some_and(|rows| (rows + 3) * row_len <= 2 * buf_len)
     }
 
     /// Makes the link hold map rows `need`; `produce(todo, out)` computes the
     /// rows `todo` it lacks into `out`.
-    pub(crate) fn fill(&mut self, need: Rows, produce: impl FnOnce(Rows, LinkRows)) {
+    pub(crate) fn fill(&mut self, need: Rows, produce: impl FnOnce(Rows, CarriedSlots)) {
         match self {
-            Link::F32 { rows, .. } => {
+            Carried::F32 { rows, .. } => {
                 let todo = rows.slide(need);
                 if todo.len() > 0 {
-                    produce(todo, LinkRows::Map(rows.append(todo)));
+                    produce(todo, CarriedSlots::Map(rows.append(todo)));
                 }
             }
-            Link::Staged { rows, height } => {
+            Carried::Staged { rows, height } => {
                 // Staged row e holds map row e − 1: rows 0 and height + 1 are the zero rows.
                 let h = *height;
                 let start = if need.start == 0 { 0 } else { need.start + 1 };
@@ -427,7 +427,7 @@ impl<'a> Link<'a> {
                 let map = Rows { start: todo.start.max(1) - 1, end: todo.end.min(h + 1) - 1 };
                 if map.len() > 0 {
                     let at = (map.start + 1 - todo.start) * row_len;
-                    produce(map, LinkRows::Staged(&mut dst[at..at + map.len() * row_len]));
+                    produce(map, CarriedSlots::Staged(&mut dst[at..at + map.len() * row_len]));
                 }
             }
         }
@@ -437,16 +437,16 @@ impl<'a> Link<'a> {
     /// by one each side) into `out`.
     pub(crate) fn feed(&self, k: &Kernels, w: &ConvWeights, out_rows: Rows, width: usize, out: LayerOut) {
         match self {
-            Link::F32 { rows, channels, height } => {
+            Carried::F32 { rows, channels, height } => {
                 let src_rows = out_rows.grow(1, *height);
                 conv_into(k, w, Concat::single(rows.rows(src_rows), *channels), src_rows, width, out, out_rows);
             }
-            Link::Staged { rows, .. } => {
+            Carried::Staged { rows, .. } => {
                 // Staged rows out_rows.start ..= out_rows.end + 1 are map rows
                 // out_rows.start − 1 ..= out_rows.end; an odd count reads a spare.
                 let around = Rows { start: out_rows.start, end: out_rows.end + 2 };
                 let staged = rows.rows_and_spare(around, out_rows.len() % 2);
-                let from_staged = k.links.expect("staged links need the link kernels").from_staged;
+                let from_staged = k.chains.expect("staged chains need the link kernels").from_staged;
                 from_staged(staged, width, w, Epilogue::Relu, out);
             }
         }
@@ -485,7 +485,7 @@ mod tests {
         for (height, band, halo) in [(1, 1, 1), (7, 2, 1), (13, 4, 2), (30, 4, 3), (9, 20, 2)] {
             let row_len = 3;
             let mut buf = vec![0.0f32; (band + 2 * halo) * row_len];
-            let mut window = Window::new(&mut buf, row_len);
+            let mut window = CarriedBuf::new(&mut buf, row_len);
             let mut computed = vec![0; height];
             for y0 in (0..height).step_by(band) {
                 let need = Rows { start: y0, end: (y0 + band).min(height) }.grow(halo, height);
@@ -525,8 +525,8 @@ mod tests {
     /// Fast reference kernels whose chain kernels record what they read.
     fn recording_kernels() -> Kernels {
         let real = Kernels::of(KernelSet::Reference, Precision::Fast);
-        let links = LinkKernels { from_staged: record_staged, ..real.links.unwrap() };
-        Kernels { links: Some(links), conv3x3: record_f32, ..real }
+        let chains = ChainKernels { from_staged: record_staged, ..real.chains.unwrap() };
+        Kernels { chains: Some(chains), conv3x3: record_f32, ..real }
     }
 
     #[test]
@@ -537,12 +537,12 @@ mod tests {
         let row_len = amx::staged_row_len(width, channels);
         for (height, band) in [(1, 4), (2, 1), (9, 4), (12, 3)] {
             let mut buf = vec![0.0f32; (band + 2 + 3) * row_len];
-            let mut link = Link::new(&k, &mut buf, height, width, channels, Some(band + 2));
-            assert!(matches!(link, Link::Staged { .. }), "room for staged rows");
+            let mut link = Carried::new(&k, &mut buf, height, width, channels, Some(band + 2));
+            assert!(matches!(link, Carried::Staged { .. }), "room for staged rows");
             for y0 in (0..height).step_by(band) {
                 let rows = Rows { start: y0, end: (y0 + band).min(height) };
                 link.fill(rows.grow(1, height), |todo, out| {
-                    let LinkRows::Staged(o) = out else { panic!("staged rows") };
+                    let CarriedSlots::Staged(o) = out else { panic!("staged rows") };
                     assert_eq!(o.len(), todo.len() * row_len, "room for exactly the rows to compute");
                     for (i, y) in (todo.start..todo.end).enumerate() {
                         o[i * row_len..(i + 1) * row_len].fill(mark(y) as u16);
@@ -571,11 +571,11 @@ mod tests {
         for (height, band) in [(1, 4), (6, 4), (10, 3)] {
             let mut buf = vec![0.0f32; (band + 2) * width * channels];
             // Probing (`None`): always fp32 rows.
-            let mut link = Link::new(&k, &mut buf, height, width, channels, None);
+            let mut link = Carried::new(&k, &mut buf, height, width, channels, None);
             for y0 in (0..height).step_by(band) {
                 let rows = Rows { start: y0, end: (y0 + band).min(height) };
                 link.fill(rows.grow(1, height), |todo, out| {
-                    let LinkRows::Map(o) = out else { panic!("fp32 rows") };
+                    let CarriedSlots::Map(o) = out else { panic!("fp32 rows") };
                     for (i, y) in (todo.start..todo.end).enumerate() {
                         o[i * width * channels..(i + 1) * width * channels].fill(mark(y));
                     }

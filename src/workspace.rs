@@ -1,7 +1,7 @@
 //! Every buffer of one frame at one image size, built once and reused.
 
 use crate::buffers::{BandScratch, BufferPlan, Slabs};
-use crate::streaming::Link;
+use crate::streaming::Carried;
 use fdscs_kernels::cost::{FEATURES, cost_scratch_len};
 use fdscs_kernels::pad::padded_len;
 use fdscs_kernels::table::Kernels;
@@ -90,9 +90,10 @@ impl MapFormats {
         let first_window = BandScratch::first_len(band, pw);
         let second_window = BandScratch::second_len(band, pw);
         MapFormats {
-            signature_bf16: kernels.int8_enc0.is_some() && Link::stages(kernels, first_window, w, 32, Some(band + 4)),
-            context_bf16: kernels.links.is_some() && Link::stages(kernels, second_window, pw, 32, Some(band + 2)),
-            skip5_bf16: kernels.links.is_some(),
+            signature_bf16: kernels.int8_enc0.is_some()
+                && Carried::stages(kernels, first_window, w, 32, Some(band + 4)),
+            context_bf16: kernels.chains.is_some() && Carried::stages(kernels, second_window, pw, 32, Some(band + 2)),
+            skip5_bf16: kernels.chains.is_some(),
         }
     }
 }

@@ -41,8 +41,8 @@ pub struct Kernels {
     /// The `out` layer: fp32 in every precision.
     pub output_layer: Conv1x1Kernel,
     pub conv3x3: Conv3x3Kernel,
-    /// The fast path's bf16 links between the 3×3 layers of a chain (`None`: fp32 windows).
-    pub links: Option<LinkKernels>,
+    /// The fast path's kernels of the bf16 chains of 3×3 layers (`None`: fp32 carried rows).
+    pub chains: Option<ChainKernels>,
     /// The fast path's enc0: raw u8 costs, then the int8 layer (`None`: fp32 costs and `conv1x1`).
     pub int8_enc0: Option<(RawCostKernel, Enc0Int8Kernel)>,
     /// The exact path's enc0 for pixels `x < 127`: the row's clamped-disparity
@@ -88,7 +88,7 @@ pub type UpsampleKernel = fn(&[f32], usize, usize, usize, usize, &mut [f32], usi
 /// its rows staged, `amx::conv3x3_bf16_to_staged`, and one reading staged
 /// rows, `…_staged`), and the kernels around the bf16 maps.
 #[derive(Clone, Copy)]
-pub struct LinkKernels {
+pub struct ChainKernels {
     pub to_staged: fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [u16], usize),
     /// A chain's last 3×3 layer on an fp32 window into bf16 map rows (`amx::conv3x3_bf16_to_bf16_rows`).
     pub to_bf16_rows: ToBf16Rows,
@@ -128,7 +128,7 @@ impl Kernels {
                 conv1x1: amx::conv1x1_bf16,
                 conv3x3: amx::conv3x3_bf16,
                 learned_upsampling: amx::conv1x1_depth_to_space_bf16,
-                links: Some(LinkKernels {
+                chains: Some(ChainKernels {
                     to_staged: amx::conv3x3_bf16_to_staged,
                     to_bf16_rows: amx::conv3x3_bf16_to_bf16_rows,
                     from_staged: amx::conv3x3_bf16_staged,
@@ -148,7 +148,7 @@ impl Kernels {
                 conv1x1: amx::conv1x1_bf16_reference,
                 conv3x3: amx::conv3x3_bf16_reference,
                 learned_upsampling: amx::conv1x1_depth_to_space_bf16_reference,
-                links: Some(LinkKernels {
+                chains: Some(ChainKernels {
                     to_staged: amx::conv3x3_bf16_to_staged_reference,
                     to_bf16_rows: amx::conv3x3_bf16_to_bf16_rows_reference,
                     from_staged: amx::conv3x3_bf16_staged_reference,
@@ -176,7 +176,7 @@ impl Kernels {
                 conv1x1: conv1x1::conv1x1,
                 output_layer: conv1x1::conv1x1,
                 conv3x3: winograd::conv3x3_winograd,
-                links: None,
+                chains: None,
                 int8_enc0: None,
                 clamped_enc0: Some((clamped::clamped_suffix_sums, clamped::enc0_clamped_tile)),
                 maxpool: pool::maxpool2x2,
@@ -192,7 +192,7 @@ impl Kernels {
                 conv1x1: conv1x1::conv1x1_reference,
                 output_layer: conv1x1::conv1x1_reference,
                 conv3x3: conv3x3::conv3x3_reference,
-                links: None,
+                chains: None,
                 int8_enc0: None,
                 clamped_enc0: Some((clamped::clamped_suffix_sums_reference, clamped::enc0_clamped_tile_reference)),
                 maxpool: pool::maxpool2x2_reference,
