@@ -1,20 +1,29 @@
 //! Per-layer and full-frame benchmarks at KITTI size (375×1242 input, 188×621 half
-//! resolution, U-Net on 192×624). Layer groups run one layer over the whole
-//! map on one thread, with `Throughput` in MACs, so criterion's "elements/s" reads
-//! as MAC/s (for the Winograd 3×3 layers: the direct convolution's MACs, so
-//! that `layer/…` and `layer_direct/…` compare as rates). 3×3 layers run in
-//! 4-row bands, as the engine's chains call them. The frame groups run the
-//! engine (2 threads) on a real KITTI pair.
+//! resolution, U-Net on 192×624), on one thread, with `Throughput` in MACs, so
+//! criterion's "elements/s" reads as MAC/s (for the Winograd 3×3 layers: the
+//! direct convolution's MACs, so that `layer/…` and `layer_direct/…` compare as
+//! rates).
+//!
+//! Each layer runs the way the frame runs it, with the kernels of the engine's
+//! table: enc0…enc3 on the signature stage's 24-pixel tiles, whose input is a
+//! tile in L1 (in the frame it comes fresh from the cost kernel or the layer
+//! before), enc0 with the clamped-disparity path for x < 127; the 3×3 layers in
+//! the 4-row bands of the engine's chains; `stage/cost_volume` the cost kernel
+//! tile by tile. So `stage/cost_volume` plus `layer/enc0`…`layer/enc3` is the
+//! frame's `cost+enc0..enc3` row of `fdscs bench --threads 1`, and the other
+//! layers add up to its other rows (docs/PERFORMANCE.md, "Per-layer benches").
+//! The frame groups run the engine (1 and 2 threads) on a real KITTI pair.
 //!
 //!   cargo bench --bench layers                 # everything
 //!   cargo bench --bench layers -- enc0         # one layer
 //!   cargo bench --bench layers -- fast         # the AMX kernels and fast frames (needs AMX)
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use fdscs::{Engine, EngineOptions, LAYERS, Model, Precision};
+use fdscs::{Engine, EngineOptions, KernelSet, LAYERS, Model, Precision};
 use fdscs_kernels::amx;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume};
-use fdscs_kernels::{AlignedBuf, Concat, ConvWeights, Epilogue, conv1x1, conv3x3, shuffle, winograd};
+use fdscs_kernels::table::Kernels;
+use fdscs_kernels::{AlignedBuf, Concat, ConvWeights, Epilogue, clamped, conv3x3, shuffle};
 use std::hint::black_box;
 use std::path::PathBuf;
 
@@ -61,26 +70,59 @@ fn in_bands(kernel: Conv3x3, input: &[f32], cin: usize, h: usize, wd: usize, w: 
 
 type Conv3x3 = fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [f32], usize);
 
+/// A signature layer (enc0…enc3) over an `h × wd` map as the fused stage runs
+/// it: tile by tile of the table's signature tile, the tile's input in L1, and
+/// for enc0 the clamped-disparity path on pixels x < 127 (the row's suffix sums
+/// once a row, then only the in-row disparities).
+fn signature_layer(k: &Kernels, w: &ConvWeights, h: usize, wd: usize) {
+    let tile = k.tuning.signature_tile;
+    let (mut input, mut out) = (activations(tile * w.cin), vec![0.0f32; tile * w.cout]);
+    let (census, yuv) = (vec![0x5555_5554u32; h * wd], activations(h * wd * 3));
+    let side = CostSide { census: &census, yuv: &yuv };
+    let mut sums = vec![0.0f32; clamped::CLAMPED_PIXELS * 192];
+    let (suffix_sums, clamped_tile) = k.clamped_enc0.expect("the exact table's clamped enc0");
+    for y in 0..h {
+        for x0 in (0..wd).step_by(tile) {
+            let n = tile.min(wd - x0);
+            if w.cin == FEATURES && x0 < clamped::CLAMPED_PIXELS {
+                if x0 == 0 {
+                    suffix_sums(side, side, wd, y, w, &mut sums);
+                }
+                clamped_tile(&mut input[..n * FEATURES], x0, &sums, w, &mut out[..n * w.cout]);
+            } else {
+                (k.conv1x1)(&input[..n * w.cin], n, w, Epilogue::Relu, &mut out[..n * w.cout]);
+            }
+        }
+    }
+    black_box(&out);
+}
+
 /// Every layer as the exact path runs it (3×3: Winograd F(4, 3) where the layer
 /// has a Winograd form), and the 3×3 layers on the direct kernel as
 /// `layer_direct/…` for comparison.
 fn layers(c: &mut Criterion) {
     let model = model();
+    let kernels = Kernels::of(KernelSet::Simd, Precision::Exact);
     let mut group = c.benchmark_group("layer");
     group.sample_size(10);
     for spec in LAYERS.iter() {
         let mut w = model.layer(spec.name).unwrap().clone();
         w.pack_winograd();
+        w.drop_reference_layout();
         let (h, wd) = layer_size(spec.name);
         let macs = (spec.kernel * spec.kernel * spec.cin * spec.cout * h * wd) as u64;
         group.throughput(Throughput::Elements(macs));
         let input = activations(h * wd * spec.cin);
         let mut out = vec![0.0f32; h * wd * spec.cout];
+        if spec.name.starts_with("enc") {
+            group.bench_function(spec.name, |b| b.iter(|| signature_layer(&kernels, &w, h, wd)));
+            continue;
+        }
         group.bench_function(spec.name, |b| {
             b.iter(|| match (spec.kernel, spec.name.starts_with("u1u3")) {
-                (3, _) => in_bands(winograd::conv3x3_winograd, &input, spec.cin, h, wd, &w, &mut out),
+                (3, _) => in_bands(kernels.conv3x3, &input, spec.cin, h, wd, &w, &mut out),
                 (_, true) => shuffle::conv1x1_depth_to_space(&input, wd, &w, Epilogue::Relu, &mut out),
-                _ => conv1x1::conv1x1(&input, h * wd, &w, Epilogue::Relu, &mut out),
+                _ => (kernels.output_layer)(&input, h * wd, &w, Epilogue::Relu, &mut out),
             });
             black_box(&out);
         });
@@ -174,7 +216,8 @@ fn cost(c: &mut Criterion) {
     let census_r: Vec<u32> = census_l.iter().map(|v| v.rotate_left(3) & 0x01FF_FFFE).collect();
     let (yuv_l, yuv_r) = (activations(h * w * 3), activations(h * w * 3 + 1)[1..].to_vec());
     let (left, right) = (CostSide { census: &census_l, yuv: &yuv_l }, CostSide { census: &census_r, yuv: &yuv_r });
-    let mut tile = vec![0.0; 32 * FEATURES];
+    let tile_px = Kernels::of(KernelSet::Simd, Precision::Exact).tuning.signature_tile;
+    let mut tile = vec![0.0; tile_px * FEATURES];
     let mut scratch = vec![0u32; cost_scratch_len(w)];
     let mut group = c.benchmark_group("stage");
     group.sample_size(10);
@@ -182,8 +225,8 @@ fn cost(c: &mut Criterion) {
     group.bench_function("cost_volume", |b| {
         b.iter(|| {
             for y in 0..h {
-                for x0 in (0..w).step_by(32) {
-                    let n = 32.min(w - x0);
+                for x0 in (0..w).step_by(tile_px) {
+                    let n = tile_px.min(w - x0);
                     cost_volume(left, right, w, y, x0, &mut tile[..n * FEATURES], &mut scratch);
                 }
             }
@@ -212,7 +255,7 @@ fn frame(c: &mut Criterion) {
         (fdscs::io::load_rgb(&dir.join("left.png")).unwrap(), fdscs::io::load_rgb(&dir.join("right.png")).unwrap());
     let mut group = c.benchmark_group("frame");
     group.sample_size(10);
-    group.throughput(Throughput::Elements(25_560_600_000));
+    group.throughput(Throughput::Elements(fdscs::layers::frame_macs(l.height, l.width)));
     let precisions: &[(Precision, &str)] = if amx::available() {
         &[(Precision::Exact, ""), (Precision::Fast, "_fast")]
     } else {
@@ -251,7 +294,7 @@ fn gpu_frame(c: &mut Criterion) {
     let mut group = c.benchmark_group("gpu");
     group.sample_size(10);
     group.measurement_time(std::time::Duration::from_secs(30));
-    group.throughput(Throughput::Elements(25_560_600_000));
+    group.throughput(Throughput::Elements(fdscs::layers::frame_macs(l.height, l.width)));
     group.bench_function("kitti_375x1242_frame", |b| {
         b.iter(|| engine.infer_into(&l.view(), &r.view(), &mut out).unwrap())
     });
