@@ -49,7 +49,7 @@ fn activations(n: usize) -> AlignedBuf<f32> {
     values
 }
 
-/// (height, width) a layer runs at for a 375×1242 frame (MACS.md's "resolution").
+/// (height, width) a layer runs at for a 375×1242 frame (docs/model.md §10).
 fn layer_size(name: &str) -> (usize, usize) {
     let level = |n: &str| n.rsplit('_').next().and_then(|l| l.parse::<u32>().ok());
     match level(name) {
@@ -80,7 +80,7 @@ fn signature_layer(k: &Kernels, w: &ConvWeights, h: usize, wd: usize) {
     let (census, yuv) = (vec![0x5555_5554u32; h * wd], activations(h * wd * 3));
     let side = CostSide { census: &census, yuv: &yuv };
     let mut sums = vec![0.0f32; clamped::CLAMPED_PIXELS * 192];
-    let (suffix_sums, clamped_tile) = k.clamped_enc0.expect("the exact table's clamped enc0");
+    let (suffix_sums, clamped_tile) = k.signature.clamped_enc0.expect("the exact table's clamped enc0");
     for y in 0..h {
         for x0 in (0..wd).step_by(tile) {
             let n = tile.min(wd - x0);
@@ -90,7 +90,7 @@ fn signature_layer(k: &Kernels, w: &ConvWeights, h: usize, wd: usize) {
                 }
                 clamped_tile(&mut input[..n * FEATURES], x0, &sums, w, &mut out[..n * w.cout]);
             } else {
-                (k.conv1x1)(&input[..n * w.cin], n, w, Epilogue::Relu, &mut out[..n * w.cout]);
+                (k.signature.conv1x1)(&input[..n * w.cin], n, w, Epilogue::Relu, &mut out[..n * w.cout]);
             }
         }
     }

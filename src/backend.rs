@@ -7,7 +7,6 @@ use crate::frame::{Image, Outputs, Probing, StageTime};
 use crate::model::Model;
 use crate::pipeline::Pipeline;
 use crate::workspace::{MapFormats, Workspace};
-use fdscs_kernels::amx::conv as amx;
 use fdscs_kernels::table::Kernels;
 
 /// A backend: fills `outputs` from a validated pair, with the model the engine
@@ -72,10 +71,11 @@ impl Executor for CpuBackend {
         let formats = MapFormats::default();
         let mut run = Pipeline { model, kernels: &self.kernels, profile, probe, streamed_probe, formats };
         self.pool.install(|| run.frame(&mut ws, left, right, disparity));
-        if !reuse && self.kernels.chains.is_some() {
-            // The fast kernels' per-thread bf16 staging grew during this first
-            // frame; give every worker the largest, so no later frame allocates.
-            self.pool.broadcast(|_| amx::reserve_staging());
+        if !reuse {
+            // The kernels' per-thread scratch grew during this first frame; give
+            // every worker the largest, so no later frame allocates.
+            let reserve = self.kernels.reserve_scratch;
+            self.pool.broadcast(|_| reserve());
         }
         self.workspace = Some(ws);
         Ok(())

@@ -156,7 +156,7 @@ impl Engine {
             None => {
                 let mut kernels = Kernels::of(options.kernels, precision);
                 if calibrating {
-                    kernels.clamped_enc0 = None;
+                    kernels.signature.clamped_enc0 = None;
                 }
                 Box::new(CpuBackend::new(kernels, threads)?)
             }

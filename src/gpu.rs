@@ -10,7 +10,7 @@
 //! 65,535 workgroups a dimension.
 
 use crate::error::{Error, Result};
-use crate::layers::{LAYERS, unet_channels};
+use crate::layers::{LAYERS, NAMES, unet_channels};
 use crate::model::Model;
 use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
 use wgpu::util::DeviceExt;
@@ -459,11 +459,10 @@ impl GpuEngine {
         let l5 = &levels[4];
         let pad = [hu, wu, ph as u32, pw as u32, top as u32, left as u32, 3, 32];
         d.push(g.dispatch(Shader::Pad, Params::new(&pad, (ph * pw * 35) as u32), &[b(lrl), b(ctx_a), b(l5.input)]));
-        let names = |role: &str, level: usize| format!("{role}_{level}");
         for level in (1..=5).rev() {
             let l = &levels[level - 1];
-            d.push(conv3(l.input, l.cin, None, l.first, l.h, l.w, self.layer(&names("u1u1", level))));
-            d.push(conv3(l.first, l.n, None, l.skip, l.h, l.w, self.layer(&names("u2", level))));
+            d.push(conv3(l.input, l.cin, None, l.first, l.h, l.w, self.layer(NAMES.first[level])));
+            d.push(conv3(l.first, l.n, None, l.skip, l.h, l.w, self.layer(NAMES.second[level])));
             if level > 1 {
                 let next = &levels[level - 2];
                 let params = [l.h, l.w, l.n];
@@ -477,15 +476,15 @@ impl GpuEngine {
         for level in 2..=5 {
             let (lower, l) = (&levels[level - 2], &levels[level - 1]);
             let coarse = if level == 2 { lower.skip } else { lower.up };
-            let up_layer = self.layer(&names("u1u3", level));
+            let up_layer = self.layer(NAMES.upsample[level]);
             let params = [lower.h, lower.w, up_layer.cin, l.n];
             d.push(g.dispatch(
                 Shader::Shuffle,
                 Params::new(&params, l.h * l.w * l.n),
                 &[b(coarse), &up_layer.weights, &up_layer.bias2, b(l.up)],
             ));
-            d.push(conv3(l.skip, l.n, Some((l.up, l.n)), l.first, l.h, l.w, self.layer(&names("u4", level))));
-            d.push(conv3(l.first, l.n, None, l.up, l.h, l.w, self.layer(&names("u1u5", level))));
+            d.push(conv3(l.skip, l.n, Some((l.up, l.n)), l.first, l.h, l.w, self.layer(NAMES.merge[level])));
+            d.push(conv3(l.first, l.n, None, l.up, l.h, l.w, self.layer(NAMES.refine[level])));
         }
         let crop = [hu, wu, pw as u32, top as u32, left as u32, 32];
         d.push(g.dispatch(Shader::Crop, Params::new(&crop, hu * wu * 32), &[b(l5.up), b(cropped)]));

@@ -1,4 +1,4 @@
-//! The FDSCS test-time pipeline, top to bottom, exactly as SPEC.md reads.
+//! The FDSCS test-time pipeline, top to bottom, exactly as docs/model.md reads.
 //!
 //! ```text
 //! left, right (u8 RGB, H×W)
@@ -23,17 +23,14 @@ use crate::buffers::BandScratch;
 use crate::frame::{Image, Probe, ProbeFn, StageTime};
 use crate::layers::{LEVELS, NAMES, layer_macs};
 use crate::model::Model;
-use crate::streaming::{Carried, CarriedSlots, PaddedInput, Rows, UpPath, bf16_in_slot_mut, conv_into};
+use crate::streaming::{Carried, MapFormat, PaddedInput, Rows, UpPath, conv_into, conv_on_pair, pool_rows};
 use crate::workspace::{MapFormats, Workspace};
-use fdscs_kernels::cost::{CostSide, FEATURES};
+use fdscs_kernels::amx::conv::LayerOut;
+use fdscs_kernels::cost::CostSide;
 use fdscs_kernels::pad::{padded_len, reflect_pad_amounts};
+use fdscs_kernels::signature::{SignatureTile, SignatureWeights};
 use fdscs_kernels::table::Kernels;
-use fdscs_kernels::{
-    Concat, Epilogue,
-    amx::conv::{self as amx, LayerOut},
-    amx::int8,
-    clamped,
-};
+use fdscs_kernels::{Concat, Epilogue};
 use rayon::prelude::*;
 use std::sync::Mutex;
 use std::time::Instant;
@@ -120,10 +117,9 @@ impl Pipeline<'_, '_> {
         let (h, w) = (ws.h, ws.w);
         let enc = ["enc0", "enc1", "enc2", "enc3"].map(|n| self.model.weights(n));
         let macs = enc.iter().map(|l| layer_macs(l, h * w)).sum();
-        let (cost, conv) = (self.kernels.cost, self.kernels.conv1x1);
-        let int8_enc0 = self.kernels.int8_enc0.zip(self.model.enc0_int8()).zip(self.kernels.chains);
-        let clamped_enc0 = self.kernels.clamped_enc0;
-        let bf16_signature = self.formats.signature_bf16;
+        let weights = SignatureWeights { enc, enc0_int8: self.model.enc0_int8() };
+        let kernels = self.kernels.signature;
+        let format = self.formats.signature;
         let p = &ws.plan;
         let [yl, yr, cl, cr, signature] = ws.slabs.regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.signature]);
         let (cl, cr) = (bytemuck::cast_slice::<f32, u32>(cl), bytemuck::cast_slice::<f32, u32>(cr));
@@ -135,49 +131,10 @@ impl Pipeline<'_, '_> {
             signature.par_chunks_mut(w * 32).enumerate().for_each(|(y, row)| {
                 let slot = rayon::current_thread_index().unwrap_or(0) % scratch.len();
                 let mut guard = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
-                let s = &mut *guard;
                 for x0 in (0..w).step_by(tile) {
                     let n = tile.min(w - x0);
-                    if let Some((((raw_costs, enc0_int8), quantised), chains)) = int8_enc0 {
-                        // Fast path: raw u8 costs, int8 enc0, then the bf16 1×1s, each
-                        // layer storing straight into the next one's staged input.
-                        raw_costs(left, right, w, y, x0, &mut s.raw_costs[..n * FEATURES], &mut s.cost_words);
-                        let jobs = n.div_ceil(int8::JOB_PIXELS) * int8::JOB_PIXELS;
-                        fn staged(buf: &mut [f32], pixels: usize, channels: usize) -> &mut [u16] {
-                            &mut bytemuck::cast_slice_mut(buf)[..amx::staged_flat_len(pixels, channels)]
-                        }
-                        let (e0, e1, e2) =
-                            (staged(&mut s.enc0, n, 192), staged(&mut s.enc1, n, 96), staged(&mut s.enc2, n, 48));
-                        enc0_int8(&s.raw_costs[..jobs * FEATURES], n, quantised, e0);
-                        let k = chains.conv1x1_from_staged;
-                        k(e0, n, enc[1], Epilogue::Relu, LayerOut::Staged(e1));
-                        k(e1, n, enc[2], Epilogue::Relu, LayerOut::Staged(e2));
-                        if bf16_signature {
-                            // Rounded as it is stored, as cenc's staging would round it (see `context`).
-                            let bf16 = &mut bf16_in_slot_mut(row)[x0 * 32..(x0 + n) * 32];
-                            let stride = bf16.len();
-                            k(e2, n, enc[3], Epilogue::Relu, LayerOut::Bf16Rows { rows: bf16, stride });
-                        } else {
-                            k(e2, n, enc[3], Epilogue::Relu, LayerOut::Map(&mut row[x0 * 32..(x0 + n) * 32]));
-                        }
-                    } else {
-                        let costs = &mut s.costs[..n * FEATURES];
-                        cost(left, right, w, y, x0, costs, &mut s.cost_words);
-                        match clamped_enc0 {
-                            Some((suffix_sums, clamped_tile)) if x0 < clamped::CLAMPED_PIXELS => {
-                                // Pixels x < 127: their clamped disparities' share is the
-                                // row's suffix sum; enc0 runs on the in-row ones only.
-                                if x0 == 0 {
-                                    suffix_sums(left, right, w, y, enc[0], &mut s.clamped);
-                                }
-                                clamped_tile(costs, x0, &s.clamped, enc[0], &mut s.enc0[..n * 192]);
-                            }
-                            _ => conv(costs, n, enc[0], Epilogue::Relu, &mut s.enc0[..n * 192]),
-                        }
-                        conv(&s.enc0[..n * 192], n, enc[1], Epilogue::Relu, &mut s.enc1[..n * 96]);
-                        conv(&s.enc1[..n * 96], n, enc[2], Epilogue::Relu, &mut s.enc2[..n * 48]);
-                        conv(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, &mut row[x0 * 32..(x0 + n) * 32]);
-                    }
+                    let at = SignatureTile { left, right, width: w, y, x0, n };
+                    (kernels.tile)(&kernels, at, &weights, &mut guard, format.pixels_out(row, x0 * 32..(x0 + n) * 32));
                 }
             });
         });
@@ -264,13 +221,11 @@ impl Pipeline<'_, '_> {
         let layers = ["cenc", "cenc1", "cenc2"].map(|n| self.model.weights(n));
         let macs = layers.iter().map(|l| layer_macs(l, h * w)).sum();
         let k = self.kernels.conv3x3;
-        let bf16_signature = self.formats.signature_bf16;
-        let bf16_context = self.formats.context_bf16;
+        let (signature_format, context_format) = (self.formats.signature, self.formats.context);
         let [lrl, signature, context] = ws.slabs.regions([ws.plan.lrl, ws.plan.signature, ws.plan.context]);
         let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
         let start = Instant::now();
         let (band_rows, kernels, probing) = (self.band_rows(h), self.kernels, self.whole_probe());
-        let input = Concat::pair(lrl, 3, signature, 32);
         self.chunked(&ws.band_scratch, context, w * 32, w, |c0, chunk, s| {
             // Walk down this chunk in small bands; cenc (±2 rows) and cenc1 (±1
             // row) live in links that carry their overlapping rows downwards.
@@ -281,34 +236,12 @@ impl Pipeline<'_, '_> {
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
                 cenc.fill(rows.grow(2, h), |todo, out| {
-                    let src_rows = todo.grow(1, h);
-                    match (out, kernels.chains.filter(|_| bf16_signature)) {
-                        // The signature's rows are bf16, each in the first half of its fp32 slot.
-                        (CarriedSlots::Staged(o), Some(chains)) => {
-                            let lrl = &lrl[src_rows.start * w * 3..src_rows.end * w * 3];
-                            let body = bytemuck::cast_slice::<f32, u16>(&signature[src_rows.start * w * 32..]);
-                            let row0 = todo.start - src_rows.start;
-                            let f = chains.to_staged_bf16_body;
-                            f(lrl, body, w * 64, src_rows.len(), w, layers[0], Epilogue::Relu, o, row0);
-                        }
-                        (out, None) => {
-                            let src = input.pixels(src_rows.start * w..src_rows.end * w);
-                            conv_into(kernels, layers[0], src, src_rows, w, out.into(), todo);
-                        }
-                        (CarriedSlots::Map(_), Some(_)) => {
-                            unreachable!("a bf16 signature goes with a staged cenc link")
-                        }
-                    }
+                    let head = (lrl, 3);
+                    conv_on_pair(kernels, layers[0], head, (signature, 32, signature_format), todo, h, w, out)
                 });
                 cenc1.fill(rows.grow(1, h), |todo, out| cenc.feed(kernels, layers[1], todo, w, out.into()));
                 let out = &mut chunk[(rows.start - c0) * w * 32..(rows.end - c0) * w * 32];
-                if bf16_context {
-                    // Fast path: the context stored as bf16, each row in the first half of its slot.
-                    let rows_out = LayerOut::Bf16Rows { rows: bytemuck::cast_slice_mut(out), stride: 2 * w * 32 };
-                    cenc1.feed(kernels, layers[2], rows, w, rows_out);
-                } else {
-                    cenc1.feed(kernels, layers[2], rows, w, LayerOut::Map(out));
-                }
+                cenc1.feed(kernels, layers[2], rows, w, context_format.rows_out(out, w * 32));
             }
         });
         self.profile.push(StageTime { name: "context cenc..cenc2", time: start.elapsed(), macs });
@@ -338,12 +271,11 @@ impl Pipeline<'_, '_> {
         let (u1u1, u2) = (self.model.weights("u1u1_5"), self.model.weights("u2_5"));
         let macs = layer_macs(u1u1, ph * pw) + layer_macs(u2, ph * pw);
         let levels = ws.plan.levels;
-        let context_chains = self.kernels.chains.filter(|_| self.formats.context_bf16);
+        let (context_format, skip5_format) = (self.formats.context, self.formats.skip5);
         let [lrl, context, skip5, input4] =
             ws.slabs.regions([ws.plan.lrl, ws.plan.context, ws.plan.skip5, levels[3].input]);
         let (lrl, context): (&[f32], &[f32]) = (lrl, context);
         let probing = self.whole_probe();
-        let skip5_bf16 = self.formats.skip5_bf16;
         let mut padded_probe = Vec::new();
         let start = Instant::now();
         let band_rows = self.band_rows(ph);
@@ -352,34 +284,17 @@ impl Pipeline<'_, '_> {
         self.chunked_pooled(&ws.band_scratch, skip5, row_len, pw, Some(input4), |c0, chunk, mut pooled, s| {
             // Padded input (±2 rows) in a window and u1u1_5 (±1 row) in a link, carried down the chunk.
             let c1 = c0 + chunk.len() / row_len;
-            let mut padded = PaddedInput::new(&mut s.first, pw, context_chains);
+            let mut padded = PaddedInput::new(&mut s.first, pw, context_format, kernels);
             let mut first = Carried::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2));
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
                 padded.hold(rows.grow(2, ph), kernels, lrl, context, h, w);
                 first.fill(rows.grow(1, ph), |todo, out| padded.first_layer(kernels, u1u1, todo, ph, pw, out));
                 let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
-                match kernels.chains.filter(|_| skip5_bf16) {
-                    // Fast path: skip₅ stored as bf16 (`bf16_in_slot`) and pooled from those
-                    // rows while they are in cache (level 4's first layer rounds its input,
-                    // and the max of rounded values is the rounding of the max).
-                    Some(chains) => {
-                        let bf16 = bytemuck::cast_slice_mut::<f32, u16>(out);
-                        first.feed(kernels, u2, rows, pw, LayerOut::Bf16Rows { rows: bf16, stride: 2 * row_len });
-                        if let Some(p) = pooled.as_deref_mut() {
-                            debug_assert!(
-                                rows.start.is_multiple_of(2) && c0.is_multiple_of(2) && rows.len().is_multiple_of(2)
-                            );
-                            let at = (rows.start - c0) / 2 * (row_len / 2);
-                            let p = &mut p[at..at + rows.len() / 2 * (row_len / 2)];
-                            (chains.maxpool_bf16)(bytemuck::cast_slice(out), 2 * row_len, rows.len(), pw, 32, p);
-                        }
-                    }
-                    None => {
-                        first.feed(kernels, u2, rows, pw, LayerOut::Map(out));
-                        pool_band(kernels, out, rows, c0, pw, 32, pooled.as_deref_mut());
-                    }
-                }
+                // skip₅ is pooled band by band while its rows are in cache (in bf16 the
+                // max of rounded values is the rounding of the max: level 4 rounds its input).
+                first.feed(kernels, u2, rows, pw, skip5_format.rows_out(out, row_len));
+                pool_rows(kernels, skip5_format, out, rows, c0, pw, 32, pooled.as_deref_mut());
             }
         });
         self.profile.push(StageTime { name: "pad+u1u1_5+u2_5+pool", time: start.elapsed(), macs });
@@ -433,7 +348,7 @@ impl Pipeline<'_, '_> {
                 height: l.height,
                 width: l.width,
                 probing: false,
-                skip_bf16: false,
+                skip_format: MapFormat::F32,
             };
             let [up_layer, merge, refine] = path.layers;
             let (fine, coarse_pixels) = (l.height * l.width, lower.height * lower.width);
@@ -474,7 +389,7 @@ impl Pipeline<'_, '_> {
             let mut whole = vec![0.0; height * width * first.cout];
             self.conv3x3(names[0], src, height, width, &mut whole);
             self.conv3x3(names[1], Concat::single(&whole, first.cout), height, width, out);
-            pool_band(kernels, out, Rows { start: 0, end: height }, 0, width, second.cout, pooled);
+            pool_rows(kernels, MapFormat::F32, out, Rows { start: 0, end: height }, 0, width, second.cout, pooled);
             return;
         }
         let macs = layer_macs(first, height * width) + layer_macs(second, height * width);
@@ -493,7 +408,7 @@ impl Pipeline<'_, '_> {
                 });
                 let dst = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
                 link.feed(kernels, second, rows, width, LayerOut::Map(dst));
-                pool_band(kernels, dst, rows, c0, width, second.cout, pooled.as_deref_mut());
+                pool_rows(kernels, MapFormat::F32, dst, rows, c0, width, second.cout, pooled.as_deref_mut());
             }
         });
         self.profile.push(StageTime { name: profile_name, time: start.elapsed(), macs });
@@ -542,7 +457,7 @@ impl Pipeline<'_, '_> {
             height: ph,
             width: pw,
             probing: self.whole_probe(),
-            skip_bf16: self.formats.skip5_bf16,
+            skip_format: self.formats.skip5,
         };
         // The half-res disparity of the refined rows inside the crop; `out_rows`
         // starts at padded row `first`.
@@ -590,25 +505,5 @@ impl Pipeline<'_, '_> {
                 .enumerate()
                 .for_each(|(i, band)| k(half, h, w, height, width, band, i * band_rows))
         });
-    }
-}
-
-/// The 2×2 max-pool of the rows `rows` of a map (`band`: those rows, `width ×
-/// channels` each; `rows.start` even) into `pooled` — the pooled rows of the
-/// chunk that starts at map row `c0` (even) — when given.
-pub(crate) fn pool_band(
-    k: &Kernels,
-    band: &[f32],
-    rows: Rows,
-    c0: usize,
-    width: usize,
-    channels: usize,
-    pooled: Option<&mut [f32]>,
-) {
-    if let Some(p) = pooled {
-        debug_assert!(rows.start.is_multiple_of(2) && c0.is_multiple_of(2) && rows.len().is_multiple_of(2));
-        let pooled_row = width / 2 * channels;
-        let at = (rows.start - c0) / 2 * pooled_row;
-        (k.maxpool)(band, rows.len(), width, channels, &mut p[at..at + rows.len() / 2 * pooled_row]);
     }
 }

@@ -105,11 +105,12 @@ pub(crate) enum PaddedInput<'a> {
 }
 
 impl<'a> PaddedInput<'a> {
-    /// Windows in `buf` for padded rows `pw` wide; split when given the fast path's kernels.
-    pub(crate) fn new(buf: &'a mut [f32], pw: usize, bf16_context: Option<ChainKernels>) -> PaddedInput<'a> {
-        match bf16_context {
-            None => PaddedInput::F32(CarriedBuf::new(buf, pw * 35)),
-            Some(chains) => {
+    /// Windows in `buf` for padded rows `pw` wide, for a context map stored as `context`.
+    pub(crate) fn new(buf: &'a mut [f32], pw: usize, context: MapFormat, k: &Kernels) -> PaddedInput<'a> {
+        match context {
+            MapFormat::F32 => PaddedInput::F32(CarriedBuf::new(buf, pw * 35)),
+            MapFormat::Bf16InSlots => {
+                let chains = k.chains.expect("a bf16 context map goes with the chain kernels");
                 // A row takes 3 fp32 and 32 bf16 values: the room of 19 floats.
                 let rows = buf.len() / (pw * 19);
                 let (lrl, context) = buf.split_at_mut(rows * pw * 3);
@@ -182,11 +183,11 @@ pub(crate) struct UpPath<'a> {
     pub(crate) skip: &'a [f32],
     pub(crate) height: usize,
     pub(crate) width: usize,
-    /// Probing: fp32 links, so that the merged map can be read whole.
+    /// Probing: fp32 carried rows, so that the merged map can be read whole.
     pub(crate) probing: bool,
-    /// `skip` holds each row as bf16 in the first half of its fp32 slot (level
-    /// 5 on the fast path, see [`Pipeline::unet`]); read by the staged path only.
-    pub(crate) skip_bf16: bool,
+    /// How `skip` is stored (bf16 in its fp32 row slots: level 5 on the fast
+    /// path, read by the staged path only).
+    pub(crate) skip_format: MapFormat,
 }
 
 impl UpPath<'_> {
@@ -205,7 +206,7 @@ impl UpPath<'_> {
         if self.kernels.chains.is_some() && !self.probing {
             return self.stream_staged(span, band_rows, s, out, sink);
         }
-        assert!(!self.skip_bf16, "a bf16 skip map is read by the staged path");
+        assert!(self.skip_format == MapFormat::F32, "a bf16 skip map is read by the staged path");
         let [up_layer, merge, refine] = self.layers;
         let (height, width, n) = (self.height, self.width, merge.cin / 2);
         let coarse_row = self.coarse_width * up_layer.cin;
@@ -282,7 +283,7 @@ impl UpPath<'_> {
                     match &mut dst {
                         CarriedSlots::Staged(o) => {
                             let o = &mut o[i * row_len..(i + 1) * row_len];
-                            if self.skip_bf16 {
+                            if self.skip_format == MapFormat::Bf16InSlots {
                                 (chains.stage_row_bf16_f32)(bf16_in_slot(skip), n, up, n, width, o);
                             } else {
                                 (chains.stage_row)(Concat::pair(skip, n, up, n), width, o);
@@ -292,7 +293,7 @@ impl UpPath<'_> {
                             // A link too narrow to stage holds fp32 rows: the pairs side by side.
                             let o = &mut o[i * row_len..(i + 1) * row_len];
                             for (x, pixel) in o.chunks_exact_mut(2 * n).enumerate() {
-                                if self.skip_bf16 {
+                                if self.skip_format == MapFormat::Bf16InSlots {
                                     for (d, &h) in pixel[..n].iter_mut().zip(&bf16_in_slot(skip)[x * n..(x + 1) * n]) {
                                         *d = fdscs_kernels::amx::bf16_to_f32(h);
                                     }
@@ -449,6 +450,101 @@ impl<'a> Carried<'a> {
                 let from_staged = k.chains.expect("staged chains need the link kernels").from_staged;
                 from_staged(staged, width, w, Epilogue::Relu, out);
             }
+        }
+    }
+}
+
+/// How a map that only bf16 kernels read later is stored: fp32, or each row
+/// as bf16 in the first half of its fp32 row slot ([`bf16_in_slot`]), so the
+/// plan is the same for both and each row stays in its own slot (the chunks a
+/// thread writes stay its own).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(crate) enum MapFormat {
+    #[default]
+    F32,
+    Bf16InSlots,
+}
+
+impl MapFormat {
+    /// Where a layer writes `rows` of such a map, rows of `row_len` fp32 slots.
+    pub fn rows_out(self, rows: &mut [f32], row_len: usize) -> LayerOut<'_> {
+        match self {
+            MapFormat::F32 => LayerOut::Map(rows),
+            MapFormat::Bf16InSlots => LayerOut::Bf16Rows { rows: bytemuck::cast_slice_mut(rows), stride: 2 * row_len },
+        }
+    }
+
+    /// Where a layer writes the values `range` of one row of such a map.
+    pub fn pixels_out(self, row: &mut [f32], range: std::ops::Range<usize>) -> LayerOut<'_> {
+        match self {
+            MapFormat::F32 => LayerOut::Map(&mut row[range]),
+            MapFormat::Bf16InSlots => {
+                let rows = &mut bf16_in_slot_mut(row)[range];
+                let stride = rows.len();
+                LayerOut::Bf16Rows { rows, stride }
+            }
+        }
+    }
+}
+
+/// A 3×3 layer on `[head, body]` — `head` an fp32 map, `body` a map stored as
+/// its format says, both `width` wide — for the rows `todo` a carried layer
+/// lacks, into its slots `out`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn conv_on_pair(
+    k: &Kernels,
+    w: &ConvWeights,
+    (head, head_channels): (&[f32], usize),
+    (body, body_channels, format): (&[f32], usize, MapFormat),
+    todo: Rows,
+    height: usize,
+    width: usize,
+    out: CarriedSlots,
+) {
+    let src_rows = todo.grow(1, height);
+    match (format, out) {
+        (MapFormat::F32, out) => {
+            let src = Concat::pair(head, head_channels, body, body_channels)
+                .pixels(src_rows.start * width..src_rows.end * width);
+            conv_into(k, w, src, src_rows, width, out.into(), todo);
+        }
+        (MapFormat::Bf16InSlots, CarriedSlots::Staged(o)) => {
+            // Each body row is bf16 in the first half of its fp32 slot.
+            let chains = k.chains.expect("a bf16 map goes with the chain kernels");
+            let head = &head[src_rows.start * width * head_channels..src_rows.end * width * head_channels];
+            let body = bytemuck::cast_slice::<f32, u16>(&body[src_rows.start * width * body_channels..]);
+            let row0 = todo.start - src_rows.start;
+            let f = chains.to_staged_bf16_body;
+            f(head, body, 2 * width * body_channels, src_rows.len(), width, w, Epilogue::Relu, o, row0);
+        }
+        (MapFormat::Bf16InSlots, CarriedSlots::Map(_)) => unreachable!("a bf16 map is read by staged carried rows"),
+    }
+}
+
+/// The 2×2 max-pool of the rows `rows` of a map stored as `format` (`band`:
+/// those rows, `width × channels` each; `rows.start` even) into `pooled` — the
+/// pooled rows of the chunk that starts at map row `c0` (even) — when given.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn pool_rows(
+    k: &Kernels,
+    format: MapFormat,
+    band: &[f32],
+    rows: Rows,
+    c0: usize,
+    width: usize,
+    channels: usize,
+    pooled: Option<&mut [f32]>,
+) {
+    let Some(p) = pooled else { return };
+    debug_assert!(rows.start.is_multiple_of(2) && c0.is_multiple_of(2) && rows.len().is_multiple_of(2));
+    let pooled_row = width / 2 * channels;
+    let at = (rows.start - c0) / 2 * pooled_row;
+    let p = &mut p[at..at + rows.len() / 2 * pooled_row];
+    match format {
+        MapFormat::F32 => (k.maxpool)(band, rows.len(), width, channels, p),
+        MapFormat::Bf16InSlots => {
+            let chains = k.chains.expect("a bf16 map goes with the chain kernels");
+            (chains.maxpool_bf16)(bytemuck::cast_slice(band), 2 * width * channels, rows.len(), width, channels, p);
         }
     }
 }

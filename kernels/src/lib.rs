@@ -1,6 +1,6 @@
 //! Compute kernels of the fdscs engine.
 //!
-//! Every stage of the FDSCS test-time pipeline (SPEC.md §1–§8) is here, each
+//! Every stage of the FDSCS test-time pipeline (docs/model.md §1–§8) is here, each
 //! as a pair with one signature: `*_reference`, plain loops that are obviously
 //! right (the oracle), and the SIMD kernel the engine runs. `tests/` checks each
 //! pair with proptest on ragged shapes.
@@ -26,6 +26,7 @@ pub mod pad;
 pub mod pool;
 pub mod preprocess;
 pub mod shuffle;
+pub mod signature;
 pub mod table;
 pub mod upsample;
 mod vector;

@@ -1,0 +1,63 @@
+//! The exact contract (docs/model.md): fp32 throughout, SIMD kernels or their
+//! scalar references.
+
+use super::{KernelSet, Kernels, Tuning};
+use crate::signature::{SignatureKernels, signature_tile_fp32};
+use crate::{census, clamped, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle, upsample, winograd};
+
+/// A signature tile of 24 pixels: a multiple of enc0…enc3's register-tile
+/// widths (6, 8, 12), small enough that a 64-channel chunk of the tile, its
+/// sums and its weights share L1.
+const TUNING: Tuning = Tuning { signature_tile: 24, min_band_rows: 1, band_rows: 4 };
+
+fn census_reference(yuv: &[f32], h: usize, w: usize, codes: &mut [u32], _scratch: &mut [f32]) {
+    census::census_reference(yuv, h, w, codes)
+}
+
+/// Nothing to grow: the fp32 kernels keep no per-thread scratch.
+fn no_scratch() {}
+
+pub fn kernels(set: KernelSet) -> Kernels {
+    match set {
+        KernelSet::Simd => Kernels {
+            half_res_yuv: preprocess::half_res_yuv,
+            census: census::census,
+            signature: SignatureKernels {
+                tile: signature_tile_fp32,
+                cost: cost::cost_volume,
+                conv1x1: conv1x1::conv1x1,
+                clamped_enc0: Some((clamped::clamped_suffix_sums, clamped::enc0_clamped_tile)),
+                int8: None,
+            },
+            output_layer: conv1x1::conv1x1,
+            conv3x3: winograd::conv3x3_winograd,
+            chains: None,
+            maxpool: pool::maxpool2x2,
+            learned_upsampling: shuffle::conv1x1_depth_to_space,
+            reflect_pad: pad::reflect_pad16,
+            upsample: upsample::upsample_select_crop,
+            reserve_scratch: no_scratch,
+            tuning: TUNING,
+        },
+        KernelSet::Reference => Kernels {
+            half_res_yuv: preprocess::half_res_yuv_reference,
+            census: census_reference,
+            signature: SignatureKernels {
+                tile: signature_tile_fp32,
+                cost: cost::cost_volume_reference,
+                conv1x1: conv1x1::conv1x1_reference,
+                clamped_enc0: Some((clamped::clamped_suffix_sums_reference, clamped::enc0_clamped_tile_reference)),
+                int8: None,
+            },
+            output_layer: conv1x1::conv1x1_reference,
+            conv3x3: conv3x3::conv3x3_reference,
+            chains: None,
+            maxpool: pool::maxpool2x2_reference,
+            learned_upsampling: shuffle::conv1x1_depth_to_space_reference,
+            reflect_pad: pad::reflect_pad16_reference,
+            upsample: upsample::upsample_select_crop_reference,
+            reserve_scratch: no_scratch,
+            tuning: TUNING,
+        },
+    }
+}

@@ -1,0 +1,122 @@
+//! The kernel table: which kernel runs each stage of the pipeline, for each
+//! [`KernelSet`] × [`Precision`], as function pointers, with the tile and band
+//! sizes those kernels want. The engine's driver takes every kernel from one
+//! entry and never names a kernel, a precision or an ISA itself.
+//!
+//! Each precision is one module that fills its entries — [`fp32`] (the exact
+//! contract, SIMD and scalar reference) and [`amx`] (the fast path on AMX
+//! tiles, and its scalar emulation) — so a new precision or ISA is one more
+//! module, its entry in [`Kernels::of`], and its kernels' proptests.
+
+pub mod amx;
+pub mod fp32;
+
+use crate::amx::conv::LayerOut;
+use crate::signature::SignatureKernels;
+use crate::{Concat, ConvWeights, Epilogue};
+
+pub use crate::signature::{Conv1x1Kernel, CostKernel};
+
+/// Which implementation of each stage runs: the SIMD kernels (default) or their
+/// scalar references (slow; for checking and porting).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum KernelSet {
+    #[default]
+    Simd,
+    Reference,
+}
+
+/// Arithmetic of the convolutions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Precision {
+    /// fp32 throughout: the numerical contract of docs/model.md (golden-tested).
+    #[default]
+    Exact,
+    /// AMX: int8 enc0, bf16 inputs and weights with fp32 sums for every other
+    /// convolution but `out` (fp32). Needs AMX; without it the engine runs
+    /// `Exact` and says so in its notice. Accuracy: docs/PERFORMANCE.md.
+    Fast,
+}
+
+/// The kernels of one [`KernelSet`] at one [`Precision`], as function pointers.
+#[derive(Clone, Copy)]
+pub struct Kernels {
+    pub half_res_yuv: fn(&[u8], usize, usize, &mut [f32], &mut [f32]),
+    pub census: fn(&[f32], usize, usize, &mut [u32], &mut [f32]),
+    /// The fused cost → enc0…enc3 stage, tile by tile.
+    pub signature: SignatureKernels,
+    /// The `out` layer: fp32 in every precision.
+    pub output_layer: Conv1x1Kernel,
+    pub conv3x3: Conv3x3Kernel,
+    /// The kernels of the bf16 chains of 3×3 layers (`None`: fp32 carried rows).
+    pub chains: Option<ChainKernels>,
+    pub maxpool: fn(&[f32], usize, usize, usize, &mut [f32]),
+    pub learned_upsampling: fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]),
+    pub reflect_pad: fn(Concat, usize, usize, &mut [f32], usize),
+    pub upsample: UpsampleKernel,
+    /// Run on every worker thread after a first frame at a new size: grows
+    /// the kernels' per-thread scratch to the largest any thread needed, so
+    /// that no later frame allocates.
+    pub reserve_scratch: fn(),
+    /// Tile and band sizes that suit these kernels.
+    pub tuning: Tuning,
+}
+
+impl Kernels {
+    pub fn of(set: KernelSet, precision: Precision) -> Kernels {
+        match precision {
+            Precision::Exact => fp32::kernels(set),
+            Precision::Fast => amx::kernels(set),
+        }
+    }
+}
+
+/// Tile and band sizes that suit a table's kernels: the arithmetic of an
+/// output never depends on them (measurements: docs/perf-log.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Tuning {
+    /// Pixels of a row the fused cost → signature stage takes at once.
+    pub signature_tile: usize,
+    /// Smallest band of a whole-map 3×3 layer (the fast kernels stage a halo
+    /// row each side of every call, so they get at least this many rows).
+    pub min_band_rows: usize,
+    /// Band height of the chains that carry rows between bands: small, so
+    /// that a band's windows, staging and output stay in L2.
+    pub band_rows: usize,
+}
+
+/// Half-res disparity (`h`, `w`) to output rows `row0 ..` of the `height × width` map.
+pub type UpsampleKernel = fn(&[f32], usize, usize, usize, usize, &mut [f32], usize);
+/// Signature of the 3×3 kernels (input, height, width, weights, epilogue, output rows, first row).
+pub type Conv3x3Kernel = fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [f32], usize);
+
+/// The kernels of the bf16 chains: a 3×3 layer storing its rows staged (the
+/// layout the next layer's tiles read) and one reading staged rows, and the
+/// kernels around the bf16 maps.
+#[derive(Clone, Copy)]
+pub struct ChainKernels {
+    pub to_staged: fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [u16], usize),
+    /// A chain's last 3×3 layer on fp32 rows into bf16 map rows.
+    pub to_bf16_rows: ToBf16Rows,
+    pub from_staged: fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut),
+    /// One row of fp32 maps into one staged row.
+    pub stage_row: fn(Concat, usize, &mut [u16]),
+    /// The same with the first map already bf16.
+    pub stage_row_bf16_f32: StageRowBf16F32,
+    /// 2×2 max-pool of bf16 rows into fp32: skip₅.
+    pub maxpool_bf16: fn(&[u16], usize, usize, usize, usize, &mut [f32]),
+    /// A head layer on [fp32 head, bf16 body] into staged rows.
+    pub to_staged_bf16_body: ToStagedBf16Body,
+    /// Reflect padding of `lrl` (fp32) and of the bf16 context map, apart.
+    pub pad_lrl: PadMap<f32>,
+    pub pad_context: PadMap<u16>,
+}
+
+/// (input, height, width, weights, epilogue, bf16 rows, their stride, first row).
+pub type ToBf16Rows = fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [u16], usize, usize);
+/// (map, channels, row stride, height, width, padded rows, first row).
+pub type PadMap<T> = fn(&[T], usize, usize, usize, usize, &mut [T], usize);
+/// (bf16 map, its channels, fp32 map, its channels, width, staged row).
+pub type StageRowBf16F32 = fn(&[u16], usize, &[f32], usize, usize, &mut [u16]);
+/// (head map, bf16 body, body row stride, height, width, weights, epilogue, staged out, first row).
+pub type ToStagedBf16Body = fn(&[f32], &[u16], usize, usize, usize, &ConvWeights, Epilogue, &mut [u16], usize);
