@@ -2,10 +2,8 @@
 //!
 //! A large `Vec` starts wherever the allocator puts it (glibc: 16 bytes past a
 //! page for an mmap'd block), so every 64-byte vector or tile row read from it
-//! spans two cache lines, and costs two L1 accesses. Measured on the AMX
-//! kernels (one core, `microbench 192 128 32 32 16 amx`): a bf16 1×1 layer
-//! 197 → 340 GMAC/s and a 3×3 layer 260 → 312 GMAC/s once the staged rows
-//! start on a line.
+//! spans two cache lines, and costs two L1 accesses: the AMX kernels run
+//! markedly faster once the staged rows start on a line (docs/perf-log.md).
 
 use bytemuck::Pod;
 use std::ops::{Deref, DerefMut};

@@ -18,7 +18,7 @@ pub const DISPARITIES: usize = 128;
 /// Features per pixel: 3 cost kinds × 128 disparities, index `3d + k`.
 pub const FEATURES: usize = 3 * DISPARITIES;
 /// Per-kind normalisation `(c − MEAN[k]) · SCALE[k]`.
-#[allow(clippy::excessive_precision)] // spelled as in SPEC.md, rounded to f32 by the compiler
+#[allow(clippy::excessive_precision)] // spelled as in docs/model.md, rounded to f32 by the compiler
 pub const MEAN: [f32; 3] = [11.08282948, 0.02175535, 0.02679042];
 #[allow(clippy::excessive_precision)]
 pub const SCALE: [f32; 3] = [0.1949711, 35.91432953, 26.79782867];

@@ -51,7 +51,7 @@ pub(crate) fn accumulate<const P: usize, const NB: usize>(
         // (asserted above: the last pixel's last channel is in bounds), and
         // `weight_at + (ci·NB + j)·16 + 15 < packed.len()` for j < NB likewise.
         // Checking once per call instead of per element took the 3×3 kernel from
-        // ~50 to ~73 GMAC/s in cache (docs/PERFORMANCE.md).
+        // ~50 to ~73 GMAC/s in cache (docs/perf-log.md).
         unsafe {
             let wv: [V; NB] =
                 std::array::from_fn(|j| V::from(*(wp.add(weight_at + (ci * NB + j) * LANES) as *const [f32; LANES])));

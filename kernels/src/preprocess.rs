@@ -12,7 +12,7 @@
 use crate::vector::{V, interleave3};
 
 /// TF's `_rgb_to_yuv_kernel`, rows R, G, B; columns Y, U, V.
-#[allow(clippy::excessive_precision)] // spelled as in TF and SPEC.md
+#[allow(clippy::excessive_precision)] // spelled as in TF and docs/model.md
 pub const RGB_TO_YUV: [[f32; 3]; 3] =
     [[0.299, -0.14714119, 0.61497538], [0.587, -0.28886916, -0.51496512], [0.114, 0.43601035, -0.10001026]];
 

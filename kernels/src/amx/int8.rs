@@ -3,7 +3,7 @@
 //! The cost volume is produced as bytes, kind-major per pixel:
 //! `raw[p][k·128 + d]` with `k = 0` the census Hamming count (0..=24, exact),
 //! `k = 1, 2` |ΔU|, |ΔV| quantised as `min(255, round_even(|Δ| / STEP[k]))`.
-//! The fixed steps come from the calibrated maxima in `docs/LOWPREC.md`
+//! The fixed steps come from the calibrated maxima in `docs/fast-path.md`
 //! (|ΔU| ≤ 0.486, |ΔV| ≤ 0.809 on KITTI 2015 #000000), rounded up to 0.5 and
 //! 0.82 and split in 255 steps; larger differences saturate (they are
 //! non-matches whatever their size). Nothing is derived from the frame.

@@ -12,7 +12,7 @@
 //! with no im2col and no border cases. Rounding an input when it is staged gives
 //! the value rounding it at the producer's store would give (ReLU and max-pool
 //! commute with monotone rounding), so this is the "bf16 activations" model of
-//! `docs/LOWPREC.md` exactly.
+//! `docs/fast-path.md` exactly.
 //!
 //! Weights are packed once, at load, into B tiles (`ConvWeights::pack_tiles`, in `conv/pack.rs`).
 

@@ -78,7 +78,7 @@ unsafe fn store_accumulators(_tiles: &TileScope, _acc: &mut [[f32; 256]; 4], _tw
 /// One stored accumulator tile (16 pixels × 16 outputs) whose bias and
 /// epilogue are applied row by row as its consumer stores it: each finished
 /// row goes from registers to its destination, not back through the tile
-/// buffer (`microbench`, one core: a 1×1 192 → 192 layer 286 → 321 GMAC/s).
+/// buffer (faster by about a tenth on a 1×1 layer; docs/perf-log.md).
 #[derive(Clone, Copy)]
 pub(super) struct Finished<'t> {
     tile: &'t [[f32; 16]; 16],
