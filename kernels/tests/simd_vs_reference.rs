@@ -6,6 +6,7 @@
 //! so those cases compare bit for bit; random floats compare within a bound
 //! that grows with the dot-product length.
 
+use fdscs_kernels::amx::conv::LayerOut;
 use fdscs_kernels::census::{census, census_reference, census_scratch_len};
 use fdscs_kernels::clamped::{
     CLAMPED_PIXELS, clamped_suffix_sums, clamped_suffix_sums_reference, enc0_clamped_tile, enc0_clamped_tile_reference,
@@ -19,6 +20,8 @@ use fdscs_kernels::pad::{
 use fdscs_kernels::pool::{maxpool2x2, maxpool2x2_bf16, maxpool2x2_bf16_reference, maxpool2x2_reference};
 use fdscs_kernels::preprocess::{half_res_yuv, half_res_yuv_reference};
 use fdscs_kernels::shuffle::{conv1x1_depth_to_space, conv1x1_depth_to_space_reference};
+use fdscs_kernels::signature::{SignatureScratch, SignatureTile, SignatureWeights};
+use fdscs_kernels::table::{KernelSet, Kernels, Precision};
 use fdscs_kernels::upsample::{upsample_select_crop, upsample_select_crop_reference};
 use fdscs_kernels::winograd::{conv3x3_winograd, fits};
 use fdscs_kernels::{Concat, Epilogue};
@@ -297,6 +300,37 @@ proptest! {
         for (i, (&s, &d)) in split.iter().zip(&whole).enumerate() {
             prop_assert!((s - d).abs() <= 1e-6 * FEATURES as f32 * scale, "output {}: {} vs {}", i, s, d);
         }
+    }
+
+    /// The fused signature tile (cost volume → enc0…enc3) of the SIMD table
+    /// over a whole row, tile by tile as the engine walks it, against the
+    /// reference table's: the same tile function on each table's kernels.
+    #[test]
+    fn signature_tiles_of_the_simd_table_match_the_reference_table(
+        width in prop::sample::select(vec![1usize, 5, 40, 127, 150, 300]), seed: u64) {
+        let mut r = rng(seed);
+        let rows = Rows2::random(&mut r, width);
+        let (left, right) = rows.sides();
+        // Weights scaled by 1/√cin, as trained ones are, so that activations stay
+        // near 1 through the four layers and one bound holds for their rounding.
+        let layers = [(FEATURES, 192), (192, 96), (96, 48), (48, 32)].map(|(cin, cout)| {
+            let w: Vec<f32> = floats(&mut r, cin * cout).iter().map(|v| v / (cin as f32).sqrt()).collect();
+            fdscs_kernels::ConvWeights::new(1, 1, cin, cout, &w, &floats(&mut r, cout))
+        });
+        let sw = SignatureWeights { enc: [&layers[0], &layers[1], &layers[2], &layers[3]], enc0_int8: None };
+        let row = |set: KernelSet| {
+            let table = Kernels::of(set, Precision::Exact);
+            let (k, tile) = (table.signature, table.tuning.signature_tile);
+            let mut scratch = SignatureScratch::new(tile, width);
+            let mut out = vec![f32::NAN; width * 32];
+            for x0 in (0..width).step_by(tile) {
+                let n = tile.min(width - x0);
+                let at = SignatureTile { left, right, width, y: 1, x0, n };
+                (k.tile)(&k, at, &sw, &mut scratch, LayerOut::Map(&mut out[x0 * 32..(x0 + n) * 32]));
+            }
+            out
+        };
+        assert_close(&row(KernelSet::Simd), &row(KernelSet::Reference), false, FEATURES);
     }
 
     #[test]
