@@ -131,35 +131,25 @@ impl Engine {
             }
             (p, _) => (p, None),
         };
+        let mut kernels = Kernels::of(options.kernels, precision);
+        if calibrating {
+            kernels.signature.clamped_enc0 = None;
+        }
         let mut model = model;
-        if precision == Precision::Fast {
+        if kernels.calibrated_rounding {
             // The means do not depend on the thread count; a few threads suffice
             // for the small calibration frame.
             let (means, calibrated) = Engine::measure_input_means(model, threads.min(4))?;
             model = calibrated;
-            model.prepare_fast(&means);
+            model.round_to_bf16_balanced(&means);
         }
-        if options.kernels == KernelSet::Simd && precision == Precision::Exact && !calibrating {
-            // The exact path's 3×3 layers run by Winograd F(4, 3).
-            model.prepare_exact();
-        }
-        if options.kernels == KernelSet::Simd && !calibrating {
-            // The SIMD kernels read only the packed layout: keep one copy of the weights.
-            model.drop_reference_layout();
-            if precision == Precision::Fast {
-                // ... and the fast path only the tiles, but for `out` (fp32).
-                model.drop_unused_by_fast_path();
-            }
+        if !calibrating {
+            // Each layer in the layouts this entry's kernels read, the others freed.
+            model.prepare(&kernels);
         }
         let backend = match gpu {
             Some(gpu) => gpu,
-            None => {
-                let mut kernels = Kernels::of(options.kernels, precision);
-                if calibrating {
-                    kernels.signature.clamped_enc0 = None;
-                }
-                Box::new(CpuBackend::new(kernels, threads)?)
-            }
+            None => Box::new(CpuBackend::new(kernels, threads)?),
         };
         Ok(Engine {
             model,

@@ -4,15 +4,16 @@ use crate::calibration::InputMeans;
 use crate::error::{Error, Result};
 use crate::layers::LAYERS;
 use crate::weights::{Tensor, read_npz, read_npz_file};
-use fdscs_kernels::ConvWeights;
 use fdscs_kernels::amx::int8::Enc0Int8;
+use fdscs_kernels::table::Kernels;
+use fdscs_kernels::{ConvWeights, LayerRole};
 use std::path::{Path, PathBuf};
 
 /// The trained network: every layer's weights in reference and packed layouts.
 #[derive(Clone, Debug)]
 pub struct Model {
     layers: Vec<ConvWeights>,
-    /// enc0 quantised for the fast path (built by `prepare_fast`).
+    /// enc0 quantised for an int8 signature tile (built by `prepare`).
     enc0_int8: Option<Enc0Int8>,
 }
 
@@ -78,54 +79,36 @@ impl Model {
         self.layer(name).expect("the engine only names layers of the table")
     }
 
-    /// Packs every layer's bf16 AMX tiles and quantises enc0 for the int8 tiles
-    /// (the fast path), before the HWIO copy goes. The calibrated bf16 layers'
-    /// weights are first rounded to bf16 so that their errors cancel on the
-    /// calibration's input means (`calibration.rs`).
-    pub(crate) fn prepare_fast(&mut self, means: &InputMeans) {
+    /// Rounds the bf16 layers' weights to bf16 so that their errors cancel on
+    /// the calibration's input means (`calibration.rs`), before they are packed.
+    pub(crate) fn round_to_bf16_balanced(&mut self, means: &InputMeans) {
         for (spec, layer) in LAYERS.iter().zip(self.layers.iter_mut()) {
             if let Some(m) = means.of(spec.name) {
                 layer.round_to_bf16_balanced(m);
             }
         }
-        self.layers.iter_mut().for_each(ConvWeights::pack_tiles);
-        self.enc0_int8 = Some(Enc0Int8::new(self.weights("enc0")));
     }
 
-    /// Frees what the fast SIMD path never reads: the fp32 panels of the layers
-    /// that run on tiles, and enc0's bf16 tiles (enc0 runs on int8).
-    pub(crate) fn drop_unused_by_fast_path(&mut self) {
+    /// Prepares every layer for one kernel-table entry: enc0 quantised when
+    /// the entry's signature tile is int8, then each layer packed into the
+    /// layouts the entry's kernels read and the others freed (the SIMD
+    /// entries keep one copy of the weights; the references keep HWIO).
+    pub(crate) fn prepare(&mut self, kernels: &Kernels) {
+        if let Some(quantise) = kernels.quantise_enc0 {
+            self.enc0_int8 = Some(quantise(self.weights("enc0")));
+        }
         for (spec, layer) in LAYERS.iter().zip(self.layers.iter_mut()) {
-            match spec.name {
-                "out" => layer.tiles = fdscs_kernels::AlignedBuf::new(),
-                "enc0" => {
-                    layer.tiles = fdscs_kernels::AlignedBuf::new();
-                    layer.packed = Vec::new();
-                }
-                _ => layer.packed = Vec::new(),
-            }
+            let role = match spec.name {
+                "enc0" => LayerRole::CostInput,
+                "out" => LayerRole::Output,
+                _ => LayerRole::Hidden,
+            };
+            (kernels.prepare_weights)(layer, role);
         }
     }
 
     pub(crate) fn enc0_int8(&self) -> Option<&Enc0Int8> {
         self.enc0_int8.as_ref()
-    }
-
-    /// Packs the Winograd form of the 3×3 layers that have one (the exact
-    /// SIMD path), before the HWIO copy goes, and frees their direct panels,
-    /// which the exact path then never reads (1.4 MB).
-    pub(crate) fn prepare_exact(&mut self) {
-        for layer in self.layers.iter_mut() {
-            layer.pack_winograd();
-            if layer.winograd.is_some() {
-                layer.packed = Vec::new();
-            }
-        }
-    }
-
-    /// Frees every layer's HWIO copy, keeping only the packed SIMD layout.
-    pub(crate) fn drop_reference_layout(&mut self) {
-        self.layers.iter_mut().for_each(ConvWeights::drop_reference_layout);
     }
 
     /// Number of trained parameters (946,289 for FDSCS).

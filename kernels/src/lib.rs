@@ -34,7 +34,7 @@ mod weights;
 pub mod winograd;
 
 pub use aligned::AlignedBuf;
-pub use weights::{ConvWeights, Epilogue, LANES};
+pub use weights::{ConvWeights, Epilogue, LANES, LayerRole};
 
 /// A channel-concatenated input read from up to two HWC maps without copying:
 /// channel `c` is `first[c]` for `c < first_channels`, else `second[c - first_channels]`.

@@ -28,6 +28,18 @@ impl Epilogue {
     }
 }
 
+/// What a layer is to the kernels, for preparing its weights
+/// (`table::Kernels::prepare_weights`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LayerRole {
+    /// enc0, on the cost volume (int8 on the fast path).
+    CostInput,
+    /// `out`, fp32 in every precision.
+    Output,
+    /// Every other layer.
+    Hidden,
+}
+
 /// One convolution layer, ready for both the reference and the SIMD kernels.
 ///
 /// - `hwio`: `[kh][kw][cin][cout]`, TensorFlow's layout as stored in `bn600k.npz`.

@@ -7,11 +7,35 @@ use super::{ChainKernels, KernelSet, Kernels, Tuning};
 use crate::amx::conv as tiles;
 use crate::amx::int8;
 use crate::signature::signature_tile_int8_bf16;
-use crate::{pad, pool};
+use crate::{AlignedBuf, ConvWeights, LayerRole, pad, pool};
 
 /// Signature tiles of whole 32-pixel tile jobs; bands of at least 4 rows,
 /// since the kernels stage a halo row each side of every call.
 const TUNING: Tuning = Tuning { signature_tile: 128, min_band_rows: 4, band_rows: 4 };
+
+/// The tile kernels read only B tiles, but for `out` (the fp32 kernel's
+/// panels) and enc0 (quantised apart: `quantise_enc0`).
+fn prepare_tiles(w: &mut ConvWeights, role: LayerRole) {
+    w.pack_tiles();
+    match role {
+        LayerRole::Output => w.tiles = AlignedBuf::new(),
+        LayerRole::CostInput => {
+            w.tiles = AlignedBuf::new();
+            w.packed = Vec::new();
+        }
+        LayerRole::Hidden => w.packed = Vec::new(),
+    }
+    w.drop_reference_layout();
+}
+
+/// The emulation reads HWIO (and the fp32 `out` its panels): B tiles packed, nothing freed.
+fn prepare_emulation(w: &mut ConvWeights, _: LayerRole) {
+    w.pack_tiles();
+}
+
+fn quantise_enc0(enc0: &ConvWeights) -> int8::Enc0Int8 {
+    int8::Enc0Int8::new(enc0)
+}
 
 pub fn kernels(set: KernelSet) -> Kernels {
     let exact = super::fp32::kernels(set);
@@ -36,6 +60,9 @@ pub fn kernels(set: KernelSet) -> Kernels {
                 pad_context: pad::reflect_pad16_map,
             }),
             reserve_scratch: tiles::reserve_staging,
+            prepare_weights: prepare_tiles,
+            quantise_enc0: Some(quantise_enc0),
+            calibrated_rounding: true,
             tuning: TUNING,
             ..exact
         },
@@ -63,6 +90,9 @@ pub fn kernels(set: KernelSet) -> Kernels {
                 pad_context: pad::reflect_pad16_map_reference,
             }),
             reserve_scratch: tiles::reserve_staging,
+            prepare_weights: prepare_emulation,
+            quantise_enc0: Some(quantise_enc0),
+            calibrated_rounding: true,
             tuning: TUNING,
             ..exact
         },

@@ -3,6 +3,7 @@
 
 use super::{KernelSet, Kernels, Tuning};
 use crate::signature::{SignatureKernels, signature_tile_fp32};
+use crate::{ConvWeights, LayerRole};
 use crate::{census, clamped, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle, upsample, winograd};
 
 /// A signature tile of 24 pixels: a multiple of enc0…enc3's register-tile
@@ -16,6 +17,19 @@ fn census_reference(yuv: &[f32], h: usize, w: usize, codes: &mut [u32], _scratch
 
 /// Nothing to grow: the fp32 kernels keep no per-thread scratch.
 fn no_scratch() {}
+
+/// The SIMD kernels read the packed panels, and the 3×3 layers that have a
+/// Winograd form (`winograd::fits`) only that: keep one copy of the weights.
+fn prepare_simd(w: &mut ConvWeights, _: LayerRole) {
+    w.pack_winograd();
+    if w.winograd.is_some() {
+        w.packed = Vec::new();
+    }
+    w.drop_reference_layout();
+}
+
+/// The references read the HWIO layout, kept as loaded.
+fn prepare_reference(_: &mut ConvWeights, _: LayerRole) {}
 
 pub fn kernels(set: KernelSet) -> Kernels {
     match set {
@@ -37,6 +51,9 @@ pub fn kernels(set: KernelSet) -> Kernels {
             reflect_pad: pad::reflect_pad16,
             upsample: upsample::upsample_select_crop,
             reserve_scratch: no_scratch,
+            prepare_weights: prepare_simd,
+            quantise_enc0: None,
+            calibrated_rounding: false,
             tuning: TUNING,
         },
         KernelSet::Reference => Kernels {
@@ -57,6 +74,9 @@ pub fn kernels(set: KernelSet) -> Kernels {
             reflect_pad: pad::reflect_pad16_reference,
             upsample: upsample::upsample_select_crop_reference,
             reserve_scratch: no_scratch,
+            prepare_weights: prepare_reference,
+            quantise_enc0: None,
+            calibrated_rounding: false,
             tuning: TUNING,
         },
     }

@@ -12,8 +12,9 @@ pub mod amx;
 pub mod fp32;
 
 use crate::amx::conv::LayerOut;
+use crate::amx::int8::Enc0Int8;
 use crate::signature::SignatureKernels;
-use crate::{Concat, ConvWeights, Epilogue};
+use crate::{Concat, ConvWeights, Epilogue, LayerRole};
 
 pub use crate::signature::{Conv1x1Kernel, CostKernel};
 
@@ -58,6 +59,14 @@ pub struct Kernels {
     /// the kernels' per-thread scratch to the largest any thread needed, so
     /// that no later frame allocates.
     pub reserve_scratch: fn(),
+    /// Packs a layer's weights into the layouts these kernels read and frees
+    /// the others (run once, when an engine is built).
+    pub prepare_weights: fn(&mut ConvWeights, LayerRole),
+    /// enc0 quantised for an int8 signature tile (`None`: the tile is fp32).
+    pub quantise_enc0: Option<fn(&ConvWeights) -> Enc0Int8>,
+    /// Whether the bf16 layers' weights are rounded against calibrated input
+    /// means before they are packed (the engine measures the means first).
+    pub calibrated_rounding: bool,
     /// Tile and band sizes that suit these kernels.
     pub tuning: Tuning,
 }
