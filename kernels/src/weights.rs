@@ -13,7 +13,7 @@ pub enum Epilogue {
     Relu,
     /// `acc + 2b`: the `out` layer as saved in the golden `out.npy`.
     Linear,
-    /// `max(0, (acc + 2b) + offset)`: the `out` layer with SPEC §5's `relu(x + 128)`.
+    /// `max(0, (acc + 2b) + offset)`: the `out` layer with model.md §5's `relu(x + 128)`.
     ReluAfterOffset(f32),
 }
 
@@ -43,11 +43,16 @@ pub enum LayerRole {
 /// One convolution layer, ready for both the reference and the SIMD kernels.
 ///
 /// - `hwio`: `[kh][kw][cin][cout]`, TensorFlow's layout as stored in `bn600k.npz`.
-/// - `bias2`: `2 * b` (SPEC §5: every convolution adds its bias twice).
+/// - `bias2`: `2 * b` (model.md §5: every convolution adds its bias twice).
 /// - `packed`: output channels in blocks of 16 (zero-padded past `cout`), blocks
 ///   grouped in panels of up to `PANEL_BLOCKS` (4): `[panel][kh·kw][cin][block in panel][16]`.
 ///   A micro-kernel tile covers one panel, so its weights are one contiguous,
 ///   prefetch-friendly stream.
+///
+/// The backends' layouts (`packed`, the AMX `tiles`, the `winograd` form) are
+/// private to this crate: a kernel-table entry packs and frees them
+/// (`table::Kernels::prepare_weights`); outside, a layer is its shape and its
+/// HWIO weights.
 #[derive(Clone, Debug)]
 pub struct ConvWeights {
     pub kh: usize,
@@ -56,14 +61,14 @@ pub struct ConvWeights {
     pub cout: usize,
     pub hwio: Vec<f32>,
     pub bias2: Vec<f32>,
-    pub packed: Vec<f32>,
+    pub(crate) packed: Vec<f32>,
     /// `bias2` zero-padded to a whole number of blocks.
-    pub packed_bias2: Vec<f32>,
+    pub(crate) packed_bias2: Vec<f32>,
     /// bf16 B tiles of the AMX kernels; empty until `ConvWeights::pack_tiles` (`amx::conv`).
-    pub tiles: crate::AlignedBuf<u16>,
+    pub(crate) tiles: crate::AlignedBuf<u16>,
     /// The Winograd F(4, 3) form of a 3×3 layer; `None` until
     /// `ConvWeights::pack_winograd` (`winograd.rs`).
-    pub winograd: Option<Box<ConvWeights>>,
+    pub(crate) winograd: Option<Box<ConvWeights>>,
 }
 
 impl ConvWeights {
@@ -122,6 +127,11 @@ impl ConvWeights {
     }
 
     /// Number of 16-channel output blocks.
+    /// Whether `pack_winograd` gave this layer a Winograd form.
+    pub fn has_winograd(&self) -> bool {
+        self.winograd.is_some()
+    }
+
     pub fn blocks(&self) -> usize {
         self.cout.div_ceil(LANES)
     }

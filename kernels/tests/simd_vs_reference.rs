@@ -96,7 +96,7 @@ proptest! {
         conv3x3_winograd(src, height, width, &w, epilogue(epi), &mut whole, 0);
         prop_assert!(whole[row0 * row_len..].iter().zip(&a).all(|(x, y)| x.to_bits() == y.to_bits()));
         // Layers too wide for the ring run the direct kernel, bit for bit.
-        prop_assert_eq!(w.winograd.is_some(), fits(&w));
+        prop_assert_eq!(w.has_winograd(), fits(&w));
         if !fits(&w) {
             let mut direct = vec![f32::NAN; rows * row_len];
             conv3x3(src, height, width, &w, epilogue(epi), &mut direct, row0);
