@@ -4,7 +4,7 @@
 use crate::error::{Error, Result};
 use std::time::Duration;
 
-/// Smallest side the network accepts (SPEC §0).
+/// Smallest side the network accepts (model.md §0).
 pub const MIN_SIDE: usize = 32;
 /// Default pixel limit: a 4-megapixel frame keeps the workspace under about 1 GB.
 pub const DEFAULT_MAX_PIXELS: usize = 4_000_000;
@@ -54,7 +54,7 @@ pub struct StageTime {
     pub macs: u64,
 }
 
-/// Checks a pair against SPEC §0 and the engine's limits.
+/// Checks a pair against model.md §0 and the engine's limits.
 pub fn validate_pair(left: &Image, right: &Image, max_pixels: usize) -> Result<()> {
     for img in [left, right] {
         let expected = img.width.checked_mul(img.height).and_then(|p| p.checked_mul(3)).unwrap_or(usize::MAX);

@@ -96,7 +96,7 @@ pub fn kitti_value(d: f32) -> u16 {
     (d.min(255.0) * 256.0).max(1.0) as u16
 }
 
-/// Writes a disparity map as a KITTI 16-bit grayscale PNG (SPEC §9).
+/// Writes a disparity map as a KITTI 16-bit grayscale PNG (model.md §9).
 pub fn write_kitti_png(path: &Path, disp: &[f32], width: usize, height: usize) -> Result<()> {
     let data: Vec<u16> = disp.iter().map(|&d| kitti_value(d)).collect();
     let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(width as u32, height as u32, data)

@@ -23,7 +23,7 @@ pub const fn unet_channels(level: usize) -> usize {
     32 + 16 * (5 - level)
 }
 
-/// Every layer of FDSCS in the order the data meet them (SPEC §5, §7).
+/// Every layer of FDSCS in the order the data meet them (model.md §5, §7).
 pub const LAYERS: [LayerSpec; 30] = [
     // Signature: per-pixel 1×1 layers over the 384 matching costs.
     layer("enc0", 1, 384, 192),
@@ -100,7 +100,7 @@ fn unet_level(name: &str) -> Option<usize> {
     name.rsplit_once('_').and_then(|(_, level)| level.parse().ok())
 }
 
-/// Multiply-accumulates of one frame of `width × height` (SPEC's layers at
+/// Multiply-accumulates of one frame of `width × height` (model.md's layers at
 /// their map sizes: half resolution for the signature, context and `out`;
 /// level `L` of the padded U-Net map for its layers, the learned upsampling
 /// at the coarser level it reads). 25.56 GMAC for a KITTI frame.

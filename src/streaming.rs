@@ -94,7 +94,7 @@ pub(crate) fn conv_window(
     k(src, src_rows.len(), width, w, Epilogue::Relu, out, out_rows.start - src_rows.start);
 }
 
-/// The U-Net's input `[lrl, context]`, reflect-padded (SPEC §6), in windows a
+/// The U-Net's input `[lrl, context]`, reflect-padded (model.md §6), in windows a
 /// thread carries down its chunk: one fp32 window of 35 channels — or, with
 /// the context map stored as bf16 (fast path), `lrl` (fp32) and the context
 /// (bf16) padded apart, which u1u1_5's head-layer kernel reads as they are:

@@ -14,7 +14,7 @@
 //!   ([`PUBLISHED_HALF_RES_PX`]; 0.0098 px is the largest seen, on synth_375x1242,
 //!   with both AVX-512 and AVX2 builds);
 //! - final `disp`: 99.9th percentile |Δ| ≤ 0.002 px, and every pixel within 0.02 px
-//!   except where SPEC §8's nearest/bilinear choice flipped (those move by ~1 px):
+//!   except where model.md §8's nearest/bilinear choice flipped (those move by ~1 px):
 //!   at most 0.001 % of pixels, at least one allowed.
 
 mod common;

@@ -1,4 +1,4 @@
-//! 5×5 census transform of Y (SPEC §3).
+//! 5×5 census transform of Y (model.md §3).
 //!
 //! Contract: for each pixel, visit the 24 neighbours row by row (dy = −2..2
 //! outer, dx = −2..2 inner, centre skipped); after each one

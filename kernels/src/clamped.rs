@@ -1,7 +1,7 @@
 //! enc0's share of the clamped disparities, once a row.
 //!
 //! A pixel `x < d` matches the same pair of columns at disparity `d` whatever
-//! `x` is (SPEC's clamp: left `min(d, w − 1)`, right `max(lx − d, 0)`), so
+//! `x` is (model.md's clamp: left `min(d, w − 1)`, right `max(lx − d, 0)`), so
 //! its costs there, `c(d)`, are the row's, and enc0's sum over them is a
 //! suffix sum of the row: `S[x] = Σ_{d > x} Σ_k W[3d + k] · c(d)_k`. The
 //! exact path computes `S` once a row ([`clamped_suffix_sums`]); a tile then

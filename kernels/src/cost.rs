@@ -1,4 +1,4 @@
-//! Matching cost of every pixel at the 128 half-resolution disparities (SPEC §4).
+//! Matching cost of every pixel at the 128 half-resolution disparities (model.md §4).
 //!
 //! Contract, for pixels `x0 .. x0 + n` of row `y` (`n = out.len() / 384`):
 //! ```text
@@ -52,7 +52,7 @@ pub fn match_columns(x: usize, d: usize, width: usize) -> (usize, usize) {
     }
 }
 
-/// SPEC's three normalised costs of left column `lx` against right column `rx` of a row.
+/// model.md's three normalised costs of left column `lx` against right column `rx` of a row.
 #[inline(always)]
 pub(crate) fn cost_scalar(left: &CostSide, right: &CostSide, row: usize, lx: usize, rx: usize) -> [f32; 3] {
     let (l, r) = (row + lx, row + rx);

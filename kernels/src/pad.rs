@@ -1,4 +1,4 @@
-//! Reflect padding to multiples of 16 (SPEC §6), of a channel concatenation.
+//! Reflect padding to multiples of 16 (model.md §6), of a channel concatenation.
 //!
 //! Contract: `py = (16 − h mod 16) mod 16`, `top = py / 2`, `bottom = py − top`
 //! (same for x: `left`, `right`). Output `(h+py) × (w+px) × C` with

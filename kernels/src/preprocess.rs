@@ -1,4 +1,4 @@
-//! Half resolution, `lrl` and colour space (SPEC §0–§2), bit-exact to the
+//! Half resolution, `lrl` and colour space (model.md §0–§2), bit-exact to the
 //! authors' TensorFlow CPU arithmetic.
 //!
 //! Contract, for an `height × width` 8-bit RGB image (HWC, 3 channels):

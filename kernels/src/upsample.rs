@@ -1,4 +1,4 @@
-//! Half-resolution disparity back to full resolution (SPEC §8).
+//! Half-resolution disparity back to full resolution (model.md §8).
 //!
 //! Contract, from `d` (`h × w`, already in full-resolution pixel units):
 //! - nearest `N[Y][X] = d[Y/2][X/2]` on `2h × 2w`;

@@ -424,7 +424,7 @@ proptest! {
     }
 
     /// The folding and quantisation are right: int8 enc0 on raw costs tracks
-    /// fp32 enc0 on SPEC's normalised costs within the quantisation error.
+    /// fp32 enc0 on model.md's normalised costs within the quantisation error.
     #[test]
     fn enc0_int8_tracks_the_fp32_layer(width in 130usize..200, seed: u64) {
         let mut r = rng(seed);
@@ -449,7 +449,7 @@ proptest! {
     }
 }
 
-/// Census codes (24 set bits at most, as SPEC's 5×5 census) and YUV rows of a
+/// Census codes (24 set bits at most, as model.md's 5×5 census) and YUV rows of a
 /// left and a right image.
 struct Sides {
     census: [Vec<u32>; 2],

@@ -1,4 +1,4 @@
-// SPEC §3: 5×5 census of Y (channel 0 of an h×w×3 map): neighbours row by row,
+// model.md §3: 5×5 census of Y (channel 0 of an h×w×3 map): neighbours row by row,
 // centre skipped; after each, code |= (inside && Y[c] >= Y[n]); code <<= 1.
 struct Params { h: u32, w: u32, stride: u32, total: u32 }
 @group(0) @binding(0) var<uniform> p: Params;

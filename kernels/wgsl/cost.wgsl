@@ -1,4 +1,4 @@
-// SPEC §4: normalised matching costs of rows row0 .. row0 + rows (a band, so the
+// model.md §4: normalised matching costs of rows row0 .. row0 + rows (a band, so the
 // volume never exceeds one storage binding), index (pixel·128 + d)·3 + k.
 // x >= d: lx = x, rx = x − d; else lx = min(d, w−1), rx = max(lx − d, 0).
 struct Params { h: u32, w: u32, row0: u32, stride: u32, total: u32, pad0: u32, pad1: u32, pad2: u32 }

@@ -1,4 +1,4 @@
-// SPEC §6: reflect padding (no edge repeat) of [a (ca ch), b (cb ch)] from h×w
+// model.md §6: reflect padding (no edge repeat) of [a (ca ch), b (cb ch)] from h×w
 // to ph×pw, `top`/`left` rows/columns before: dst[Y][X] = in[refl(Y−top)][refl(X−left)].
 struct Params { h: u32, w: u32, ph: u32, pw: u32, top: u32, left: u32, ca: u32, cb: u32, stride: u32, total: u32, pad0: u32, pad1: u32 }
 @group(0) @binding(0) var<uniform> p: Params;

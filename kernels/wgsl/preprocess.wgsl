@@ -1,4 +1,4 @@
-// SPEC §1–2: half resolution (odd sizes duplicate row 0 / column 0, 2×2 mean as
+// model.md §1–2: half resolution (odd sizes duplicate row 0 / column 0, 2×2 mean as
 // ((tl + tr) + bl) + br then / 4 of u8 · f32(1/255)), then `mode` 0: YUV by the
 // FMA chain fma(B, K2, fma(G, K1, R·K0)), correctly rounded (`fma_exact`);
 // mode 1: lrl = 2·half − 1.

@@ -1,4 +1,4 @@
-// SPEC §8: nearest N and TF-1 legacy bilinear B (s = X/2, clamped neighbour) of
+// model.md §8: nearest N and TF-1 legacy bilinear B (s = X/2, clamped neighbour) of
 // the h×w half-res disparity, F = |N − B| < 1 ? B : N, cropped to H×W by dropping
 // the first 2h − H rows and 2w − W columns. Scale ½ makes every weight 0 or ½.
 struct Params { h: u32, w: u32, H: u32, W: u32, stride: u32, total: u32, pad0: u32, pad1: u32 }

@@ -8,7 +8,7 @@
 //! 0.82 and split in 255 steps; larger differences saturate (they are
 //! non-matches whatever their size). Nothing is derived from the frame.
 //!
-//! SPEC's normalisation `(c − MEAN[k]) · SCALE[k]` is folded into the weights
+//! model.md's normalisation `(c − MEAN[k]) · SCALE[k]` is folded into the weights
 //! and bias (exact in real arithmetic): the real weight on raw kind-`k` input
 //! `d` is `E = W[3d+k][o] · SCALE[k] · STEP[k]`, and `b' = 2b − Σ W · SCALE · MEAN`.
 //! Each output has one scale `σ[o] = max |E| / 16319` and 15-bit integer
@@ -159,7 +159,7 @@ pub fn raw_costs_reference(
 /// SIMD kernel: 16 disparities at once from the right row laid out reversed in
 /// `scratch` (as `cost::cost_volume` does, same scratch size), each kind's 16
 /// bytes stored contiguously. A pixel `x < d` matches the same pair of
-/// columns for every `x` (SPEC's clamp: left `min(d, w − 1)`, right `lx − d`
+/// columns for every `x` (model.md's clamp: left `min(d, w − 1)`, right `lx − d`
 /// or 0), so those costs are computed once a call (`clamped_costs`) and
 /// copied; the block holding `d = x, x + 1` computes its inside lanes and
 /// then takes the copy for the rest.
