@@ -94,6 +94,12 @@ typedef struct {
   size_t disparity_stride;
   // Floats writable at `disparity`: at least `stride × (height − 1) + width`.
   size_t disparity_size;
+  // Nonzero: the left–right check. A second pass on the mirrored, swapped
+  // pair; pixels whose two views disagree by more than `lr_threshold` (or
+  // whose match is outside the image) are written as +INFINITY.
+  uint32_t lr_check;
+  // Largest disagreement kept, pixels; 0 means the default, 1.
+  float lr_threshold;
 } fdscs_outputs;
 
 // A borrowed 8-bit RGB image: rows top to bottom, `R G B` interleaved,

@@ -62,7 +62,7 @@ impl Executor for CpuBackend {
             self.workspace = Some(Workspace::new(left.height, left.width, self.threads, &self.kernels));
         }
         let mut ws = self.workspace.take().expect("workspace");
-        let Outputs { disparity, probe } = outputs;
+        let Outputs { disparity, probe, .. } = outputs;
         let (probe, streamed_probe) = match probe {
             Probing::Off => (None, false),
             Probing::WholeMaps(p) => (Some(p), false),

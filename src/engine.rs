@@ -3,10 +3,11 @@
 use crate::backend::{CpuBackend, Executor};
 use crate::calibration::{InputMeans, MeansCollector};
 use crate::error::{Error, Result};
-use crate::frame::{DEFAULT_MAX_PIXELS, Image, MIN_SIDE, ProbeFn, StageTime, validate_pair};
+use crate::frame::{DEFAULT_MAX_PIXELS, Image, MIN_SIDE, ProbeFn, StageTime, mirror_into, validate_pair};
 use crate::frame::{Outputs, Probing};
 use crate::model::Model;
 use fdscs_kernels::table::{KernelSet, Kernels, Precision};
+use std::time::Instant;
 
 /// Where the network runs. `Gpu` needs a build with the `wgpu` feature; without
 /// it, asking for it is the typed error [`Error::GpuNotCompiled`].
@@ -51,6 +52,17 @@ pub struct Engine {
     notice: Option<String>,
     threads: usize,
     max_pixels: usize,
+    profile: Vec<StageTime>,
+    /// The left–right check's second pass, kept for the last image size.
+    lr: LrBuffers,
+}
+
+/// The mirrored, swapped pair, the right view's disparity and that pass's profile.
+#[derive(Default)]
+struct LrBuffers {
+    left: Vec<u8>,
+    right: Vec<u8>,
+    disparity: Vec<f32>,
     profile: Vec<StageTime>,
 }
 
@@ -159,6 +171,7 @@ impl Engine {
             threads,
             max_pixels: options.max_pixels,
             profile: Vec::with_capacity(64),
+            lr: LrBuffers { profile: Vec::with_capacity(64), ..LrBuffers::default() },
         })
     }
 
@@ -206,7 +219,7 @@ impl Engine {
     /// As [`Engine::infer`], into a caller's `width × height` buffer (no allocation
     /// once the engine has seen this image size).
     pub fn infer_into(&mut self, left: &Image, right: &Image, out: &mut [f32]) -> Result<()> {
-        self.run(left, right, Outputs { disparity: out, probe: Probing::Off })
+        self.run(left, right, Outputs::disparity(out))
     }
 
     /// As [`Engine::infer_into`], handing every intermediate tensor to `probe`
@@ -214,7 +227,7 @@ impl Engine {
     /// run as one band with whole-map windows (allocated for the call): the same
     /// kernels and the same arithmetic, so the result equals `infer_into`'s bit for bit.
     pub fn infer_probed(&mut self, left: &Image, right: &Image, out: &mut [f32], probe: &mut ProbeFn) -> Result<()> {
-        self.run(left, right, Outputs { disparity: out, probe: Probing::WholeMaps(probe) })
+        self.run(left, right, Outputs { disparity: out, probe: Probing::WholeMaps(probe), lr_check: None })
     }
 
     /// As [`Engine::infer_into`] — the production path itself, in bands with
@@ -233,18 +246,38 @@ impl Engine {
         if self.precision != Precision::Exact {
             return Err(Error::InvalidArgument("streamed probing runs on the exact precision only".into()));
         }
-        self.run(left, right, Outputs { disparity: out, probe: Probing::Streamed(probe) })
+        self.run(left, right, Outputs { disparity: out, probe: Probing::Streamed(probe), lr_check: None })
     }
 
     /// Fills the outputs a caller asks for from one pair: the one call every
-    /// `infer*` goes through.
+    /// `infer*` goes through. With [`Outputs::lr_check`], a second pass on the
+    /// mirrored, swapped pair (same backend, same buffers; its time is one
+    /// profile row).
     pub fn run(&mut self, left: &Image, right: &Image, outputs: Outputs) -> Result<()> {
         validate_pair(left, right, self.max_pixels)?;
         let pixels = left.width * left.height;
         if outputs.disparity.len() != pixels {
             return Err(Error::BadPixelBuffer { expected: pixels, found: outputs.disparity.len() });
         }
+        if let Some(check) = &outputs.lr_check {
+            check.validate()?;
+        }
         self.profile.clear();
-        self.backend.run(&self.model, left, right, outputs, &mut self.profile)
+        let Engine { backend, model, profile, lr, .. } = self;
+        let Outputs { disparity, probe, lr_check } = outputs;
+        backend.run(model, left, right, Outputs { disparity: &mut *disparity, probe, lr_check: None }, profile)?;
+        if let Some(check) = lr_check {
+            let start = Instant::now();
+            mirror_into(right, &mut lr.left);
+            mirror_into(left, &mut lr.right);
+            lr.disparity.resize(pixels, 0.0);
+            let (l, r) = (Image { rgb: &lr.left, ..*left }, Image { rgb: &lr.right, ..*right });
+            lr.profile.clear();
+            backend.run(model, &l, &r, Outputs::disparity(&mut lr.disparity), &mut lr.profile)?;
+            check.apply(disparity, &lr.disparity, left.width);
+            let macs = crate::layers::frame_macs(left.height, left.width);
+            profile.push(StageTime { name: "lr-check: right view + compare", time: start.elapsed(), macs });
+        }
+        Ok(())
     }
 }

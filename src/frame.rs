@@ -33,6 +33,75 @@ pub struct Outputs<'o, 'p> {
     pub disparity: &'o mut [f32],
     /// Intermediate tensors for a probe (tests and debugging).
     pub probe: Probing<'o, 'p>,
+    /// The left–right check: pixels whose left and right views disagree are
+    /// set to `+inf` in `disparity` (invalid). `None`: the plain map.
+    pub lr_check: Option<LrCheck>,
+}
+
+impl<'o> Outputs<'o, '_> {
+    /// The disparity alone.
+    pub fn disparity(disparity: &'o mut [f32]) -> Self {
+        Outputs { disparity, probe: Probing::Off, lr_check: None }
+    }
+}
+
+/// The left–right consistency check. A second pass runs the network on the
+/// mirrored, swapped pair, which gives the right view's disparity `dR`; a
+/// left pixel `x` with disparity `dL` stays valid when its match
+/// `xr = round(x − dL)` lies in the image and `|dL − dR(xr)| ≤ threshold`.
+/// The others (occlusions, mismatches) become `+inf`: 0 in a KITTI PNG, +inf
+/// in a PFM, absent from depth maps and point clouds. A valid pixel keeps the
+/// plain map's value bit for bit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LrCheck {
+    /// Largest disagreement kept, pixels (the CLI's default: 1).
+    pub threshold: f32,
+}
+
+impl LrCheck {
+    pub(crate) fn validate(&self) -> Result<()> {
+        if self.threshold.is_finite() && self.threshold > 0.0 {
+            Ok(())
+        } else {
+            Err(Error::InvalidArgument(format!(
+                "the left-right check's threshold must be a positive number of pixels, not {}",
+                self.threshold
+            )))
+        }
+    }
+
+    /// Marks the pixels of `left` (`width` wide) that `right_mirrored` — the
+    /// disparity of the mirrored right view — does not confirm.
+    pub(crate) fn apply(&self, left: &mut [f32], right_mirrored: &[f32], width: usize) {
+        for (row, mirrored) in left.chunks_exact_mut(width).zip(right_mirrored.chunks_exact(width)) {
+            for (x, d) in row.iter_mut().enumerate() {
+                // The right view's disparity at the match, linear between its two nearest columns.
+                let xr = x as f32 - *d;
+                let confirmed = xr >= 0.0 && {
+                    let (x0, t) = (xr.floor() as usize, xr - xr.floor());
+                    let x1 = (x0 + 1).min(width - 1);
+                    let at = |c: usize| mirrored[width - 1 - c];
+                    let right = at(x0) + t * (at(x1) - at(x0));
+                    (*d - right).abs() <= self.threshold
+                };
+                if !confirmed {
+                    *d = f32::INFINITY;
+                }
+            }
+        }
+    }
+}
+
+/// `image` mirrored left to right into `out` (resized to fit, so a buffer
+/// kept for one size never reallocates).
+pub(crate) fn mirror_into(image: &Image, out: &mut Vec<u8>) {
+    out.resize(image.rgb.len(), 0);
+    let row = image.width * 3;
+    for (src, dst) in image.rgb.chunks_exact(row).zip(out.chunks_exact_mut(row)) {
+        for (s, d) in src.chunks_exact(3).zip(dst.chunks_exact_mut(3).rev()) {
+            d.copy_from_slice(s);
+        }
+    }
 }
 
 /// Whether and how a frame hands its intermediate tensors to a probe.

@@ -91,9 +91,10 @@ fn encode_err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::ImageEncode { path: path.to_path_buf(), reason: e.to_string() }
 }
 
-/// KITTI's 16-bit disparity value: `u16(max(1, min(255, d) · 256))` (0 would mean "invalid").
+/// KITTI's 16-bit disparity value: `u16(max(1, min(255, d) · 256))`, and 0 ("invalid") for a non-finite `d`.
 pub fn kitti_value(d: f32) -> u16 {
-    (d.min(255.0) * 256.0).max(1.0) as u16
+    // KITTI's 0 is "no estimate": an invalid (non-finite) pixel, e.g. one the left–right check rejected.
+    if d.is_finite() { (d.min(255.0) * 256.0).max(1.0) as u16 } else { 0 }
 }
 
 /// Writes a disparity map as a KITTI 16-bit grayscale PNG (model.md §9).
@@ -260,7 +261,7 @@ pub fn kitti_color(value: f32, max: f32) -> [u8; 3] {
 /// own maximum when `None`, as the devkit does). Invalid (NaN) pixels are black.
 pub fn color_image(disp: &[f32], max: Option<f32>) -> Vec<u8> {
     let max = max.unwrap_or_else(|| disp.iter().copied().filter(|v| v.is_finite()).fold(0.0, f32::max));
-    disp.iter().flat_map(|&d| if d.is_nan() { [0, 0, 0] } else { kitti_color(d, max) }).collect()
+    disp.iter().flat_map(|&d| if d.is_finite() { kitti_color(d, max) } else { [0, 0, 0] }).collect()
 }
 
 /// Writes an 8-bit RGB PNG.

@@ -38,6 +38,6 @@ mod workspace;
 pub use engine::{Backend, Engine, EngineOptions};
 pub use error::{Error, ErrorKind, Result, WEIGHTS_SHA256, WEIGHTS_URL};
 pub use fdscs_kernels::table::{KernelSet, Precision};
-pub use frame::{Image, MIN_SIDE, Outputs, Probe, Probing, StageTime, validate_pair};
+pub use frame::{Image, LrCheck, MIN_SIDE, Outputs, Probe, Probing, StageTime, validate_pair};
 pub use layers::{LAYERS, LayerSpec};
 pub use model::{Model, default_weights_path, locate_weights};

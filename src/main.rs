@@ -37,7 +37,8 @@ mod args;
 mod report;
 
 use args::{
-    BackendArg, BenchArgs, Cli, Command, DemoArgs, EngineArgs, EvalArgs, FetchArgs, KernelsArg, PrecisionArg, RunArgs,
+    BackendArg, BenchArgs, Cli, Command, DemoArgs, EngineArgs, EvalArgs, FetchArgs, KernelsArg, OutputArgs,
+    PrecisionArg, RunArgs,
 };
 
 fn main() -> ExitCode {
@@ -93,7 +94,13 @@ fn clap_exit(e: clap::Error) -> ExitCode {
     }
     let text = e.render().to_string();
     let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
-    let first = lines.next().unwrap_or("bad arguments").trim_start_matches("error: ").to_string();
+    let mut first = lines.next().unwrap_or("bad arguments").trim_start_matches("error: ").to_string();
+    if first.ends_with(':') {
+        // "the following required arguments were not provided:" lists them on the next lines.
+        let named: Vec<&str> =
+            lines.take_while(|l| !l.starts_with("Usage:")).filter(|l| l.starts_with(['-', '<'])).collect();
+        first = format!("{} {}", first, named.join(", "));
+    }
     // clap's hints (the possible values, a similar flag) sit on later lines: keep them on this one.
     let hints: String = text
         .lines()
@@ -216,7 +223,7 @@ fn run(args: RunArgs) -> Result<()> {
     let mut engine = engine(&args.engine, KernelsArg::Simd)?;
     let (l, r) = load_pair(&left, &right, engine.max_pixels())?;
     let camera = camera(&args, l.width, l.height)?;
-    let disp = engine.infer(&l.view(), &r.view())?;
+    let disp = infer(&mut engine, &args.outputs, &l, &r)?;
     write_kitti_png(&out, &disp, l.width, l.height)?;
     if let Some(p) = &args.pfm {
         write_pfm(p, &disp, l.width, l.height)?;
@@ -225,6 +232,19 @@ fn run(args: RunArgs) -> Result<()> {
         write_rgb_png(p, &color_image(&disp, None), l.width, l.height)?;
     }
     write_depth_outputs(&args, camera.as_ref(), &disp, &l)
+}
+
+/// The disparity of a pair with the outputs asked for (`--lr-check`).
+fn infer(
+    engine: &mut Engine,
+    outputs: &OutputArgs,
+    l: &fdscs::io::RgbImage,
+    r: &fdscs::io::RgbImage,
+) -> Result<Vec<f32>> {
+    let mut disp = vec![0.0; l.width * l.height];
+    let lr_check = outputs.lr_check();
+    engine.run(&l.view(), &r.view(), fdscs::Outputs { lr_check, ..fdscs::Outputs::disparity(&mut disp) })?;
+    Ok(disp)
 }
 
 /// The camera for `--depth` / `--ply`: `--calib FILE` (KITTI) or `--focal PX --baseline M`.
@@ -328,7 +348,7 @@ fn run_batch(args: &RunArgs) -> Result<()> {
             let named: Vec<(&str, &Path)> = outs.iter().map(|p| ("output", p.as_path())).collect();
             fdscs::files::check_distinct(&[("left image", left), ("right image", &right)], &named)?;
             let (l, r) = load_pair(left, &right, engine.max_pixels())?;
-            let disp = engine.infer(&l.view(), &r.view())?;
+            let disp = infer(&mut engine, &args.outputs, &l, &r)?;
             write_kitti_png(&outs[0], &disp, l.width, l.height)?;
             write_pfm(&outs[1], &disp, l.width, l.height)?;
             write_rgb_png(&outs[2], &color_image(&disp, None), l.width, l.height)
@@ -489,15 +509,16 @@ fn bench(args: BenchArgs) -> Result<()> {
         _ => unreachable!("checked above"),
     };
     let mut out = vec![0.0; l.width * l.height];
+    let lr_check = args.outputs.lr_check();
     for _ in 0..2 {
-        engine.infer_into(&l.view(), &r.view(), &mut out)?;
+        engine.run(&l.view(), &r.view(), fdscs::Outputs { lr_check, ..fdscs::Outputs::disparity(&mut out) })?;
     }
     let mut frames = Vec::with_capacity(runs);
     // Per stage name (a name may occur several times a frame): summed time of each run.
     let mut stages: Vec<(&'static str, u64, Vec<f64>)> = Vec::new();
     for _ in 0..runs {
         let start = Instant::now();
-        engine.infer_into(&l.view(), &r.view(), &mut out)?;
+        engine.run(&l.view(), &r.view(), fdscs::Outputs { lr_check, ..fdscs::Outputs::disparity(&mut out) })?;
         frames.push(start.elapsed().as_secs_f64() * 1e3);
         let mut this_run: Vec<(&'static str, u64, f64)> = Vec::new();
         for s in engine.last_profile() {

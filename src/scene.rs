@@ -126,3 +126,31 @@ pub fn epe_and_bad3(estimate: &[f32], truth: &[f32], width: usize) -> (f64, f64)
     }
     (sum / count.max(1) as f64, 100.0 * bad as f64 / count.max(1) as f64)
 }
+
+/// Which left pixels of the scene `layers` renders have no match in the right
+/// image: the surface they show is hidden there by a nearer one, or its match
+/// `x − d` falls outside the image.
+pub fn occluded_in_right(width: usize, height: usize, layers: &[Layer]) -> Vec<bool> {
+    let mut depth_l = vec![-1i64; width * height];
+    let mut depth_r = vec![-1i64; width * height];
+    for layer in layers {
+        let d = layer.disparity as i64;
+        for y in layer.y0..layer.y1.min(height) {
+            for u in layer.x0..layer.x1.min(width) {
+                let i = y * width + u;
+                depth_l[i] = depth_l[i].max(d);
+                if let Some(xr) = u.checked_sub(layer.disparity) {
+                    let j = y * width + xr;
+                    depth_r[j] = depth_r[j].max(d);
+                }
+            }
+        }
+    }
+    (0..width * height)
+        .map(|i| {
+            let d = depth_l[i];
+            let x = i % width;
+            d < 0 || (x as i64) < d || depth_r[i - d as usize] != d
+        })
+        .collect()
+}

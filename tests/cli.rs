@@ -180,6 +180,9 @@ fn numbers_out_of_range_are_one_line_errors() {
         (&["run", "a", "b", "-o", "c", "--max-depth", "0"], "expects metres in (0, 1000000]"),
         (&["run", "a", "b", "-o", "c", "--precision", "half"], "invalid value 'half' for '--precision"),
         (&["eval", "d", "--backend", "tpu"], "invalid value 'tpu' for '--backend"),
+        (&["run", "a", "b", "-o", "c", "--lr-check", "--lr-threshold", "0"], "expects pixels in (0, 10000]"),
+        (&["bench", "--synthetic", "64x48", "--lr-check", "--lr-threshold", "-1"], "expects pixels in (0, 10000]"),
+        (&["run", "a", "b", "-o", "c", "--lr-threshold", "2"], "not provided: --lr-check"),
     ];
     for (words, needle) in cases {
         let o = fdscs().args(*words).output().unwrap();
@@ -358,4 +361,56 @@ fn a_failing_stdout_is_a_one_line_error() {
     };
     let o = fdscs().arg("--version").stdout(full).output().unwrap();
     assert_fails_with(&o, "cannot write to standard output");
+}
+
+#[test]
+fn the_lr_check_writes_invalid_pixels_as_0_inf_no_depth_and_no_point() {
+    // The demo's scene at its KITTI size, where the check finds the occluded strips.
+    let (width, height) = (1242, 375);
+    let scene = fdscs::scene::render(width, height, &fdscs::scene::demo_layers(width, height));
+    let dir = temp_dir("lr-check");
+    let (left, right) = (dir.join("l.png"), dir.join("r.png"));
+    fdscs::io::write_rgb_png(&left, &scene.left, width, height).unwrap();
+    fdscs::io::write_rgb_png(&right, &scene.right, width, height).unwrap();
+    let (png, pfm, depth, ply) = (dir.join("d.png"), dir.join("d.pfm"), dir.join("z.png"), dir.join("p.ply"));
+    let extra = [
+        "--lr-check",
+        "--lr-threshold",
+        "1.5",
+        "--pfm",
+        pfm.to_str().unwrap(),
+        "--depth",
+        depth.to_str().unwrap(),
+        "--ply",
+        ply.to_str().unwrap(),
+        "--ply-ascii",
+        "--focal",
+        "700",
+        "--baseline",
+        "0.5",
+        "--max-depth",
+        "1000",
+    ];
+    let Some(o) = run(&left, &right, &png, &extra) else { return };
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (disp, _, _) = fdscs::io::read_pfm(&pfm).unwrap();
+    // The library's checked map, bit for bit.
+    let mut engine = fdscs::Engine::new(model().unwrap()).unwrap();
+    let mut expected = vec![0.0; width * height];
+    let view = |rgb| fdscs::Image { width, height, rgb };
+    let check = Some(fdscs::LrCheck { threshold: 1.5 });
+    let outputs = fdscs::Outputs { lr_check: check, ..fdscs::Outputs::disparity(&mut expected) };
+    engine.run(&view(&scene.left), &view(&scene.right), outputs).unwrap();
+    assert!(disp.iter().zip(&expected).all(|(a, b)| a.to_bits() == b.to_bits()), "CLI and library differ");
+    let invalid = disp.iter().filter(|d| **d == f32::INFINITY).count();
+    assert!(invalid > width * height / 50, "the occluded strips are invalid ({invalid} px)");
+    let kitti = image::open(&png).unwrap().to_luma16();
+    let z = image::open(&depth).unwrap().to_luma16();
+    for ((k, zz), d) in kitti.pixels().zip(z.pixels()).zip(&disp) {
+        assert_eq!(k.0[0] == 0, d.is_infinite(), "KITTI 0 exactly where invalid");
+        assert_eq!(zz.0[0] == 0, d.is_infinite() || *d <= 0.0, "no depth where invalid");
+    }
+    let text = std::fs::read_to_string(&ply).unwrap();
+    let vertices: usize = text.lines().find_map(|l| l.strip_prefix("element vertex ")).unwrap().trim().parse().unwrap();
+    assert_eq!(vertices, disp.iter().filter(|d| d.is_finite() && **d > 0.0).count(), "a point for every valid pixel");
 }

@@ -303,6 +303,14 @@ fn gpu_backend_through_the_engine_and_cli_reproduces_the_cpu_on_a_real_pair() {
     assert_gpu_close("tsukuba gpu vs cpu", &gpu, &cpu);
     // Its profile counts the frame's multiply-accumulates at this size.
     assert_eq!(engine.last_profile().iter().map(|s| s.macs).sum::<u64>(), fdscs::layers::frame_macs(l.height, l.width));
+    // The left-right check runs on the GPU backend too (its two passes there).
+    let mut checked = vec![0.0; gpu.len()];
+    let outputs =
+        fdscs::Outputs { lr_check: Some(fdscs::LrCheck { threshold: 1.0 }), ..fdscs::Outputs::disparity(&mut checked) };
+    engine.run(&l.view(), &r.view(), outputs).unwrap();
+    let invalid = checked.iter().filter(|d| d.is_infinite()).count();
+    assert!(invalid > 0 && invalid < gpu.len() / 2, "{invalid} of {} pixels invalid", gpu.len());
+    assert!(checked.iter().zip(&gpu).all(|(c, g)| c.is_infinite() || c.to_bits() == g.to_bits()));
     // Probes are the CPU pipeline's: a typed error here, not a silent skip.
     let mut out = vec![0.0; gpu.len()];
     let e = engine.infer_probed(&l.view(), &r.view(), &mut out, &mut |_, _| {}).unwrap_err();

@@ -65,5 +65,18 @@ fn the_second_frame_allocates_nothing() {
         COUNTING.store(false, Ordering::SeqCst);
         assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0, "{precision:?}: allocations in steady-state frames");
         assert_eq!(first, out, "{precision:?}: the same frame twice gives the same result");
+        // With the left-right check: its second pass keeps its buffers too.
+        let lr_check = Some(fdscs::LrCheck { threshold: 1.0 });
+        let mut frame = |out: &mut [f32]| {
+            engine.run(&l.view(), &r.view(), fdscs::Outputs { lr_check, ..fdscs::Outputs::disparity(out) }).unwrap()
+        };
+        frame(&mut out);
+        ALLOCATIONS.store(0, Ordering::SeqCst);
+        COUNTING.store(true, Ordering::SeqCst);
+        for _ in 0..3 {
+            frame(&mut out);
+        }
+        COUNTING.store(false, Ordering::SeqCst);
+        assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0, "{precision:?}: allocations in steady-state checked frames");
     }
 }

@@ -108,6 +108,12 @@ pub struct fdscs_outputs {
     pub disparity_stride: usize,
     /// Floats writable at `disparity`: at least `stride × (height − 1) + width`.
     pub disparity_size: usize,
+    /// Nonzero: the left–right check. A second pass on the mirrored, swapped
+    /// pair; pixels whose two views disagree by more than `lr_threshold` (or
+    /// whose match is outside the image) are written as +INFINITY.
+    pub lr_check: u32,
+    /// Largest disagreement kept, pixels; 0 means the default, 1.
+    pub lr_threshold: f32,
 }
 
 /// An engine: the loaded model, its buffers and threads.
@@ -257,6 +263,8 @@ const DEFAULT_OUTPUTS: fdscs_outputs = fdscs_outputs {
     disparity: std::ptr::null_mut(),
     disparity_stride: 0,
     disparity_size: 0,
+    lr_check: 0,
+    lr_threshold: 0.0,
 };
 
 /// The library's version, e.g. "0.1.0" (a static string).
@@ -575,11 +583,18 @@ pub unsafe extern "C" fn fdscs_engine_infer(
             // SAFETY: non-NULL; the caller states `disparity_size` writable floats,
             // checked to cover every row written; the engine does not alias them.
             let out = unsafe { std::slice::from_raw_parts_mut(outputs.disparity, outputs.disparity_size) };
+            let lr_check = (outputs.lr_check != 0).then(|| {
+                let threshold = if outputs.lr_threshold == 0.0 { 1.0 } else { outputs.lr_threshold };
+                engine::LrCheck { threshold }
+            });
+            let mut infer = |disparity: &mut [f32]| {
+                engine.run(&li, &ri, engine::Outputs { lr_check, ..engine::Outputs::disparity(disparity) })
+            };
             if stride == w {
-                return engine.infer_into(&li, &ri, &mut out[..w * h]).map_err(engine_failure);
+                return infer(&mut out[..w * h]).map_err(engine_failure);
             }
             disp_buf.resize(w * h, 0.0);
-            engine.infer_into(&li, &ri, disp_buf).map_err(engine_failure)?;
+            infer(disp_buf).map_err(engine_failure)?;
             for (y, row) in disp_buf.chunks_exact(w).enumerate() {
                 out[y * stride..y * stride + w].copy_from_slice(row);
             }

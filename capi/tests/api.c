@@ -12,6 +12,7 @@
 #include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <math.h>
 #include <string.h>
 #include <time.h>
 
@@ -173,6 +174,25 @@ int main(int argc, char **argv) {
     }
     CHECK(same, "strided result differs from the packed one");
     CHECK(untouched, "the padding between output rows was written");
+
+    /* The left-right check: +INFINITY where the views disagree, the plain values elsewhere. */
+    float *checked = malloc(pixels * sizeof *checked);
+    fdscs_outputs oc = o;
+    oc.disparity = checked;
+    oc.lr_check = 1;
+    EXPECT(fdscs_engine_infer(engine, &l, &r, &oc), FDSCS_OK, "");
+    size_t invalid = 0;
+    int kept = 1;
+    for (size_t i = 0; i < pixels; i++) {
+        if (isinf(checked[i]) && checked[i] > 0) invalid++;
+        else kept &= memcmp(&checked[i], &ref[i], sizeof(float)) == 0;
+    }
+    /* A small pair: many pixels fail the check, some pass. */
+    CHECK(invalid > 0 && invalid < pixels, "lr-check: %zu of %zu pixels invalid", invalid, pixels);
+    CHECK(kept, "lr-check changed a valid pixel");
+    oc.lr_threshold = -1.0f;
+    EXPECT(fdscs_engine_infer(engine, &l, &r, &oc), FDSCS_ERR_INVALID_ARGUMENT, "threshold");
+    free(checked);
 
     /* Bad buffers and arguments. */
     EXPECT(fdscs_engine_infer(engine, NULL, &r, &o), FDSCS_ERR_NULL, "NULL");

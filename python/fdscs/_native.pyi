@@ -33,11 +33,16 @@ class Engine:
         left: npt.NDArray[np.uint8],
         right: npt.NDArray[np.uint8],
         out: Optional[npt.NDArray[np.float32]] = None,
+        lr_check: Optional[float] = None,
     ) -> npt.NDArray[np.float32]:
         """Disparity of a rectified pair: two H×W×3 uint8 RGB arrays (any
         strides; C-contiguous ones are read without a copy) in, an H×W float32
         array of left-image pixels out. ``out``, if given, is a C-contiguous
         H×W float32 array written in place and returned (no allocation).
+        ``lr_check``, a threshold in pixels, runs the left-right check (a
+        second pass on the mirrored, swapped pair): pixels whose two views
+        disagree by more than it, or whose match is outside the image, are
+        ``inf``.
 
         Raises ``InvalidInputError`` (a ``ValueError``) for a wrong dtype or
         shape, mismatched sizes, a side under 32 px or more pixels than

@@ -6,7 +6,7 @@
 //! is released while the network runs, so engines in different Python threads
 //! run at once. Errors are the package's exception classes (`fdscs.errors`).
 
-use fdscs::{Engine as RustEngine, EngineOptions, Error, ErrorKind, Image, Model, Precision};
+use fdscs::{Engine as RustEngine, EngineOptions, Error, ErrorKind, Image, LrCheck, Model, Outputs, Precision};
 use numpy::{IntoPyArray, PyArray2, PyArray3, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -149,14 +149,18 @@ impl PyEngine {
     /// Disparity of a rectified pair: two H×W×3 uint8 RGB arrays (any strides)
     /// in, an H×W float32 array of left-image pixels out. `out`, if given, is a
     /// C-contiguous H×W float32 array written in place (and returned).
-    #[pyo3(signature = (left, right, out=None))]
+    /// `lr_check`, a threshold in pixels, runs the left–right check: pixels
+    /// whose two views disagree by more than it are `inf`.
+    #[pyo3(signature = (left, right, out=None, lr_check=None))]
     fn infer<'py>(
         &self,
         py: Python<'py>,
         left: &Bound<'py, PyAny>,
         right: &Bound<'py, PyAny>,
         out: Option<&Bound<'py, PyAny>>,
+        lr_check: Option<f32>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let lr_check = lr_check.map(|threshold| LrCheck { threshold });
         let (l, r) = (rgb_array(py, left, "left")?, rgb_array(py, right, "right")?);
         let (ls, rs) = (l.shape(), r.shape());
         if ls != rs {
@@ -192,12 +196,15 @@ impl PyEngine {
             Some(arr) => {
                 let mut rw = arr.try_readwrite().map_err(|e| invalid(py, format!("out: {e}")))?;
                 let dst = rw.as_slice_mut().map_err(|e| invalid(py, format!("out: {e}")))?;
-                guarded(py, py.detach(|| catch_unwind(AssertUnwindSafe(|| engine.infer_into(&li, &ri, dst)))))?;
+                let outputs = Outputs { lr_check, ..Outputs::disparity(dst) };
+                guarded(py, py.detach(|| catch_unwind(AssertUnwindSafe(|| engine.run(&li, &ri, outputs)))))?;
                 drop(rw);
                 Ok(arr)
             }
             None => {
-                let disp = guarded(py, py.detach(|| catch_unwind(AssertUnwindSafe(|| engine.infer(&li, &ri)))))?;
+                let mut disp = vec![0.0f32; w * h];
+                let outputs = Outputs { lr_check, ..Outputs::disparity(&mut disp) };
+                guarded(py, py.detach(|| catch_unwind(AssertUnwindSafe(|| engine.run(&li, &ri, outputs)))))?;
                 disp.into_pyarray(py).reshape([h, w])
             }
         }

@@ -134,6 +134,23 @@ def test_out_is_written_in_place(engine):
             engine.infer(left, right, out=bad)
 
 
+def test_the_lr_check_is_the_cli_s(engine, cli, weights):
+    name = "kitti2015/000000"
+    left, right = pair(name)
+    checked = engine.infer(left, right, lr_check=1.5)
+    ref, _ = run_cli(cli, weights, name, "--lr-check", "--lr-threshold", "1.5")
+    assert np.array_equal(checked.view(np.uint32), ref.view(np.uint32)), "differs from fdscs run --lr-check"
+    invalid = np.isposinf(checked)
+    assert 0 < invalid.sum() < checked.size // 4
+    plain = engine.infer(left, right)
+    assert np.array_equal(checked[~invalid].view(np.uint32), plain[~invalid].view(np.uint32))
+    out = np.zeros_like(plain)
+    assert engine.infer(left, right, out=out, lr_check=1.5) is out and np.array_equal(out, checked)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="threshold"):
+            engine.infer(left, right, lr_check=bad)
+
+
 def test_bad_arrays_are_value_errors(engine):
     left, right = pair("middlebury2001/tsukuba")
     bad = [

@@ -87,6 +87,23 @@ pub struct EngineArgs {
     pub precision: PrecisionArg,
 }
 
+/// Outputs beyond the plain disparity (`run` and `bench`).
+#[derive(Args, Debug)]
+pub struct OutputArgs {
+    /// Left-right check: a second pass on the mirrored, swapped pair; pixels whose two views disagree become invalid (0 in the PNG, +inf in the PFM, no depth, no point)
+    #[arg(long)]
+    pub lr_check: bool,
+    /// Largest left-right disagreement kept, pixels (needs --lr-check; default 1)
+    #[arg(long, value_name = "PX", requires = "lr_check", allow_negative_numbers = true, value_parser = threshold_px)]
+    pub lr_threshold: Option<f64>,
+}
+
+impl OutputArgs {
+    pub fn lr_check(&self) -> Option<fdscs::LrCheck> {
+        self.lr_check.then(|| fdscs::LrCheck { threshold: self.lr_threshold.unwrap_or(1.0) as f32 })
+    }
+}
+
 #[derive(Args, Debug)]
 pub struct RunArgs {
     /// Left image (PNG or JPEG)
@@ -136,6 +153,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub skip_existing: bool,
     #[command(flatten)]
+    pub outputs: OutputArgs,
+    #[command(flatten)]
     pub engine: EngineArgs,
 }
 
@@ -174,6 +193,8 @@ pub struct BenchArgs {
     #[arg(long, value_enum, default_value = "simd")]
     pub kernels: KernelsArg,
     #[command(flatten)]
+    pub outputs: OutputArgs,
+    #[command(flatten)]
     pub engine: EngineArgs,
 }
 
@@ -211,6 +232,10 @@ fn number_in(s: &str, lo: f64, hi: f64, unit: &str) -> Result<f64, String> {
 
 fn positive_metres(s: &str) -> Result<f64, String> {
     number_in(s, 0.0, 1e6, "metres")
+}
+
+fn threshold_px(s: &str) -> Result<f64, String> {
+    number_in(s, 0.0, 1e4, "pixels")
 }
 
 fn focal_px(s: &str) -> Result<f64, String> {
