@@ -25,6 +25,9 @@ pub(crate) trait Executor: Send {
     fn gpu_adapter(&self) -> Option<&str> {
         None
     }
+
+    /// The kernel tier that runs ("fp32", "amx", "gpu", …).
+    fn tier(&self) -> &'static str;
 }
 
 /// The CPU backend: one kernel-table entry, a thread pool, and the workspace
@@ -48,6 +51,10 @@ impl CpuBackend {
 }
 
 impl Executor for CpuBackend {
+    fn tier(&self) -> &'static str {
+        self.kernels.tier
+    }
+
     fn run(
         &mut self,
         model: &Model,

@@ -184,6 +184,29 @@ impl Engine {
         self.precision
     }
 
+    /// What a `width × height` map from this engine means (ROS
+    /// `DisparityImage` fields; no camera, scale 1), `lr_checked` when it ran
+    /// with the left–right check.
+    pub fn disparity_info(&self, width: usize, height: usize, lr_checked: bool) -> crate::info::DisparityInfo {
+        crate::info::DisparityInfo {
+            width,
+            height,
+            focal_px: None,
+            baseline_m: None,
+            min_disparity: 0.0,
+            max_disparity: 256.0,
+            delta_d_png: 1.0 / 256.0,
+            valid_window: [0, 0, width, height],
+            lr_checked,
+            precision: match self.precision {
+                Precision::Exact => "exact",
+                Precision::Fast => "fast",
+            },
+            tier: self.backend.tier(),
+            scale: 1.0,
+        }
+    }
+
     /// Why the engine runs differently from what its options asked, if it does.
     pub fn notice(&self) -> Option<&str> {
         self.notice.as_deref()

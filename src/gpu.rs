@@ -538,4 +538,8 @@ impl crate::backend::Executor for GpuEngine {
     fn gpu_adapter(&self) -> Option<&str> {
         Some(self.adapter_name())
     }
+
+    fn tier(&self) -> &'static str {
+        "gpu"
+    }
 }

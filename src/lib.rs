@@ -26,6 +26,7 @@ pub mod files;
 pub mod frame;
 #[cfg(feature = "wgpu")]
 pub mod gpu;
+pub mod info;
 pub mod io;
 pub mod layers;
 pub mod model;
@@ -39,5 +40,6 @@ pub use engine::{Backend, Engine, EngineOptions};
 pub use error::{Error, ErrorKind, Result, WEIGHTS_SHA256, WEIGHTS_URL};
 pub use fdscs_kernels::table::{KernelSet, Precision};
 pub use frame::{Image, LrCheck, MIN_SIDE, Outputs, Probe, Probing, StageTime, validate_pair};
+pub use info::DisparityInfo;
 pub use layers::{LAYERS, LayerSpec};
 pub use model::{Model, default_weights_path, locate_weights};

@@ -204,6 +204,7 @@ fn run(args: RunArgs) -> Result<()> {
         ("--color", args.color.clone()),
         ("--depth", args.depth.clone()),
         ("--ply", args.ply.clone()),
+        ("--meta", args.meta.clone()),
     ]
     .into_iter()
     .filter_map(|(k, p)| p.map(|p| (k, p)))
@@ -230,6 +231,13 @@ fn run(args: RunArgs) -> Result<()> {
     }
     if let Some(p) = &args.color {
         write_rgb_png(p, &color_image(&disp, None), l.width, l.height)?;
+    }
+    if let Some(p) = &args.meta {
+        let mut info = engine.disparity_info(l.width, l.height, args.outputs.lr_check);
+        if let Some(c) = &camera {
+            info = info.with_camera(c);
+        }
+        fdscs::files::write_atomic(p, format!("{}\n", info.to_json()).as_bytes())?;
     }
     write_depth_outputs(&args, camera.as_ref(), &disp, &l)
 }
@@ -303,6 +311,9 @@ fn run_batch(args: &RunArgs) -> Result<()> {
     };
     let (left_dir, right_dir, out_dir) =
         (need(&args.left_dir, "--left-dir")?, need(&args.right_dir, "--right-dir")?, need(&args.out_dir, "--out-dir")?);
+    if args.meta.is_some() {
+        return Err(Error::InvalidArgument("--meta names one file: batch runs do not write metadata yet".into()));
+    }
     if !out_dir.is_dir() {
         return Err(Error::ImageEncode { path: out_dir, reason: "output folder does not exist".into() });
     }

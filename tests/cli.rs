@@ -414,3 +414,39 @@ fn the_lr_check_writes_invalid_pixels_as_0_inf_no_depth_and_no_point() {
     let vertices: usize = text.lines().find_map(|l| l.strip_prefix("element vertex ")).unwrap().trim().parse().unwrap();
     assert_eq!(vertices, disp.iter().filter(|d| d.is_finite() && **d > 0.0).count(), "a point for every valid pixel");
 }
+
+#[test]
+fn meta_describes_the_map_as_ros_disparity_image_does() {
+    let (width, height) = (320, 96);
+    let layers = fdscs::scene::demo_layers(width, height);
+    let scene = fdscs::scene::render(width, height, &layers);
+    let dir = temp_dir("meta");
+    let (left, right, png, meta) = (dir.join("l.png"), dir.join("r.png"), dir.join("d.png"), dir.join("m.json"));
+    fdscs::io::write_rgb_png(&left, &scene.left, width, height).unwrap();
+    fdscs::io::write_rgb_png(&right, &scene.right, width, height).unwrap();
+    let extra = ["--meta", meta.to_str().unwrap(), "--focal", "400", "--baseline", "0.12"];
+    let Some(o) = run(&left, &right, &png, &extra) else { return };
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&meta).unwrap();
+    let field = |name: &str| -> String {
+        let at = text.find(&format!("\"{name}\":")).unwrap_or_else(|| panic!("{name} in {text}")) + name.len() + 3;
+        text[at..].split([',', '}']).next().unwrap().trim_matches('"').to_string()
+    };
+    assert_eq!((field("width"), field("height")), ("320".into(), "96".into()));
+    assert_eq!((field("f"), field("T")), ("400".into(), "0.12".into()));
+    assert_eq!(field("delta_d").parse::<f64>().unwrap(), 1.0 / 256.0);
+    assert_eq!(field("min_disparity"), "0");
+    // The scene's largest disparity is in range, and so is every estimate of the PNG.
+    let max: f64 = field("max_disparity").parse().unwrap();
+    assert!(layers.iter().all(|l| (l.disparity as f64) < max), "{max}");
+    let kitti = image::open(&png).unwrap().to_luma16();
+    assert!(kitti.pixels().all(|p| f64::from(p.0[0]) / 256.0 <= max));
+    assert_eq!((field("lr_checked"), field("precision"), field("scale")), ("false".into(), "exact".into(), "1".into()));
+    assert!(["fp32", "amx"].contains(&field("tier").as_str()), "{text}");
+    // A batch does not write metadata yet, and says so.
+    let o = fdscs()
+        .args(["run", "--left-dir", "a", "--right-dir", "b", "--out-dir", "c", "--meta", "m.json"])
+        .output()
+        .unwrap();
+    assert_fails_with(&o, "batch runs do not write metadata yet");
+}

@@ -125,6 +125,9 @@ pub struct RunArgs {
     /// Coloured point cloud of valid pixels
     #[arg(long, value_name = "OUT.ply")]
     pub ply: Option<PathBuf>,
+    /// What the map means, as JSON: ROS DisparityImage's f, T, min/max_disparity, delta_d, valid_window, and what ran
+    #[arg(long, value_name = "OUT.json")]
+    pub meta: Option<PathBuf>,
     /// Write the PLY as text instead of binary little endian
     #[arg(long)]
     pub ply_ascii: bool,

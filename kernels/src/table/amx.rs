@@ -41,6 +41,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
     let exact = super::fp32::kernels(set);
     match set {
         KernelSet::Simd => Kernels {
+            tier: "amx",
             signature: crate::signature::SignatureKernels {
                 tile: signature_tile_int8_bf16,
                 int8: Some((int8::raw_costs, int8::enc0_int8_staged, tiles::conv1x1_bf16_staged)),
@@ -67,6 +68,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
             ..exact
         },
         KernelSet::Reference => Kernels {
+            tier: "amx-emulated",
             signature: crate::signature::SignatureKernels {
                 tile: signature_tile_int8_bf16,
                 int8: Some((

@@ -34,6 +34,7 @@ fn prepare_reference(_: &mut ConvWeights, _: LayerRole) {}
 pub fn kernels(set: KernelSet) -> Kernels {
     match set {
         KernelSet::Simd => Kernels {
+            tier: "fp32",
             half_res_yuv: preprocess::half_res_yuv,
             census: census::census,
             signature: SignatureKernels {
@@ -57,6 +58,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
             tuning: TUNING,
         },
         KernelSet::Reference => Kernels {
+            tier: "fp32-reference",
             half_res_yuv: preprocess::half_res_yuv_reference,
             census: census_reference,
             signature: SignatureKernels {

@@ -42,6 +42,8 @@ pub enum Precision {
 /// The kernels of one [`KernelSet`] at one [`Precision`], as function pointers.
 #[derive(Clone, Copy)]
 pub struct Kernels {
+    /// The tier's name, as reports show it: "fp32", "amx", or a reference entry's.
+    pub tier: &'static str,
     pub half_res_yuv: fn(&[u8], usize, usize, &mut [f32], &mut [f32]),
     pub census: fn(&[f32], usize, usize, &mut [u32], &mut [f32]),
     /// The fused cost → enc0…enc3 stage, tile by tile.
