@@ -100,6 +100,11 @@ typedef struct {
   uint32_t lr_check;
   // Largest disagreement kept, pixels; 0 means the default, 1.
   float lr_threshold;
+  // The scene's largest disparity, pixels; beyond 256 the pair is
+  // downscaled by the smallest integer factor that fits it and the map
+  // scaled back. 0: as is.
+  float max_disparity;
+  uint32_t reserved2;
 } fdscs_outputs;
 
 // A borrowed 8-bit RGB image: rows top to bottom, `R G B` interleaved,

@@ -6,6 +6,7 @@ use crate::error::{Error, Result};
 use crate::frame::{DEFAULT_MAX_PIXELS, Image, MIN_SIDE, ProbeFn, StageTime, mirror_into, validate_pair};
 use crate::frame::{Outputs, Probing};
 use crate::model::Model;
+use crate::scale;
 use fdscs_kernels::table::{KernelSet, Kernels, Precision};
 use std::time::Instant;
 
@@ -55,6 +56,15 @@ pub struct Engine {
     profile: Vec<StageTime>,
     /// The left–right check's second pass, kept for the last image size.
     lr: LrBuffers,
+    /// The downscaled pair and map of a deep scene (`Outputs::max_disparity`).
+    scaled: ScaledBuffers,
+}
+
+#[derive(Default)]
+struct ScaledBuffers {
+    left: Vec<u8>,
+    right: Vec<u8>,
+    disparity: Vec<f32>,
 }
 
 /// The mirrored, swapped pair, the right view's disparity and that pass's profile.
@@ -172,6 +182,7 @@ impl Engine {
             max_pixels: options.max_pixels,
             profile: Vec::with_capacity(64),
             lr: LrBuffers { profile: Vec::with_capacity(64), ..LrBuffers::default() },
+            scaled: ScaledBuffers::default(),
         })
     }
 
@@ -185,16 +196,23 @@ impl Engine {
     }
 
     /// What a `width × height` map from this engine means (ROS
-    /// `DisparityImage` fields; no camera, scale 1), `lr_checked` when it ran
-    /// with the left–right check.
-    pub fn disparity_info(&self, width: usize, height: usize, lr_checked: bool) -> crate::info::DisparityInfo {
+    /// `DisparityImage` fields; no camera), `lr_checked` when it ran with the
+    /// left–right check, `scale` the downscaling factor of a deep scene
+    /// (`scale::factor_for(max_disparity)`, 1 without).
+    pub fn disparity_info(
+        &self,
+        width: usize,
+        height: usize,
+        lr_checked: bool,
+        scale: usize,
+    ) -> crate::info::DisparityInfo {
         crate::info::DisparityInfo {
             width,
             height,
             focal_px: None,
             baseline_m: None,
             min_disparity: 0.0,
-            max_disparity: 256.0,
+            max_disparity: scale::NETWORK_MAX_DISPARITY * scale as f32,
             delta_d_png: 1.0 / 256.0,
             valid_window: [0, 0, width, height],
             lr_checked,
@@ -203,7 +221,7 @@ impl Engine {
                 Precision::Fast => "fast",
             },
             tier: self.backend.tier(),
-            scale: 1.0,
+            scale: scale as f64,
         }
     }
 
@@ -250,7 +268,7 @@ impl Engine {
     /// run as one band with whole-map windows (allocated for the call): the same
     /// kernels and the same arithmetic, so the result equals `infer_into`'s bit for bit.
     pub fn infer_probed(&mut self, left: &Image, right: &Image, out: &mut [f32], probe: &mut ProbeFn) -> Result<()> {
-        self.run(left, right, Outputs { disparity: out, probe: Probing::WholeMaps(probe), lr_check: None })
+        self.run(left, right, Outputs { probe: Probing::WholeMaps(probe), ..Outputs::disparity(out) })
     }
 
     /// As [`Engine::infer_into`] — the production path itself, in bands with
@@ -269,7 +287,7 @@ impl Engine {
         if self.precision != Precision::Exact {
             return Err(Error::InvalidArgument("streamed probing runs on the exact precision only".into()));
         }
-        self.run(left, right, Outputs { disparity: out, probe: Probing::Streamed(probe), lr_check: None })
+        self.run(left, right, Outputs { probe: Probing::Streamed(probe), ..Outputs::disparity(out) })
     }
 
     /// Fills the outputs a caller asks for from one pair: the one call every
@@ -285,10 +303,34 @@ impl Engine {
         if let Some(check) = &outputs.lr_check {
             check.validate()?;
         }
+        let k = outputs.max_disparity.map(scale::factor_for).transpose()?.unwrap_or(1);
         self.profile.clear();
+        if k == 1 {
+            return self.frame(left, right, outputs);
+        }
+        // Deeper than the network's range: the pair downscaled by k, the map upscaled back.
+        let (w, h) = scale::scaled_size(left.width, left.height, k)?;
+        let mut s = std::mem::take(&mut self.scaled);
+        scale::downscale_into(left, k, &mut s.left);
+        scale::downscale_into(right, k, &mut s.right);
+        s.disparity.resize(w * h, 0.0);
+        let (l, r) = (Image { width: w, height: h, rgb: &s.left }, Image { width: w, height: h, rgb: &s.right });
+        let Outputs { disparity, probe, lr_check, .. } = outputs;
+        let small = Outputs { disparity: &mut s.disparity, probe, lr_check, max_disparity: None };
+        let result = self.frame(&l, &r, small);
+        if result.is_ok() {
+            scale::upscale_into(&s.disparity, w, h, k, disparity, left.width, left.height);
+        }
+        self.scaled = s;
+        result
+    }
+
+    /// One frame at the network's scale: the pair, then the left–right check's second pass.
+    fn frame(&mut self, left: &Image, right: &Image, outputs: Outputs) -> Result<()> {
+        let pixels = left.width * left.height;
         let Engine { backend, model, profile, lr, .. } = self;
-        let Outputs { disparity, probe, lr_check } = outputs;
-        backend.run(model, left, right, Outputs { disparity: &mut *disparity, probe, lr_check: None }, profile)?;
+        let Outputs { disparity, probe, lr_check, .. } = outputs;
+        backend.run(model, left, right, Outputs { probe, ..Outputs::disparity(&mut *disparity) }, profile)?;
         if let Some(check) = lr_check {
             let start = Instant::now();
             mirror_into(right, &mut lr.left);

@@ -36,12 +36,16 @@ pub struct Outputs<'o, 'p> {
     /// The left–right check: pixels whose left and right views disagree are
     /// set to `+inf` in `disparity` (invalid). `None`: the plain map.
     pub lr_check: Option<LrCheck>,
+    /// The largest disparity the scene can have, pixels. Beyond the network's
+    /// 256 the pair is downscaled by the smallest integer factor that fits it,
+    /// and the map upscaled and scaled back (`scale.rs`). `None`: as is.
+    pub max_disparity: Option<f32>,
 }
 
 impl<'o> Outputs<'o, '_> {
     /// The disparity alone.
     pub fn disparity(disparity: &'o mut [f32]) -> Self {
-        Outputs { disparity, probe: Probing::Off, lr_check: None }
+        Outputs { disparity, probe: Probing::Off, lr_check: None, max_disparity: None }
     }
 }
 

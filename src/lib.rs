@@ -31,6 +31,7 @@ pub mod io;
 pub mod layers;
 pub mod model;
 mod pipeline;
+pub mod scale;
 pub mod scene;
 mod streaming;
 pub mod weights;

@@ -225,6 +225,12 @@ fn run(args: RunArgs) -> Result<()> {
     let (l, r) = load_pair(&left, &right, engine.max_pixels())?;
     let camera = camera(&args, l.width, l.height)?;
     let disp = infer(&mut engine, &args.outputs, &l, &r)?;
+    let beyond = disp.iter().filter(|d| d.is_finite() && **d > 255.99).count();
+    if beyond > 0 {
+        eprintln!(
+            "note: {beyond} pixels are beyond 255.99 px, the most a KITTI PNG holds; -o clamps them, --pfm keeps them"
+        );
+    }
     write_kitti_png(&out, &disp, l.width, l.height)?;
     if let Some(p) = &args.pfm {
         write_pfm(p, &disp, l.width, l.height)?;
@@ -233,7 +239,7 @@ fn run(args: RunArgs) -> Result<()> {
         write_rgb_png(p, &color_image(&disp, None), l.width, l.height)?;
     }
     if let Some(p) = &args.meta {
-        let mut info = engine.disparity_info(l.width, l.height, args.outputs.lr_check);
+        let mut info = engine.disparity_info(l.width, l.height, args.outputs.lr_check, args.outputs.scale());
         if let Some(c) = &camera {
             info = info.with_camera(c);
         }
@@ -250,8 +256,7 @@ fn infer(
     r: &fdscs::io::RgbImage,
 ) -> Result<Vec<f32>> {
     let mut disp = vec![0.0; l.width * l.height];
-    let lr_check = outputs.lr_check();
-    engine.run(&l.view(), &r.view(), fdscs::Outputs { lr_check, ..fdscs::Outputs::disparity(&mut disp) })?;
+    engine.run(&l.view(), &r.view(), outputs.outputs(&mut disp))?;
     Ok(disp)
 }
 
@@ -520,16 +525,15 @@ fn bench(args: BenchArgs) -> Result<()> {
         _ => unreachable!("checked above"),
     };
     let mut out = vec![0.0; l.width * l.height];
-    let lr_check = args.outputs.lr_check();
     for _ in 0..2 {
-        engine.run(&l.view(), &r.view(), fdscs::Outputs { lr_check, ..fdscs::Outputs::disparity(&mut out) })?;
+        engine.run(&l.view(), &r.view(), args.outputs.outputs(&mut out))?;
     }
     let mut frames = Vec::with_capacity(runs);
     // Per stage name (a name may occur several times a frame): summed time of each run.
     let mut stages: Vec<(&'static str, u64, Vec<f64>)> = Vec::new();
     for _ in 0..runs {
         let start = Instant::now();
-        engine.run(&l.view(), &r.view(), fdscs::Outputs { lr_check, ..fdscs::Outputs::disparity(&mut out) })?;
+        engine.run(&l.view(), &r.view(), args.outputs.outputs(&mut out))?;
         frames.push(start.elapsed().as_secs_f64() * 1e3);
         let mut this_run: Vec<(&'static str, u64, f64)> = Vec::new();
         for s in engine.last_profile() {

@@ -183,6 +183,7 @@ fn numbers_out_of_range_are_one_line_errors() {
         (&["run", "a", "b", "-o", "c", "--lr-check", "--lr-threshold", "0"], "expects pixels in (0, 10000]"),
         (&["bench", "--synthetic", "64x48", "--lr-check", "--lr-threshold", "-1"], "expects pixels in (0, 10000]"),
         (&["run", "a", "b", "-o", "c", "--lr-threshold", "2"], "not provided: --lr-check"),
+        (&["run", "a", "b", "-o", "c", "--max-disparity", "0"], "expects pixels in (0, 100000]"),
     ];
     for (words, needle) in cases {
         let o = fdscs().args(*words).output().unwrap();
@@ -449,4 +450,32 @@ fn meta_describes_the_map_as_ros_disparity_image_does() {
         .output()
         .unwrap();
     assert_fails_with(&o, "batch runs do not write metadata yet");
+}
+
+#[test]
+fn max_disparity_reaches_a_deep_scene_and_the_png_says_what_it_cannot_hold() {
+    let (width, height) = (1242, 375);
+    let layers: Vec<_> = fdscs::scene::demo_layers(width, height)
+        .into_iter()
+        .zip([300, 320, 345, 370, 400])
+        .map(|(l, d)| fdscs::scene::Layer { disparity: d, ..l })
+        .collect();
+    let scene = fdscs::scene::render(width, height, &layers);
+    let dir = temp_dir("deep");
+    let (left, right) = (dir.join("l.png"), dir.join("r.png"));
+    fdscs::io::write_rgb_png(&left, &scene.left, width, height).unwrap();
+    fdscs::io::write_rgb_png(&right, &scene.right, width, height).unwrap();
+    let (png, pfm, meta) = (dir.join("d.png"), dir.join("d.pfm"), dir.join("m.json"));
+    let extra = ["--max-disparity", "400", "--pfm", pfm.to_str().unwrap(), "--meta", meta.to_str().unwrap()];
+    let Some(o) = run(&left, &right, &png, &extra) else { return };
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("beyond 255.99 px") && stderr(&o).contains("--pfm"), "{}", stderr(&o));
+    let (disp, _, _) = fdscs::io::read_pfm(&pfm).unwrap();
+    let deep = disp.iter().filter(|d| **d > 280.0).count();
+    assert!(deep > width * height / 2, "most of the scene is found beyond 280 px ({deep} px)");
+    let text = std::fs::read_to_string(&meta).unwrap();
+    assert!(text.contains("\"scale\":2") && text.contains("\"max_disparity\":512"), "{text}");
+    let kitti = image::open(&png).unwrap().to_luma16();
+    // Beyond 255.99 px the PNG holds its largest value, 255 · 256.
+    assert!(kitti.pixels().all(|p| p.0[0] <= 255 * 256) && kitti.pixels().any(|p| p.0[0] == 255 * 256));
 }

@@ -5,7 +5,7 @@ mod common;
 
 use common::*;
 use fdscs::scene::{demo_layers, occluded_in_right, render};
-use fdscs::{Engine, EngineOptions, Image, LrCheck, Outputs, Probing};
+use fdscs::{Engine, EngineOptions, Image, LrCheck, Outputs};
 
 // The demo's size: the network is trained on KITTI-like frames.
 const WIDTH: usize = 1242;
@@ -18,7 +18,7 @@ fn engine() -> Option<Engine> {
 fn checked(engine: &mut Engine, left: &[u8], right: &[u8], threshold: f32) -> Vec<f32> {
     let view = |rgb| Image { width: WIDTH, height: HEIGHT, rgb };
     let mut out = vec![0.0; WIDTH * HEIGHT];
-    let outputs = Outputs { disparity: &mut out, probe: Probing::Off, lr_check: Some(LrCheck { threshold }) };
+    let outputs = Outputs { lr_check: Some(LrCheck { threshold }), ..Outputs::disparity(&mut out) };
     engine.run(&view(left), &view(right), outputs).unwrap();
     out
 }
@@ -79,8 +79,69 @@ fn a_bad_threshold_is_an_error() {
     let view = |rgb| Image { width: WIDTH, height: HEIGHT, rgb };
     for threshold in [0.0, -1.0, f32::NAN] {
         let mut out = vec![0.0; WIDTH * HEIGHT];
-        let outputs = Outputs { disparity: &mut out, probe: Probing::Off, lr_check: Some(LrCheck { threshold }) };
+        let outputs = Outputs { lr_check: Some(LrCheck { threshold }), ..Outputs::disparity(&mut out) };
         let e = engine.run(&view(&scene.left), &view(&scene.right), outputs).unwrap_err();
         assert!(e.to_string().contains("threshold"), "{e}");
     }
+}
+
+/// The demo's layout beyond the network's 256 px: the wall at 300 px, the
+/// boxes at 320 to 400 (`shrink` divides every disparity).
+fn deep_layers(width: usize, height: usize, shrink: usize) -> Vec<fdscs::scene::Layer> {
+    let disparities = [300, 320, 345, 370, 400];
+    demo_layers(width, height)
+        .into_iter()
+        .zip(disparities)
+        .map(|(l, d)| fdscs::scene::Layer { disparity: d / shrink, ..l })
+        .collect()
+}
+
+/// Mean error and the share of errors over `bad` px, over pixels whose match is in the image.
+fn errors(estimate: &[f32], truth: &[f32], width: usize, bad: f32) -> (f64, f64) {
+    let (mut sum, mut over, mut n) = (0.0, 0, 0);
+    for (i, (&e, &t)) in estimate.iter().zip(truth).enumerate() {
+        if t.is_nan() || (i % width) < t as usize {
+            continue;
+        }
+        sum += f64::from((e - t).abs());
+        over += usize::from((e - t).abs() > bad);
+        n += 1;
+    }
+    (sum / n as f64, over as f64 / n as f64)
+}
+
+#[test]
+fn max_disparity_beyond_256_gives_the_errors_of_the_scene_at_half_size() {
+    let Some(mut engine) = engine() else { return };
+    let (w, h) = (WIDTH, HEIGHT);
+    let full = render(w, h, &deep_layers(w, h, 1));
+    let half = render(w / 2, h / 2, &deep_layers(w / 2, h / 2, 2));
+    let view = |rgb, width, height| Image { width, height, rgb };
+    let at_half = engine.infer(&view(&half.left, w / 2, h / 2), &view(&half.right, w / 2, h / 2)).unwrap();
+    let plain = engine.infer(&view(&full.left, w, h), &view(&full.right, w, h)).unwrap();
+    let mut deep = vec![0.0; w * h];
+    let outputs = Outputs { max_disparity: Some(400.0), ..Outputs::disparity(&mut deep) };
+    engine.run(&view(&full.left, w, h), &view(&full.right, w, h), outputs).unwrap();
+    // Errors at full size are twice those at half size for the same matches.
+    let (epe_half, bad_half) = errors(&at_half, &half.truth, w / 2, 3.0);
+    let (epe_deep, bad_deep) = errors(&deep, &full.truth, w, 6.0);
+    let (epe_plain, _) = errors(&plain, &full.truth, w, 6.0);
+    eprintln!(
+        "half {epe_half:.2} px ({bad_half:.3}), --max-disparity {epe_deep:.2} px ({bad_deep:.3}), plain {epe_plain:.2} px"
+    );
+    assert!(epe_deep <= 1.5 * 2.0 * epe_half, "EPE {epe_deep} against 2 × {epe_half}");
+    // The half-size render is not the box-filtered full one (its texture is
+    // drawn at half size), so the shares differ more than the mean: within 0.2.
+    assert!(bad_deep <= bad_half + 0.2, "bad share {bad_deep} against {bad_half}");
+    assert!(epe_plain > 3.0 * epe_deep, "without it the network cannot reach these disparities ({epe_plain})");
+    // Within range, nothing changes.
+    let mut same = vec![0.0; w * h];
+    let outputs = Outputs { max_disparity: Some(256.0), ..Outputs::disparity(&mut same) };
+    engine.run(&view(&full.left, w, h), &view(&full.right, w, h), outputs).unwrap();
+    assert!(same.iter().zip(&plain).all(|(a, b)| a.to_bits() == b.to_bits()));
+    // A factor that leaves under 32 px a side is an error.
+    let mut out = vec![0.0; w * h];
+    let outputs = Outputs { max_disparity: Some(5000.0), ..Outputs::disparity(&mut out) };
+    let e = engine.run(&view(&full.left, w, h), &view(&full.right, w, h), outputs).unwrap_err();
+    assert!(e.to_string().contains("under 32 px"), "{e}");
 }

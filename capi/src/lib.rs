@@ -114,6 +114,11 @@ pub struct fdscs_outputs {
     pub lr_check: u32,
     /// Largest disagreement kept, pixels; 0 means the default, 1.
     pub lr_threshold: f32,
+    /// The scene's largest disparity, pixels; beyond 256 the pair is
+    /// downscaled by the smallest integer factor that fits it and the map
+    /// scaled back. 0: as is.
+    pub max_disparity: f32,
+    pub reserved2: u32,
 }
 
 /// An engine: the loaded model, its buffers and threads.
@@ -265,6 +270,8 @@ const DEFAULT_OUTPUTS: fdscs_outputs = fdscs_outputs {
     disparity_size: 0,
     lr_check: 0,
     lr_threshold: 0.0,
+    max_disparity: 0.0,
+    reserved2: 0,
 };
 
 /// The library's version, e.g. "0.1.0" (a static string).
@@ -587,8 +594,10 @@ pub unsafe extern "C" fn fdscs_engine_infer(
                 let threshold = if outputs.lr_threshold == 0.0 { 1.0 } else { outputs.lr_threshold };
                 engine::LrCheck { threshold }
             });
+            let max_disparity = (outputs.max_disparity != 0.0).then_some(outputs.max_disparity);
             let mut infer = |disparity: &mut [f32]| {
-                engine.run(&li, &ri, engine::Outputs { lr_check, ..engine::Outputs::disparity(disparity) })
+                let asked = engine::Outputs { lr_check, max_disparity, ..engine::Outputs::disparity(disparity) };
+                engine.run(&li, &ri, asked)
             };
             if stride == w {
                 return infer(&mut out[..w * h]).map_err(engine_failure);

@@ -192,6 +192,14 @@ int main(int argc, char **argv) {
     CHECK(kept, "lr-check changed a valid pixel");
     oc.lr_threshold = -1.0f;
     EXPECT(fdscs_engine_infer(engine, &l, &r, &oc), FDSCS_ERR_INVALID_ARGUMENT, "threshold");
+    /* A disparity range within the network's 256 px changes nothing; a negative one is an error. */
+    fdscs_outputs om = o;
+    om.disparity = checked;
+    om.max_disparity = 200.0f;
+    EXPECT(fdscs_engine_infer(engine, &l, &r, &om), FDSCS_OK, "");
+    CHECK(memcmp(checked, ref, pixels * sizeof(float)) == 0, "max_disparity 200 changed the map");
+    om.max_disparity = -3.0f;
+    EXPECT(fdscs_engine_infer(engine, &l, &r, &om), FDSCS_ERR_INVALID_ARGUMENT, "largest disparity");
     free(checked);
 
     /* Bad buffers and arguments. */

@@ -34,6 +34,7 @@ class Engine:
         right: npt.NDArray[np.uint8],
         out: Optional[npt.NDArray[np.float32]] = None,
         lr_check: Optional[float] = None,
+        max_disparity: Optional[float] = None,
     ) -> npt.NDArray[np.float32]:
         """Disparity of a rectified pair: two H×W×3 uint8 RGB arrays (any
         strides; C-contiguous ones are read without a copy) in, an H×W float32
@@ -42,7 +43,9 @@ class Engine:
         ``lr_check``, a threshold in pixels, runs the left-right check (a
         second pass on the mirrored, swapped pair): pixels whose two views
         disagree by more than it, or whose match is outside the image, are
-        ``inf``.
+        ``inf``. ``max_disparity``, the scene's largest disparity in pixels:
+        beyond the network's 256 the pair is downscaled by the smallest
+        integer factor that fits and the map scaled back.
 
         Raises ``InvalidInputError`` (a ``ValueError``) for a wrong dtype or
         shape, mismatched sizes, a side under 32 px or more pixels than

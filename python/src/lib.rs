@@ -151,7 +151,9 @@ impl PyEngine {
     /// C-contiguous H×W float32 array written in place (and returned).
     /// `lr_check`, a threshold in pixels, runs the left–right check: pixels
     /// whose two views disagree by more than it are `inf`.
-    #[pyo3(signature = (left, right, out=None, lr_check=None))]
+    /// `max_disparity`: the scene's largest disparity, pixels (beyond 256 the
+    /// pair is downscaled to fit and the map scaled back).
+    #[pyo3(signature = (left, right, out=None, lr_check=None, max_disparity=None))]
     fn infer<'py>(
         &self,
         py: Python<'py>,
@@ -159,6 +161,7 @@ impl PyEngine {
         right: &Bound<'py, PyAny>,
         out: Option<&Bound<'py, PyAny>>,
         lr_check: Option<f32>,
+        max_disparity: Option<f32>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let lr_check = lr_check.map(|threshold| LrCheck { threshold });
         let (l, r) = (rgb_array(py, left, "left")?, rgb_array(py, right, "right")?);
@@ -196,14 +199,14 @@ impl PyEngine {
             Some(arr) => {
                 let mut rw = arr.try_readwrite().map_err(|e| invalid(py, format!("out: {e}")))?;
                 let dst = rw.as_slice_mut().map_err(|e| invalid(py, format!("out: {e}")))?;
-                let outputs = Outputs { lr_check, ..Outputs::disparity(dst) };
+                let outputs = Outputs { lr_check, max_disparity, ..Outputs::disparity(dst) };
                 guarded(py, py.detach(|| catch_unwind(AssertUnwindSafe(|| engine.run(&li, &ri, outputs)))))?;
                 drop(rw);
                 Ok(arr)
             }
             None => {
                 let mut disp = vec![0.0f32; w * h];
-                let outputs = Outputs { lr_check, ..Outputs::disparity(&mut disp) };
+                let outputs = Outputs { lr_check, max_disparity, ..Outputs::disparity(&mut disp) };
                 guarded(py, py.detach(|| catch_unwind(AssertUnwindSafe(|| engine.run(&li, &ri, outputs)))))?;
                 disp.into_pyarray(py).reshape([h, w])
             }

@@ -151,6 +151,18 @@ def test_the_lr_check_is_the_cli_s(engine, cli, weights):
             engine.infer(left, right, lr_check=bad)
 
 
+def test_max_disparity_is_the_cli_s(engine, cli, weights):
+    name = "kitti2015/000000"
+    left, right = pair(name)
+    deep = engine.infer(left, right, max_disparity=400.0)
+    ref, _ = run_cli(cli, weights, name, "--max-disparity", "400")
+    assert np.array_equal(deep.view(np.uint32), ref.view(np.uint32))
+    within = engine.infer(left, right, max_disparity=200.0)
+    assert np.array_equal(within.view(np.uint32), engine.infer(left, right).view(np.uint32))
+    with pytest.raises(ValueError, match="largest disparity"):
+        engine.infer(left, right, max_disparity=-1.0)
+
+
 def test_bad_arrays_are_value_errors(engine):
     left, right = pair("middlebury2001/tsukuba")
     bad = [

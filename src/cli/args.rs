@@ -96,11 +96,25 @@ pub struct OutputArgs {
     /// Largest left-right disagreement kept, pixels (needs --lr-check; default 1)
     #[arg(long, value_name = "PX", requires = "lr_check", allow_negative_numbers = true, value_parser = threshold_px)]
     pub lr_threshold: Option<f64>,
+    /// The largest disparity of the scene, pixels: beyond 256 (the network's range) the pair is downscaled by the smallest integer factor that fits, and the map scaled back
+    #[arg(long, value_name = "D", allow_negative_numbers = true, value_parser = max_disparity_px)]
+    pub max_disparity: Option<f64>,
 }
 
 impl OutputArgs {
     pub fn lr_check(&self) -> Option<fdscs::LrCheck> {
         self.lr_check.then(|| fdscs::LrCheck { threshold: self.lr_threshold.unwrap_or(1.0) as f32 })
+    }
+
+    /// The outputs asked for, into `disparity`.
+    pub fn outputs<'o>(&self, disparity: &'o mut [f32]) -> fdscs::Outputs<'o, 'static> {
+        let max_disparity = self.max_disparity.map(|d| d as f32);
+        fdscs::Outputs { lr_check: self.lr_check(), max_disparity, ..fdscs::Outputs::disparity(disparity) }
+    }
+
+    /// The downscaling factor `--max-disparity` asks for (1 without).
+    pub fn scale(&self) -> usize {
+        self.max_disparity.map_or(1, |d| fdscs::scale::factor_for(d as f32).unwrap_or(1))
     }
 }
 
@@ -235,6 +249,10 @@ fn number_in(s: &str, lo: f64, hi: f64, unit: &str) -> Result<f64, String> {
 
 fn positive_metres(s: &str) -> Result<f64, String> {
     number_in(s, 0.0, 1e6, "metres")
+}
+
+fn max_disparity_px(s: &str) -> Result<f64, String> {
+    number_in(s, 0.0, 1e5, "pixels")
 }
 
 fn threshold_px(s: &str) -> Result<f64, String> {
