@@ -101,6 +101,20 @@ const SPLIT_ABOVE: usize = 128;
 /// (64 × 64 floats, 16 KB) stay in L1 while every pixel tile uses them.
 const K_CHUNK: usize = 64;
 
+/// Pixels of a 1×1 register tile of `blocks` 16-channel blocks. With AVX-512 a
+/// tile's accumulators (≤ 24) fit the 32 zmm registers; without, each 16-lane
+/// vector is two of the 16 ymm registers, and wider tiles spill. The tile
+/// width never changes an output's arithmetic (its sum runs over the input
+/// channels in order either way), so the results are the same bits.
+const fn tile_pixels(blocks: usize) -> usize {
+    if cfg!(target_feature = "avx512f") { pixels_for(blocks) } else { AVX2_PIXELS[blocks] }
+}
+
+/// By panel width in blocks (index 1…4): 1, 2 or 3 blocks of 2 ymm each keep
+/// the accumulators and a pixel's weights within 16 ymm registers (measured
+/// per layer: docs/perf-log.md, session 10).
+const AVX2_PIXELS: [usize; 5] = [0, 6, 2, 1, 1];
+
 /// Long dot products (enc0's 384 inputs): for each panel, the sum over input
 /// channels runs in chunks of [`K_CHUNK`], each chunk over all pixel tiles, with
 /// the partial sums parked in `out` between chunks. Every output still sums its
@@ -171,10 +185,10 @@ fn split_panels(
         let nb = (blocks - b).min(PANEL_BLOCKS);
         let k = (channels, resume);
         match nb {
-            4 => split_panel::<{ pixels_for(4) }, 4>(input, pixels, w, b, k, epilogue, out),
-            3 => split_panel::<{ pixels_for(3) }, 3>(input, pixels, w, b, k, epilogue, out),
-            2 => split_panel::<{ pixels_for(2) }, 2>(input, pixels, w, b, k, epilogue, out),
-            _ => split_panel::<{ pixels_for(1) }, 1>(input, pixels, w, b, k, epilogue, out),
+            4 => split_panel::<{ tile_pixels(4) }, 4>(input, pixels, w, b, k, epilogue, out),
+            3 => split_panel::<{ tile_pixels(3) }, 3>(input, pixels, w, b, k, epilogue, out),
+            2 => split_panel::<{ tile_pixels(2) }, 2>(input, pixels, w, b, k, epilogue, out),
+            _ => split_panel::<{ tile_pixels(1) }, 1>(input, pixels, w, b, k, epilogue, out),
         }
         b += nb;
     }
@@ -263,10 +277,10 @@ pub(crate) fn for_each_tile(
     while b < blocks {
         let nb = (blocks - b).min(PANEL_BLOCKS);
         match nb {
-            4 => blocks_over_pixels::<{ pixels_for(4) }, 4>(input, pixels, w, b, epilogue, &mut emit),
-            3 => blocks_over_pixels::<{ pixels_for(3) }, 3>(input, pixels, w, b, epilogue, &mut emit),
-            2 => blocks_over_pixels::<{ pixels_for(2) }, 2>(input, pixels, w, b, epilogue, &mut emit),
-            _ => blocks_over_pixels::<{ pixels_for(1) }, 1>(input, pixels, w, b, epilogue, &mut emit),
+            4 => blocks_over_pixels::<{ tile_pixels(4) }, 4>(input, pixels, w, b, epilogue, &mut emit),
+            3 => blocks_over_pixels::<{ tile_pixels(3) }, 3>(input, pixels, w, b, epilogue, &mut emit),
+            2 => blocks_over_pixels::<{ tile_pixels(2) }, 2>(input, pixels, w, b, epilogue, &mut emit),
+            _ => blocks_over_pixels::<{ tile_pixels(1) }, 1>(input, pixels, w, b, epilogue, &mut emit),
         }
         b += nb;
     }
