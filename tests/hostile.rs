@@ -256,36 +256,35 @@ fn a_png_header_claiming_a_huge_image_is_refused_without_decoding() {
     assert!(matches!(e.root(), Error::ImageTooLarge { .. } | Error::ImageDecode { .. }), "{e}");
 }
 
-/// The checked-in corpus (tests/corpus/<parser>/): edge cases and every input
-/// that ever broke a parser, replayed on every run. `valid-*` files must parse;
-/// the others must be an error or a consistent value, never a panic. A crash
-/// found by the proptest targets or `cargo fuzz` (docs/reliability.md) goes here.
+/// The replay corpus (`tests/common/corpus.rs`): edge cases and every input
+/// that ever broke a parser, replayed on every run. `valid*` inputs must parse;
+/// the others must be an error, never a panic. A crash found by the proptest
+/// targets or `cargo fuzz` (docs/reliability.md) goes there. Each input is also
+/// written to `target/fuzz-seeds/<parser>/` as cargo fuzz's seeds.
 #[test]
 fn the_corpus_replays_through_every_parser() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/corpus");
-    let mut seen = 0;
+    let seeds_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/fuzz-seeds");
+    let corpus = common::corpus::corpus();
     for parser in ["pfm", "calib", "kitti_png", "image"] {
-        let mut files: Vec<PathBuf> =
-            std::fs::read_dir(root.join(parser)).unwrap().map(|e| e.unwrap().path()).collect();
-        files.sort();
-        assert!(!files.is_empty(), "empty corpus for {parser}");
-        for file in files {
-            let bytes = std::fs::read(&file).unwrap();
-            let valid = file.file_name().unwrap().to_string_lossy().starts_with("valid");
-            let ok = match parser {
-                "pfm" => fdscs::io::parse_pfm(&bytes).map(|(d, w, h)| assert_eq!(d.len(), w * h)).is_ok(),
-                "calib" => {
-                    let text = String::from_utf8_lossy(&bytes);
-                    fdscs::depth::Camera::parse_kitti_calib(&text).map(|c| assert!(c.baseline > 0.0)).is_ok()
-                }
-                "kitti_png" => fdscs::io::parse_kitti_png(&bytes).map(|(d, w, h)| assert_eq!(d.len(), w * h)).is_ok(),
-                _ => fdscs::io::rgb_from_bytes(&bytes, 1 << 20, &file)
-                    .map(|i| assert_eq!(i.rgb.len(), i.width * i.height * 3))
-                    .is_ok(),
-            };
-            assert_eq!(ok, valid, "{}: parsed {ok}, expected {valid}", file.display());
-            seen += 1;
-        }
+        assert!(corpus.iter().any(|s| s.parser == parser), "empty corpus for {parser}");
     }
-    assert!(seen >= 20, "{seen} corpus files");
+    for seed in &corpus {
+        let (bytes, valid) = (&seed.bytes, seed.name.starts_with("valid"));
+        let ok = match seed.parser {
+            "pfm" => fdscs::io::parse_pfm(bytes).map(|(d, w, h)| assert_eq!(d.len(), w * h)).is_ok(),
+            "calib" => {
+                let text = String::from_utf8_lossy(bytes);
+                fdscs::depth::Camera::parse_kitti_calib(&text).map(|c| assert!(c.baseline > 0.0)).is_ok()
+            }
+            "kitti_png" => fdscs::io::parse_kitti_png(bytes).map(|(d, w, h)| assert_eq!(d.len(), w * h)).is_ok(),
+            _ => fdscs::io::rgb_from_bytes(bytes, 1 << 20, Path::new(seed.name))
+                .map(|i| assert_eq!(i.rgb.len(), i.width * i.height * 3))
+                .is_ok(),
+        };
+        assert_eq!(ok, valid, "{}/{}: parsed {ok}, expected {valid}", seed.parser, seed.name);
+        let dir = seeds_dir.join(seed.parser);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join(seed.name), bytes).unwrap();
+    }
+    assert!(corpus.len() >= 20, "{} corpus inputs", corpus.len());
 }

@@ -4,6 +4,7 @@
 use fdscs::Model;
 use std::path::{Path, PathBuf};
 
+pub mod corpus;
 #[path = "skips.rs"]
 mod skips;
 pub use skips::*;
