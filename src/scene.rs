@@ -114,17 +114,22 @@ pub fn render(width: usize, height: usize, layers: &[Layer]) -> Scene {
 /// End-point error and the share of pixels off by more than 3 px, over pixels with truth
 /// whose match lies inside the right image (`x ≥ d`).
 pub fn epe_and_bad3(estimate: &[f32], truth: &[f32], width: usize) -> (f64, f64) {
-    let (mut sum, mut bad, mut count) = (0.0f64, 0usize, 0usize);
+    epe_and_bad(estimate, truth, width, 3.0)
+}
+
+/// As [`epe_and_bad3`], with pixels off by more than `bad` px counted as bad (percent).
+pub fn epe_and_bad(estimate: &[f32], truth: &[f32], width: usize, bad: f32) -> (f64, f64) {
+    let (mut sum, mut over, mut count) = (0.0f64, 0usize, 0usize);
     for (i, (&e, &t)) in estimate.iter().zip(truth).enumerate() {
         if t.is_nan() || (i % width) < t as usize {
             continue;
         }
-        let err = (e - t).abs() as f64;
-        sum += err;
-        bad += usize::from(err > 3.0);
+        let err = (e - t).abs();
+        sum += f64::from(err);
+        over += usize::from(err > bad);
         count += 1;
     }
-    (sum / count.max(1) as f64, 100.0 * bad as f64 / count.max(1) as f64)
+    (sum / count.max(1) as f64, 100.0 * over as f64 / count.max(1) as f64)
 }
 
 /// Which left pixels of the scene `layers` renders have no match in the right

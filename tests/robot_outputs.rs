@@ -4,7 +4,7 @@
 mod common;
 
 use common::*;
-use fdscs::scene::{demo_layers, occluded_in_right, render};
+use fdscs::scene::{demo_layers, epe_and_bad, occluded_in_right, render};
 use fdscs::{Engine, EngineOptions, Image, LrCheck, Outputs};
 
 // The demo's size: the network is trained on KITTI-like frames.
@@ -96,20 +96,6 @@ fn deep_layers(width: usize, height: usize, shrink: usize) -> Vec<fdscs::scene::
         .collect()
 }
 
-/// Mean error and the share of errors over `bad` px, over pixels whose match is in the image.
-fn errors(estimate: &[f32], truth: &[f32], width: usize, bad: f32) -> (f64, f64) {
-    let (mut sum, mut over, mut n) = (0.0, 0, 0);
-    for (i, (&e, &t)) in estimate.iter().zip(truth).enumerate() {
-        if t.is_nan() || (i % width) < t as usize {
-            continue;
-        }
-        sum += f64::from((e - t).abs());
-        over += usize::from((e - t).abs() > bad);
-        n += 1;
-    }
-    (sum / n as f64, over as f64 / n as f64)
-}
-
 #[test]
 fn max_disparity_beyond_256_gives_the_errors_of_the_scene_at_half_size() {
     let Some(mut engine) = engine() else { return };
@@ -123,16 +109,16 @@ fn max_disparity_beyond_256_gives_the_errors_of_the_scene_at_half_size() {
     let outputs = Outputs { max_disparity: Some(400.0), ..Outputs::disparity(&mut deep) };
     engine.run(&view(&full.left, w, h), &view(&full.right, w, h), outputs).unwrap();
     // Errors at full size are twice those at half size for the same matches.
-    let (epe_half, bad_half) = errors(&at_half, &half.truth, w / 2, 3.0);
-    let (epe_deep, bad_deep) = errors(&deep, &full.truth, w, 6.0);
-    let (epe_plain, _) = errors(&plain, &full.truth, w, 6.0);
+    let (epe_half, bad_half) = epe_and_bad(&at_half, &half.truth, w / 2, 3.0);
+    let (epe_deep, bad_deep) = epe_and_bad(&deep, &full.truth, w, 6.0);
+    let (epe_plain, _) = epe_and_bad(&plain, &full.truth, w, 6.0);
     eprintln!(
-        "half {epe_half:.2} px ({bad_half:.3}), --max-disparity {epe_deep:.2} px ({bad_deep:.3}), plain {epe_plain:.2} px"
+        "half {epe_half:.2} px ({bad_half:.1} %), --max-disparity {epe_deep:.2} px ({bad_deep:.1} %), plain {epe_plain:.2} px"
     );
     assert!(epe_deep <= 1.5 * 2.0 * epe_half, "EPE {epe_deep} against 2 × {epe_half}");
     // The half-size render is not the box-filtered full one (its texture is
-    // drawn at half size), so the shares differ more than the mean: within 0.2.
-    assert!(bad_deep <= bad_half + 0.2, "bad share {bad_deep} against {bad_half}");
+    // drawn at half size), so the shares differ more than the mean: within 20 points.
+    assert!(bad_deep <= bad_half + 20.0, "bad share {bad_deep} % against {bad_half} %");
     assert!(epe_plain > 3.0 * epe_deep, "without it the network cannot reach these disparities ({epe_plain})");
     // Within range, nothing changes.
     let mut same = vec![0.0; w * h];
