@@ -69,7 +69,7 @@ impl Executor for CpuBackend {
             self.workspace = Some(Workspace::new(left.height, left.width, self.threads, &self.kernels));
         }
         let mut ws = self.workspace.take().expect("workspace");
-        let Outputs { disparity, probe, .. } = outputs;
+        let Outputs { disparity, probe, confidence, .. } = outputs;
         let (probe, streamed_probe) = match probe {
             Probing::Off => (None, false),
             Probing::WholeMaps(p) => (Some(p), false),
@@ -77,7 +77,7 @@ impl Executor for CpuBackend {
         };
         let formats = MapFormats::default();
         let mut run = Pipeline { model, kernels: &self.kernels, profile, probe, streamed_probe, formats };
-        self.pool.install(|| run.frame(&mut ws, left, right, disparity));
+        self.pool.install(|| run.frame(&mut ws, left, right, disparity, confidence));
         if !reuse {
             // The kernels' per-thread scratch grew during this first frame; give
             // every worker the largest, so no later frame allocates.

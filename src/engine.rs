@@ -65,6 +65,7 @@ struct ScaledBuffers {
     left: Vec<u8>,
     right: Vec<u8>,
     disparity: Vec<f32>,
+    confidence: Vec<f32>,
 }
 
 /// The mirrored, swapped pair, the right view's disparity and that pass's profile.
@@ -303,6 +304,11 @@ impl Engine {
         if let Some(check) = &outputs.lr_check {
             check.validate()?;
         }
+        if let Some(c) = &outputs.confidence
+            && c.len() != pixels
+        {
+            return Err(Error::BadPixelBuffer { expected: pixels, found: c.len() });
+        }
         let k = outputs.max_disparity.map(scale::factor_for).transpose()?.unwrap_or(1);
         self.profile.clear();
         if k == 1 {
@@ -315,11 +321,18 @@ impl Engine {
         scale::downscale_into(right, k, &mut s.right);
         s.disparity.resize(w * h, 0.0);
         let (l, r) = (Image { width: w, height: h, rgb: &s.left }, Image { width: w, height: h, rgb: &s.right });
-        let Outputs { disparity, probe, lr_check, .. } = outputs;
-        let small = Outputs { disparity: &mut s.disparity, probe, lr_check, max_disparity: None };
+        let Outputs { disparity, probe, lr_check, confidence, .. } = outputs;
+        if confidence.is_some() {
+            s.confidence.resize(w * h, 0.0);
+        }
+        let small_confidence = confidence.is_some().then_some(&mut s.confidence[..]);
+        let small = Outputs { probe, lr_check, confidence: small_confidence, ..Outputs::disparity(&mut s.disparity) };
         let result = self.frame(&l, &r, small);
         if result.is_ok() {
-            scale::upscale_into(&s.disparity, w, h, k, disparity, left.width, left.height);
+            scale::upscale_into(&s.disparity, w, h, k, k as f32, disparity, left.width, left.height);
+            if let Some(c) = confidence {
+                scale::upscale_into(&s.confidence, w, h, k, 1.0, c, left.width, left.height);
+            }
         }
         self.scaled = s;
         result
@@ -329,8 +342,9 @@ impl Engine {
     fn frame(&mut self, left: &Image, right: &Image, outputs: Outputs) -> Result<()> {
         let pixels = left.width * left.height;
         let Engine { backend, model, profile, lr, .. } = self;
-        let Outputs { disparity, probe, lr_check, .. } = outputs;
-        backend.run(model, left, right, Outputs { probe, ..Outputs::disparity(&mut *disparity) }, profile)?;
+        let Outputs { disparity, probe, lr_check, confidence, .. } = outputs;
+        let first = Outputs { probe, confidence, ..Outputs::disparity(&mut *disparity) };
+        backend.run(model, left, right, first, profile)?;
         if let Some(check) = lr_check {
             let start = Instant::now();
             mirror_into(right, &mut lr.left);

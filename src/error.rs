@@ -66,6 +66,8 @@ pub enum Error {
     GpuNotCompiled,
     /// No usable GPU adapter, or a GPU operation failed.
     GpuUnavailable(String),
+    /// An output the GPU backend does not compute yet (it runs on the CPU backend).
+    NotOnGpu { output: &'static str },
 }
 
 impl fmt::Display for Error {
@@ -144,6 +146,7 @@ impl fmt::Display for Error {
             ),
             GpuNotCompiled => write!(f, "the GPU backend needs a build with `--features wgpu`"),
             GpuUnavailable(why) => write!(f, "GPU backend: {why}"),
+            NotOnGpu { output } => write!(f, "{output} is not on the GPU backend yet; run it on the CPU backend"),
         }
     }
 }
@@ -192,7 +195,7 @@ impl Error {
             | ImageDecode { .. } => ErrorKind::BadImage,
             Io { .. } | FileTooLarge { .. } => ErrorKind::Io,
             InvalidArgument(_) => ErrorKind::InvalidArgument,
-            GpuNotCompiled | GpuUnavailable(_) | UnsupportedCpu { .. } => ErrorKind::Unsupported,
+            GpuNotCompiled | GpuUnavailable(_) | NotOnGpu { .. } | UnsupportedCpu { .. } => ErrorKind::Unsupported,
             _ => ErrorKind::Other,
         }
     }

@@ -40,12 +40,16 @@ pub struct Outputs<'o, 'p> {
     /// 256 the pair is downscaled by the smallest integer factor that fits it,
     /// and the map upscaled and scaled back (`scale.rs`). `None`: as is.
     pub max_disparity: Option<f32>,
+    /// The one-pass confidence map, `width × height`, in (0, 1], higher =
+    /// surer (docs/model.md §11). It rates the first pass's map: the
+    /// left–right check's invalid pixels keep their rating. `None`: not computed.
+    pub confidence: Option<&'o mut [f32]>,
 }
 
 impl<'o> Outputs<'o, '_> {
     /// The disparity alone.
     pub fn disparity(disparity: &'o mut [f32]) -> Self {
-        Outputs { disparity, probe: Probing::Off, lr_check: None, max_disparity: None }
+        Outputs { disparity, probe: Probing::Off, lr_check: None, max_disparity: None, confidence: None }
     }
 }
 

@@ -525,6 +525,9 @@ impl crate::backend::Executor for GpuEngine {
         outputs: crate::frame::Outputs,
         profile: &mut Vec<crate::frame::StageTime>,
     ) -> Result<()> {
+        if outputs.confidence.is_some() {
+            return Err(Error::NotOnGpu { output: "the confidence map" });
+        }
         if !matches!(outputs.probe, crate::frame::Probing::Off) {
             return Err(Error::InvalidArgument("probes run on the CPU backend only".into()));
         }

@@ -11,6 +11,8 @@
 //!  §7    U-Net, 5 levels down then up   → level-5 output (Hp×Wp×32)
 //!  §5    crop + out (1×1) + relu(·+128) → half_disp (h×w)
 //!  §8    nearest / bilinear / select, crop → disparity (H×W)
+//!  §11   when asked: disparity range + census cost at the chosen disparity
+//!        (5×5)                          → confidence (H×W)
 //! ```
 //! [`Precision::Fast`] runs the same stages with the AMX entries of the kernel
 //! table (raw u8 costs into an int8 enc0, bf16 convolutions; docs/fast-path.md).
@@ -49,16 +51,26 @@ pub(crate) struct Pipeline<'a, 'p> {
 }
 
 impl Pipeline<'_, '_> {
-    pub(crate) fn frame(&mut self, ws: &mut Workspace, left: &Image, right: &Image, out: &mut [f32]) {
+    pub(crate) fn frame(
+        &mut self,
+        ws: &mut Workspace,
+        left: &Image,
+        right: &Image,
+        out: &mut [f32],
+        confidence: Option<&mut [f32]>,
+    ) {
         // Whole-map probes read every map as fp32.
         self.formats = if self.whole_probe() { MapFormats::default() } else { ws.formats };
         self.half_resolution(ws, left, right);
-        self.census(ws);
+        self.census(ws, confidence.is_some());
         self.signature(ws);
         self.context(ws);
         self.unet(ws);
         self.unet_tail(ws);
         self.full_resolution(ws, out);
+        if let Some(confidence) = confidence {
+            self.confidence(ws, confidence);
+        }
     }
 
     /// Probing with whole maps: the streamed chains run as one band so that
@@ -99,8 +111,9 @@ impl Pipeline<'_, '_> {
         self.probe("yuv_r", Probe::F32(yuv_r));
     }
 
-    /// §3: census codes of Y.
-    fn census(&mut self, ws: &mut Workspace) {
+    /// §3: census codes of Y (kept for the confidence map when it is asked for:
+    /// their region is reused by the context map).
+    fn census(&mut self, ws: &mut Workspace, keep: bool) {
         let k = self.kernels.census;
         let (h, w) = (ws.h, ws.w);
         let p = &ws.plan;
@@ -108,6 +121,13 @@ impl Pipeline<'_, '_> {
             ws.slabs.regions([p.yuv_l, p.yuv_r, p.census_l, p.census_r, p.luma_l, p.luma_r]);
         let (cl, cr) = (bytemuck::cast_slice_mut::<f32, u32>(cl), bytemuck::cast_slice_mut::<f32, u32>(cr));
         self.timed("census", 0, || rayon::join(|| k(yl, h, w, cl, luma_l), || k(yr, h, w, cr, luma_r)));
+        if keep {
+            let kept = &mut ws.confidence;
+            for (dst, src) in [(&mut kept.census_l, &*cl), (&mut kept.census_r, &*cr)] {
+                dst.clear();
+                dst.extend_from_slice(src);
+            }
+        }
         self.probe("census_l", Probe::U32(cl));
         self.probe("census_r", Probe::U32(cr));
     }
@@ -505,5 +525,29 @@ impl Pipeline<'_, '_> {
                 .enumerate()
                 .for_each(|(i, band)| k(half, h, w, height, width, band, i * band_rows))
         });
+    }
+
+    /// §11: the confidence map, at half resolution in row bands, then copied
+    /// to full resolution as the disparity is cropped.
+    fn confidence(&mut self, ws: &mut Workspace, out: &mut [f32]) {
+        let (k, full) = (self.kernels.confidence, self.kernels.confidence_full);
+        let (h, w, height, width) = (ws.h, ws.w, ws.height, ws.width);
+        let (kept, disparity) = (&mut ws.confidence, &ws.half_disp);
+        kept.half.resize(h * w, 0.0);
+        let (cl, cr) = (&kept.census_l[..], &kept.census_r[..]);
+        let threads = 2 * rayon::current_num_threads();
+        self.timed("confidence", 0, || {
+            let rows = h.div_ceil(threads).max(1);
+            kept.half
+                .par_chunks_mut(rows * w)
+                .enumerate()
+                .for_each(|(i, band)| k(disparity, cl, cr, h, w, band, i * rows));
+            let rows = height.div_ceil(threads).max(1);
+            let half = &kept.half;
+            out.par_chunks_mut(rows * width)
+                .enumerate()
+                .for_each(|(i, band)| full(half, h, w, height, width, band, i * rows));
+        });
+        self.probe("confidence_half", Probe::F32(&ws.confidence.half));
     }
 }

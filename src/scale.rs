@@ -60,9 +60,19 @@ pub fn downscale_into(image: &Image, k: usize, out: &mut Vec<u8>) {
 
 /// The `w × h` map `small` (disparities of the pair downscaled by `k`) back at
 /// `width × height`: bilinear between block centres, clamped at the edges,
-/// times `k`. A non-finite sample (the left–right check's +inf) is not
+/// times `gain` (`k` for a disparity, 1 for a confidence map). A non-finite sample (the left–right check's +inf) is not
 /// blended: the pixel takes its nearest sample.
-pub fn upscale_into(small: &[f32], w: usize, h: usize, k: usize, out: &mut [f32], width: usize, height: usize) {
+#[allow(clippy::too_many_arguments)]
+pub fn upscale_into(
+    small: &[f32],
+    w: usize,
+    h: usize,
+    k: usize,
+    gain: f32,
+    out: &mut [f32],
+    width: usize,
+    height: usize,
+) {
     let source = |x: usize, n: usize| {
         let s = ((x as f32 + 0.5) / k as f32 - 0.5).clamp(0.0, (n - 1) as f32);
         let s0 = s.floor() as usize;
@@ -82,7 +92,7 @@ pub fn upscale_into(small: &[f32], w: usize, h: usize, k: usize, out: &mut [f32]
                 let (yy, xx) = (if ty < 0.5 { y0 } else { y1 }, if tx < 0.5 { x0 } else { x1 });
                 at(yy, xx)
             };
-            out[y * width + x] = value * k as f32;
+            out[y * width + x] = value * gain;
         }
     }
 }
@@ -118,11 +128,11 @@ mod tests {
         // The last column's blocks are one pixel wide.
         assert_eq!(u32::from(small[2 * 3]), (u32::from(rgb[4 * 3]) + u32::from(rgb[9 * 3])).div_ceil(2));
         let mut out = vec![0.0; 5 * 4];
-        upscale_into(&[3.0; 6], 3, 2, 2, &mut out, 5, 4);
+        upscale_into(&[3.0; 6], 3, 2, 2, 2.0, &mut out, 5, 4);
         assert!(out.iter().all(|&v| v == 6.0));
         let mut with_inf = [1.0f32; 6];
         with_inf[0] = f32::INFINITY;
-        upscale_into(&with_inf, 3, 2, 2, &mut out, 5, 4);
+        upscale_into(&with_inf, 3, 2, 2, 2.0, &mut out, 5, 4);
         assert!(out[0].is_infinite() && out.iter().filter(|v| v.is_infinite()).count() <= 4);
         assert!(out.iter().all(|v| v.is_infinite() || *v == 2.0));
     }

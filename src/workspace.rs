@@ -15,6 +15,10 @@ pub(crate) struct Workspace {
     pub h: usize,
     pub w: usize,
     pub half_disp: Vec<f32>,
+    /// What the confidence map reads after the maps that held it are reused:
+    /// both census images and the half-resolution map (sized by the first
+    /// frame that asks for confidence).
+    pub confidence: ConfidenceBuffers,
     pub plan: BufferPlan,
     pub slabs: Slabs,
     pub signature_scratch: Vec<Mutex<SignatureScratch>>,
@@ -36,6 +40,7 @@ impl Workspace {
             h,
             w,
             half_disp: vec![0.0; h * w],
+            confidence: ConfidenceBuffers::default(),
             plan,
             slabs,
             formats: MapFormats::of(kernels, w),
@@ -45,6 +50,13 @@ impl Workspace {
                 .collect(),
         }
     }
+}
+
+#[derive(Default)]
+pub(crate) struct ConfidenceBuffers {
+    pub census_l: Vec<u32>,
+    pub census_r: Vec<u32>,
+    pub half: Vec<f32>,
 }
 
 /// How the maps that only bf16 kernels read later are stored. Decided once

@@ -78,5 +78,20 @@ fn the_second_frame_allocates_nothing() {
         }
         COUNTING.store(false, Ordering::SeqCst);
         assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0, "{precision:?}: allocations in steady-state checked frames");
+        // With the confidence map: the census copies and its half-resolution map are kept.
+        let mut confidence = vec![0.0; l.width * l.height];
+        let mut frame = |out: &mut [f32], c: &mut [f32]| {
+            let outputs = fdscs::Outputs { confidence: Some(c), ..fdscs::Outputs::disparity(out) };
+            engine.run(&l.view(), &r.view(), outputs).unwrap()
+        };
+        frame(&mut out, &mut confidence);
+        ALLOCATIONS.store(0, Ordering::SeqCst);
+        COUNTING.store(true, Ordering::SeqCst);
+        for _ in 0..3 {
+            frame(&mut out, &mut confidence);
+        }
+        COUNTING.store(false, Ordering::SeqCst);
+        assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0, "{precision:?}: allocations in steady-state rated frames");
+        assert_eq!(first, out, "{precision:?}: rating a frame leaves its disparity as it was");
     }
 }

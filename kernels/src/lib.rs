@@ -18,6 +18,7 @@ pub mod aligned;
 pub mod amx;
 pub mod census;
 pub mod clamped;
+pub mod confidence;
 pub mod conv1x1;
 pub mod conv3x3;
 pub mod cost;

@@ -11,6 +11,7 @@ use fdscs_kernels::census::{census, census_reference, census_scratch_len};
 use fdscs_kernels::clamped::{
     CLAMPED_PIXELS, clamped_suffix_sums, clamped_suffix_sums_reference, enc0_clamped_tile, enc0_clamped_tile_reference,
 };
+use fdscs_kernels::confidence::{confidence_half, confidence_half_reference};
 use fdscs_kernels::conv1x1::{conv1x1, conv1x1_prefix_onto, conv1x1_prefix_onto_reference, conv1x1_reference};
 use fdscs_kernels::conv3x3::{conv3x3, conv3x3_reference};
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume, cost_volume_reference};
@@ -346,6 +347,23 @@ proptest! {
         upsample_select_crop(&half, h, w, height, width, &mut a, row0);
         upsample_select_crop_reference(&half, h, w, height, width, &mut b, row0);
         assert_close(&a, &b, true, 1);
+    }
+
+    #[test]
+    fn confidence_is_bit_exact(h in 1usize..12, w in prop::sample::select(vec![1usize, 2, 4, 5, 9, 12, 13, 20, 37, 130, 300]),
+                               seed: u64, row0 in 0usize..12, flat: bool) {
+        let mut r = rng(seed);
+        let row0 = row0.min(h - 1);
+        // Disparities beyond the cost volume's 127 and the row's width, plateaus (`flat`) and steps.
+        let half: Vec<f32> = (0..h * w).map(|i| if flat { (i / 7 % 3) as f32 * 40.0 } else { (r.next() >> 40) as f32 / (1u64 << 24) as f32 * 300.0 }).collect();
+        let codes = |r: &mut Rng| (0..h * w).map(|_| r.u32() & 0x01FF_FFFE).collect::<Vec<u32>>();
+        let (cl, cr) = (codes(&mut r), codes(&mut r));
+        let len = (h - row0) * w;
+        let (mut a, mut b) = (vec![f32::NAN; len], vec![f32::NAN; len]);
+        confidence_half(&half, &cl, &cr, h, w, &mut a, row0);
+        confidence_half_reference(&half, &cl, &cr, h, w, &mut b, row0);
+        prop_assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "SIMD and reference differ");
+        prop_assert!(b.iter().all(|c| *c > 0.0 && *c <= 1.0), "confidence in (0, 1]");
     }
 }
 

@@ -4,7 +4,7 @@
 use super::{KernelSet, Kernels, Tuning};
 use crate::signature::{SignatureKernels, signature_tile_fp32};
 use crate::{ConvWeights, LayerRole};
-use crate::{census, clamped, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle, upsample, winograd};
+use crate::{census, clamped, confidence, conv1x1, conv3x3, cost, pad, pool, preprocess, shuffle, upsample, winograd};
 
 /// A signature tile of 24 pixels: a multiple of enc0…enc3's register-tile
 /// widths (6, 8, 12), small enough that a 64-channel chunk of the tile, its
@@ -51,6 +51,8 @@ pub fn kernels(set: KernelSet) -> Kernels {
             learned_upsampling: shuffle::conv1x1_depth_to_space,
             reflect_pad: pad::reflect_pad16,
             upsample: upsample::upsample_select_crop,
+            confidence: confidence::confidence_half,
+            confidence_full: confidence::confidence_full,
             reserve_scratch: no_scratch,
             prepare_weights: prepare_simd,
             quantise_enc0: None,
@@ -75,6 +77,8 @@ pub fn kernels(set: KernelSet) -> Kernels {
             learned_upsampling: shuffle::conv1x1_depth_to_space_reference,
             reflect_pad: pad::reflect_pad16_reference,
             upsample: upsample::upsample_select_crop_reference,
+            confidence: confidence::confidence_half_reference,
+            confidence_full: confidence::confidence_full,
             reserve_scratch: no_scratch,
             prepare_weights: prepare_reference,
             quantise_enc0: None,

@@ -57,6 +57,10 @@ pub struct Kernels {
     pub learned_upsampling: fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]),
     pub reflect_pad: fn(Concat, usize, usize, &mut [f32], usize),
     pub upsample: UpsampleKernel,
+    /// The one-pass confidence map at half resolution (`confidence.rs`), and
+    /// its nearest, cropped copy at full resolution.
+    pub confidence: ConfidenceKernel,
+    pub confidence_full: UpsampleKernel,
     /// Run on every worker thread after a first frame at a new size: grows
     /// the kernels' per-thread scratch to the largest any thread needed, so
     /// that no later frame allocates.
@@ -98,6 +102,8 @@ pub struct Tuning {
 
 /// Half-res disparity (`h`, `w`) to output rows `row0 ..` of the `height × width` map.
 pub type UpsampleKernel = fn(&[f32], usize, usize, usize, usize, &mut [f32], usize);
+/// (half-res disparity, left census, right census, h, w, output rows, first row).
+pub type ConfidenceKernel = fn(&[f32], &[u32], &[u32], usize, usize, &mut [f32], usize);
 /// Signature of the 3×3 kernels (input, height, width, weights, epilogue, output rows, first row).
 pub type Conv3x3Kernel = fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [f32], usize);
 
