@@ -297,3 +297,101 @@ pub fn error_image(estimate: &[f32], truth: &[f32]) -> Vec<u8> {
         })
         .collect()
 }
+
+/// Densities of a sparsification curve: 100 %, 95 %, …, 50 % of the pixels with truth.
+pub const DENSITIES: [f64; 11] = [1.0, 0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.65, 0.6, 0.55, 0.5];
+
+/// How well a confidence map ranks an estimate's pixels. At each density of
+/// [`DENSITIES`], each image keeps that share of its pixels with truth, the
+/// most confident first (ties: the first in row order), and the counts of the
+/// kept pixels are pooled over images as [`Counts`] are; the oracle keeps the
+/// pixels of smallest true error instead (the best any confidence could do).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Sparsification {
+    pub by_confidence: [Counts; DENSITIES.len()],
+    pub oracle: [Counts; DENSITIES.len()],
+}
+
+impl Sparsification {
+    /// Adds one image: `estimate`, its `truth` (NaN or ≤ 0 = none) and its
+    /// `confidence` (higher = surer), all the same size.
+    pub fn add(&mut self, estimate: &[f32], truth: &[f32], confidence: &[f32]) {
+        assert!(estimate.len() == truth.len() && confidence.len() == truth.len(), "one size");
+        let mut scored: Vec<usize> = (0..truth.len()).filter(|&i| truth[i].is_finite() && truth[i] > 0.0).collect();
+        let error = |i: usize| (estimate[i] - truth[i]).abs();
+        let kept_counts = |order: &[usize], out: &mut [Counts; DENSITIES.len()]| {
+            let mut keep = vec![false; truth.len()];
+            for (k, density) in DENSITIES.iter().enumerate() {
+                keep.iter_mut().for_each(|v| *v = false);
+                for &i in &order[..kept(order.len(), *density)] {
+                    keep[i] = true;
+                }
+                out[k].add(&Counts::over(estimate, truth, |i| keep[i]));
+            }
+        };
+        // Most confident first; NaN confidence ranks last.
+        scored.sort_by(|&a, &b| confidence[b].total_cmp(&confidence[a]).then(a.cmp(&b)));
+        kept_counts(&scored, &mut self.by_confidence);
+        scored.sort_by(|&a, &b| error(a).total_cmp(&error(b)).then(a.cmp(&b)));
+        kept_counts(&scored, &mut self.oracle);
+    }
+
+    /// Pools another set of images into this one.
+    pub fn merge(&mut self, other: &Sparsification) {
+        for (mine, theirs) in self.by_confidence.iter_mut().zip(&other.by_confidence) {
+            mine.add(theirs);
+        }
+        for (mine, theirs) in self.oracle.iter_mut().zip(&other.oracle) {
+            mine.add(theirs);
+        }
+    }
+
+    /// D1 (%) of the kept pixels at `DENSITIES[k]` over D1 of all of them:
+    /// how much of the error the confidence removes (lower is better).
+    pub fn d1_ratio(&self, k: usize) -> f64 {
+        self.by_confidence[k].d1() / self.by_confidence[0].d1().max(1e-12)
+    }
+
+    /// Area under the D1 (%) curve over densities 50…100 % (trapezoids, in
+    /// %·density), for the confidence and for the oracle.
+    pub fn d1_areas(&self) -> (f64, f64) {
+        let area = |c: &[Counts; DENSITIES.len()]| {
+            DENSITIES.windows(2).zip(c.windows(2)).map(|(d, c)| (d[0] - d[1]) * 0.5 * (c[0].d1() + c[1].d1())).sum()
+        };
+        (area(&self.by_confidence), area(&self.oracle))
+    }
+}
+
+/// Pixels kept of `n` at `density`.
+fn kept(n: usize, density: f64) -> usize {
+    ((n as f64 * density).round() as usize).min(n)
+}
+
+/// The left–right check's effect on one image or a pool of them: the pixels
+/// with truth it keeps (finite estimates) and their counts, and all of them
+/// as the plain map scores them.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CheckedScores {
+    pub kept: Counts,
+    pub plain: Counts,
+}
+
+impl CheckedScores {
+    /// `checked`: the map with the check's invalid pixels non-finite; `plain`: the map without the check.
+    pub fn of(checked: &[f32], plain: &[f32], truth: &[f32]) -> CheckedScores {
+        CheckedScores {
+            kept: Counts::over(checked, truth, |i| checked[i].is_finite()),
+            plain: Counts::over(plain, truth, |_| true),
+        }
+    }
+
+    pub fn add(&mut self, other: &CheckedScores) {
+        self.kept.add(&other.kept);
+        self.plain.add(&other.plain);
+    }
+
+    /// Share of the pixels with truth that the check keeps.
+    pub fn density(&self) -> f64 {
+        self.kept.pixels as f64 / self.plain.pixels.max(1) as f64
+    }
+}

@@ -105,6 +105,20 @@ pub fn write_kitti_png(path: &Path, disp: &[f32], width: usize, height: usize) -
     write_png(path, &img)
 }
 
+/// A confidence in (0, 1] as its 16-bit PNG stores it: `round(65535 · c)`
+/// (so 65535 is full confidence; a NaN is 0).
+pub fn confidence_value(c: f32) -> u16 {
+    if c.is_nan() { 0 } else { (c.clamp(0.0, 1.0) * 65535.0).round() as u16 }
+}
+
+/// Writes a confidence map ([`crate::Outputs::confidence`]) as a 16-bit grayscale PNG ([`confidence_value`]).
+pub fn write_confidence_png(path: &Path, confidence: &[f32], width: usize, height: usize) -> Result<()> {
+    let data: Vec<u16> = confidence.iter().map(|&c| confidence_value(c)).collect();
+    let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(width as u32, height as u32, data)
+        .ok_or_else(|| encode_err(path, "size mismatch"))?;
+    write_png(path, &img)
+}
+
 /// Encodes a PNG in memory and writes it atomically ([`crate::files::write_atomic`]).
 pub(crate) fn write_png<P: image::PixelWithColorType, C: std::ops::Deref<Target = [P::Subpixel]>>(
     path: &Path,

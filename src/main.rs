@@ -33,6 +33,8 @@ fn stdout_failed(e: std::io::Error) -> ! {
 
 #[path = "cli/args.rs"]
 mod args;
+#[path = "cli/plots.rs"]
+mod plots;
 #[path = "cli/report.rs"]
 mod report;
 
@@ -198,13 +200,16 @@ fn run(args: RunArgs) -> Result<()> {
         return Err(Error::InvalidArgument("run needs LEFT and RIGHT image paths; see fdscs run --help".into()));
     };
     let out = args.out.clone().ok_or_else(|| Error::InvalidArgument("run needs -o OUT.png".into()))?;
+    let meta = single_run_file(&args.meta, "--meta", "OUT.json")?;
+    let confidence = single_run_file(&args.confidence, "--confidence", "OUT.png")?;
     let outputs: Vec<(&str, PathBuf)> = [
         ("-o", Some(out.clone())),
         ("--pfm", args.pfm.clone()),
         ("--color", args.color.clone()),
         ("--depth", args.depth.clone()),
         ("--ply", args.ply.clone()),
-        ("--meta", args.meta.clone()),
+        ("--meta", meta.clone()),
+        ("--confidence", confidence.clone()),
     ]
     .into_iter()
     .filter_map(|(k, p)| p.map(|p| (k, p)))
@@ -224,7 +229,7 @@ fn run(args: RunArgs) -> Result<()> {
     let mut engine = engine(&args.engine, KernelsArg::Simd)?;
     let (l, r) = load_pair(&left, &right, engine.max_pixels())?;
     let camera = camera(&args, l.width, l.height)?;
-    let disp = infer(&mut engine, &args.outputs, &l, &r)?;
+    let (disp, rated) = infer(&mut engine, &args.outputs, confidence.is_some(), &l, &r)?;
     let beyond = disp.iter().filter(|d| d.is_finite() && **d > 255.99).count();
     if beyond > 0 {
         eprintln!(
@@ -238,26 +243,65 @@ fn run(args: RunArgs) -> Result<()> {
     if let Some(p) = &args.color {
         write_rgb_png(p, &color_image(&disp, None), l.width, l.height)?;
     }
-    if let Some(p) = &args.meta {
-        let mut info = engine.disparity_info(l.width, l.height, args.outputs.lr_check, args.outputs.scale());
-        if let Some(c) = &camera {
-            info = info.with_camera(c);
-        }
-        fdscs::files::write_atomic(p, format!("{}\n", info.to_json()).as_bytes())?;
+    if let (Some(p), Some(c)) = (&confidence, &rated) {
+        fdscs::io::write_confidence_png(p, c, l.width, l.height)?;
+    }
+    if let Some(p) = &meta {
+        write_meta(p, &engine, &args.outputs, camera.as_ref(), l.width, l.height)?;
     }
     write_depth_outputs(&args, camera.as_ref(), &disp, &l)
 }
 
-/// The disparity of a pair with the outputs asked for (`--lr-check`).
+/// The file of `--meta` / `--confidence` in a single run: the flag needs one.
+fn single_run_file(flag: &Option<Option<PathBuf>>, name: &str, value: &str) -> Result<Option<PathBuf>> {
+    match flag {
+        Some(None) => Err(Error::InvalidArgument(format!(
+            "{name} needs {value} in a single run (alone it is for batch runs, which name each pair's file)"
+        ))),
+        Some(Some(p)) => Ok(Some(p.clone())),
+        None => Ok(None),
+    }
+}
+
+/// Whether a batch run writes the output of `--meta` / `--confidence` (which then takes no file name).
+fn batch_flag(flag: &Option<Option<PathBuf>>, name: &str, pattern: &str) -> Result<bool> {
+    match flag {
+        Some(Some(p)) => Err(Error::InvalidArgument(format!(
+            "{name} {}: a batch run names each pair's file itself ({pattern}); give {name} alone",
+            p.display()
+        ))),
+        Some(None) => Ok(true),
+        None => Ok(false),
+    }
+}
+
+fn write_meta(
+    path: &Path,
+    engine: &Engine,
+    outputs: &OutputArgs,
+    camera: Option<&Camera>,
+    width: usize,
+    height: usize,
+) -> Result<()> {
+    let mut info = engine.disparity_info(width, height, outputs.lr_check, outputs.scale());
+    if let Some(c) = camera {
+        info = info.with_camera(c);
+    }
+    fdscs::files::write_atomic(path, format!("{}\n", info.to_json()).as_bytes())
+}
+
+/// The disparity of a pair with the outputs asked for (`--lr-check`, …), and its confidence map when `rate`.
 fn infer(
     engine: &mut Engine,
     outputs: &OutputArgs,
+    rate: bool,
     l: &fdscs::io::RgbImage,
     r: &fdscs::io::RgbImage,
-) -> Result<Vec<f32>> {
+) -> Result<(Vec<f32>, Option<Vec<f32>>)> {
     let mut disp = vec![0.0; l.width * l.height];
-    engine.run(&l.view(), &r.view(), outputs.outputs(&mut disp))?;
-    Ok(disp)
+    let mut confidence = rate.then(|| vec![0.0; l.width * l.height]);
+    engine.run(&l.view(), &r.view(), outputs.outputs(&mut disp, confidence.as_deref_mut()))?;
+    Ok((disp, confidence))
 }
 
 /// The camera for `--depth` / `--ply`: `--calib FILE` (KITTI) or `--focal PX --baseline M`.
@@ -316,9 +360,8 @@ fn run_batch(args: &RunArgs) -> Result<()> {
     };
     let (left_dir, right_dir, out_dir) =
         (need(&args.left_dir, "--left-dir")?, need(&args.right_dir, "--right-dir")?, need(&args.out_dir, "--out-dir")?);
-    if args.meta.is_some() {
-        return Err(Error::InvalidArgument("--meta names one file: batch runs do not write metadata yet".into()));
-    }
+    let meta = batch_flag(&args.meta, "--meta", "O/<name>.json")?;
+    let rate = batch_flag(&args.confidence, "--confidence", "O/<name>_confidence.png")?;
     if !out_dir.is_dir() {
         return Err(Error::ImageEncode { path: out_dir, reason: "output folder does not exist".into() });
     }
@@ -348,11 +391,14 @@ fn run_batch(args: &RunArgs) -> Result<()> {
         let Some(name) = left.file_name() else { continue };
         let right = right_dir.join(name);
         let stem = left.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        let outs = [
+        let mut outs = vec![
             out_dir.join(format!("{stem}.png")),
             out_dir.join(format!("{stem}.pfm")),
             out_dir.join(format!("{stem}_color.png")),
         ];
+        let meta_path = meta.then(|| out_dir.join(format!("{stem}.json")));
+        let confidence_path = rate.then(|| out_dir.join(format!("{stem}_confidence.png")));
+        outs.extend(meta_path.iter().chain(&confidence_path).cloned());
         if args.skip_existing && outs.iter().all(|p| p.is_file()) {
             existing += 1;
             continue;
@@ -364,10 +410,20 @@ fn run_batch(args: &RunArgs) -> Result<()> {
             let named: Vec<(&str, &Path)> = outs.iter().map(|p| ("output", p.as_path())).collect();
             fdscs::files::check_distinct(&[("left image", left), ("right image", &right)], &named)?;
             let (l, r) = load_pair(left, &right, engine.max_pixels())?;
-            let disp = infer(&mut engine, &args.outputs, &l, &r)?;
+            let (disp, rated) = infer(&mut engine, &args.outputs, rate, &l, &r)?;
             write_kitti_png(&outs[0], &disp, l.width, l.height)?;
             write_pfm(&outs[1], &disp, l.width, l.height)?;
-            write_rgb_png(&outs[2], &color_image(&disp, None), l.width, l.height)
+            write_rgb_png(&outs[2], &color_image(&disp, None), l.width, l.height)?;
+            if let (Some(p), Some(c)) = (&confidence_path, &rated) {
+                fdscs::io::write_confidence_png(p, c, l.width, l.height)?;
+            }
+            match &meta_path {
+                Some(p) => {
+                    let camera = camera(args, l.width, l.height)?;
+                    write_meta(p, &engine, &args.outputs, camera.as_ref(), l.width, l.height)
+                }
+                None => Ok(()),
+            }
         })();
         match result {
             Ok(()) => done += 1,
@@ -426,10 +482,14 @@ fn eval(args: EvalArgs) -> Result<()> {
         .filter_map(|(k, p)| Some((k, p?)))
         .collect();
     fdscs::files::check_distinct(&inputs, &outputs)?;
-    if let Some(errors) = &args.errors {
-        std::fs::create_dir_all(errors).map_err(|e| Error::Io { path: errors.clone(), source: e })?;
+    for dir in [&args.errors, &args.plots].into_iter().flatten() {
+        std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.clone(), source: e })?;
     }
     let mut engine = engine(&args.engine, KernelsArg::Simd)?;
+    let lr_check = args.lr_check.then(|| fdscs::LrCheck { threshold: args.lr_threshold.unwrap_or(1.0) as f32 });
+    let mut sparsification = fdscs::eval::Sparsification::default();
+    let mut checked = fdscs::eval::CheckedScores::default();
+    let mut per_image_curves = Vec::new();
     let bar = progress_bar(samples.len() as u64);
     let mut rows = Vec::new();
     let mut total = Scores::default();
@@ -446,8 +506,28 @@ fn eval(args: EvalArgs) -> Result<()> {
                 )));
             }
             let start = Instant::now();
-            let disp = engine.infer(&l.view(), &r.view())?;
+            let mut disp = vec![0.0; l.width * l.height];
+            let mut confidence = args.confidence.then(|| vec![0.0; l.width * l.height]);
+            let outputs =
+                fdscs::Outputs { confidence: confidence.as_deref_mut(), ..fdscs::Outputs::disparity(&mut disp) };
+            engine.run(&l.view(), &r.view(), outputs)?;
             let ms = start.elapsed().as_secs_f64() * 1e3;
+            if let Some(c) = &confidence {
+                let mut one = fdscs::eval::Sparsification::default();
+                one.add(&disp, &truth.all, c);
+                sparsification.merge(&one);
+                per_image_curves.push((sample.name.clone(), one));
+                if let Some(dir) = &args.plots {
+                    let stem = sample.name.replace(['/', '\\'], "_");
+                    fdscs::io::write_confidence_png(&dir.join(format!("{stem}_confidence.png")), c, l.width, l.height)?;
+                }
+            }
+            if let Some(check) = lr_check {
+                let mut with_check = vec![0.0; l.width * l.height];
+                let outputs = fdscs::Outputs { lr_check: Some(check), ..fdscs::Outputs::disparity(&mut with_check) };
+                engine.run(&l.view(), &r.view(), outputs)?;
+                checked.add(&fdscs::eval::CheckedScores::of(&with_check, &disp, &truth.all));
+            }
             if let Some(errors) = &args.errors {
                 let stem = sample.name.replace(['/', '\\'], "_");
                 let max = truth.all.iter().copied().filter(|v| v.is_finite()).fold(0.0, f32::max);
@@ -480,8 +560,18 @@ fn eval(args: EvalArgs) -> Result<()> {
     bar.finish_and_clear();
     let mean_ms = rows.iter().map(|r| r.2).sum::<f64>() / rows.len().max(1) as f64;
     report::print_eval_table(&rows, &total, mean_ms);
+    if args.confidence {
+        report::print_sparsification(&sparsification);
+    }
+    if args.lr_check {
+        report::print_lr_check(&checked);
+    }
+    if let Some(dir) = &args.plots {
+        plots::sparsification_png(&dir.join("sparsification.png"), &sparsification, &per_image_curves)?;
+    }
     if let Some(p) = &args.json {
-        write_text(p, &report::eval_json(&rows, &total, mean_ms))?;
+        let extra = report::extra_json(args.confidence.then_some(&sparsification), args.lr_check.then_some(&checked));
+        write_text(p, &report::eval_json(&rows, &total, mean_ms, &extra))?;
     }
     if let Some(p) = &args.csv {
         write_text(p, &report::eval_csv(&rows, &total, mean_ms))?;
@@ -525,15 +615,16 @@ fn bench(args: BenchArgs) -> Result<()> {
         _ => unreachable!("checked above"),
     };
     let mut out = vec![0.0; l.width * l.height];
+    let mut confidence = args.confidence.then(|| vec![0.0; l.width * l.height]);
     for _ in 0..2 {
-        engine.run(&l.view(), &r.view(), args.outputs.outputs(&mut out))?;
+        engine.run(&l.view(), &r.view(), args.outputs.outputs(&mut out, confidence.as_deref_mut()))?;
     }
     let mut frames = Vec::with_capacity(runs);
     // Per stage name (a name may occur several times a frame): summed time of each run.
     let mut stages: Vec<(&'static str, u64, Vec<f64>)> = Vec::new();
     for _ in 0..runs {
         let start = Instant::now();
-        engine.run(&l.view(), &r.view(), args.outputs.outputs(&mut out))?;
+        engine.run(&l.view(), &r.view(), args.outputs.outputs(&mut out, confidence.as_deref_mut()))?;
         frames.push(start.elapsed().as_secs_f64() * 1e3);
         let mut this_run: Vec<(&'static str, u64, f64)> = Vec::new();
         for s in engine.last_profile() {

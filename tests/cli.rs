@@ -444,12 +444,14 @@ fn meta_describes_the_map_as_ros_disparity_image_does() {
     assert!(kitti.pixels().all(|p| f64::from(p.0[0]) / 256.0 <= max));
     assert_eq!((field("lr_checked"), field("precision"), field("scale")), ("false".into(), "exact".into(), "1".into()));
     assert!(["fp32", "amx"].contains(&field("tier").as_str()), "{text}");
-    // A batch does not write metadata yet, and says so.
+    // A batch names each pair's metadata file itself (tests/robot_cli.rs), and a single run needs one.
     let o = fdscs()
         .args(["run", "--left-dir", "a", "--right-dir", "b", "--out-dir", "c", "--meta", "m.json"])
         .output()
         .unwrap();
-    assert_fails_with(&o, "batch runs do not write metadata yet");
+    assert_fails_with(&o, "a batch run names each pair's file itself (O/<name>.json)");
+    let o = fdscs().args(["run", "l.png", "r.png", "-o", "d.png", "--meta"]).output().unwrap();
+    assert_fails_with(&o, "--meta needs OUT.json in a single run");
 }
 
 #[test]

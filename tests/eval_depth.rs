@@ -291,3 +291,39 @@ fn run_writes_depth_and_a_point_cloud() {
         String::from_utf8_lossy(&o.stderr).contains("give either --calib FILE or both --focal PX and --baseline M")
     );
 }
+
+#[test]
+fn sparsification_keeps_the_most_confident_pixels_and_the_oracle_the_best() {
+    use fdscs::eval::{CheckedScores, DENSITIES, Sparsification};
+    // 20 pixels with truth 10 px; pixel i is off by i px (so 16 of them, errors 4…19, are D1 errors).
+    let truth = vec![10.0f32; 21];
+    let mut estimate: Vec<f32> = (0..20).map(|i| 10.0 + i as f32).collect();
+    estimate.push(0.0);
+    let mut truth_with_gap = truth.clone();
+    truth_with_gap[20] = f32::NAN; // no truth: never scored
+    // A confidence that ranks the errors exactly backwards, then the right one.
+    let backwards: Vec<f32> = (0..21).map(|i| i as f32).collect();
+    let mut s = Sparsification::default();
+    s.add(&estimate, &truth_with_gap, &backwards);
+    assert_eq!(s.by_confidence[0].pixels, 20);
+    assert_eq!(s.by_confidence[0].d1, 16);
+    // At 50 %: the backwards map keeps pixels 10…19 (all bad), the oracle pixels 0…9.
+    let half = DENSITIES.iter().position(|d| *d == 0.5).unwrap();
+    assert_eq!(s.by_confidence[half].pixels, 10);
+    assert_eq!(s.by_confidence[half].d1, 10);
+    assert_eq!(s.oracle[half].d1, 6, "errors 4…9 px exceed 3 px and 5 % of 10");
+    let (area, oracle) = s.d1_areas();
+    assert!(oracle < area);
+    // A perfect ranking is the oracle.
+    let perfect: Vec<f32> = (0..21).map(|i| -(i as f32)).collect();
+    let mut p = Sparsification::default();
+    p.add(&estimate, &truth_with_gap, &perfect);
+    assert_eq!(p.by_confidence, p.oracle);
+    // The check's scores: kept = finite estimates with truth.
+    let mut checked = estimate.clone();
+    checked[19] = f32::INFINITY;
+    checked[18] = f32::INFINITY;
+    let c = CheckedScores::of(&checked, &estimate, &truth_with_gap);
+    assert_eq!((c.kept.pixels, c.plain.pixels, c.kept.d1), (18, 20, 14));
+    assert!((c.density() - 0.9).abs() < 1e-12);
+}

@@ -106,10 +106,14 @@ impl OutputArgs {
         self.lr_check.then(|| fdscs::LrCheck { threshold: self.lr_threshold.unwrap_or(1.0) as f32 })
     }
 
-    /// The outputs asked for, into `disparity`.
-    pub fn outputs<'o>(&self, disparity: &'o mut [f32]) -> fdscs::Outputs<'o, 'static> {
+    /// The outputs asked for, into `disparity` (and `confidence`, when given).
+    pub fn outputs<'o>(
+        &self,
+        disparity: &'o mut [f32],
+        confidence: Option<&'o mut [f32]>,
+    ) -> fdscs::Outputs<'o, 'static> {
         let max_disparity = self.max_disparity.map(|d| d as f32);
-        fdscs::Outputs { lr_check: self.lr_check(), max_disparity, ..fdscs::Outputs::disparity(disparity) }
+        fdscs::Outputs { lr_check: self.lr_check(), max_disparity, confidence, ..fdscs::Outputs::disparity(disparity) }
     }
 
     /// The downscaling factor `--max-disparity` asks for (1 without).
@@ -139,9 +143,12 @@ pub struct RunArgs {
     /// Coloured point cloud of valid pixels
     #[arg(long, value_name = "OUT.ply")]
     pub ply: Option<PathBuf>,
-    /// What the map means, as JSON: ROS DisparityImage's f, T, min/max_disparity, delta_d, valid_window, and what ran
-    #[arg(long, value_name = "OUT.json")]
-    pub meta: Option<PathBuf>,
+    /// What the map means, as JSON: ROS DisparityImage's f, T, min/max_disparity, delta_d, valid_window, and what ran (batch: --meta alone writes O/<name>.json)
+    #[arg(long, value_name = "OUT.json", num_args = 0..=1)]
+    pub meta: Option<Option<PathBuf>>,
+    /// One-pass confidence map, 16-bit PNG: 65535 × confidence in (0, 1], higher = surer (batch: --confidence alone writes O/<name>_confidence.png)
+    #[arg(long, value_name = "OUT.png", num_args = 0..=1)]
+    pub confidence: Option<Option<PathBuf>>,
     /// Write the PLY as text instead of binary little endian
     #[arg(long)]
     pub ply_ascii: bool,
@@ -188,6 +195,18 @@ pub struct EvalArgs {
     /// Write the KITTI devkit's error maps and colour disparities here
     #[arg(long, value_name = "DIR")]
     pub errors: Option<PathBuf>,
+    /// Rate the one-pass confidence map: sparsification curve (D1, EPE at 100…50 % density) and its area against the oracle's
+    #[arg(long)]
+    pub confidence: bool,
+    /// Rate the left-right check: the share of pixels it keeps and their D1
+    #[arg(long)]
+    pub lr_check: bool,
+    /// Largest left-right disagreement kept, pixels (needs --lr-check; default 1)
+    #[arg(long, value_name = "PX", requires = "lr_check", allow_negative_numbers = true, value_parser = threshold_px)]
+    pub lr_threshold: Option<f64>,
+    /// Draw the sparsification curves (sparsification.png) and each image's confidence map (<name>_confidence.png) here (needs --confidence)
+    #[arg(long, value_name = "DIR", requires = "confidence")]
+    pub plots: Option<PathBuf>,
     #[command(flatten)]
     pub engine: EngineArgs,
 }
@@ -209,6 +228,9 @@ pub struct BenchArgs {
     pub json: bool,
     #[arg(long, value_enum, default_value = "simd")]
     pub kernels: KernelsArg,
+    /// Compute the confidence map too (its time is one row of the table)
+    #[arg(long)]
+    pub confidence: bool,
     #[command(flatten)]
     pub outputs: OutputArgs,
     #[command(flatten)]

@@ -1,7 +1,7 @@
 //! `eval`'s table, JSON and CSV.
 
 use super::stdout_failed;
-use fdscs::eval::Scores;
+use fdscs::eval::{CheckedScores, DENSITIES, Scores, Sparsification};
 
 /// The columns of a result row: (header, value) pairs; `None` prints as empty / null.
 fn eval_columns(s: &Scores, ms: f64) -> Vec<(&'static str, Option<f64>)> {
@@ -64,7 +64,8 @@ pub fn print_eval_table(rows: &[(String, Scores, f64)], total: &Scores, mean_ms:
     line("all (pixel-pooled)", total, mean_ms);
 }
 
-pub fn eval_json(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) -> String {
+/// `extra`: more fields of the top object (`,"key":value…`, from [`extra_json`]).
+pub fn eval_json(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64, extra: &str) -> String {
     let object = |name: &str, s: &Scores, ms: f64| {
         let fields: Vec<String> = eval_columns(s, ms)
             .into_iter()
@@ -73,7 +74,7 @@ pub fn eval_json(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) -
         format!("{{\"name\":{:?},{}}}", name, fields.join(","))
     };
     let samples: Vec<String> = rows.iter().map(|(n, s, ms)| object(n, s, *ms)).collect();
-    format!("{{\"samples\":[{}],\"overall\":{}}}\n", samples.join(","), object("all", total, mean_ms))
+    format!("{{\"samples\":[{}],\"overall\":{}{extra}}}\n", samples.join(","), object("all", total, mean_ms))
 }
 
 pub fn eval_csv(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) -> String {
@@ -89,4 +90,66 @@ pub fn eval_csv(rows: &[(String, Scores, f64)], total: &Scores, mean_ms: f64) ->
     }
     line("all", total, mean_ms);
     out
+}
+
+/// `eval --confidence`: the pooled sparsification curve beside the oracle's, and their areas.
+pub fn print_sparsification(s: &Sparsification) {
+    out!("\nconfidence: the most confident share of each image's pixels with truth (pooled)");
+    out!("{:>8} {:>9} {:>9} {:>9} {:>9} {:>11}", "density", "D1 %", "EPE px", "oracle D1", "oracle EPE", "D1 / D1@100");
+    for (k, d) in DENSITIES.iter().enumerate() {
+        let (c, o) = (&s.by_confidence[k], &s.oracle[k]);
+        out!(
+            "{:>7.0}% {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>11.3}",
+            100.0 * d,
+            c.d1(),
+            c.epe(),
+            o.d1(),
+            o.epe(),
+            s.d1_ratio(k)
+        );
+    }
+    let (area, oracle) = s.d1_areas();
+    out!("area under the D1 curve (50-100 %): {area:.4}, oracle {oracle:.4}, ratio {:.2}", area / oracle.max(1e-12));
+}
+
+/// `eval --lr-check`: what the check keeps and how good that is.
+pub fn print_lr_check(c: &CheckedScores) {
+    out!(
+        "\nleft-right check: keeps {:.2}% of the pixels with truth; D1 of the kept {:.3}% (all, without the check: {:.3}%), ratio {:.3}",
+        100.0 * c.density(),
+        c.kept.d1(),
+        c.plain.d1(),
+        c.kept.d1() / c.plain.d1().max(1e-12)
+    );
+}
+
+/// The JSON fields `eval --confidence` / `--lr-check` add to `--json`'s object.
+pub fn extra_json(s: Option<&Sparsification>, c: Option<&CheckedScores>) -> String {
+    let mut fields = Vec::new();
+    if let Some(s) = s {
+        let curve = |counts: &[fdscs::eval::Counts]| {
+            let points: Vec<String> = DENSITIES
+                .iter()
+                .zip(counts)
+                .map(|(d, c)| format!("{{\"density\":{d},\"d1\":{},\"epe\":{}}}", c.d1(), c.epe()))
+                .collect();
+            format!("[{}]", points.join(","))
+        };
+        let (area, oracle) = s.d1_areas();
+        fields.push(format!(
+            "\"sparsification\":{{\"confidence\":{},\"oracle\":{},\"d1_area\":{area},\"oracle_d1_area\":{oracle},\"d1_ratio_at_90\":{}}}",
+            curve(&s.by_confidence),
+            curve(&s.oracle),
+            s.d1_ratio(2)
+        ));
+    }
+    if let Some(c) = c {
+        fields.push(format!(
+            "\"lr_check\":{{\"density\":{},\"d1_kept\":{},\"d1_all\":{}}}",
+            c.density(),
+            c.kept.d1(),
+            c.plain.d1()
+        ));
+    }
+    fields.iter().map(|f| format!(",{f}")).collect()
 }
