@@ -83,7 +83,7 @@ typedef struct {
 
 // Caller-owned output buffers; a NULL pointer means "not wanted".
 // Fill with `fdscs_outputs_default(&o, sizeof o)`: later versions add outputs
-// (validity, confidence) at the end.
+// at the end (a caller compiled against an older header gets their defaults).
 typedef struct {
   // `sizeof(fdscs_outputs)` as the caller compiled it.
   uint32_t struct_size;
@@ -105,6 +105,14 @@ typedef struct {
   // scaled back. 0: as is.
   float max_disparity;
   uint32_t reserved2;
+  // float32 confidence of each pixel's disparity in (0, 1], higher = surer
+  // (docs/model.md §11; one pass, about 0.5 % of a frame); NULL: not computed.
+  // The left–right check's invalid pixels keep the rating of the first pass.
+  float *confidence;
+  // Floats between row starts of `confidence`, at least `width`.
+  size_t confidence_stride;
+  // Floats writable at `confidence`: at least `stride × (height − 1) + width`.
+  size_t confidence_size;
 } fdscs_outputs;
 
 // A borrowed 8-bit RGB image: rows top to bottom, `R G B` interleaved,

@@ -315,6 +315,11 @@ fn gpu_backend_through_the_engine_and_cli_reproduces_the_cpu_on_a_real_pair() {
     let mut out = vec![0.0; gpu.len()];
     let e = engine.infer_probed(&l.view(), &r.view(), &mut out, &mut |_, _| {}).unwrap_err();
     assert!(e.to_string().contains("CPU backend only"), "{e}");
+    // So is the confidence map, for now: a typed error, not a silent skip.
+    let mut confidence = vec![0.0; gpu.len()];
+    let outputs = fdscs::Outputs { confidence: Some(&mut confidence), ..fdscs::Outputs::disparity(&mut out) };
+    let e = engine.run(&l.view(), &r.view(), outputs).unwrap_err();
+    assert!(matches!(e, fdscs::Error::NotOnGpu { .. }) && e.to_string().contains("not on the GPU backend yet"), "{e}");
     // The CLI with --backend gpu writes the same map.
     let out = std::env::temp_dir().join(format!("fdscs-gpu-{}.pfm", std::process::id()));
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_fdscs"))

@@ -95,7 +95,7 @@ pub struct fdscs_image {
 
 /// Caller-owned output buffers; a NULL pointer means "not wanted".
 /// Fill with `fdscs_outputs_default(&o, sizeof o)`: later versions add outputs
-/// (validity, confidence) at the end.
+/// at the end (a caller compiled against an older header gets their defaults).
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
 pub struct fdscs_outputs {
@@ -119,6 +119,14 @@ pub struct fdscs_outputs {
     /// scaled back. 0: as is.
     pub max_disparity: f32,
     pub reserved2: u32,
+    /// float32 confidence of each pixel's disparity in (0, 1], higher = surer
+    /// (docs/model.md §11; one pass, about 0.5 % of a frame); NULL: not computed.
+    /// The left–right check's invalid pixels keep the rating of the first pass.
+    pub confidence: *mut f32,
+    /// Floats between row starts of `confidence`, at least `width`.
+    pub confidence_stride: usize,
+    /// Floats writable at `confidence`: at least `stride × (height − 1) + width`.
+    pub confidence_size: usize,
 }
 
 /// An engine: the loaded model, its buffers and threads.
@@ -134,6 +142,7 @@ struct Slot {
     left: Vec<u8>,
     right: Vec<u8>,
     disparity: Vec<f32>,
+    confidence: Vec<f32>,
     notice: CString,
 }
 
@@ -272,6 +281,9 @@ const DEFAULT_OUTPUTS: fdscs_outputs = fdscs_outputs {
     lr_threshold: 0.0,
     max_disparity: 0.0,
     reserved2: 0,
+    confidence: std::ptr::null_mut(),
+    confidence_stride: 0,
+    confidence_size: 0,
 };
 
 /// The library's version, e.g. "0.1.0" (a static string).
@@ -402,7 +414,14 @@ pub unsafe extern "C" fn fdscs_engine_create(
         let model = Model::load_default(path.as_deref()).map_err(engine_failure)?;
         let built = Engine::with_options(model, options).map_err(engine_failure)?;
         let notice = CString::new(built.notice().unwrap_or("").replace('\0', "")).unwrap_or_default();
-        let slot = Slot { engine: built, left: Vec::new(), right: Vec::new(), disparity: Vec::new(), notice };
+        let slot = Slot {
+            engine: built,
+            left: Vec::new(),
+            right: Vec::new(),
+            disparity: Vec::new(),
+            confidence: Vec::new(),
+            notice,
+        };
         let id = NEXT_HANDLE.fetch_add(1, Ordering::Relaxed);
         registry(|map| map.insert(id, Arc::new(Mutex::new(slot))));
         // SAFETY: as above. The handle is a number, never dereferenced.
@@ -556,7 +575,7 @@ pub unsafe extern "C" fn fdscs_engine_infer(
         // SAFETY: a filled outputs struct, by the contract.
         let outputs = unsafe { read_sized(outputs, DEFAULT_OUTPUTS, "fdscs_outputs") }?;
         with_slot(engine, "fdscs_engine_infer", |slot| {
-            let Slot { engine, left: left_buf, right: right_buf, disparity: disp_buf, .. } = slot;
+            let Slot { engine, left: left_buf, right: right_buf, disparity: disp_buf, confidence: conf_buf, .. } = slot;
             // SAFETY: each image's data holds its stated size, by the contract.
             let l = unsafe { packed_rgb(&left, "left", left_buf) }?;
             // SAFETY: as above.
@@ -565,49 +584,123 @@ pub unsafe extern "C" fn fdscs_engine_infer(
             let ri = Image { width: right.width as usize, height: right.height as usize, rgb: r };
             engine::validate_pair(&li, &ri, engine.max_pixels()).map_err(engine_failure)?;
             let (w, h) = (li.width, li.height);
+            if outputs.disparity.is_null() && !outputs.confidence.is_null() {
+                return fail(FDSCS_ERR_NULL, "outputs->confidence needs outputs->disparity too");
+            }
             if outputs.disparity.is_null() {
                 // Nothing asked for: still a valid call (checks the pair, warms the buffers).
                 disp_buf.resize(w * h, 0.0);
                 return engine.infer_into(&li, &ri, disp_buf).map_err(engine_failure);
             }
-            let stride = outputs.disparity_stride;
-            if stride < w {
-                return fail(
-                    FDSCS_ERR_INVALID_ARGUMENT,
-                    format!("disparity_stride {stride} is below the width {w} (strides count floats)"),
-                );
+            // SAFETY: the caller states `disparity_size` writable floats at `disparity`.
+            let out = unsafe {
+                Strided::new(outputs.disparity, outputs.disparity_stride, outputs.disparity_size, w, h, "disparity")
+            }?;
+            let confidence = if outputs.confidence.is_null() {
+                None
+            } else {
+                // SAFETY: as above, for `confidence`; distinct from `disparity`, checked below.
+                Some(unsafe {
+                    Strided::new(
+                        outputs.confidence,
+                        outputs.confidence_stride,
+                        outputs.confidence_size,
+                        w,
+                        h,
+                        "confidence",
+                    )
+                }?)
+            };
+            if let Some(c) = &confidence
+                && c.overlaps(&out)
+            {
+                return fail(FDSCS_ERR_INVALID_ARGUMENT, "the confidence and disparity buffers overlap");
             }
-            let needed = stride.checked_mul(h - 1).and_then(|n| n.checked_add(w));
-            if needed.is_none_or(|n| outputs.disparity_size < n) {
-                return fail(
-                    FDSCS_ERR_INVALID_ARGUMENT,
-                    format!(
-                        "disparity buffer of {} floats is too small for {w}x{h} with stride {stride}",
-                        outputs.disparity_size
-                    ),
-                );
-            }
-            // SAFETY: non-NULL; the caller states `disparity_size` writable floats,
-            // checked to cover every row written; the engine does not alias them.
-            let out = unsafe { std::slice::from_raw_parts_mut(outputs.disparity, outputs.disparity_size) };
             let lr_check = (outputs.lr_check != 0).then(|| {
                 let threshold = if outputs.lr_threshold == 0.0 { 1.0 } else { outputs.lr_threshold };
                 engine::LrCheck { threshold }
             });
             let max_disparity = (outputs.max_disparity != 0.0).then_some(outputs.max_disparity);
-            let mut infer = |disparity: &mut [f32]| {
-                let asked = engine::Outputs { lr_check, max_disparity, ..engine::Outputs::disparity(disparity) };
-                engine.run(&li, &ri, asked)
-            };
-            if stride == w {
-                return infer(&mut out[..w * h]).map_err(engine_failure);
-            }
-            disp_buf.resize(w * h, 0.0);
-            infer(disp_buf).map_err(engine_failure)?;
-            for (y, row) in disp_buf.chunks_exact(w).enumerate() {
-                out[y * stride..y * stride + w].copy_from_slice(row);
+            let mut out = out;
+            let mut confidence = confidence;
+            let disparity = out.packed(disp_buf);
+            let rated = confidence.as_mut().map(|c| c.packed(conf_buf));
+            let asked =
+                engine::Outputs { lr_check, max_disparity, confidence: rated, ..engine::Outputs::disparity(disparity) };
+            engine.run(&li, &ri, asked).map_err(engine_failure)?;
+            out.unstage(disp_buf);
+            if let Some(c) = &mut confidence {
+                c.unstage(conf_buf);
             }
             Ok(())
         })
     })
+}
+
+/// A caller's strided float map, `h` rows of `w`, checked to fit its stated size.
+struct Strided<'a> {
+    data: &'a mut [f32],
+    stride: usize,
+    width: usize,
+    height: usize,
+}
+
+impl<'a> Strided<'a> {
+    /// # Safety
+    /// `ptr` is NULL or points to `size` writable floats that nothing else uses during the call.
+    unsafe fn new(
+        ptr: *mut f32,
+        stride: usize,
+        size: usize,
+        w: usize,
+        h: usize,
+        name: &str,
+    ) -> Result<Strided<'a>, Failure> {
+        if ptr.is_null() {
+            return fail(FDSCS_ERR_NULL, format!("{name} is NULL"));
+        }
+        if stride < w {
+            return fail(
+                FDSCS_ERR_INVALID_ARGUMENT,
+                format!("{name}_stride {stride} is below the width {w} (strides count floats)"),
+            );
+        }
+        let needed = stride.checked_mul(h - 1).and_then(|n| n.checked_add(w));
+        if needed.is_none_or(|n| size < n) {
+            return fail(
+                FDSCS_ERR_INVALID_ARGUMENT,
+                format!("{name} buffer of {size} floats is too small for {w}x{h} with stride {stride}"),
+            );
+        }
+        // SAFETY: non-NULL, `size` writable floats by the contract, checked to
+        // cover every row written; not aliased during the call.
+        let data = unsafe { std::slice::from_raw_parts_mut(ptr, size) };
+        Ok(Strided { data, stride, width: w, height: h })
+    }
+
+    fn overlaps(&self, other: &Strided) -> bool {
+        let range = |s: &Strided| s.data.as_ptr_range();
+        let (a, b) = (range(self), range(other));
+        a.start < b.end && b.start < a.end
+    }
+
+    /// Where the engine writes: the caller's buffer when its rows are packed, else `staging`.
+    fn packed<'s>(&'s mut self, staging: &'s mut Vec<f32>) -> &'s mut [f32] {
+        let n = self.width * self.height;
+        if self.stride == self.width {
+            return &mut self.data[..n];
+        }
+        staging.resize(n, 0.0);
+        staging
+    }
+
+    /// Copies `staging` into the caller's rows (nothing when the engine wrote them directly).
+    fn unstage(&mut self, staging: &[f32]) {
+        if self.stride == self.width {
+            return;
+        }
+        for (y, row) in staging.chunks_exact(self.width).enumerate() {
+            self.data[y * self.stride..y * self.stride + self.width].copy_from_slice(row);
+        }
+    }
 }

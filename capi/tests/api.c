@@ -10,6 +10,7 @@
 #include "fdscs.h"
 
 #include <pthread.h>
+#include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <math.h>
@@ -200,6 +201,50 @@ int main(int argc, char **argv) {
     CHECK(memcmp(checked, ref, pixels * sizeof(float)) == 0, "max_disparity 200 changed the map");
     om.max_disparity = -3.0f;
     EXPECT(fdscs_engine_infer(engine, &l, &r, &om), FDSCS_ERR_INVALID_ARGUMENT, "largest disparity");
+
+    /* The confidence map: (0, 1] everywhere, the same packed or strided, the disparity unchanged. */
+    float *conf = malloc(pixels * sizeof *conf), *conf_s = calloc(out_stride * h, sizeof *conf_s);
+    fdscs_outputs ok = o;
+    ok.disparity = checked;
+    ok.confidence = conf;
+    ok.confidence_stride = w;
+    ok.confidence_size = pixels;
+    EXPECT(fdscs_engine_infer(engine, &l, &r, &ok), FDSCS_OK, "");
+    int in_range = 1;
+    for (size_t i = 0; i < pixels; i++) in_range &= conf[i] > 0.0f && conf[i] <= 1.0f;
+    CHECK(in_range, "confidence outside (0, 1]");
+    CHECK(memcmp(checked, ref, pixels * sizeof(float)) == 0, "the confidence map changed the disparity");
+    for (uint32_t y = 0; y < h; y++)
+        for (size_t x = w; x < out_stride; x++) conf_s[y * out_stride + x] = -7.0f;
+    ok.confidence = conf_s;
+    ok.confidence_stride = out_stride;
+    ok.confidence_size = out_stride * (h - 1) + w;
+    EXPECT(fdscs_engine_infer(engine, &l, &r, &ok), FDSCS_OK, "");
+    same = 1, untouched = 1;
+    for (uint32_t y = 0; y < h; y++) {
+        same &= memcmp(conf_s + y * out_stride, conf + (size_t)y * w, (size_t)w * sizeof(float)) == 0;
+        if (y + 1 < h)
+            for (size_t x = w; x < out_stride; x++) untouched &= conf_s[y * out_stride + x] == -7.0f;
+    }
+    CHECK(same, "strided confidence differs from the packed one");
+    CHECK(untouched, "the padding between confidence rows was written");
+    ok.confidence_size -= 1;
+    EXPECT(fdscs_engine_infer(engine, &l, &r, &ok), FDSCS_ERR_INVALID_ARGUMENT, "confidence buffer of");
+    ok.confidence = checked;
+    ok.confidence_stride = w;
+    ok.confidence_size = pixels;
+    EXPECT(fdscs_engine_infer(engine, &l, &r, &ok), FDSCS_ERR_INVALID_ARGUMENT, "overlap");
+    ok.confidence = conf;
+    ok.confidence_size = pixels;
+    ok.disparity = NULL;
+    EXPECT(fdscs_engine_infer(engine, &l, &r, &ok), FDSCS_ERR_NULL, "confidence needs");
+    /* A caller compiled before the confidence fields: what lies past its struct is not read. */
+    ok.disparity = checked;
+    ok.confidence = (float *)8;
+    ok.struct_size = (uint32_t)offsetof(fdscs_outputs, confidence);
+    EXPECT(fdscs_engine_infer(engine, &l, &r, &ok), FDSCS_OK, "");
+    free(conf);
+    free(conf_s);
     free(checked);
 
     /* Bad buffers and arguments. */

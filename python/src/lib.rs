@@ -102,6 +102,9 @@ struct PyEngine {
     max_pixels: usize,
 }
 
+/// An H×W float32 array.
+type Map<'py> = Bound<'py, PyArray2<f32>>;
+
 #[pymethods]
 impl PyEngine {
     #[new]
@@ -163,54 +166,29 @@ impl PyEngine {
         lr_check: Option<f32>,
         max_disparity: Option<f32>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let lr_check = lr_check.map(|threshold| LrCheck { threshold });
-        let (l, r) = (rgb_array(py, left, "left")?, rgb_array(py, right, "right")?);
-        let (ls, rs) = (l.shape(), r.shape());
-        if ls != rs {
-            return Err(invalid(
-                py,
-                format!("left is {}x{} but right is {}x{}; a rectified pair has one size", ls[1], ls[0], rs[1], rs[0]),
-            ));
-        }
-        let (h, w) = (ls[0], ls[1]);
-        let target = match out {
-            None => None,
-            Some(o) => {
-                let arr = o
-                    .cast::<PyArray2<f32>>()
-                    .map_err(|_| invalid(py, format!("out: expected an H×W float32 array, got {}", describe(o))))?;
-                if arr.shape() != [h, w] || !arr.is_c_contiguous() {
-                    return Err(invalid(
-                        py,
-                        format!("out: expected a C-contiguous {h}x{w} float32 array, got shape {:?}", arr.shape()),
-                    ));
-                }
-                Some(arr.clone())
-            }
-        };
-        let (lro, rro) = (l.readonly(), r.readonly());
-        let mut slot = self.slot.lock().unwrap_or_else(|p| p.into_inner());
-        let Slot { engine, left: lbuf, right: rbuf } = &mut *slot;
-        let lpx = packed(&lro, lbuf);
-        let rpx = packed(&rro, rbuf);
-        let li = Image { width: w, height: h, rgb: lpx };
-        let ri = Image { width: w, height: h, rgb: rpx };
-        match target {
-            Some(arr) => {
-                let mut rw = arr.try_readwrite().map_err(|e| invalid(py, format!("out: {e}")))?;
-                let dst = rw.as_slice_mut().map_err(|e| invalid(py, format!("out: {e}")))?;
-                let outputs = Outputs { lr_check, max_disparity, ..Outputs::disparity(dst) };
-                guarded(py, py.detach(|| catch_unwind(AssertUnwindSafe(|| engine.run(&li, &ri, outputs)))))?;
-                drop(rw);
-                Ok(arr)
-            }
-            None => {
-                let mut disp = vec![0.0f32; w * h];
-                let outputs = Outputs { lr_check, max_disparity, ..Outputs::disparity(&mut disp) };
-                guarded(py, py.detach(|| catch_unwind(AssertUnwindSafe(|| engine.run(&li, &ri, outputs)))))?;
-                disp.into_pyarray(py).reshape([h, w])
-            }
-        }
+        Ok(self.run(py, left, right, [out, None], lr_check, max_disparity, false)?.0)
+    }
+
+    /// As `infer`, with the one-pass confidence map: returns `(disparity,
+    /// confidence)`, the second an H×W float32 array in (0, 1], higher =
+    /// surer (docs/model.md §11; the left–right check's invalid pixels keep
+    /// the first pass's rating). `out` / `confidence_out`, if given, are
+    /// C-contiguous H×W float32 arrays written in place.
+    #[pyo3(signature = (left, right, out=None, confidence_out=None, lr_check=None, max_disparity=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn infer_with_confidence<'py>(
+        &self,
+        py: Python<'py>,
+        left: &Bound<'py, PyAny>,
+        right: &Bound<'py, PyAny>,
+        out: Option<&Bound<'py, PyAny>>,
+        confidence_out: Option<&Bound<'py, PyAny>>,
+        lr_check: Option<f32>,
+        max_disparity: Option<f32>,
+    ) -> PyResult<(Map<'py>, Map<'py>)> {
+        let (disparity, confidence) =
+            self.run(py, left, right, [out, confidence_out], lr_check, max_disparity, true)?;
+        Ok((disparity, confidence.expect("asked for")))
     }
 
     /// The precision that runs: "exact", or "fast" (asked for "fast" on a CPU
@@ -269,4 +247,70 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(depth, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
+}
+
+impl PyEngine {
+    /// One frame into `outs` (disparity, confidence; each given or allocated),
+    /// the confidence only when `rate`.
+    #[allow(clippy::too_many_arguments)]
+    fn run<'py>(
+        &self,
+        py: Python<'py>,
+        left: &Bound<'py, PyAny>,
+        right: &Bound<'py, PyAny>,
+        outs: [Option<&Bound<'py, PyAny>>; 2],
+        lr_check: Option<f32>,
+        max_disparity: Option<f32>,
+        rate: bool,
+    ) -> PyResult<(Map<'py>, Option<Map<'py>>)> {
+        let lr_check = lr_check.map(|threshold| LrCheck { threshold });
+        let (l, r) = (rgb_array(py, left, "left")?, rgb_array(py, right, "right")?);
+        let (ls, rs) = (l.shape(), r.shape());
+        if ls != rs {
+            return Err(invalid(
+                py,
+                format!("left is {}x{} but right is {}x{}; a rectified pair has one size", ls[1], ls[0], rs[1], rs[0]),
+            ));
+        }
+        let (h, w) = (ls[0], ls[1]);
+        let target = |o: Option<&Bound<'py, PyAny>>, name: &str| -> PyResult<Bound<'py, PyArray2<f32>>> {
+            let Some(o) = o else { return Ok(PyArray2::<f32>::zeros(py, [h, w], false)) };
+            let arr = o
+                .cast::<PyArray2<f32>>()
+                .map_err(|_| invalid(py, format!("{name}: expected an H×W float32 array, got {}", describe(o))))?;
+            if arr.shape() != [h, w] || !arr.is_c_contiguous() {
+                return Err(invalid(
+                    py,
+                    format!("{name}: expected a C-contiguous {h}x{w} float32 array, got shape {:?}", arr.shape()),
+                ));
+            }
+            Ok(arr.clone())
+        };
+        let disparity = target(outs[0], "out")?;
+        let confidence = if rate { Some(target(outs[1], "confidence_out")?) } else { None };
+        if let Some(c) = &confidence
+            && c.is(&disparity)
+        {
+            return Err(invalid(py, "out and confidence_out are one array; give two".to_string()));
+        }
+        let (lro, rro) = (l.readonly(), r.readonly());
+        let mut slot = self.slot.lock().unwrap_or_else(|p| p.into_inner());
+        let Slot { engine, left: lbuf, right: rbuf } = &mut *slot;
+        let li = Image { width: w, height: h, rgb: packed(&lro, lbuf) };
+        let ri = Image { width: w, height: h, rgb: packed(&rro, rbuf) };
+        let mut dw = disparity.try_readwrite().map_err(|e| invalid(py, format!("out: {e}")))?;
+        let mut cw = match &confidence {
+            Some(c) => Some(c.try_readwrite().map_err(|e| invalid(py, format!("confidence_out: {e}")))?),
+            None => None,
+        };
+        let dst = dw.as_slice_mut().map_err(|e| invalid(py, format!("out: {e}")))?;
+        let rated = match cw.as_mut() {
+            Some(c) => Some(c.as_slice_mut().map_err(|e| invalid(py, format!("confidence_out: {e}")))?),
+            None => None,
+        };
+        let outputs = Outputs { lr_check, max_disparity, confidence: rated, ..Outputs::disparity(dst) };
+        guarded(py, py.detach(|| catch_unwind(AssertUnwindSafe(|| engine.run(&li, &ri, outputs)))))?;
+        drop((dw, cw));
+        Ok((disparity, confidence))
+    }
 }

@@ -151,6 +151,31 @@ def test_the_lr_check_is_the_cli_s(engine, cli, weights):
             engine.infer(left, right, lr_check=bad)
 
 
+def test_the_confidence_map_is_the_cli_s(engine, cli, weights):
+    name = "kitti2015/000000"
+    left, right = pair(name)
+    disp, conf = engine.infer_with_confidence(left, right)
+    assert conf.dtype == np.float32 and conf.shape == left.shape[:2]
+    assert ((conf > 0) & (conf <= 1)).all()
+    assert np.array_equal(disp.view(np.uint32), engine.infer(left, right).view(np.uint32))
+    with tempfile.TemporaryDirectory() as tmp:
+        png = pathlib.Path(tmp) / "c.png"
+        run_cli(cli, weights, name, "--confidence", png)
+        written = np.asarray(Image.open(png)).astype(np.uint32)
+    # The PNG stores round(65535 · c), the product in float32, halves away from zero.
+    scaled = (conf * np.float32(65535)).astype(np.float64)
+    assert np.array_equal(written, np.floor(scaled + 0.5).astype(np.uint32))
+    out, cout = np.zeros_like(disp), np.zeros_like(conf)
+    got = engine.infer_with_confidence(left, right, out=out, confidence_out=cout, lr_check=1.0)
+    assert got[0] is out and got[1] is cout
+    assert np.array_equal(cout, conf), "the check leaves the rating as it is"
+    assert np.isposinf(out).any()
+    with pytest.raises(ValueError, match="confidence_out"):
+        engine.infer_with_confidence(left, right, confidence_out=np.zeros((3, 3), np.float32))
+    with pytest.raises(ValueError, match="one array"):
+        engine.infer_with_confidence(left, right, out=out, confidence_out=out)
+
+
 def test_max_disparity_is_the_cli_s(engine, cli, weights):
     name = "kitti2015/000000"
     left, right = pair(name)
