@@ -133,7 +133,7 @@ fn eval_rates_the_confidence_and_the_lr_check_and_draws_them() {
     let o = fdscs()
         .args(["eval", "--weights", weights.to_str().unwrap()])
         .arg(root.join("data"))
-        .args(["--confidence", "--lr-check", "--plots"])
+        .args(["--confidence", "--lr-check", "--lr-threshold", "2", "--plots"])
         .arg(&plots)
         .arg("--json")
         .arg(&json)
