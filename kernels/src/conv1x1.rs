@@ -7,7 +7,7 @@
 //! of the dot product and multiples of 0.25 agree exactly) — but for one output
 //! channel, where the SIMD kernel sums 16 lanes apart and then adds them up.
 
-use crate::microkernel::{TileInput, accumulate, pixels_for};
+use crate::microkernel::{TileInput, accumulate, tile_pixels};
 use crate::vector::{V, load, store};
 use crate::weights::PANEL_BLOCKS;
 use crate::{ConvWeights, Epilogue, LANES};
@@ -100,20 +100,6 @@ const SPLIT_ABOVE: usize = 128;
 /// Input channels per chunk of the split sum: a panel's weights for one chunk
 /// (64 × 64 floats, 16 KB) stay in L1 while every pixel tile uses them.
 const K_CHUNK: usize = 64;
-
-/// Pixels of a 1×1 register tile of `blocks` 16-channel blocks. With AVX-512 a
-/// tile's accumulators (≤ 24) fit the 32 zmm registers; without, each 16-lane
-/// vector is two of the 16 ymm registers, and wider tiles spill. The tile
-/// width never changes an output's arithmetic (its sum runs over the input
-/// channels in order either way), so the results are the same bits.
-const fn tile_pixels(blocks: usize) -> usize {
-    if cfg!(target_feature = "avx512f") { pixels_for(blocks) } else { AVX2_PIXELS[blocks] }
-}
-
-/// By panel width in blocks (index 1…4): 1, 2 or 3 blocks of 2 ymm each keep
-/// the accumulators and a pixel's weights within 16 ymm registers (measured
-/// per layer: docs/perf-log.md, session 10).
-const AVX2_PIXELS: [usize; 5] = [0, 6, 2, 1, 1];
 
 /// Long dot products (enc0's 384 inputs): for each panel, the sum over input
 /// channels runs in chunks of [`K_CHUNK`], each chunk over all pixel tiles, with

@@ -9,7 +9,7 @@
 //! so a driver can hand disjoint row bands to different threads.
 
 use crate::conv1x1::{emit_tile, finish};
-use crate::microkernel::{TileInput, accumulate, pixels_for};
+use crate::microkernel::{TileInput, accumulate, tile_pixels};
 use crate::vector::{V, store};
 use crate::weights::PANEL_BLOCKS;
 use crate::{Concat, ConvWeights, Epilogue, LANES};
@@ -95,10 +95,10 @@ pub fn conv3x3(
             let nb = (blocks - b).min(PANEL_BLOCKS);
             let row = RowJob { src: &src, height, width, w, y, b0: b, epilogue };
             match nb {
-                4 => row.run::<{ pixels_for(4) }, 4>(&mut emit),
-                3 => row.run::<{ pixels_for(3) }, 3>(&mut emit),
-                2 => row.run::<{ pixels_for(2) }, 2>(&mut emit),
-                _ => row.run::<{ pixels_for(1) }, 1>(&mut emit),
+                4 => row.run::<{ tile_pixels(4) }, 4>(&mut emit),
+                3 => row.run::<{ tile_pixels(3) }, 3>(&mut emit),
+                2 => row.run::<{ tile_pixels(2) }, 2>(&mut emit),
+                _ => row.run::<{ tile_pixels(1) }, 1>(&mut emit),
             }
             b += nb;
         }

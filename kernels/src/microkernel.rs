@@ -65,7 +65,24 @@ pub(crate) fn accumulate<const P: usize, const NB: usize>(
     }
 }
 
-/// Tile widths in pixels for a given number of 16-channel blocks (≤ 24 accumulators).
+/// Pixels of a register tile of `blocks` 16-channel blocks in this build.
+/// With AVX-512 a tile's accumulators (≤ 24) fit the 32 zmm registers
+/// ([`pixels_for`]); without, each 16-lane vector is two of the 16 ymm
+/// registers, and wider tiles spill. The tile width never changes an output's
+/// arithmetic (each output's sum runs over its inputs in the same order), so
+/// the results are the same bits either way.
+pub(crate) const fn tile_pixels(blocks: usize) -> usize {
+    if cfg!(target_feature = "avx512f") { pixels_for(blocks) } else { AVX2_PIXELS[blocks] }
+}
+
+/// By panel width in blocks (index 1…4): 1, 2 or 3 blocks of 2 ymm each keep
+/// the accumulators and a pixel's weights within 16 ymm registers (measured
+/// per layer: docs/perf-log.md, sessions 10 and 11).
+const AVX2_PIXELS: [usize; 5] = [0, 6, 2, 1, 1];
+
+/// Tile widths in pixels for a given number of 16-channel blocks (≤ 24
+/// accumulators) with AVX-512; also the widest tile any build uses, which
+/// sizes the Winograd ring ([`crate::winograd::fits`]).
 pub(crate) const fn pixels_for(blocks: usize) -> usize {
     match blocks {
         4 => 6,

@@ -24,7 +24,7 @@
 
 use crate::conv1x1::with_bias;
 use crate::conv3x3::check;
-use crate::microkernel::{TileInput, accumulate, pixels_for};
+use crate::microkernel::{TileInput, accumulate, pixels_for, tile_pixels};
 use crate::vector::{V, load_partial, store};
 use crate::weights::PANEL_BLOCKS;
 use crate::{Concat, ConvWeights, Epilogue, LANES};
@@ -145,10 +145,10 @@ fn by_winograd(
     while b < blocks {
         let nb = (blocks - b).min(PANEL_BLOCKS);
         match nb {
-            4 => job.run::<{ pixels_for(4) }, 4>(b, out_rows, &mut ring),
-            3 => job.run::<{ pixels_for(3) }, 3>(b, out_rows, &mut ring),
-            2 => job.run::<{ pixels_for(2) }, 2>(b, out_rows, &mut ring),
-            _ => job.run::<{ pixels_for(1) }, 1>(b, out_rows, &mut ring),
+            4 => job.run::<{ tile_pixels(4) }, 4>(b, out_rows, &mut ring),
+            3 => job.run::<{ tile_pixels(3) }, 3>(b, out_rows, &mut ring),
+            2 => job.run::<{ tile_pixels(2) }, 2>(b, out_rows, &mut ring),
+            _ => job.run::<{ tile_pixels(1) }, 1>(b, out_rows, &mut ring),
         }
         b += nb;
     }
