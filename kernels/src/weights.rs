@@ -3,8 +3,15 @@
 
 /// Output channels per packed block: one `f32x16`.
 pub const LANES: usize = 16;
-/// Blocks of 16 output channels in one packed panel (a micro-kernel tile's width).
-pub const PANEL_BLOCKS: usize = 4;
+/// Blocks of 16 output channels in one packed panel (a micro-kernel tile's
+/// width): 4 with AVX-512 (32 zmm registers), `AVX2_PANEL_BLOCKS` without
+/// (16 ymm: narrow panels let a tile span more pixels, so each weight vector
+/// loaded serves several of them). The panel width never changes an output's
+/// arithmetic, only which outputs one tile computes.
+pub const PANEL_BLOCKS: usize = if cfg!(target_feature = "avx512f") { WIDEST_PANEL_BLOCKS } else { AVX2_PANEL_BLOCKS };
+const AVX2_PANEL_BLOCKS: usize = 1;
+/// The widest panel any build packs (AVX-512's), which sizes the Winograd ring.
+pub(crate) const WIDEST_PANEL_BLOCKS: usize = 4;
 
 /// What happens to `acc + 2*bias` before it is stored.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -45,7 +52,7 @@ pub enum LayerRole {
 /// - `hwio`: `[kh][kw][cin][cout]`, TensorFlow's layout as stored in `bn600k.npz`.
 /// - `bias2`: `2 * b` (model.md §5: every convolution adds its bias twice).
 /// - `packed`: output channels in blocks of 16 (zero-padded past `cout`), blocks
-///   grouped in panels of up to `PANEL_BLOCKS` (4): `[panel][kh·kw][cin][block in panel][16]`.
+///   grouped in panels of up to `PANEL_BLOCKS` (4 with AVX-512, else 1): `[panel][kh·kw][cin][block in panel][16]`.
 ///   A micro-kernel tile covers one panel, so its weights are one contiguous,
 ///   prefetch-friendly stream.
 ///
@@ -144,6 +151,7 @@ impl ConvWeights {
 
     /// Offset in `packed` of the 16 weights of block `b`, tap `t`, input channel `ci`.
     #[inline(always)]
+    #[allow(clippy::modulo_one)] // PANEL_BLOCKS is 1 in an AVX2 build
     pub(crate) fn packed_at(&self, b: usize, t: usize, ci: usize) -> usize {
         let (panel, within) = (b / PANEL_BLOCKS, b % PANEL_BLOCKS);
         let panel_start = panel * PANEL_BLOCKS * self.kh * self.kw * self.cin * LANES;

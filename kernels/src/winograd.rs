@@ -26,7 +26,7 @@ use crate::conv1x1::with_bias;
 use crate::conv3x3::check;
 use crate::microkernel::{TileInput, accumulate, pixels_for, tile_pixels};
 use crate::vector::{V, load_partial, store};
-use crate::weights::PANEL_BLOCKS;
+use crate::weights::{PANEL_BLOCKS, WIDEST_PANEL_BLOCKS};
 use crate::{Concat, ConvWeights, Epilogue, LANES};
 
 /// Transformed values per quad of outputs.
@@ -94,8 +94,9 @@ pub const RING_FLOATS: usize = 3 * COMPONENTS * 12 * 64;
 /// to the direct [`crate::conv3x3::conv3x3`]).
 pub fn fits(w: &ConvWeights) -> bool {
     // The last panel is the narrowest, so its tiles have the most quads.
-    let last_panel = match w.blocks() % PANEL_BLOCKS {
-        0 => PANEL_BLOCKS,
+    // The widest build's panels, so that every build gives a layer the same form.
+    let last_panel = match w.blocks() % WIDEST_PANEL_BLOCKS {
+        0 => WIDEST_PANEL_BLOCKS,
         rest => rest,
     };
     3 * COMPONENTS * pixels_for(last_panel) * w.cin.next_multiple_of(CHUNK) <= RING_FLOATS
