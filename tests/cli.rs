@@ -3,26 +3,8 @@
 mod common;
 
 use common::*;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn fdscs() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_fdscs"));
-    c.env_remove("FDSCS_WEIGHTS_URL");
-    c
-}
-
-/// A fresh, empty folder under the system temp dir.
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("fdscs-cli-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use std::path::Path;
+use std::process::Output;
 
 /// Runs `fdscs run` with the test weights; returns the output.
 fn run(left: &Path, right: &Path, out: &Path, extra: &[&str]) -> Option<Output> {
@@ -40,14 +22,6 @@ fn run(left: &Path, right: &Path, out: &Path, extra: &[&str]) -> Option<Output> 
             .output()
             .unwrap(),
     )
-}
-
-/// Asserts a failed run with exactly one stderr line containing `needle`.
-fn assert_fails_with(o: &Output, needle: &str) {
-    let err = stderr(o);
-    assert!(!o.status.success(), "expected failure, stderr: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "one-line error expected, got: {err}");
-    assert!(err.starts_with("error: ") && err.contains(needle), "stderr {err:?} lacks {needle:?}");
 }
 
 #[test]

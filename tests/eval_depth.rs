@@ -6,15 +6,8 @@ mod common;
 use common::*;
 use fdscs::depth::{Camera, depth_map, point_cloud, write_ply};
 use fdscs::eval::{Counts, Truth, discover, score};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("fdscs-eval-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 const NAN: f32 = f32::NAN;
 

@@ -43,13 +43,6 @@ fn serve(weights: Vec<u8>, requests: usize) -> String {
     format!("http://{addr}")
 }
 
-fn temp_dir(tag: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("fdscs-fetch-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
 #[test]
 fn fetch_weights_downloads_and_verifies() {
     let Some(weights) = weights_path() else {

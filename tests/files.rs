@@ -9,30 +9,6 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-fn fdscs() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_fdscs"));
-    c.env_remove("FDSCS_WEIGHTS_URL");
-    c
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("fdscs-files-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn one_error(o: &Output, needle: &str) {
-    let err = stderr(o);
-    assert!(!o.status.success(), "expected failure, stderr: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "one-line error expected, got: {err}");
-    assert!(err.starts_with("error: ") && err.contains(needle), "stderr {err:?} lacks {needle:?}");
-}
-
 /// Runs with a deadline: a read that never ends must not hang the test run.
 fn output_within(mut c: Command, limit: Duration) -> Output {
     let mut child = c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
@@ -64,16 +40,16 @@ fn a_device_with_no_end_is_refused_after_a_bounded_read() {
     let (l, r) = (case.join("left.png"), case.join("right.png"));
     let mut c = fdscs();
     c.arg("run").arg(&l).arg(&r).arg("-o").arg(dir.join("o.png")).args(["--weights", "/dev/zero"]);
-    one_error(&output_within(c, Duration::from_secs(60)), "/dev/zero: more than 67108864 bytes");
+    assert_fails_with(&output_within(c, Duration::from_secs(60)), "/dev/zero: more than 67108864 bytes");
     for (left, right) in [(Path::new("/dev/zero"), r.as_path()), (l.as_path(), Path::new("/dev/urandom"))] {
         let mut c = fdscs();
         c.arg("run").arg(left).arg(right).arg("-o").arg(dir.join("o.png")).arg("--weights").arg(&w);
-        one_error(&output_within(c, Duration::from_secs(60)), "more than");
+        assert_fails_with(&output_within(c, Duration::from_secs(60)), "more than");
     }
     let mut c = fdscs();
     c.arg("run").arg(&l).arg(&r).arg("-o").arg(dir.join("o.png")).arg("--weights").arg(&w);
     c.args(["--depth", "d.png", "--calib", "/dev/zero"]);
-    one_error(&output_within(c, Duration::from_secs(60)), "/dev/zero: more than 1048576 bytes");
+    assert_fails_with(&output_within(c, Duration::from_secs(60)), "/dev/zero: more than 1048576 bytes");
     // The library's reader, too.
     let e = fdscs::Model::load("/dev/zero").unwrap_err();
     assert!(matches!(e, fdscs::Error::FileTooLarge { .. }), "{e}");
@@ -94,19 +70,19 @@ fn an_output_that_is_an_input_or_another_output_is_refused_before_any_work() {
     let run = |extra: &[&str]| {
         fdscs().current_dir(&dir).args(["run", "l.png", "r.png"]).args(extra).arg("--weights").arg(&w).output().unwrap()
     };
-    one_error(&run(&["-o", "l.png"]), "-o l.png is the left image l.png");
-    one_error(&run(&["-o", "o.png", "--pfm", "r.png"]), "--pfm r.png is the right image r.png");
-    one_error(&run(&["-o", "./l.png"]), "is the left image");
-    one_error(&run(&["-o", "hard.png"]), "is the left image");
-    one_error(&run(&["-o", "soft.png"]), "is the right image");
-    one_error(&run(&["-o", "o.png", "--color", "o.png"]), "--color and -o name the same file");
+    assert_fails_with(&run(&["-o", "l.png"]), "-o l.png is the left image l.png");
+    assert_fails_with(&run(&["-o", "o.png", "--pfm", "r.png"]), "--pfm r.png is the right image r.png");
+    assert_fails_with(&run(&["-o", "./l.png"]), "is the left image");
+    assert_fails_with(&run(&["-o", "hard.png"]), "is the left image");
+    assert_fails_with(&run(&["-o", "soft.png"]), "is the right image");
+    assert_fails_with(&run(&["-o", "o.png", "--color", "o.png"]), "--color and -o name the same file");
     std::fs::copy(&w, dir.join("w.npz")).unwrap();
     let o = fdscs()
         .current_dir(&dir)
         .args(["run", "l.png", "r.png", "-o", "w.npz", "--weights", "w.npz"])
         .output()
         .unwrap();
-    one_error(&o, "-o w.npz is the weights file w.npz");
+    assert_fails_with(&o, "-o w.npz is the weights file w.npz");
     assert_eq!((std::fs::read(&l).unwrap(), std::fs::read(&r).unwrap()), before, "an input was written");
     // A batch whose output folder is an input folder.
     let o = fdscs()
@@ -116,7 +92,7 @@ fn an_output_that_is_an_input_or_another_output_is_refused_before_any_work() {
         .arg(&w)
         .output()
         .unwrap();
-    one_error(&o, "is the --left-dir");
+    assert_fails_with(&o, "is the --left-dir");
     // Non-regular files may be named twice (both written in place).
     let ok = run(&["-o", "/dev/null", "--pfm", "/dev/null"]);
     assert!(ok.status.success(), "{}", stderr(&ok));
@@ -267,7 +243,10 @@ fn errors_about_a_file_name_it() {
     let run = |left: &Path, right: &Path| {
         fdscs().arg("run").arg(left).arg(right).arg("-o").arg(dir.join("o.png")).arg("--weights").arg(&w).output()
     };
-    one_error(&run(&small, &small).unwrap(), &format!("{} and {}: image is 20x20", small.display(), small.display()));
+    assert_fails_with(
+        &run(&small, &small).unwrap(),
+        &format!("{} and {}: image is 20x20", small.display(), small.display()),
+    );
     let o = run(&case.join("left.png"), &small).unwrap();
-    one_error(&o, "small.png: left image is 32x32 but right image is 20x20");
+    assert_fails_with(&o, "small.png: left image is 32x32 but right image is 20x20");
 }

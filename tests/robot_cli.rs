@@ -4,30 +4,7 @@
 mod common;
 
 use common::*;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn fdscs() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_fdscs"))
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("fdscs-robot-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn assert_fails_with(o: &Output, needle: &str) {
-    let err = stderr(o);
-    assert!(!o.status.success(), "expected failure, stderr: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "one-line error expected, got: {err}");
-    assert!(err.starts_with("error: ") && err.contains(needle), "stderr {err:?} lacks {needle:?}");
-}
+use std::path::Path;
 
 /// The demo scene at `width × height` as `dir/left.png`, `dir/right.png` and its truth as `dir/disp.png`.
 fn scene_files(dir: &Path, width: usize, height: usize) -> fdscs::scene::Scene {

@@ -4,7 +4,10 @@
 use fdscs::Model;
 use std::path::{Path, PathBuf};
 
+mod cli;
 pub mod corpus;
+#[allow(unused_imports)] // not every test binary drives the CLI
+pub use cli::*;
 #[path = "skips.rs"]
 mod skips;
 pub use skips::*;
