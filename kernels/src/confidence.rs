@@ -97,7 +97,9 @@ pub fn confidence_half_reference(
 
 /// As [`confidence_half_reference`], bit for bit: the window's range eight
 /// pixels at a time (f32x8 max/min over the 25 shifted rows; max and min are
-/// exact, so the order does not matter), the Hamming distances row by row.
+/// exact, so the order does not matter), the Hamming distances as sums of
+/// window columns slid along the row while the disparity index stays (integer
+/// sums: any grouping gives the same total).
 pub fn confidence_half(
     half: &[f32],
     census_l: &[u32],
@@ -111,6 +113,7 @@ pub fn confidence_half(
     for (i, row) in out.chunks_exact_mut(w).enumerate() {
         let y = row0 + i;
         let rows = y.saturating_sub(RADIUS)..(y + RADIUS + 1).min(h);
+        let mut columns = ColumnSums::new(census_l, census_r, w, rows.clone());
         // Columns whose whole window lies inside the row, eight at a time.
         let mut x = 0;
         while x < w {
@@ -120,7 +123,7 @@ pub fn confidence_half(
                 let (mut lo, mut hi) = (f32x8::splat(f32::INFINITY), f32x8::splat(f32::NEG_INFINITY));
                 for yy in rows.clone() {
                     let base = yy * w + x - RADIUS;
-                    for dx in 0..=2 * RADIUS {
+                    for dx in 0..WINDOW {
                         let v = f32x8::from(<[f32; 8]>::try_from(&half[base + dx..base + dx + 8]).unwrap());
                         lo = lo.min(v);
                         hi = hi.max(v);
@@ -139,27 +142,68 @@ pub fn confidence_half(
             };
             for j in 0..n {
                 let xc = x + j;
-                let k = disparity_index(half[y * w + xc]);
-                let cols = xc.saturating_sub(RADIUS)..(xc + RADIUS + 1).min(w);
-                let mut cost = 0u32;
-                for yy in rows.clone() {
-                    let (left, right) = (&census_l[yy * w..][..w], &census_r[yy * w..][..w]);
-                    if xc.saturating_sub(RADIUS) >= k {
-                        // Every match of the window lies at x − k: one contiguous run.
-                        let (l, r) = (&left[cols.clone()], &right[cols.start - k..cols.end - k]);
-                        cost += l.iter().zip(r).map(|(a, b)| (a ^ b).count_ones()).sum::<u32>();
-                    } else {
-                        for xx in cols.clone() {
-                            let (lx, rx) = matched_columns(xx, k, w);
-                            cost += (left[lx] ^ right[rx]).count_ones();
-                        }
-                    }
-                }
-                let count = (rows.len() * cols.len()) as u32;
+                let (cost, count) = columns.window(xc, disparity_index(half[y * w + xc]));
                 row[xc] = from_parts(hi[j] - lo[j], cost, count);
             }
             x += n;
         }
+    }
+}
+
+/// The Hamming distances of one output row's window columns at one disparity
+/// index: each column's sum over the window's rows, the last `WINDOW` columns
+/// kept, so that the next pixel with the same index adds one column.
+struct ColumnSums<'a> {
+    /// The window's rows of both census images (the first `rows` entries).
+    left: [&'a [u32]; WINDOW],
+    right: [&'a [u32]; WINDOW],
+    rows: usize,
+    w: usize,
+    k: usize,
+    /// Columns up to `held_end` have their sums at `sums[x % WINDOW]`, for index `k`.
+    held_end: usize,
+    sums: [u32; WINDOW],
+}
+
+/// Pixels across the window.
+const WINDOW: usize = 2 * RADIUS + 1;
+
+impl<'a> ColumnSums<'a> {
+    fn new(census_l: &'a [u32], census_r: &'a [u32], w: usize, rows: std::ops::Range<usize>) -> Self {
+        let (mut left, mut right) = ([&census_l[..0]; WINDOW], [&census_r[..0]; WINDOW]);
+        for (r, y) in rows.clone().enumerate() {
+            left[r] = &census_l[y * w..(y + 1) * w];
+            right[r] = &census_r[y * w..(y + 1) * w];
+        }
+        ColumnSums { left, right, rows: rows.len(), w, k: usize::MAX, held_end: 0, sums: [0; WINDOW] }
+    }
+
+    #[inline]
+    fn column(&self, x: usize) -> u32 {
+        let (lx, rx) = matched_columns(x, self.k, self.w);
+        let mut sum = 0;
+        for r in 0..self.rows {
+            sum += (self.left[r][lx] ^ self.right[r][rx]).count_ones();
+        }
+        sum
+    }
+
+    /// The summed distances and the pixel count of the window around column
+    /// `x` at index `k` (`x` grows by one from call to call along a row).
+    #[inline]
+    fn window(&mut self, x: usize, k: usize) -> (u32, u32) {
+        let (start, end) = (x.saturating_sub(RADIUS), (x + RADIUS + 1).min(self.w));
+        let first_new = if k == self.k { self.held_end.max(start) } else { start };
+        self.k = k;
+        for c in first_new..end {
+            self.sums[c % WINDOW] = self.column(c);
+        }
+        self.held_end = end;
+        let mut cost = 0;
+        for c in start..end {
+            cost += self.sums[c % WINDOW];
+        }
+        (cost, ((end - start) * self.rows) as u32)
     }
 }
 
