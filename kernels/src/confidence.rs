@@ -21,6 +21,7 @@
 //! cropped as §8 crops the disparity. The weights were chosen by measurement
 //! (docs/PERFORMANCE.md, "Which pixels to trust").
 
+use crate::cost::match_columns;
 use wide::f32x8;
 
 /// Weight of the mean census cost (bits) against the disparity range (pixels).
@@ -29,19 +30,6 @@ pub const COST_WEIGHT: f32 = 0.25;
 pub const RADIUS: usize = 2;
 /// Largest half-resolution disparity the cost volume has.
 const MAX_K: f32 = 127.0;
-
-/// The half-resolution pixels that the cost volume compares at disparity `k`
-/// for column `x` of a row `w` wide (§4): `(x, x − k)` where that exists, else
-/// the first column where `k` is valid.
-#[inline]
-fn matched_columns(x: usize, k: usize, w: usize) -> (usize, usize) {
-    if x >= k {
-        (x, x - k)
-    } else {
-        let lx = k.min(w - 1);
-        (lx, lx.saturating_sub(k))
-    }
-}
 
 /// The cost volume's disparity index for a disparity of `d` full-resolution pixels.
 #[inline]
@@ -85,7 +73,7 @@ pub fn confidence_half_reference(
                     let d = half[yy * w + xx];
                     lo = lo.min(d);
                     hi = hi.max(d);
-                    let (lx, rx) = matched_columns(xx, k, w);
+                    let (lx, rx) = match_columns(xx, k, w);
                     cost += (census_l[yy * w + lx] ^ census_r[yy * w + rx]).count_ones();
                     count += 1;
                 }
@@ -180,7 +168,7 @@ impl<'a> ColumnSums<'a> {
 
     #[inline]
     fn column(&self, x: usize) -> u32 {
-        let (lx, rx) = matched_columns(x, self.k, self.w);
+        let (lx, rx) = match_columns(x, self.k, self.w);
         let mut sum = 0;
         for r in 0..self.rows {
             sum += (self.left[r][lx] ^ self.right[r][rx]).count_ones();
