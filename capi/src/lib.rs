@@ -647,7 +647,8 @@ struct Strided<'a> {
 
 impl<'a> Strided<'a> {
     /// # Safety
-    /// `ptr` is NULL or points to `size` writable floats that nothing else uses during the call.
+    /// `ptr` is non-NULL (the caller checks) and points to `size` writable
+    /// floats that nothing else uses during the call.
     unsafe fn new(
         ptr: *mut f32,
         stride: usize,
@@ -656,9 +657,6 @@ impl<'a> Strided<'a> {
         h: usize,
         name: &str,
     ) -> Result<Strided<'a>, Failure> {
-        if ptr.is_null() {
-            return fail(FDSCS_ERR_NULL, format!("{name} is NULL"));
-        }
         if stride < w {
             return fail(
                 FDSCS_ERR_INVALID_ARGUMENT,
