@@ -10,7 +10,7 @@
 //! ```
 //! subtract then multiply, in f32 (bit-exact to the authors' pipeline).
 
-use crate::vector::{V, interleave3};
+use crate::vector::{V, interleave3, store};
 use wide::{i32x16, u32x16};
 
 /// Disparities at half resolution.
@@ -134,10 +134,11 @@ pub fn cost_volume(
             let du = (lu - bytemuck::cast::<u32x16, V>(load(rev_u))).abs();
             let dv = (lv - bytemuck::cast::<u32x16, V>(load(rev_v))).abs();
             let kinds = [(hamming - mean[0]) * scale[0], (du - mean[1]) * scale[1], (dv - mean[2]) * scale[2]];
-            let block: &mut [f32; 48] = (&mut dst[3 * d0..3 * d0 + 48]).try_into().expect("16 disparities");
-            for (part, v) in block.chunks_exact_mut(16).zip(interleave3(kinds)) {
-                part.copy_from_slice(&v.to_array());
-            }
+            // Three whole-vector stores (a loop over the array went through the stack).
+            let [a, b, c] = interleave3(kinds);
+            store(dst, 3 * d0, a, 16);
+            store(dst, 3 * d0 + 16, b, 16);
+            store(dst, 3 * d0 + 32, c, 16);
         }
         if inside < DISPARITIES {
             let clamped = clamped.as_ref().expect("a tile with pixels x < 127 has the clamped costs");

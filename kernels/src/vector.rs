@@ -58,7 +58,8 @@ pub(crate) fn load_partial(s: &[f32], at: usize, n: usize) -> V {
 }
 
 /// Three vectors of 16 lanes (e.g. one a cost kind, or Y, U, V) as 48 values
-/// in `3·lane + k` order (pixels' channels interleaved): two `vpermt2ps` a vector with AVX-512, lane by lane otherwise.
+/// in `3·lane + k` order (pixels' channels interleaved): two `vpermt2ps` a vector with
+/// AVX-512, three `vpermps` and two blends an 8-lane half with AVX2, lane by lane otherwise.
 #[inline(always)]
 pub(crate) fn interleave3(kinds: [V; 3]) -> [V; 3] {
     #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
@@ -90,13 +91,83 @@ pub(crate) fn interleave3(kinds: [V; 3]) -> [V; 3] {
         // SAFETY: avx512f is enabled at compile time (cfg); V and __m512 are both
         // 64 plain bytes; the index loads read 64-byte constants.
         unsafe {
-            let [h, u, v] = kinds.map(|k| std::mem::transmute::<V, __m512>(k));
-            return std::array::from_fn(|j| {
+            let [h, u, v] = [0, 1, 2].map(|k| std::mem::transmute::<V, __m512>(kinds[k]));
+            // Spelled out, not `from_fn` (which the AVX2 build left as calls).
+            let out = |j: usize| {
                 let first = _mm512_loadu_si512(IDX[j][0].as_ptr().cast());
                 let second = _mm512_loadu_si512(IDX[j][1].as_ptr().cast());
                 let hu = _mm512_permutex2var_ps(h, first, u);
                 std::mem::transmute::<__m512, V>(_mm512_permutex2var_ps(hu, second, v))
-            });
+            };
+            return [out(0), out(1), out(2)];
+        }
+    }
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2", not(target_feature = "avx512f")))]
+    {
+        use std::arch::x86_64::{__m256, __m256i, _mm256_blendv_ps, _mm256_loadu_si256, _mm256_permutevar8x32_ps};
+        // Each ymm half (8 lanes × 3 kinds = 24 values) makes three ymm of output
+        // on its own: output ymm m, element i is value g = 8m + i, lane g / 3 of
+        // kind g % 3 — one `vpermps` per kind, then two blends.
+        const fn pattern(m: usize, kind: usize, mask: bool) -> [i32; 8] {
+            let mut out = [0i32; 8];
+            let mut i = 0;
+            while i < 8 {
+                let g = 8 * m + i;
+                if g % 3 == kind {
+                    out[i] = if mask { -1 } else { (g / 3) as i32 };
+                }
+                i += 1;
+            }
+            out
+        }
+        const IDX: [[[i32; 8]; 3]; 3] = {
+            let mut t = [[[0; 8]; 3]; 3];
+            let mut m = 0;
+            while m < 3 {
+                let mut k = 0;
+                while k < 3 {
+                    t[m][k] = pattern(m, k, false);
+                    k += 1;
+                }
+                m += 1;
+            }
+            t
+        };
+        const MASK: [[[i32; 8]; 2]; 3] = {
+            let mut t = [[[0; 8]; 2]; 3];
+            let mut m = 0;
+            while m < 3 {
+                t[m][0] = pattern(m, 1, true);
+                t[m][1] = pattern(m, 2, true);
+                m += 1;
+            }
+            t
+        };
+        // SAFETY: avx2 is enabled at compile time (cfg); V is two __m256 (64 plain
+        // bytes); the index and mask loads read 32-byte constants. Written out
+        // without closures or `from_fn` (which LLVM left as calls, through the stack).
+        unsafe {
+            #[inline(always)]
+            unsafe fn ymm(a: __m256, b: __m256, c: __m256, m: usize) -> __m256 {
+                // SAFETY: as above (the caller's cfg).
+                unsafe {
+                    let ld = |t: &[i32; 8]| _mm256_loadu_si256(t.as_ptr().cast::<__m256i>());
+                    let pa = _mm256_permutevar8x32_ps(a, ld(&IDX[m][0]));
+                    let pb = _mm256_permutevar8x32_ps(b, ld(&IDX[m][1]));
+                    let pc = _mm256_permutevar8x32_ps(c, ld(&IDX[m][2]));
+                    let ab = _mm256_blendv_ps(pa, pb, std::mem::transmute::<__m256i, __m256>(ld(&MASK[m][0])));
+                    _mm256_blendv_ps(ab, pc, std::mem::transmute::<__m256i, __m256>(ld(&MASK[m][1])))
+                }
+            }
+            let [a0, a1] = std::mem::transmute::<V, [__m256; 2]>(kinds[0]);
+            let [b0, b1] = std::mem::transmute::<V, [__m256; 2]>(kinds[1]);
+            let [c0, c1] = std::mem::transmute::<V, [__m256; 2]>(kinds[2]);
+            let pair = |x: __m256, y: __m256| std::mem::transmute::<[__m256; 2], V>([x, y]);
+            return [
+                pair(ymm(a0, b0, c0, 0), ymm(a0, b0, c0, 1)),
+                pair(ymm(a0, b0, c0, 2), ymm(a1, b1, c1, 0)),
+                pair(ymm(a1, b1, c1, 1), ymm(a1, b1, c1, 2)),
+            ];
         }
     }
     #[allow(unreachable_code)]
