@@ -209,6 +209,46 @@ fn fast_layers(c: &mut Criterion) {
     group.finish();
 }
 
+/// enc0 of the int8 tier without AMX (`fdscs_kernels::int8`), each ISA this
+/// CPU has, on the exact path's 24-pixel signature tiles over the whole map
+/// (compare with `layer/enc0`); the costs widened to u16 in the tile, as the
+/// frame does.
+fn int8_layers(c: &mut Criterion) {
+    use fdscs_kernels::int8::{Enc0Isa, enc0_pairs_with, widen_costs};
+    let w = model().layer("enc0").unwrap().clone();
+    let quantised = amx::int8::Enc0Int8::new(&w);
+    let (h, wd) = layer_size("enc0");
+    let mut group = c.benchmark_group("int8_layer");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements((FEATURES * 192 * h * wd) as u64));
+    const TILE: usize = 24;
+    let mut raw = AlignedBuf::<u8>::zeroed(TILE * FEATURES);
+    for (r, v) in raw.iter_mut().zip(activations(TILE * FEATURES).iter()) {
+        *r = (v * 24.0) as u8;
+    }
+    let mut wide = vec![0u16; TILE * FEATURES];
+    let mut out = vec![0.0f32; TILE * 192];
+    for (isa, name) in [(Enc0Isa::Avx2, "avx2"), (Enc0Isa::AvxVnni, "avx-vnni"), (Enc0Isa::Avx512Vnni, "avx512-vnni")] {
+        if !isa.available() {
+            eprintln!("SKIPPED int8_layer/enc0_{name}: not on this CPU");
+            continue;
+        }
+        group.bench_function(format!("enc0_{name}"), |b| {
+            b.iter(|| {
+                for _ in 0..h {
+                    for x0 in (0..wd).step_by(TILE) {
+                        let n = TILE.min(wd - x0);
+                        widen_costs(&raw[..n * FEATURES], &mut wide[..n * FEATURES]);
+                        enc0_pairs_with(isa, &wide, n, &quantised, &mut out[..n * 192]);
+                    }
+                }
+                black_box(&out);
+            })
+        });
+    }
+    group.finish();
+}
+
 /// The cost volume of one KITTI-size half-res frame, tile by tile as the engine runs it.
 fn cost(c: &mut Criterion) {
     let (h, w) = (188, 621);
@@ -304,5 +344,5 @@ fn gpu_frame(c: &mut Criterion) {
 #[cfg(not(feature = "wgpu"))]
 fn gpu_frame(_: &mut Criterion) {}
 
-criterion_group!(benches, layers, fast_layers, cost, frame, gpu_frame);
+criterion_group!(benches, layers, fast_layers, int8_layers, cost, frame, gpu_frame);
 criterion_main!(benches);

@@ -7,6 +7,7 @@ use crate::frame::{DEFAULT_MAX_PIXELS, Image, MIN_SIDE, ProbeFn, StageTime, mirr
 use crate::frame::{Outputs, Probing};
 use crate::model::Model;
 use crate::scale;
+use fdscs_kernels::table::isa::{self, Isa};
 use fdscs_kernels::table::{KernelSet, Kernels, Precision};
 use std::time::Instant;
 
@@ -29,6 +30,10 @@ pub struct EngineOptions {
     pub precision: Precision,
     /// Largest `width × height` accepted; larger input is an error, not an out-of-memory abort.
     pub max_pixels: usize,
+    /// Caps the tier `Precision::Fast` picks (`None`: `FDSCS_ISA`, else the
+    /// fastest this CPU has). With `KernelSet::Reference` it names the tier
+    /// whose references run (`None`: the AMX tier's emulation).
+    pub isa: Option<Isa>,
 }
 
 impl Default for EngineOptions {
@@ -39,6 +44,7 @@ impl Default for EngineOptions {
             kernels: KernelSet::Simd,
             precision: Precision::Exact,
             max_pixels: DEFAULT_MAX_PIXELS,
+            isa: None,
         }
     }
 }
@@ -143,18 +149,25 @@ impl Engine {
             Backend::Gpu => return Err(Error::GpuNotCompiled),
             Backend::Cpu => None,
         };
-        let (precision, notice) = match (options.precision, options.backend) {
+        // FDSCS_ISA is checked whatever the precision: a typo is an error, not ignored.
+        let env_cap = isa::cap_from_env().map_err(Error::InvalidArgument)?;
+        let (precision, tier, notice) = match (options.precision, options.backend) {
             (Precision::Fast, Backend::Gpu) => {
                 return Err(Error::InvalidArgument("the fast precision runs on the CPU backend only".into()));
             }
-            (Precision::Fast, Backend::Cpu)
-                if options.kernels == KernelSet::Simd && !fdscs_kernels::amx::available() =>
-            {
-                (Precision::Exact, Some("no AMX on this CPU (or the kernel refused it): running fp32".to_string()))
+            (Precision::Fast, Backend::Cpu) => {
+                let cap = options.isa.or(env_cap);
+                let (tier, notice) = match options.kernels {
+                    KernelSet::Simd => isa::choose(cap, Isa::available),
+                    // References run anywhere: the tier asked for, else the AMX emulation.
+                    KernelSet::Reference => (cap.unwrap_or(Isa::Amx), None),
+                };
+                let precision = if tier == Isa::Fp32 { Precision::Exact } else { Precision::Fast };
+                (precision, tier, notice)
             }
-            (p, _) => (p, None),
+            (p, _) => (p, Isa::Fp32, None),
         };
-        let mut kernels = Kernels::of(options.kernels, precision);
+        let mut kernels = Kernels::of_tier(options.kernels, tier);
         if calibrating {
             kernels.signature.clamped_enc0 = None;
         }
@@ -191,9 +204,16 @@ impl Engine {
         self.threads
     }
 
-    /// The precision this engine runs (`Exact` when `Fast` was asked for without AMX).
+    /// The precision this engine runs (`Exact` when `Fast` was asked for on a
+    /// CPU without a low-precision tier, or with `FDSCS_ISA=fp32`).
     pub fn precision(&self) -> Precision {
         self.precision
+    }
+
+    /// The kernel tier that runs: "fp32", "avx2", "avx-vnni", "avx512-vnni",
+    /// "amx" ([`Isa::name`]), a reference entry's name, or "gpu".
+    pub fn tier(&self) -> &'static str {
+        self.backend.tier()
     }
 
     /// What a `width × height` map from this engine means (ROS

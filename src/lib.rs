@@ -39,6 +39,7 @@ mod workspace;
 
 pub use engine::{Backend, Engine, EngineOptions};
 pub use error::{Error, ErrorKind, Result, WEIGHTS_SHA256, WEIGHTS_URL};
+pub use fdscs_kernels::table::isa::{ISA_ENV, Isa};
 pub use fdscs_kernels::table::{KernelSet, Precision};
 pub use frame::{Image, LrCheck, MIN_SIDE, Outputs, Probe, Probing, StageTime, validate_pair};
 pub use info::DisparityInfo;

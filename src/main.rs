@@ -158,12 +158,23 @@ fn engine(args: &EngineArgs, kernels: KernelsArg) -> Result<Engine> {
             PrecisionArg::Fast => Precision::Fast,
         },
         max_pixels: args.max_pixels.map_or(fdscs::frame::DEFAULT_MAX_PIXELS, |m| m as usize),
+        isa: None,
     };
     let engine = Engine::with_options(model, options)?;
     if let Some(notice) = engine.notice() {
         eprintln!("note: {notice}");
     }
+    if args.verbose {
+        eprintln!("note: running the {} tier ({} precision)", engine.tier(), precision_name(engine.precision()));
+    }
     Ok(engine)
+}
+
+fn precision_name(p: Precision) -> &'static str {
+    match p {
+        Precision::Exact => "exact",
+        Precision::Fast => "fast",
+    }
 }
 
 /// Loads a pair (each refused from its header if over `max_pixels`), reporting
@@ -659,18 +670,21 @@ fn bench(args: BenchArgs) -> Result<()> {
             .map(|(n, ms, g)| format!("{{\"name\":\"{n}\",\"ms\":{ms:.4},\"gmacs_per_s\":{g:.3}}}"))
             .collect();
         out!(
-            "{{\"width\":{},\"height\":{},\"median_ms\":{med:.3},\"min_ms\":{min:.3},\"max_ms\":{max:.3},\"runs\":{runs},\"threads\":{},\"peak_rss_mb\":{rss:.1},\"layers\":[{}]}}",
+            "{{\"width\":{},\"height\":{},\"median_ms\":{med:.3},\"min_ms\":{min:.3},\"max_ms\":{max:.3},\"runs\":{runs},\"threads\":{},\"isa\":\"{}\",\"precision\":\"{}\",\"peak_rss_mb\":{rss:.1},\"layers\":[{}]}}",
             l.width,
             l.height,
             engine.threads(),
+            engine.tier(),
+            precision_name(engine.precision()),
             layer_json.join(",")
         );
     } else {
         out!(
-            "{}x{}, {} threads, {runs} runs: median {med:.1} ms (min {min:.1}, max {max:.1}), peak RSS {rss:.1} MB",
+            "{}x{}, {} threads, {} tier, {runs} runs: median {med:.1} ms (min {min:.1}, max {max:.1}), peak RSS {rss:.1} MB",
             l.width,
             l.height,
-            engine.threads()
+            engine.threads(),
+            engine.tier()
         );
         out!("{:<18} {:>9} {:>9} {:>7}", "stage", "ms", "GMAC/s", "share");
         let total: f64 = layers.iter().map(|(_, ms, _)| ms).sum();
@@ -724,6 +738,7 @@ fn demo(args: DemoArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&out_dir).map_err(|e| Error::Io { path: out_dir.clone(), source: e })?;
     let engine_args = EngineArgs {
+        verbose: false,
         weights: args.weights,
         threads: args.threads,
         max_pixels: None,

@@ -1,17 +1,21 @@
-//! `Precision::Fast` (enc0 on AMX-INT8, the other convolutions on AMX-BF16):
-//! accuracy against the fp32 path and the ground truth, determinism, the
-//! fallback without AMX, and that the tiles agree with their emulation.
+//! `Precision::Fast`, the fastest low-precision tier this CPU has (AMX: enc0
+//! on AMX-INT8, the other convolutions on AMX-BF16; AVX512-VNNI, AVX-VNNI,
+//! AVX2: the same int8 enc0 on 16-bit pairs, fp32 elsewhere): accuracy against
+//! the fp32 path and the ground truth, determinism, `FDSCS_ISA` and the
+//! fallbacks, that the int8 tiers agree bit for bit, and that the AMX tiles
+//! agree with their emulation.
 //!
-//! On a CPU without AMX the accuracy test runs the fast path's references
+//! On a CPU without any tier the accuracy test runs the AMX tier's references
 //! (`KernelSet::Reference`: the same quantisation and bf16 rounding, emulated in
 //! scalar code), so the arithmetic model is checked on every machine; the tests
-//! that need the tiles themselves say so on stderr and pass.
+//! that need a tier's SIMD kernels say so on stderr and pass (under `CI=true` a
+//! CPU whose CPUID lists the tier fails instead).
 
 mod common;
 
 use common::*;
 use fdscs::eval::{Counts, Sample, discover, load_truth, score};
-use fdscs::{Backend, Engine, EngineOptions, Error, KernelSet, Model, Precision, Probe};
+use fdscs::{Backend, Engine, EngineOptions, Error, Isa, KernelSet, Model, Precision, Probe};
 use std::process::Command;
 
 fn amx() -> bool {
@@ -22,6 +26,30 @@ fn amx() -> bool {
     ok
 }
 
+/// The tier `Precision::Fast` picks here with the SIMD kernels, if there is one.
+fn simd_tier() -> Option<Isa> {
+    let tier = Isa::ALL.into_iter().find(|&t| t != Isa::Fp32 && t.available());
+    if tier.is_none() {
+        skip_cpu_feature("AVX2", cpu_has_isa("avx2"), "no low-precision tier runs here");
+    }
+    tier
+}
+
+/// The int8 tiers without AMX that this CPU runs; each one CPUID lists but
+/// that cannot run is a visible skip (a failure under CI).
+fn int8_tiers() -> Vec<Isa> {
+    [Isa::Avx2, Isa::AvxVnni, Isa::Avx512Vnni]
+        .into_iter()
+        .filter(|&t| {
+            let ok = t.available();
+            if !ok {
+                skip_cpu_feature(t.name(), cpu_has_isa(t.name()), "its int8 tier cannot run here");
+            }
+            ok
+        })
+        .collect()
+}
+
 fn engine(model: &Model, precision: Precision, kernels: KernelSet, threads: usize) -> Engine {
     let options = EngineOptions { precision, kernels, threads: Some(threads), ..Default::default() };
     let engine = Engine::with_options(model.clone(), options).unwrap();
@@ -29,10 +57,17 @@ fn engine(model: &Model, precision: Precision, kernels: KernelSet, threads: usiz
     engine
 }
 
-/// The fast engine: the tiles where AMX runs, else their scalar emulation.
+/// The fast engine: the best tier this CPU runs, else the AMX tier's scalar emulation.
 fn fast_engine(model: &Model) -> Engine {
-    let kernels = if fdscs_kernels::amx::available() { KernelSet::Simd } else { KernelSet::Reference };
+    let kernels = if simd_tier().is_some() { KernelSet::Simd } else { KernelSet::Reference };
     engine(model, Precision::Fast, kernels, 2)
+}
+
+fn tier_engine(model: &Model, tier: Isa, kernels: KernelSet) -> Engine {
+    let options = EngineOptions { precision: Precision::Fast, kernels, isa: Some(tier), ..Default::default() };
+    let engine = Engine::with_options(model.clone(), options).unwrap();
+    assert!(engine.notice().is_none(), "{tier:?}: {:?}", engine.notice());
+    engine
 }
 
 fn infer(engine: &mut Engine, sample: &Sample) -> Vec<f32> {
@@ -75,16 +110,16 @@ fn fast_path_keeps_kitti_accuracy() {
     }
 }
 
-/// Middlebury, every pair in `../shared/data`: D1 within +0.5 pp of fp32 per
-/// pair and pooled. (Tsukuba, the network's worst case, is the tight one: one
-/// int8 limb for enc0 and no bias correction gave +1.54 pp there; the emulation
-/// is too slow for these sizes, so this needs the tiles.)
+/// Middlebury, every pair in `../shared/data`: D1 within ±0.3 pp of fp32 per
+/// pair on the int8 tiers (docs/PERFORMANCE.md publishes each pair), within
+/// +0.5 pp per pair and pooled on AMX (its Tsukuba moves −0.32 pp: bf16
+/// layers). Tsukuba, the network's worst case, is the tight one: one int8
+/// limb for enc0 and no bias correction gave +1.54 pp there. The emulation is
+/// too slow for these sizes, so this needs a tier's SIMD kernels.
 #[test]
 fn fast_path_keeps_middlebury_accuracy() {
     let Some(model) = model() else { return };
-    if !amx() {
-        return;
-    }
+    let Some(tier) = simd_tier() else { return };
     let (mut exact, mut fast) = (Engine::new(model.clone()).unwrap(), fast_engine(&model));
     let (mut pooled_exact, mut pooled_fast) = (Counts::default(), Counts::default());
     for set in ["middlebury2001", "middlebury2003", "middlebury2014"] {
@@ -93,8 +128,12 @@ fn fast_path_keeps_middlebury_accuracy() {
             let truth = load_truth(&sample).unwrap();
             let (e, f) = (infer(&mut exact, &sample), infer(&mut fast, &sample));
             let (se, sf) = (score(&e, &truth).all, score(&f, &truth).all);
-            eprintln!("{set}/{}: D1 fp32 {:.3} fast {:.3}", sample.name, se.d1(), sf.d1());
-            assert!(sf.d1() <= se.d1() + 0.5, "{set}/{}: D1 {} vs fp32 {}", sample.name, sf.d1(), se.d1());
+            eprintln!("{set}/{}: D1 fp32 {:.3} fast ({}) {:.3}", sample.name, se.d1(), tier.name(), sf.d1());
+            if tier == Isa::Amx {
+                assert!(sf.d1() <= se.d1() + 0.5, "{set}/{}: D1 {} vs fp32 {}", sample.name, sf.d1(), se.d1());
+            } else {
+                assert!((sf.d1() - se.d1()).abs() <= 0.3, "{set}/{}: D1 {} vs fp32 {}", sample.name, sf.d1(), se.d1());
+            }
             pooled_exact.add(&se);
             pooled_fast.add(&sf);
         }
@@ -107,7 +146,7 @@ fn fast_path_keeps_middlebury_accuracy() {
 #[test]
 fn fast_path_is_bitwise_independent_of_threads_and_probing() {
     let Some(model) = model() else { return };
-    if !amx() {
+    if simd_tier().is_none() {
         return;
     }
     // min_32x32: maps so narrow that the up paths' staged links fall back to fp32 rows.
@@ -182,10 +221,10 @@ fn fast_on_the_gpu_backend_is_a_typed_error() {
     }
 }
 
-/// Without AMX (forced with FDSCS_NO_AMX), `--precision fast` runs fp32, says
-/// so in one line, and writes exactly the fp32 result.
+/// Capped to fp32 (`FDSCS_ISA=fp32`), `--precision fast` runs fp32, says so
+/// in one line, and writes exactly the fp32 result.
 #[test]
-fn fast_falls_back_to_fp32_without_amx() {
+fn fast_capped_to_fp32_is_the_fp32_path() {
     let (Some(dir), Some(weights)) = (golden_case("synth_37x261"), weights_path()) else { return };
     let out = std::env::temp_dir().join(format!("fdscs-fallback-{}", std::process::id()));
     std::fs::create_dir_all(&out).unwrap();
@@ -201,7 +240,7 @@ fn fast_falls_back_to_fp32_without_amx() {
             .arg("--weights")
             .arg(&weights)
             .args(["--precision", precision])
-            .env(fdscs_kernels::amx::DISABLE_ENV, "1")
+            .env(fdscs::ISA_ENV, "fp32")
             .output()
             .unwrap()
     };
@@ -231,7 +270,7 @@ fn fast_falls_back_to_fp32_without_amx() {
 #[test]
 fn fast_path_tracks_fp32_on_tiny_and_odd_sizes() {
     let Some(model) = model() else { return };
-    if !amx() {
+    if simd_tier().is_none() {
         return;
     }
     let mut fast = engine(&model, Precision::Fast, KernelSet::Simd, 2);
@@ -255,7 +294,7 @@ fn fast_path_tracks_fp32_on_tiny_and_odd_sizes() {
 #[test]
 fn fast_path_links_agree_with_probing_at_small_sizes() {
     let Some(model) = model() else { return };
-    if !amx() {
+    if simd_tier().is_none() {
         return;
     }
     let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
@@ -271,5 +310,74 @@ fn fast_path_links_agree_with_probing_at_small_sizes() {
         e.infer_probed(&l, &r, &mut probed, &mut |_, _| {}).unwrap();
         assert!(plain.iter().all(|v| v.is_finite()), "{width}x{height}: finite");
         assert_eq!(bits(&plain), bits(&probed), "{width}x{height}: staged links vs probing");
+    }
+}
+
+/// `FDSCS_ISA`: an unknown name is one `error:` line naming the variable; a
+/// tier this CPU lacks runs the best one below it with one `note:` saying
+/// which; each tier it has runs when asked (`bench --json` names it as
+/// "isa"); `FDSCS_NO_AMX=1` keeps the tier off AMX.
+#[test]
+fn fdscs_isa_caps_the_tier_and_says_which_ran() {
+    let Some(weights) = weights_path() else { return };
+    let bench = |env: &[(&str, &str)]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_fdscs"));
+        c.args(["bench", "--synthetic", "64x48", "--runs", "1", "--json", "--precision", "fast", "--weights"]);
+        c.arg(&weights).env_remove(fdscs::ISA_ENV).env_remove(fdscs_kernels::amx::DISABLE_ENV);
+        for (k, v) in env {
+            c.env(k, v);
+        }
+        let out = c.output().unwrap();
+        (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), stderr(&out))
+    };
+    let isa_of = |json: &str| json.split("\"isa\":\"").nth(1).and_then(|r| r.split('"').next()).map(str::to_string);
+    let (ok, _, err) = bench(&[(fdscs::ISA_ENV, "avx9")]);
+    assert!(!ok && err.lines().filter(|l| l.starts_with("error: ")).count() == 1, "{err}");
+    assert!(err.contains("FDSCS_ISA") && err.contains("avx9"), "{err}");
+    let best = Isa::ALL.into_iter().find(|t| t.available()).unwrap();
+    let (ok, json, err) = bench(&[]);
+    assert!(ok, "{err}");
+    assert_eq!(isa_of(&json).as_deref(), Some(best.name()), "{json}");
+    assert!(json.contains("\"precision\":\"fast\"") == (best != Isa::Fp32), "{json}");
+    for tier in Isa::ALL {
+        let (ok, json, err) = bench(&[(fdscs::ISA_ENV, tier.name())]);
+        assert!(ok, "{err}");
+        let ran = Isa::ALL.into_iter().find(|&t| t <= tier && t.available()).unwrap();
+        assert_eq!(isa_of(&json).as_deref(), Some(ran.name()), "FDSCS_ISA={}: {json}", tier.name());
+        let notes: Vec<&str> = err.lines().filter(|l| l.starts_with("note: ")).collect();
+        if ran != tier || ran == Isa::Fp32 {
+            assert!(notes.len() == 1 && notes[0].contains(ran.name()), "FDSCS_ISA={}: {err}", tier.name());
+        } else {
+            assert!(notes.is_empty(), "FDSCS_ISA={}: {err}", tier.name());
+        }
+    }
+    let (ok, json, err) = bench(&[(fdscs_kernels::amx::DISABLE_ENV, "1")]);
+    assert!(ok && isa_of(&json).as_deref() != Some("amx"), "{json} {err}");
+}
+
+/// Integers are exact, so the int8 tiers without AMX give the same bits
+/// whichever ISA sums them, and their references (`KernelSet::Reference`,
+/// the direct fp32 convolutions, not Winograd) stay within rounding.
+#[test]
+fn int8_tiers_agree_bit_for_bit() {
+    let Some(model) = model() else { return };
+    let tiers = int8_tiers();
+    let Some(dir) = golden_case("synth_37x261") else { return };
+    let (l, r) = pair(&dir);
+    let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+    let reference = tier_engine(&model, Isa::Avx2, KernelSet::Reference).infer(&l.view(), &r.view()).unwrap();
+    let mut first: Option<Vec<u32>> = None;
+    for tier in tiers {
+        let mut e = tier_engine(&model, tier, KernelSet::Simd);
+        assert_eq!(e.tier(), tier.name());
+        let out = e.infer(&l.view(), &r.view()).unwrap();
+        let median = quantile_abs_error(&out, &reference, 0.5);
+        let worst = quantile_abs_error(&out, &reference, 1.0);
+        eprintln!("{}: |SIMD − reference| median {median:e}, max {worst:e} px", tier.name());
+        assert!(median < 1e-3 && worst < 0.05, "{}: median {median}, max {worst} px from its reference", tier.name());
+        match &first {
+            None => first = Some(bits(&out)),
+            Some(f) => assert!(*f == bits(&out), "{} differs from the first int8 tier", tier.name()),
+        }
     }
 }

@@ -46,13 +46,14 @@ fn the_second_frame_allocates_nothing() {
     };
     let Some(model) = model() else { return };
     let (l, r) = pair(&dir);
-    // The fast path too where it runs (its kernels stage rows in per-thread buffers).
-    let mut precisions = vec![Precision::Exact];
-    if fdscs_kernels::amx::available() {
-        precisions.push(Precision::Fast);
+    // Every fast tier this CPU runs too (the AMX kernels stage rows in per-thread buffers).
+    let mut precisions = vec![(Precision::Exact, None)];
+    for tier in fdscs::Isa::ALL.into_iter().filter(|&t| t != fdscs::Isa::Fp32 && t.available()) {
+        precisions.push((Precision::Fast, Some(tier)));
     }
-    for precision in precisions {
-        let options = EngineOptions { threads: Some(2), precision, ..Default::default() };
+    for (precision, isa) in precisions {
+        let options = EngineOptions { threads: Some(2), precision, isa, ..Default::default() };
+        let precision = (precision, isa);
         let mut engine = Engine::with_options(model.clone(), options).unwrap();
         let mut out = vec![0.0; l.width * l.height];
         engine.infer_into(&l.view(), &r.view(), &mut out).unwrap();

@@ -22,6 +22,7 @@ pub mod confidence;
 pub mod conv1x1;
 pub mod conv3x3;
 pub mod cost;
+pub mod int8;
 mod microkernel;
 pub mod pad;
 pub mod pool;

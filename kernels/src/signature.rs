@@ -20,6 +20,8 @@ pub type Conv1x1Kernel = fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]);
 pub type Conv1x1StagedKernel = fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut);
 /// enc0 on int8, into enc1's staged bf16 input.
 pub type Enc0Int8Kernel = fn(&[u8], usize, &Enc0Int8, &mut [u16]);
+/// enc0 on u16 raw costs into fp32 (`int8::enc0_pairs_*`: the int8 tier without AMX).
+pub type Enc0PairsKernel = fn(&[u16], usize, &Enc0Int8, &mut [f32]);
 /// A row's clamped-disparity sums of enc0 (`clamped::clamped_suffix_sums`).
 pub type SuffixSumsKernel = fn(CostSide, CostSide, usize, usize, &ConvWeights, &mut [f32]);
 /// enc0 on a tile of pixels `x < 127` from those sums (`clamped::enc0_clamped_tile`).
@@ -39,6 +41,8 @@ pub struct SignatureKernels {
     pub clamped_enc0: Option<(SuffixSumsKernel, ClampedTileKernel)>,
     /// The int8 tile's kernels: raw u8 costs, int8 enc0, the bf16 1×1s on staged input.
     pub int8: Option<(RawCostKernel, Enc0Int8Kernel, Conv1x1StagedKernel)>,
+    /// The int8-enc0 tile's kernels: raw u8 costs and enc0 on their u16 widening.
+    pub int8_enc0: Option<(RawCostKernel, Enc0PairsKernel)>,
 }
 
 /// Which pixels a tile covers: `n` pixels from column `x0` of row `y`.
@@ -63,6 +67,8 @@ pub struct SignatureWeights<'a> {
 pub struct SignatureScratch {
     costs: AlignedBuf<f32>,
     raw_costs: AlignedBuf<u8>,
+    /// The raw costs widened for the pair kernels.
+    wide_costs: AlignedBuf<u16>,
     /// The row's clamped-disparity sums of enc0 (pixels x < 127).
     clamped: AlignedBuf<f32>,
     enc0: AlignedBuf<f32>,
@@ -76,6 +82,7 @@ impl SignatureScratch {
         SignatureScratch {
             costs: AlignedBuf::zeroed(tile * FEATURES),
             raw_costs: AlignedBuf::zeroed(tile.next_multiple_of(JOB_PIXELS) * FEATURES),
+            wide_costs: AlignedBuf::zeroed(tile * FEATURES),
             clamped: AlignedBuf::zeroed(clamped::CLAMPED_PIXELS * 192),
             enc0: AlignedBuf::zeroed(tile * 192),
             enc1: AlignedBuf::zeroed(tile * 96),
@@ -109,6 +116,28 @@ pub fn signature_tile_fp32(
         }
         _ => (k.conv1x1)(costs, n, enc[0], Epilogue::Relu, &mut s.enc0[..n * 192]),
     }
+    (k.conv1x1)(&s.enc0[..n * 192], n, enc[1], Epilogue::Relu, &mut s.enc1[..n * 96]);
+    (k.conv1x1)(&s.enc1[..n * 96], n, enc[2], Epilogue::Relu, &mut s.enc2[..n * 48]);
+    (k.conv1x1)(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, out);
+}
+
+/// The int8-enc0 tile: raw u8 costs, widened, into enc0 on 16-bit pairs, then
+/// the exact tile's fp32 enc1…enc3 (`out` is [`LayerOut::Map`]).
+pub fn signature_tile_int8_fp32(
+    k: &SignatureKernels,
+    t: SignatureTile,
+    w: &SignatureWeights,
+    s: &mut SignatureScratch,
+    out: LayerOut,
+) {
+    let LayerOut::Map(out) = out else { panic!("the int8-enc0 tile writes fp32 pixels") };
+    let (raw_costs, enc0) = k.int8_enc0.expect("the int8-enc0 tile's kernels");
+    let quantised = w.enc0_int8.expect("enc0 quantised for the int8 tile");
+    let (n, enc) = (t.n, w.enc);
+    let raw = &mut s.raw_costs[..n * FEATURES];
+    raw_costs(t.left, t.right, t.width, t.y, t.x0, raw, &mut s.cost_words);
+    crate::int8::widen_costs(raw, &mut s.wide_costs[..n * FEATURES]);
+    enc0(&s.wide_costs[..n * FEATURES], n, quantised, &mut s.enc0[..n * 192]);
     (k.conv1x1)(&s.enc0[..n * 192], n, enc[1], Epilogue::Relu, &mut s.enc1[..n * 96]);
     (k.conv1x1)(&s.enc1[..n * 96], n, enc[2], Epilogue::Relu, &mut s.enc2[..n * 48]);
     (k.conv1x1)(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, out);

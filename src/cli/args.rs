@@ -72,6 +72,9 @@ pub enum KernelsArg {
 /// Options of every command that builds an engine.
 #[derive(Args, Debug)]
 pub struct EngineArgs {
+    /// Say which kernel tier runs (fp32, avx2, avx-vnni, avx512-vnni, amx; FDSCS_ISA caps it)
+    #[arg(short = 'v', long)]
+    pub verbose: bool,
     /// The weights file (bn600k.npz)
     #[arg(long, value_name = "FILE")]
     pub weights: Option<PathBuf>,

@@ -60,3 +60,37 @@ pub fn cpu_has_amx() -> bool {
     #[allow(unreachable_code)]
     false
 }
+
+/// A CPUID feature bit (`leaf 7`, `subleaf`, register 0..4 = EAX, EBX, ECX,
+/// EDX, `bit`), whatever the OS allows.
+pub fn cpuid_bit(subleaf: u32, register: usize, bit: u32) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: CPUID exists on every x86-64 CPU; leaf 7 is asked only when the maximum leaf allows.
+        #[allow(unused_unsafe)]
+        let max = unsafe { std::arch::x86_64::__cpuid(0) }.eax;
+        if max < 7 {
+            return false;
+        }
+        // SAFETY: as above.
+        #[allow(unused_unsafe)]
+        let r = unsafe { std::arch::x86_64::__cpuid_count(7, subleaf) };
+        return [r.eax, r.ebx, r.ecx, r.edx][register] >> bit & 1 == 1;
+    }
+    #[allow(unreachable_code)]
+    {
+        let _ = (subleaf, register, bit);
+        false
+    }
+}
+
+/// Whether CPUID lists the int8 tiers' instructions, by the names `FDSCS_ISA` uses.
+pub fn cpu_has_isa(name: &str) -> bool {
+    match name {
+        "avx2" => cpuid_bit(0, 1, 5),
+        "avx-vnni" => cpuid_bit(1, 0, 4),
+        "avx512-vnni" => cpuid_bit(0, 2, 11),
+        "amx" => cpu_has_amx(),
+        _ => false,
+    }
+}

@@ -63,6 +63,8 @@ pub struct Enc0Int8 {
     pub bias: Vec<f32>,
     /// B tiles: `[block][step 0..6][limb: high, low][K quad (16)][o (16)][4]`.
     tiles: AlignedBuf<i8>,
+    /// `q` whole for the 16-bit pair kernels without AMX (`crate::int8::pack_pairs`).
+    pub pairs: Vec<i16>,
 }
 
 impl Enc0Int8 {
@@ -116,7 +118,9 @@ impl Enc0Int8 {
                 }
             }
         }
-        Enc0Int8 { cout, high, low, scales, bias, tiles }
+        let mut quantised = Enc0Int8 { cout, high, low, scales, bias, tiles, pairs: Vec::new() };
+        quantised.pairs = crate::int8::pack_pairs(&quantised);
+        quantised
     }
 
     fn padded(&self) -> usize {

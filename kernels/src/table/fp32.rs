@@ -20,7 +20,7 @@ fn no_scratch() {}
 
 /// The SIMD kernels read the packed panels, and the 3×3 layers that have a
 /// Winograd form (`winograd::fits`) only that: keep one copy of the weights.
-fn prepare_simd(w: &mut ConvWeights, _: LayerRole) {
+pub(super) fn prepare_simd(w: &mut ConvWeights, _: LayerRole) {
     w.pack_winograd();
     if w.winograd.is_some() {
         w.packed = Vec::new();
@@ -43,6 +43,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
                 conv1x1: conv1x1::conv1x1,
                 clamped_enc0: Some((clamped::clamped_suffix_sums, clamped::enc0_clamped_tile)),
                 int8: None,
+                int8_enc0: None,
             },
             output_layer: conv1x1::conv1x1,
             conv3x3: winograd::conv3x3_winograd,
@@ -69,6 +70,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
                 conv1x1: conv1x1::conv1x1_reference,
                 clamped_enc0: Some((clamped::clamped_suffix_sums_reference, clamped::enc0_clamped_tile_reference)),
                 int8: None,
+                int8_enc0: None,
             },
             output_layer: conv1x1::conv1x1_reference,
             conv3x3: conv3x3::conv3x3_reference,

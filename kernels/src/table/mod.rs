@@ -10,6 +10,8 @@
 
 pub mod amx;
 pub mod fp32;
+pub mod int8;
+pub mod isa;
 
 use crate::amx::conv::LayerOut;
 use crate::amx::int8::Enc0Int8;
@@ -33,9 +35,11 @@ pub enum Precision {
     /// fp32 throughout: the numerical contract of docs/model.md (golden-tested).
     #[default]
     Exact,
-    /// AMX: int8 enc0, bf16 inputs and weights with fp32 sums for every other
-    /// convolution but `out` (fp32). Needs AMX; without it the engine runs
-    /// `Exact` and says so in its notice. Accuracy: docs/PERFORMANCE.md.
+    /// The fastest low-precision tier this CPU has ([`isa::Isa`]): on AMX int8
+    /// enc0, bf16 inputs and weights with fp32 sums for every other convolution
+    /// but `out` (fp32); on AVX512-VNNI, AVX-VNNI or AVX2 the same int8 enc0 and
+    /// fp32 elsewhere. Without one the engine runs `Exact` and says so in its
+    /// notice. Accuracy: docs/PERFORMANCE.md.
     Fast,
 }
 
@@ -82,6 +86,15 @@ impl Kernels {
         match precision {
             Precision::Exact => fp32::kernels(set),
             Precision::Fast => amx::kernels(set),
+        }
+    }
+
+    /// The entry of one tier of `Precision::Fast` (`Isa::Fp32`: the exact path).
+    pub fn of_tier(set: KernelSet, tier: isa::Isa) -> Kernels {
+        match (tier, tier.enc0()) {
+            (_, Some(enc0)) => int8::kernels(set, enc0),
+            (isa::Isa::Amx, None) => amx::kernels(set),
+            _ => fp32::kernels(set),
         }
     }
 }
