@@ -182,6 +182,11 @@ fdscs_status fdscs_engine_destroy(fdscs_engine *engine);
 // (e.g. "fast" on a CPU without the instructions), or "". Valid until the engine is destroyed.
 const char *fdscs_engine_notice(fdscs_engine *engine);
 
+// The kernel tier the engine runs: "fp32", "avx2", "avx-vnni", "avx512-vnni",
+// "amx" (`FDSCS_ISA` caps it), a reference entry's name, or "gpu"; "" for a
+// handle that is not a live engine. Valid until the engine is destroyed.
+const char *fdscs_engine_tier(fdscs_engine *engine);
+
 // Estimates the disparity of a rectified pair into the caller's buffers.
 // Both images have one size; `outputs->disparity` receives `height` rows of
 // `width` floats (left-image pixels, the authors' model's output).

@@ -144,6 +144,7 @@ struct Slot {
     disparity: Vec<f32>,
     confidence: Vec<f32>,
     notice: CString,
+    tier: CString,
 }
 
 type Shared = Arc<Mutex<Slot>>;
@@ -414,6 +415,7 @@ pub unsafe extern "C" fn fdscs_engine_create(
         let model = Model::load_default(path.as_deref()).map_err(engine_failure)?;
         let built = Engine::with_options(model, options).map_err(engine_failure)?;
         let notice = CString::new(built.notice().unwrap_or("").replace('\0', "")).unwrap_or_default();
+        let tier = CString::new(built.tier()).unwrap_or_default();
         let slot = Slot {
             engine: built,
             left: Vec::new(),
@@ -421,6 +423,7 @@ pub unsafe extern "C" fn fdscs_engine_create(
             disparity: Vec::new(),
             confidence: Vec::new(),
             notice,
+            tier,
         };
         let id = NEXT_HANDLE.fetch_add(1, Ordering::Relaxed);
         registry(|map| map.insert(id, Arc::new(Mutex::new(slot))));
@@ -500,6 +503,20 @@ pub extern "C" fn fdscs_engine_notice(engine: *mut fdscs_engine) -> *const c_cha
         // The CString lives in the slot, which lives until the handle is destroyed.
         Ok(shared) => match shared.try_lock() {
             Ok(slot) => slot.notice.as_ptr(),
+            Err(_) => c"".as_ptr(),
+        },
+        Err(_) => c"".as_ptr(),
+    }
+}
+
+/// The kernel tier the engine runs: "fp32", "avx2", "avx-vnni", "avx512-vnni",
+/// "amx" (`FDSCS_ISA` caps it), a reference entry's name, or "gpu"; "" for a
+/// handle that is not a live engine. Valid until the engine is destroyed.
+#[unsafe(no_mangle)]
+pub extern "C" fn fdscs_engine_tier(engine: *mut fdscs_engine) -> *const c_char {
+    match lookup(engine, "fdscs_engine_tier") {
+        Ok(shared) => match shared.try_lock() {
+            Ok(slot) => slot.tier.as_ptr(),
             Err(_) => c"".as_ptr(),
         },
         Err(_) => c"".as_ptr(),

@@ -139,6 +139,7 @@ int main(int argc, char **argv) {
     EXPECT(fdscs_engine_create(NULL, &older, &engine), FDSCS_OK, "");
     CHECK(engine != NULL, "no handle");
     CHECK(strcmp(fdscs_last_error(), "") == 0, "message after success");
+    CHECK(strcmp(fdscs_engine_tier(engine), "fp32") == 0, "exact engine's tier: %s", fdscs_engine_tier(engine));
 
     /* Reference: packed buffers. */
     float *ref = malloc(pixels * sizeof *ref);
@@ -325,6 +326,7 @@ int main(int argc, char **argv) {
     EXPECT(fdscs_engine_destroy(NULL), FDSCS_OK, "");
     EXPECT(fdscs_engine_infer((fdscs_engine *)12345, &l, &r, &o), FDSCS_ERR_INVALID_HANDLE, "never created");
     CHECK(strcmp(fdscs_engine_notice(engine), "") == 0, "notice of a destroyed engine");
+    CHECK(strcmp(fdscs_engine_tier(engine), "") == 0, "tier of a destroyed engine");
 
     free(left);
     free(right);

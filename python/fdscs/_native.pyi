@@ -55,6 +55,10 @@ class Engine:
         """The precision that runs ("exact" when "fast" was asked for on a CPU
         without its instructions; ``notice`` then says so)."""
     @property
+    def tier(self) -> str:
+        """The kernel tier that runs: "fp32", "avx2", "avx-vnni", "avx512-vnni"
+        or "amx" (the environment variable ``FDSCS_ISA`` caps it)."""
+    @property
     def notice(self) -> Optional[str]:
         """Why the engine runs differently from what was asked, or None."""
     @property

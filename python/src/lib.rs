@@ -97,6 +97,7 @@ fn packed<'a>(arr: &'a numpy::PyReadonlyArray3<'_, u8>, buf: &'a mut Vec<u8>) ->
 struct PyEngine {
     slot: Mutex<Slot>,
     precision: &'static str,
+    tier: &'static str,
     notice: Option<String>,
     threads: usize,
     max_pixels: usize,
@@ -142,6 +143,7 @@ impl PyEngine {
                 Precision::Exact => "exact",
                 Precision::Fast => "fast",
             },
+            tier: engine.tier(),
             notice: engine.notice().map(str::to_string),
             threads: engine.threads(),
             max_pixels: engine.max_pixels(),
@@ -196,6 +198,13 @@ impl PyEngine {
     #[getter]
     fn precision(&self) -> &'static str {
         self.precision
+    }
+
+    /// The kernel tier that runs: "fp32", "avx2", "avx-vnni", "avx512-vnni" or
+    /// "amx" (the environment variable FDSCS_ISA caps it).
+    #[getter]
+    fn tier(&self) -> &'static str {
+        self.tier
     }
 
     /// Why the engine runs differently from what was asked, or None.

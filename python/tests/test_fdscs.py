@@ -99,9 +99,21 @@ def test_fast_precision_is_the_cli_s_bit_for_bit(weights, cli):
     eng = fdscs.Engine(weights=weights, threads=2, precision="fast")
     assert eng.precision in ("fast", "exact")
     assert (eng.notice is None) == (eng.precision == "fast")
+    assert eng.tier in ("fp32", "avx2", "avx-vnni", "avx512-vnni", "amx")
+    assert (eng.tier == "fp32") == (eng.precision == "exact")
     left, right = pair("kitti2015/000000")
     ref, _ = run_cli(cli, weights, "kitti2015/000000", "--precision", "fast")
     assert np.array_equal(eng.infer(left, right).view(np.uint32), ref.view(np.uint32))
+
+
+def test_fdscs_isa_caps_the_tier(weights, monkeypatch):
+    monkeypatch.setenv("FDSCS_ISA", "fp32")
+    eng = fdscs.Engine(weights=weights, threads=1, precision="fast")
+    assert (eng.precision, eng.tier) == ("exact", "fp32")
+    assert "FDSCS_ISA" in eng.notice
+    monkeypatch.setenv("FDSCS_ISA", "avx9")
+    with pytest.raises(ValueError, match="FDSCS_ISA"):
+        fdscs.Engine(weights=weights, threads=1, precision="fast")
 
 
 def test_odd_strides_give_the_contiguous_result(engine):
