@@ -53,6 +53,8 @@ if [ "$(uname -m)" = x86_64 ]; then
   step "kernels built for x86-64-v3: the fp32 and int8 tier kernels"
   RUSTFLAGS="-C target-cpu=x86-64-v3" cargo test --release -p fdscs-kernels --target-dir target/x86-64-v3 \
     --test int8_vs_reference --test simd_vs_reference 2>&1 | tee -a "$RESULTS"
+  step "the x86-64-v3 binary gives the native build's bits (exact, and each int8 tier)"
+  tests/fleet_build.sh 2>&1 | tee -a "$RESULTS"
 fi
 
 step "what an embedder links: no network or terminal code"

@@ -54,10 +54,21 @@ pub fn conv1x1(input: &[f32], pixels: usize, w: &ConvWeights, epilogue: Epilogue
 /// Input channels whose weights [`single_output`] gathers at once (on the stack).
 const SINGLE_OUTPUT_CHUNK: usize = 64;
 
+/// The 16 lanes summed in one fixed order — halves added, 8 + 8, 4 + 4, 2 + 2,
+/// 1 + 1 — written out so that every build gives the same bits (`wide`'s
+/// `reduce_add` sums two ymm halves apart on AVX2 and a zmm tree on AVX-512).
+#[inline(always)]
+fn sum_lanes(v: V) -> f32 {
+    let a = v.to_array();
+    let h: [f32; 8] = std::array::from_fn(|i| a[i] + a[i + 8]);
+    let q = [h[0] + h[4], h[1] + h[5], h[2] + h[6], h[3] + h[7]];
+    (q[0] + q[2]) + (q[1] + q[3])
+}
+
 /// One output channel (FDSCS's `out`, 32 → 1): a 16-lane output block would
 /// keep one lane of every multiply-add, so instead each pixel's dot product runs
 /// along its input channels — 16 lane-wise partial sums (channels `c ≡ lane`
-/// mod 16, increasing, fused multiply-adds), one horizontal add, then the
+/// mod 16, increasing, fused multiply-adds), one horizontal add in a fixed order, then the
 /// channels past the last whole vector, per chunk of [`SINGLE_OUTPUT_CHUNK`]
 /// channels. A different order of the same terms than the reference's (random
 /// inputs agree to a few ulps; multiples of 0.25 exactly).
@@ -81,7 +92,7 @@ fn single_output(input: &[f32], w: &ConvWeights, epilogue: Epilogue, out: &mut [
             for c in (0..whole).step_by(LANES) {
                 lanes = load(x, c).mul_add(load(&weights, c), lanes);
             }
-            let mut sum = lanes.reduce_add();
+            let mut sum = sum_lanes(lanes);
             for c in whole..chunk {
                 sum = x[c].mul_add(weights[c], sum);
             }
