@@ -14,8 +14,8 @@
 //!  §11   when asked: disparity range + census cost at the chosen disparity
 //!        (5×5)                          → confidence (H×W)
 //! ```
-//! [`Precision::Fast`] runs the same stages with the AMX entries of the kernel
-//! table (raw u8 costs into an int8 enc0, bf16 convolutions; docs/fast-path.md).
+//! [`Precision::Fast`] runs the same stages with the entry of the CPU's tier
+//! (raw u8 costs into an int8 enc0; on AMX bf16 convolutions; docs/fast-path.md).
 //! Every buffer lives in a `Workspace` sized once per image size and reused, so a
 //! steady-state frame allocates nothing. Work is split across threads by row
 //! bands only; each output value is computed by the same instructions whatever the

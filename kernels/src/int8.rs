@@ -17,13 +17,8 @@
 //! Each ISA is a `#[target_feature]` function over the same loop, chosen at run
 //! time ([`Enc0Isa`]), so one `x86-64-v3` binary carries all three.
 
-use crate::amx::int8::Enc0Int8;
+pub use crate::amx::int8::{Enc0Int8, PAIR_BLOCK as BLOCK, PAIRS};
 use crate::cost::FEATURES;
-
-/// Input pairs of one pixel (384 costs).
-pub const PAIRS: usize = FEATURES / 2;
-/// Outputs of one weight vector (8 i32 lanes of a ymm).
-pub const BLOCK: usize = 8;
 /// Pixels of one register tile.
 const TILE_PIXELS: usize = 6;
 
@@ -33,27 +28,6 @@ pub fn widen_costs(raw: &[u8], out: &mut [u16]) {
     for (o, &r) in out.iter_mut().zip(raw) {
         *o = u16::from(r);
     }
-}
-
-/// `q[i][o] = 128·hi + lo`, packed `[block of 8][pair][output lane][2]` with
-/// outputs past `cout` zero: one 32-byte vector a (block, pair).
-pub fn pack_pairs(w: &Enc0Int8) -> Vec<i16> {
-    let cout = w.cout;
-    let blocks = cout.div_ceil(BLOCK);
-    let mut panels = vec![0i16; blocks * PAIRS * BLOCK * 2];
-    for b in 0..blocks {
-        for j in 0..PAIRS {
-            for l in 0..BLOCK.min(cout - b * BLOCK) {
-                let o = b * BLOCK + l;
-                for t in 0..2 {
-                    let i = 2 * j + t;
-                    let q = 128 * i32::from(w.high[i * cout + o]) + i32::from(w.low[i * cout + o]);
-                    panels[((b * PAIRS + j) * BLOCK + l) * 2 + t] = q as i16;
-                }
-            }
-        }
-    }
-    panels
 }
 
 fn check(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &[f32]) {
@@ -145,8 +119,7 @@ pub fn enc0_pairs_avx512_vnni(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{BLOCK, PAIRS, TILE_PIXELS};
-    use crate::amx::int8::Enc0Int8;
+    use super::{BLOCK, Enc0Int8, PAIRS, TILE_PIXELS};
     use crate::cost::FEATURES;
     use std::arch::x86_64::*;
 

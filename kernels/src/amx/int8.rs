@@ -48,6 +48,10 @@ const MAX_WEIGHT: f64 = 16319.0;
 const B_TILE: usize = 1024;
 /// Pixels of one tile job (two A tiles).
 pub const JOB_PIXELS: usize = 32;
+/// Input pairs of one pixel, for the 16-bit pair kernels (`crate::int8`).
+pub const PAIRS: usize = FEATURES / 2;
+/// Outputs of one pair-kernel weight vector (8 i32 lanes of a ymm).
+pub const PAIR_BLOCK: usize = 8;
 
 /// enc0 quantised for the int8 tiles.
 #[derive(Clone, Debug)]
@@ -63,7 +67,9 @@ pub struct Enc0Int8 {
     pub bias: Vec<f32>,
     /// B tiles: `[block][step 0..6][limb: high, low][K quad (16)][o (16)][4]`.
     tiles: AlignedBuf<i8>,
-    /// `q` whole for the 16-bit pair kernels without AMX (`crate::int8::pack_pairs`).
+    /// `q = 128·hi + lo` whole for the 16-bit pair kernels without AMX
+    /// (`crate::int8`): `[block of 8 outputs][pair][output lane][2]`, outputs
+    /// past `cout` zero; one 32-byte vector a (block, pair).
     pub pairs: Vec<i16>,
 }
 
@@ -119,12 +125,32 @@ impl Enc0Int8 {
             }
         }
         let mut quantised = Enc0Int8 { cout, high, low, scales, bias, tiles, pairs: Vec::new() };
-        quantised.pairs = crate::int8::pack_pairs(&quantised);
+        quantised.pairs = quantised.pack_pairs();
         quantised
     }
 
     fn padded(&self) -> usize {
         self.bias.len()
+    }
+
+    /// The [`Enc0Int8::pairs`] layout of `q`.
+    fn pack_pairs(&self) -> Vec<i16> {
+        let cout = self.cout;
+        let blocks = cout.div_ceil(PAIR_BLOCK);
+        let mut panels = vec![0i16; blocks * PAIRS * PAIR_BLOCK * 2];
+        for b in 0..blocks {
+            for j in 0..PAIRS {
+                for l in 0..PAIR_BLOCK.min(cout - b * PAIR_BLOCK) {
+                    let o = b * PAIR_BLOCK + l;
+                    for t in 0..2 {
+                        let i = 2 * j + t;
+                        let q = 128 * i32::from(self.high[i * cout + o]) + i32::from(self.low[i * cout + o]);
+                        panels[((b * PAIRS + j) * PAIR_BLOCK + l) * 2 + t] = q as i16;
+                    }
+                }
+            }
+        }
+        panels
     }
 }
 

@@ -3,10 +3,12 @@
 //! sizes those kernels want. The engine's driver takes every kernel from one
 //! entry and never names a kernel, a precision or an ISA itself.
 //!
-//! Each precision is one module that fills its entries — [`fp32`] (the exact
-//! contract, SIMD and scalar reference) and [`amx`] (the fast path on AMX
-//! tiles, and its scalar emulation) — so a new precision or ISA is one more
-//! module, its entry in [`Kernels::of`], and its kernels' proptests.
+//! Each precision or tier is one module that fills its entries — [`fp32`]
+//! (the exact contract, SIMD and scalar reference), [`int8`] (int8 enc0 on
+//! AVX2, AVX-VNNI or AVX512-VNNI, fp32 elsewhere) and [`amx`] (the AMX tier,
+//! and its scalar emulation) — and [`isa`] picks the tier the CPU runs; so a
+//! new precision or ISA is one more module, its entry in [`Kernels::of_tier`],
+//! and its kernels' proptests.
 
 pub mod amx;
 pub mod fp32;
