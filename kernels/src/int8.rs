@@ -19,6 +19,7 @@
 
 pub use crate::amx::int8::{Enc0Int8, PAIR_BLOCK as BLOCK, PAIRS};
 use crate::cost::FEATURES;
+
 /// Pixels of one register tile.
 const TILE_PIXELS: usize = 6;
 
@@ -36,7 +37,7 @@ fn check(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &[f32]) {
     assert_eq!(w.pairs.len(), w.cout.div_ceil(BLOCK) * PAIRS * BLOCK * 2, "packed pairs");
 }
 
-/// Scalar oracle of [`enc0_pairs`]: `q` rebuilt from the limbs, one i32 sum an output.
+/// Scalar oracle of [`enc0_pairs_with`]: `q` rebuilt from the limbs, one i32 sum an output.
 pub fn enc0_pairs_reference(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
     check(costs, pixels, w, out);
     let cout = w.cout;
