@@ -495,32 +495,33 @@ pub extern "C" fn fdscs_engine_destroy(engine: *mut fdscs_engine) -> fdscs_statu
     })
 }
 
-/// The engine's notice: why it runs differently from what its options asked
-/// (e.g. "fast" on a CPU without the instructions), or "". Valid until the engine is destroyed.
-#[unsafe(no_mangle)]
-pub extern "C" fn fdscs_engine_notice(engine: *mut fdscs_engine) -> *const c_char {
-    match lookup(engine, "fdscs_engine_notice") {
-        // The CString lives in the slot, which lives until the handle is destroyed.
+/// One of a slot's strings, or "" for a handle that is not a live engine or
+/// one that another thread is running (the accessors never wait for a frame).
+/// The CString lives in the slot, which lives until the handle is destroyed.
+fn slot_text(engine: *mut fdscs_engine, function: &str, text: fn(&Slot) -> &CString) -> *const c_char {
+    match lookup(engine, function) {
         Ok(shared) => match shared.try_lock() {
-            Ok(slot) => slot.notice.as_ptr(),
+            Ok(slot) => text(&slot).as_ptr(),
             Err(_) => c"".as_ptr(),
         },
         Err(_) => c"".as_ptr(),
     }
 }
 
+/// The engine's notice: why it runs differently from what its options asked
+/// (e.g. "fast" on a CPU without the instructions), or "". Valid until the engine is destroyed.
+#[unsafe(no_mangle)]
+pub extern "C" fn fdscs_engine_notice(engine: *mut fdscs_engine) -> *const c_char {
+    slot_text(engine, "fdscs_engine_notice", |slot| &slot.notice)
+}
+
 /// The kernel tier the engine runs: "fp32", "avx2", "avx-vnni", "avx512-vnni",
 /// "amx" (`FDSCS_ISA` caps it), a reference entry's name, or "gpu"; "" for a
-/// handle that is not a live engine. Valid until the engine is destroyed.
+/// handle that is not a live engine or while another thread runs it. Valid
+/// until the engine is destroyed.
 #[unsafe(no_mangle)]
 pub extern "C" fn fdscs_engine_tier(engine: *mut fdscs_engine) -> *const c_char {
-    match lookup(engine, "fdscs_engine_tier") {
-        Ok(shared) => match shared.try_lock() {
-            Ok(slot) => slot.tier.as_ptr(),
-            Err(_) => c"".as_ptr(),
-        },
-        Err(_) => c"".as_ptr(),
-    }
+    slot_text(engine, "fdscs_engine_tier", |slot| &slot.tier)
 }
 
 /// Checks a caller's image and returns its pixels as one contiguous
