@@ -23,6 +23,7 @@ pub mod conv1x1;
 pub mod conv3x3;
 pub mod cost;
 pub mod int8;
+pub mod int8_conv;
 mod microkernel;
 pub mod pad;
 pub mod pool;
