@@ -353,6 +353,24 @@ fn fdscs_isa_caps_the_tier_and_says_which_ran() {
     }
     let (ok, json, err) = bench(&[(fdscs_kernels::amx::DISABLE_ENV, "1")]);
     assert!(ok && isa_of(&json).as_deref() != Some("amx"), "{json} {err}");
+    // `run -v` names the tier that ran.
+    let Some(dir) = golden_case("synth_37x261") else { return };
+    let out = std::env::temp_dir().join(format!("fdscs-tier-{}.png", std::process::id()));
+    let run = Command::new(env!("CARGO_BIN_EXE_fdscs"))
+        .arg("run")
+        .arg(dir.join("left.png"))
+        .arg(dir.join("right.png"))
+        .arg("-o")
+        .arg(&out)
+        .args(["-v", "--precision", "fast", "--weights"])
+        .arg(&weights)
+        .env_remove(fdscs::ISA_ENV)
+        .env_remove(fdscs_kernels::amx::DISABLE_ENV)
+        .output()
+        .unwrap();
+    let _ = std::fs::remove_file(&out);
+    let err = stderr(&run);
+    assert!(run.status.success() && err.contains(&format!("running the {} tier", best.name())), "{err}");
 }
 
 /// Integers are exact, so the int8 tiers without AMX give the same bits
