@@ -119,7 +119,7 @@ pub fn enc0_pairs_avx512_vnni(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &
 }
 
 #[cfg(target_arch = "x86_64")]
-mod x86 {
+pub(crate) mod x86 {
     use super::{BLOCK, Enc0Int8, PAIRS, TILE_PIXELS};
     use crate::cost::FEATURES;
     use std::arch::x86_64::*;
@@ -155,6 +155,29 @@ mod x86 {
         unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i {
             // SAFETY: only inlined into `enc0_avx512_vnni` (avx512vnni + vl enabled).
             unsafe { _mm256_dpwssd_epi32(acc, a, b) }
+        }
+    }
+
+    /// `relu(b' + σ · f32(acc))` (multiply, then add: the references'
+    /// roundings) for the 8 outputs whose scales and biases start at `scale`
+    /// and `bias`, into the first `lanes` floats at `dst`. Shared by the int8
+    /// kernels' epilogues (`int8_conv` too).
+    ///
+    /// # Safety
+    /// AVX2; 8 floats readable at `scale` and at `bias`; `lanes ≤ 8` floats writable at `dst`.
+    #[inline(always)]
+    pub(crate) unsafe fn store_relu(acc: __m256i, scale: *const f32, bias: *const f32, dst: *mut f32, lanes: usize) {
+        // SAFETY: the caller's contract.
+        unsafe {
+            let sum = _mm256_mul_ps(_mm256_loadu_ps(scale), _mm256_cvtepi32_ps(acc));
+            let v = _mm256_max_ps(_mm256_add_ps(_mm256_loadu_ps(bias), sum), _mm256_setzero_ps());
+            if lanes == BLOCK {
+                _mm256_storeu_ps(dst, v);
+            } else {
+                let mut tmp = [0.0f32; BLOCK];
+                _mm256_storeu_ps(tmp.as_mut_ptr(), v);
+                std::ptr::copy_nonoverlapping(tmp.as_ptr(), dst, lanes);
+            }
         }
     }
 
@@ -244,19 +267,8 @@ mod x86 {
             for (p, row) in acc.iter().enumerate() {
                 for (k, a) in row.iter().enumerate() {
                     let o = (b0 + k) * BLOCK;
-                    let sigma = _mm256_loadu_ps(w.scales.as_ptr().add(o));
-                    let bias = _mm256_loadu_ps(w.bias.as_ptr().add(o));
-                    let v = _mm256_add_ps(bias, _mm256_mul_ps(sigma, _mm256_cvtepi32_ps(*a)));
-                    let v = _mm256_max_ps(v, _mm256_setzero_ps());
                     let dst = out.as_mut_ptr().add((p0 + p) * cout + o);
-                    let lanes = (cout - o).min(BLOCK);
-                    if lanes == BLOCK {
-                        _mm256_storeu_ps(dst, v);
-                    } else {
-                        let mut tmp = [0.0f32; BLOCK];
-                        _mm256_storeu_ps(tmp.as_mut_ptr(), v);
-                        std::ptr::copy_nonoverlapping(tmp.as_ptr(), dst, lanes);
-                    }
+                    store_relu(*a, w.scales.as_ptr().add(o), w.bias.as_ptr().add(o), dst, (cout - o).min(BLOCK));
                 }
             }
         }

@@ -219,6 +219,7 @@ pub fn conv3x3_u8_with(
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use super::{BLOCK, Conv3x3Int8, TILE_PIXELS};
+    use crate::int8::x86::store_relu;
     use std::arch::x86_64::*;
 
     /// `acc + Σ_{j<4} u8(a[4l+j]) · s8(b[4l+j])` in each i32 lane.
@@ -352,20 +353,10 @@ mod x86 {
             for (p, accs) in acc.iter().enumerate() {
                 for (k, a) in accs.iter().enumerate() {
                     let o = (b0 + k) * BLOCK;
-                    let sigma = _mm256_loadu_ps(q.scale.as_ptr().add(o));
-                    let bias = _mm256_loadu_ps(q.bias.as_ptr().add(o));
                     let zero_sum = _mm256_loadu_si256(q.zero_sum.as_ptr().add(o).cast());
-                    let sum = _mm256_cvtepi32_ps(_mm256_sub_epi32(*a, zero_sum));
-                    let v = _mm256_max_ps(_mm256_add_ps(bias, _mm256_mul_ps(sigma, sum)), _mm256_setzero_ps());
                     let dst = out.as_mut_ptr().add((y * w + x0 + p) * cout + o);
-                    let lanes = (cout - o).min(BLOCK);
-                    if lanes == BLOCK {
-                        _mm256_storeu_ps(dst, v);
-                    } else {
-                        let mut tmp = [0.0f32; BLOCK];
-                        _mm256_storeu_ps(tmp.as_mut_ptr(), v);
-                        std::ptr::copy_nonoverlapping(tmp.as_ptr(), dst, lanes);
-                    }
+                    let (scale, bias) = (q.scale.as_ptr().add(o), q.bias.as_ptr().add(o));
+                    store_relu(_mm256_sub_epi32(*a, zero_sum), scale, bias, dst, (cout - o).min(BLOCK));
                 }
             }
         }
