@@ -237,10 +237,7 @@ impl Engine {
             delta_d_png: 1.0 / 256.0,
             valid_window: [0, 0, width, height],
             lr_checked,
-            precision: match self.precision {
-                Precision::Exact => "exact",
-                Precision::Fast => "fast",
-            },
+            precision: self.precision.name(),
             tier: self.backend.tier(),
             scale: scale as f64,
         }

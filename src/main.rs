@@ -165,16 +165,9 @@ fn engine(args: &EngineArgs, kernels: KernelsArg) -> Result<Engine> {
         eprintln!("note: {notice}");
     }
     if args.verbose {
-        eprintln!("note: running the {} tier ({} precision)", engine.tier(), precision_name(engine.precision()));
+        eprintln!("note: running the {} tier ({} precision)", engine.tier(), engine.precision().name());
     }
     Ok(engine)
-}
-
-fn precision_name(p: Precision) -> &'static str {
-    match p {
-        Precision::Exact => "exact",
-        Precision::Fast => "fast",
-    }
 }
 
 /// Loads a pair (each refused from its header if over `max_pixels`), reporting
@@ -675,7 +668,7 @@ fn bench(args: BenchArgs) -> Result<()> {
             l.height,
             engine.threads(),
             engine.tier(),
-            precision_name(engine.precision()),
+            engine.precision().name(),
             layer_json.join(",")
         );
     } else {

@@ -139,10 +139,7 @@ impl PyEngine {
             .detach(|| Model::load_default(weights.as_deref()).and_then(|m| RustEngine::with_options(m, options)))
             .map_err(|e| engine_error(py, e))?;
         Ok(PyEngine {
-            precision: match engine.precision() {
-                Precision::Exact => "exact",
-                Precision::Fast => "fast",
-            },
+            precision: engine.precision().name(),
             tier: engine.tier(),
             notice: engine.notice().map(str::to_string),
             threads: engine.threads(),

@@ -48,17 +48,7 @@ pub fn skip_cpu_feature(feature: &str, cpu_has_it: bool, why: &str) {
 
 /// AMX-TILE in CPUID (leaf 7, EDX bit 24), whatever the OS allows.
 pub fn cpu_has_amx() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        // SAFETY: CPUID exists on every x86-64 CPU; leaf 7 is asked only when the maximum leaf allows.
-        #[allow(unused_unsafe)]
-        let max = unsafe { std::arch::x86_64::__cpuid(0) }.eax;
-        // SAFETY: as above.
-        #[allow(unused_unsafe)]
-        return max >= 7 && unsafe { std::arch::x86_64::__cpuid_count(7, 0) }.edx >> 24 & 1 == 1;
-    }
-    #[allow(unreachable_code)]
-    false
+    cpuid_bit(0, 3, 24)
 }
 
 /// A CPUID feature bit (`leaf 7`, `subleaf`, register 0..4 = EAX, EBX, ECX,

@@ -3,10 +3,11 @@
 //! fp32 kernels for every other layer. One entry per ISA; they differ only in
 //! enc0's instruction and compute the same bits.
 
+use super::isa::Isa;
 use super::{KernelSet, Kernels};
 use crate::amx::int8::{self as quant, Enc0Int8};
 use crate::int8::{Enc0Isa, enc0_pairs_avx_vnni, enc0_pairs_avx2, enc0_pairs_avx512_vnni, enc0_pairs_reference};
-use crate::signature::{SignatureKernels, signature_tile_int8_fp32};
+use crate::signature::{Enc0PairsKernel, RawCostKernel, SignatureKernels, signature_tile_int8_fp32};
 use crate::{ConvWeights, LayerRole};
 
 fn quantise_enc0(enc0: &ConvWeights) -> Enc0Int8 {
@@ -21,13 +22,21 @@ fn prepare_simd(w: &mut ConvWeights, role: LayerRole) {
     }
 }
 
-pub fn kernels(set: KernelSet, isa: Enc0Isa) -> Kernels {
+/// The entry of `tier` (one of the int8 tiers without AMX: `tier.enc0()` is `Some`).
+pub fn kernels(set: KernelSet, tier: Isa) -> Kernels {
     let exact = super::fp32::kernels(set);
-    let (tier, raw, enc0): (_, crate::signature::RawCostKernel, crate::signature::Enc0PairsKernel) = match (set, isa) {
-        (KernelSet::Simd, Enc0Isa::Avx2) => ("avx2", quant::raw_costs, enc0_pairs_avx2),
-        (KernelSet::Simd, Enc0Isa::AvxVnni) => ("avx-vnni", quant::raw_costs, enc0_pairs_avx_vnni),
-        (KernelSet::Simd, Enc0Isa::Avx512Vnni) => ("avx512-vnni", quant::raw_costs, enc0_pairs_avx512_vnni),
-        (KernelSet::Reference, _) => ("int8-reference", quant::raw_costs_reference, enc0_pairs_reference),
+    let enc0_isa = tier.enc0().expect("an int8 tier without AMX");
+    let (tier, raw, enc0): (_, RawCostKernel, Enc0PairsKernel) = match set {
+        KernelSet::Simd => (
+            tier.name(),
+            quant::raw_costs,
+            match enc0_isa {
+                Enc0Isa::Avx2 => enc0_pairs_avx2,
+                Enc0Isa::AvxVnni => enc0_pairs_avx_vnni,
+                Enc0Isa::Avx512Vnni => enc0_pairs_avx512_vnni,
+            },
+        ),
+        KernelSet::Reference => ("int8-reference", quant::raw_costs_reference, enc0_pairs_reference),
     };
     Kernels {
         tier,

@@ -39,7 +39,8 @@ impl Isa {
 
     /// The tier a name means (`None` for an unknown name).
     pub fn parse(name: &str) -> Option<Isa> {
-        Isa::ALL.into_iter().find(|i| i.name() == name.trim().to_ascii_lowercase())
+        let name = name.trim().to_ascii_lowercase();
+        Isa::ALL.into_iter().find(|i| i.name() == name)
     }
 
     /// Whether this CPU (and OS) runs the tier's SIMD kernels.

@@ -45,6 +45,16 @@ pub enum Precision {
     Fast,
 }
 
+impl Precision {
+    /// The name reports use: "exact" or "fast".
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::Exact => "exact",
+            Precision::Fast => "fast",
+        }
+    }
+}
+
 /// The kernels of one [`KernelSet`] at one [`Precision`], as function pointers.
 #[derive(Clone, Copy)]
 pub struct Kernels {
@@ -86,17 +96,17 @@ pub struct Kernels {
 impl Kernels {
     pub fn of(set: KernelSet, precision: Precision) -> Kernels {
         match precision {
-            Precision::Exact => fp32::kernels(set),
-            Precision::Fast => amx::kernels(set),
+            Precision::Exact => Kernels::of_tier(set, isa::Isa::Fp32),
+            Precision::Fast => Kernels::of_tier(set, isa::Isa::Amx),
         }
     }
 
     /// The entry of one tier of `Precision::Fast` (`Isa::Fp32`: the exact path).
     pub fn of_tier(set: KernelSet, tier: isa::Isa) -> Kernels {
-        match (tier, tier.enc0()) {
-            (_, Some(enc0)) => int8::kernels(set, enc0),
-            (isa::Isa::Amx, None) => amx::kernels(set),
-            _ => fp32::kernels(set),
+        match tier {
+            isa::Isa::Fp32 => fp32::kernels(set),
+            isa::Isa::Amx => amx::kernels(set),
+            int8_tier => int8::kernels(set, int8_tier),
         }
     }
 }
