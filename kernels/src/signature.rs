@@ -116,6 +116,17 @@ pub fn signature_tile_fp32(
         }
         _ => (k.conv1x1)(costs, n, enc[0], Epilogue::Relu, &mut s.enc0[..n * 192]),
     }
+    enc1_to_enc3_fp32(k, enc, s, n, out);
+}
+
+/// enc1 → enc2 → enc3 in fp32 on the `n` pixels of `s.enc0`, into `out`.
+fn enc1_to_enc3_fp32(
+    k: &SignatureKernels,
+    enc: [&ConvWeights; 4],
+    s: &mut SignatureScratch,
+    n: usize,
+    out: &mut [f32],
+) {
     (k.conv1x1)(&s.enc0[..n * 192], n, enc[1], Epilogue::Relu, &mut s.enc1[..n * 96]);
     (k.conv1x1)(&s.enc1[..n * 96], n, enc[2], Epilogue::Relu, &mut s.enc2[..n * 48]);
     (k.conv1x1)(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, out);
@@ -138,9 +149,7 @@ pub fn signature_tile_int8_fp32(
     raw_costs(t.left, t.right, t.width, t.y, t.x0, raw, &mut s.cost_words);
     crate::int8::widen_costs(raw, &mut s.wide_costs[..n * FEATURES]);
     enc0(&s.wide_costs[..n * FEATURES], n, quantised, &mut s.enc0[..n * 192]);
-    (k.conv1x1)(&s.enc0[..n * 192], n, enc[1], Epilogue::Relu, &mut s.enc1[..n * 96]);
-    (k.conv1x1)(&s.enc1[..n * 96], n, enc[2], Epilogue::Relu, &mut s.enc2[..n * 48]);
-    (k.conv1x1)(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, out);
+    enc1_to_enc3_fp32(k, enc, s, n, out);
 }
 
 /// The fast tile: raw u8 costs, the int8 enc0, then the bf16 1×1s, each layer
