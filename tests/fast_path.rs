@@ -334,6 +334,20 @@ fn fdscs_isa_caps_the_tier_and_says_which_ran() {
     let (ok, _, err) = bench(&[(fdscs::ISA_ENV, "avx9")]);
     assert!(!ok && err.lines().filter(|l| l.starts_with("error: ")).count() == 1, "{err}");
     assert!(err.contains("FDSCS_ISA") && err.contains("avx9"), "{err}");
+    #[cfg(unix)]
+    {
+        // A value that is not UTF-8: the same one error line.
+        use std::os::unix::ffi::OsStrExt;
+        let out = Command::new(env!("CARGO_BIN_EXE_fdscs"))
+            .args(["bench", "--synthetic", "64x48", "--runs", "1", "--weights"])
+            .arg(&weights)
+            .env(fdscs::ISA_ENV, std::ffi::OsStr::from_bytes(b"avx\xff"))
+            .output()
+            .unwrap();
+        let err = stderr(&out);
+        assert!(!out.status.success() && err.lines().filter(|l| l.starts_with("error: ")).count() == 1, "{err}");
+        assert!(err.contains("FDSCS_ISA"), "{err}");
+    }
     let best = Isa::ALL.into_iter().find(|t| t.available()).unwrap();
     let (ok, json, err) = bench(&[]);
     assert!(ok, "{err}");

@@ -6,7 +6,7 @@
  *
  * Prints one line per failed check and ends with "N passed, M failed".
  */
-#define _POSIX_C_SOURCE 199309L
+#define _POSIX_C_SOURCE 200112L /* setenv, and the clocks of 199309L */
 #include "fdscs.h"
 
 #include <pthread.h>
@@ -115,6 +115,14 @@ int main(int argc, char **argv) {
     fdscs_options_default(&bad, sizeof bad);
     bad.threads = 5000;
     EXPECT(fdscs_engine_create(NULL, &bad, &e), FDSCS_ERR_INVALID_ARGUMENT, "5000 threads");
+    /* An unknown FDSCS_ISA fails creation as an invalid argument naming the variable. */
+    setenv("FDSCS_ISA", "avx9", 1);
+    bad.threads = 1;
+    bad.precision = FDSCS_PRECISION_FAST;
+    EXPECT(fdscs_engine_create(NULL, &bad, &e), FDSCS_ERR_INVALID_ARGUMENT, "FDSCS_ISA");
+    CHECK(e == NULL, "handle not cleared on an FDSCS_ISA failure");
+    unsetenv("FDSCS_ISA");
+    bad.precision = FDSCS_PRECISION_EXACT;
     bad.threads = 1;
     bad.struct_size = 3;
     EXPECT(fdscs_engine_create(NULL, &bad, &e), FDSCS_ERR_INVALID_ARGUMENT, "struct_size is 3");
