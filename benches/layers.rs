@@ -246,7 +246,41 @@ fn int8_layers(c: &mut Criterion) {
             })
         });
     }
+    int8_conv3x3_layers(&mut group);
     group.finish();
+}
+
+/// The int8 3×3 groundwork (`fdscs_kernels::int8_conv`) on two layers, in
+/// 4-row bands of one staged u8 band (the kernel alone, without the staging;
+/// compare with `layer/<name>`).
+fn int8_conv3x3_layers(group: &mut criterion::BenchmarkGroup<criterion::measurement::WallTime>) {
+    use fdscs_kernels::int8_conv::{Conv3x3Int8, Dot4Isa, conv3x3_u8_with, stage_u8_reference};
+    let model = model();
+    for name in ["cenc1", "u4_5"] {
+        let w = model.layer(name).unwrap();
+        let (h, wd) = layer_size(name);
+        let q = Conv3x3Int8::new(w, w.cin, [(0.0, 1.0), (0.0, 1.0)]);
+        let input = activations(4 * wd * w.cin);
+        let mut out = vec![0.0f32; h * wd * w.cout];
+        let mut staged = vec![0u8; q.staged_len(4, wd)];
+        stage_u8_reference(Concat::single(&input[..4 * wd * w.cin], w.cin), 4, wd, &q, &mut staged);
+        group.throughput(Throughput::Elements((9 * w.cin * w.cout * h * wd) as u64));
+        for (isa, tag) in [(Dot4Isa::AvxVnni, "avx-vnni"), (Dot4Isa::Avx512Vnni, "avx512-vnni")] {
+            if !isa.available() {
+                eprintln!("SKIPPED int8_layer/{name}_{tag}: not on this CPU");
+                continue;
+            }
+            group.bench_function(format!("{name}_{tag}"), |b| {
+                b.iter(|| {
+                    for rows in out.chunks_mut(4 * wd * w.cout) {
+                        let n = rows.len() / (wd * w.cout);
+                        conv3x3_u8_with(isa, &staged[..q.staged_len(n, wd)], n, wd, &q, Epilogue::Relu, rows);
+                    }
+                    black_box(&out);
+                })
+            });
+        }
+    }
 }
 
 /// The cost volume of one KITTI-size half-res frame, tile by tile as the engine runs it.

@@ -14,6 +14,9 @@
 //!
 //! One register tile is 6 pixels × 16 outputs (two ymm of 8 i32 sums each):
 //! 12 accumulators, two weight vectors and a broadcast in AVX2's 16 registers.
+//! AVX512-VNNI takes 12 pixels × 32 outputs on zmm (24 accumulators of its 32
+//! registers; the ymm tile for the ragged ends): twice the products an
+//! instruction, where the ymm form was no faster than fp32 on zmm.
 //! Each ISA is a `#[target_feature]` function over the same loop, chosen at run
 //! time ([`Enc0Isa`]), so one `x86-64-v3` binary carries all three.
 
@@ -61,7 +64,7 @@ pub enum Enc0Isa {
     Avx2,
     /// VEX `vpdpwssd` ymm.
     AvxVnni,
-    /// EVEX `vpdpwssd` ymm (AVX512-VNNI with VL).
+    /// EVEX `vpdpwssd` zmm (ymm for the ragged pixels; AVX512-VNNI with VL).
     Avx512Vnni,
 }
 
@@ -195,8 +198,75 @@ pub(crate) mod x86 {
 
     #[target_feature(enable = "avx2,avx512f,avx512vl,avx512vnni")]
     pub(super) unsafe fn enc0_avx512_vnni(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-        // SAFETY: as above, with AVX512-VNNI and VL.
-        unsafe { enc0::<Avx512Vnni>(costs, pixels, w, out) }
+        // Whole 12-pixel × 32-output tiles on zmm; the ragged pixels and an odd
+        // last block on the ymm loop (the same integers, so the same bits).
+        let (whole, blocks) = (pixels / ZMM_PIXELS * ZMM_PIXELS, w.cout.div_ceil(BLOCK));
+        // SAFETY: as above, with AVX512-VNNI and VL; each tile's pixels and
+        // blocks are inside the checked sizes.
+        unsafe {
+            for p in (0..whole).step_by(ZMM_PIXELS) {
+                let mut b = 0;
+                while b + 4 <= blocks {
+                    tile_zmm::<2>(costs, p, w, b, out);
+                    b += 4;
+                }
+                if b + 2 <= blocks {
+                    tile_zmm::<1>(costs, p, w, b, out);
+                    b += 2;
+                }
+                if b < blocks {
+                    tile::<Avx512Vnni, 6, 1>(costs, p, w, b, out);
+                    tile::<Avx512Vnni, 6, 1>(costs, p + 6, w, b, out);
+                }
+            }
+            if whole < pixels {
+                enc0::<Avx512Vnni>(&costs[whole * FEATURES..], pixels - whole, w, &mut out[whole * w.cout..]);
+            }
+        }
+    }
+
+    /// Pixels of the zmm tile: 24 accumulators, two weight vectors and a
+    /// broadcast of AVX-512's 32 registers.
+    const ZMM_PIXELS: usize = 12;
+
+    /// Pixels `p0 .. p0 + 12` × blocks `b0 .. b0 + 2·NZ`, two blocks a zmm
+    /// (their pair panels side by side): the ymm tile's sums, so its bits.
+    #[inline(always)]
+    unsafe fn tile_zmm<const NZ: usize>(costs: &[u16], p0: usize, w: &Enc0Int8, b0: usize, out: &mut [f32]) {
+        // SAFETY (whole body): the caller's bounds — cost reads are pixels
+        // p0 .. p0 + 12 < pixels, pairs < 192; weight reads blocks
+        // b0 .. b0 + 2·NZ ≤ blocks; stores clipped to `cout`.
+        unsafe {
+            let x = costs.as_ptr().add(p0 * FEATURES);
+            let wp = w.pairs.as_ptr().add(b0 * PAIRS * BLOCK * 2);
+            let mut acc = [[_mm512_setzero_si512(); NZ]; ZMM_PIXELS];
+            for j in 0..PAIRS {
+                let mut wv = [_mm512_setzero_si512(); NZ];
+                for (k, v) in wv.iter_mut().enumerate() {
+                    let lo = _mm256_loadu_si256(wp.add((2 * k * PAIRS + j) * BLOCK * 2).cast());
+                    let hi = _mm256_loadu_si256(wp.add(((2 * k + 1) * PAIRS + j) * BLOCK * 2).cast());
+                    *v = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(lo), hi);
+                }
+                for (p, row) in acc.iter_mut().enumerate() {
+                    let pair = _mm512_set1_epi32(x.add(p * FEATURES + 2 * j).cast::<i32>().read_unaligned());
+                    for (a, v) in row.iter_mut().zip(wv) {
+                        *a = _mm512_dpwssd_epi32(*a, pair, v);
+                    }
+                }
+            }
+            let cout = w.cout;
+            for (p, row) in acc.iter().enumerate() {
+                for (k, a) in row.iter().enumerate() {
+                    for (half, sums) in
+                        [_mm512_castsi512_si256(*a), _mm512_extracti64x4_epi64::<1>(*a)].into_iter().enumerate()
+                    {
+                        let o = (b0 + 2 * k + half) * BLOCK;
+                        let dst = out.as_mut_ptr().add((p0 + p) * cout + o);
+                        store_relu(sums, w.scales.as_ptr().add(o), w.bias.as_ptr().add(o), dst, (cout - o).min(BLOCK));
+                    }
+                }
+            }
+        }
     }
 
     /// Tiles of up to 6 pixels × 16 outputs over every pixel and output.

@@ -175,7 +175,7 @@ pub enum Dot4Isa {
     Avx2Emulated,
     /// VEX `vpdpbusd` ymm.
     AvxVnni,
-    /// EVEX `vpdpbusd` ymm (AVX512-VNNI with VL).
+    /// EVEX `vpdpbusd` zmm (ymm for ragged pixels; AVX512-VNNI with VL).
     Avx512Vnni,
 }
 
@@ -278,8 +278,102 @@ mod x86 {
 
     #[target_feature(enable = "avx2,avx512f,avx512vl,avx512vnni")]
     pub(super) unsafe fn conv_avx512_vnni(staged: &[u8], h: usize, w: usize, q: &Conv3x3Int8, out: &mut [f32]) {
-        // SAFETY: as above, with AVX512-VNNI and VL.
-        unsafe { conv::<Avx512Vnni>(staged, h, w, q, out) }
+        // Whole 12-pixel tiles × 32 or 16 outputs on zmm; the ragged pixels and
+        // an odd last block on the ymm tiles (the same integers, so the same bits).
+        let blocks = q.cout.div_ceil(BLOCK);
+        // SAFETY: as above, with AVX512-VNNI and VL; each tile's pixels and
+        // blocks are inside the checked sizes.
+        unsafe {
+            for y in 0..h {
+                let mut x = 0;
+                while x + ZMM_PIXELS <= w {
+                    let mut b = 0;
+                    while b + 4 <= blocks {
+                        tile_zmm::<2>(staged, w, q, y, x, b, out);
+                        b += 4;
+                    }
+                    if b + 2 <= blocks {
+                        tile_zmm::<1>(staged, w, q, y, x, b, out);
+                        b += 2;
+                    }
+                    if b < blocks {
+                        for dx in (0..ZMM_PIXELS).step_by(TILE_PIXELS) {
+                            tile::<Avx512Vnni, TILE_PIXELS, 1>(staged, w, q, y, x + dx, b, out);
+                        }
+                    }
+                    x += ZMM_PIXELS;
+                }
+                while x < w {
+                    let n = (w - x).min(TILE_PIXELS);
+                    for b in 0..blocks {
+                        match n {
+                            4 => tile::<Avx512Vnni, 4, 1>(staged, w, q, y, x, b, out),
+                            3 => tile::<Avx512Vnni, 3, 1>(staged, w, q, y, x, b, out),
+                            2 => tile::<Avx512Vnni, 2, 1>(staged, w, q, y, x, b, out),
+                            _ => tile::<Avx512Vnni, 1, 1>(staged, w, q, y, x, b, out),
+                        }
+                    }
+                    x += n;
+                }
+            }
+        }
+    }
+
+    /// Pixels of the zmm tile: 24 accumulators, two weight vectors and a
+    /// broadcast of AVX-512's 32 registers.
+    const ZMM_PIXELS: usize = 12;
+
+    /// Output pixels `x0 .. x0 + 12` of row `y` × blocks `b0 .. b0 + 2·NZ`, two
+    /// blocks a zmm (their packed weights side by side): the ymm tile's sums.
+    #[inline(always)]
+    unsafe fn tile_zmm<const NZ: usize>(
+        staged: &[u8],
+        w: usize,
+        q: &Conv3x3Int8,
+        y: usize,
+        x0: usize,
+        b0: usize,
+        out: &mut [f32],
+    ) {
+        // SAFETY (whole body): as `tile`'s, for 12 pixels and blocks
+        // b0 .. b0 + 2·NZ ≤ blocks.
+        unsafe {
+            let (cin4, sw, quads) = (q.cin4, w + 2, q.cin4 / 4);
+            let wp = q.packed.as_ptr();
+            let mut acc = [[_mm512_setzero_si512(); NZ]; ZMM_PIXELS];
+            for t in 0..9 {
+                let row = staged.as_ptr().add(((y + t / 3) * sw + x0 + t % 3) * cin4);
+                for c in 0..quads {
+                    let mut wv = [_mm512_setzero_si512(); NZ];
+                    for (k, v) in wv.iter_mut().enumerate() {
+                        let at = |b: usize| wp.add(((b * 9 + t) * quads + c) * BLOCK * 4).cast::<__m256i>();
+                        let lo = _mm256_loadu_si256(at(b0 + 2 * k));
+                        let hi = _mm256_loadu_si256(at(b0 + 2 * k + 1));
+                        *v = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(lo), hi);
+                    }
+                    for (p, accs) in acc.iter_mut().enumerate() {
+                        let quad = _mm512_set1_epi32(row.add(p * cin4 + 4 * c).cast::<i32>().read_unaligned());
+                        for (a, v) in accs.iter_mut().zip(wv) {
+                            *a = _mm512_dpbusd_epi32(*a, quad, v);
+                        }
+                    }
+                }
+            }
+            let cout = q.cout;
+            for (p, accs) in acc.iter().enumerate() {
+                for (k, a) in accs.iter().enumerate() {
+                    for (half, sums) in
+                        [_mm512_castsi512_si256(*a), _mm512_extracti64x4_epi64::<1>(*a)].into_iter().enumerate()
+                    {
+                        let o = (b0 + 2 * k + half) * BLOCK;
+                        let zero_sum = _mm256_loadu_si256(q.zero_sum.as_ptr().add(o).cast());
+                        let dst = out.as_mut_ptr().add((y * w + x0 + p) * cout + o);
+                        let (scale, bias) = (q.scale.as_ptr().add(o), q.bias.as_ptr().add(o));
+                        store_relu(_mm256_sub_epi32(sums, zero_sum), scale, bias, dst, (cout - o).min(BLOCK));
+                    }
+                }
+            }
+        }
     }
 
     /// Each output row in tiles of up to 4 pixels × 16 outputs.

@@ -60,7 +60,7 @@ proptest! {
 
     #[test]
     fn enc0_pairs_is_bit_exact_on_every_isa(pixels in 1usize..40,
-        cout in prop::sample::select(vec![1usize, 7, 8, 9, 16, 17, 24, 33, 192]), seed: u64) {
+        cout in prop::sample::select(vec![1usize, 7, 8, 9, 16, 17, 24, 33, 40, 192]), seed: u64) {
         let mut r = rng(seed);
         let w = Enc0Int8::new(&weights(&mut r, 1, FEATURES, cout, false));
         let costs = widened(&raw_costs(&mut r, pixels));
@@ -110,9 +110,9 @@ mod conv3x3 {
         #![proptest_config(ProptestConfig { cases: 24, failure_persistence: None, ..ProptestConfig::default() })]
 
         #[test]
-        fn conv3x3_u8_is_bit_exact_on_every_isa(h in 1usize..5, w in 1usize..11, first in 0usize..5,
+        fn conv3x3_u8_is_bit_exact_on_every_isa(h in 1usize..5, w in 1usize..30, first in 0usize..5,
             second in prop::sample::select(vec![0usize, 1, 5, 32]),
-            cout in prop::sample::select(vec![1usize, 8, 9, 16, 17, 32]), seed: u64) {
+            cout in prop::sample::select(vec![1usize, 8, 9, 16, 17, 32, 40, 48]), seed: u64) {
             prop_assume!(first + second > 0);
             let mut r = common::rng(seed);
             let weights = common::weights(&mut r, 3, first + second, cout, false);

@@ -310,8 +310,10 @@ def test_two_engines_in_two_threads_beat_one_after_the_other(weights):
     def job(i):
         results[i] = engines[i].infer(left, right)
 
+    # Up to eight rounds, stopping at the first that overlaps: a shared CI
+    # machine sometimes lends one core for a second; the GIL held would never overlap.
     ratios = []
-    for _ in range(3):
+    while len(ratios) < 8 and not (ratios and min(ratios) < 0.8):
         t0 = time.perf_counter()
         job(0)
         job(1)
