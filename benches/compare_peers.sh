@@ -7,6 +7,8 @@
 #   PEERS_PYTHON=.venv-peers/bin/python [PRECISION=fast] benches/compare_peers.sh [PAIR_DIR] [ROUNDS]
 #
 # PRECISION (exact | fast, default exact) is passed to `fdscs bench --precision`.
+# FDSCS_BIN times another build (e.g. an x86-64-v3 one) instead of building target/release;
+# FDSCS_ISA caps its tier as usual.
 # Prints each round and the ratio of the medians of the per-round medians.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -17,10 +19,11 @@ threads="${THREADS:-2}"
 precision="${PRECISION:-exact}"
 py="${PEERS_PYTHON:-python3}"
 weights="${FDSCS_WEIGHTS:-$shared/weights/bn600k.npz}"
-cargo build --release --quiet
+bin="${FDSCS_BIN:-./target/release/fdscs}"
+if [ -z "${FDSCS_BIN:-}" ]; then cargo build --release --quiet; fi
 out=$(mktemp -d)
 for r in $(seq "$rounds"); do
-  ./target/release/fdscs bench "$pair/left.png" "$pair/right.png" --runs 10 --threads "$threads" --weights "$weights" --precision "$precision" --json > "$out/fdscs_$r.json"
+  "$bin" bench "$pair/left.png" "$pair/right.png" --runs 10 --threads "$threads" --weights "$weights" --precision "$precision" --json > "$out/fdscs_$r.json"
   "$py" "$shared/peers/peers.py" --left "$pair/left.png" --right "$pair/right.png" --threads "$threads" --runs 10 \
     --only ort-network numpy-cost sgbm-3way --json "$out/peers_$r.json" > /dev/null
 done
@@ -28,8 +31,10 @@ python3 - "$out" "$rounds" <<'PY'
 import json, statistics, sys
 d, rounds = sys.argv[1], int(sys.argv[2])
 rows = []
+isa = "?"
 for r in range(1, rounds + 1):
     f = json.load(open(f"{d}/fdscs_{r}.json"))
+    isa = f.get("isa", "?")
     p = json.load(open(f"{d}/peers_{r}.json"))
     stages = {l["name"]: l["ms"] for l in f["layers"]}
     pre = sum(stages.get(n, 0) for n in ("half_res_yuv", "census", "upsample"))
@@ -45,5 +50,6 @@ print(f"median: fdscs frame {med[0]:.1f} ms, network+cost {med[1]:.1f} ms; ORT n
       f"numpy cost volume {med[5]:.1f} ms; SGBM {med[3]:.1f} ms")
 print(f"ratio ORT network / fdscs network+cost: {med[2] / med[1]:.2f}x; ORT network / fdscs whole frame: {med[2] / med[0]:.2f}x")
 print(f"ratio (ORT network + numpy cost volume) / fdscs whole frame: {ort_numpy / med[0]:.2f}x")
-print(f"ratio SGBM 3-way / fdscs whole frame: {med[3] / med[0]:.2f}x")
+print(f"ratio SGBM 3-way / fdscs whole frame: {med[3] / med[0]:.2f}x "
+      f"(rounds {min(r[3] / r[0] for r in rows):.2f}-{max(r[3] / r[0] for r in rows):.2f}x; tier {isa})")
 PY
