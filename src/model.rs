@@ -5,6 +5,7 @@ use crate::error::{Error, Result};
 use crate::layers::LAYERS;
 use crate::weights::{Tensor, read_npz, read_npz_file};
 use fdscs_kernels::amx::int8::Enc0Int8;
+use fdscs_kernels::int8::Pairs1x1;
 use fdscs_kernels::table::Kernels;
 use fdscs_kernels::{ConvWeights, LayerRole};
 use std::path::{Path, PathBuf};
@@ -15,6 +16,8 @@ pub struct Model {
     layers: Vec<ConvWeights>,
     /// enc0 quantised for an int8 signature tile (built by `prepare`).
     enc0_int8: Option<Enc0Int8>,
+    /// enc1…enc3 quantised for the int8 pair tile (built by `prepare`).
+    enc1_3_int8: Option<Box<[Pairs1x1; 3]>>,
 }
 
 impl Model {
@@ -66,7 +69,7 @@ impl Model {
             }
             layers.push(ConvWeights::new(spec.kernel, spec.kernel, spec.cin, spec.cout, &w.data, &b.data));
         }
-        Ok(Model { layers, enc0_int8: None })
+        Ok(Model { layers, enc0_int8: None, enc1_3_int8: None })
     }
 
     /// Weights of a layer by its table name.
@@ -97,6 +100,9 @@ impl Model {
         if let Some(quantise) = kernels.quantise_enc0 {
             self.enc0_int8 = Some(quantise(self.weights("enc0")));
         }
+        if let Some(quantise) = kernels.quantise_enc1_3 {
+            self.enc1_3_int8 = Some(Box::new(["enc1", "enc2", "enc3"].map(|n| quantise(self.weights(n)))));
+        }
         for (spec, layer) in LAYERS.iter().zip(self.layers.iter_mut()) {
             let role = match spec.name {
                 "enc0" => LayerRole::CostInput,
@@ -109,6 +115,10 @@ impl Model {
 
     pub(crate) fn enc0_int8(&self) -> Option<&Enc0Int8> {
         self.enc0_int8.as_ref()
+    }
+
+    pub(crate) fn enc1_3_int8(&self) -> Option<&[Pairs1x1; 3]> {
+        self.enc1_3_int8.as_deref()
     }
 
     /// Number of trained parameters (946,289 for FDSCS).

@@ -15,7 +15,8 @@
 //!        (5×5)                          → confidence (H×W)
 //! ```
 //! [`Precision::Fast`] runs the same stages with the entry of the CPU's tier
-//! (raw u8 costs into an int8 enc0; on AMX bf16 convolutions; docs/fast-path.md).
+//! (raw u8 costs into an int8 enc0; on AMX bf16 convolutions, without AMX int8
+//! enc1…enc3; docs/fast-path.md).
 //! Every buffer lives in a `Workspace` sized once per image size and reused, so a
 //! steady-state frame allocates nothing. Work is split across threads by row
 //! bands only; each output value is computed by the same instructions whatever the
@@ -137,7 +138,8 @@ impl Pipeline<'_, '_> {
         let (h, w) = (ws.h, ws.w);
         let enc = ["enc0", "enc1", "enc2", "enc3"].map(|n| self.model.weights(n));
         let macs = enc.iter().map(|l| layer_macs(l, h * w)).sum();
-        let weights = SignatureWeights { enc, enc0_int8: self.model.enc0_int8() };
+        let weights =
+            SignatureWeights { enc, enc0_int8: self.model.enc0_int8(), enc1_3_int8: self.model.enc1_3_int8() };
         let kernels = self.kernels.signature;
         let format = self.formats.signature;
         let p = &ws.plan;

@@ -19,9 +19,23 @@
 //! instruction, where the ymm form was no faster than fp32 on zmm.
 //! Each ISA is a `#[target_feature]` function over the same loop, chosen at run
 //! time ([`Enc0Isa`]), so one `x86-64-v3` binary carries all three.
+//!
+//! The same loop runs enc1…enc3 ([`Pairs1x1`], [`pairs_1x1_with`]): each
+//! input pixel quantised to 0…511 with its own step ([`quantise_pixels`]:
+//! a step from the data, so nothing is calibrated), 15-bit weights with one
+//! step an output, and `relu(b + σ · (s_p · f32(acc)))`.
 
+use crate::ConvWeights;
 pub use crate::amx::int8::{Enc0Int8, PAIR_BLOCK as BLOCK, PAIRS};
 use crate::cost::FEATURES;
+
+/// Largest quantised activation: `192 · 511 · 16383 < 2³¹`, so a layer of up
+/// to [`MAX_CIN`] inputs sums exactly in i32 in any order.
+pub const ACT_LEVELS: f32 = 511.0;
+/// Largest |weight| of [`Pairs1x1`].
+pub const WEIGHT_LEVELS: f64 = 16383.0;
+/// Most inputs a [`Pairs1x1`] layer may have (enc1's 192).
+pub const MAX_CIN: usize = 192;
 
 /// Pixels of one register tile.
 const TILE_PIXELS: usize = 6;
@@ -32,6 +46,160 @@ pub fn widen_costs(raw: &[u8], out: &mut [u16]) {
     for (o, &r) in out.iter_mut().zip(raw) {
         *o = u16::from(r);
     }
+}
+
+/// What the pair loop reads of a layer: `cin` inputs (even), `cout` outputs,
+/// the `[block of 8 outputs][pair][output lane][2]` panels, `σ` and `b`
+/// (zero-padded to whole blocks).
+#[derive(Clone, Copy)]
+pub(crate) struct PairPanels<'a> {
+    pub cin: usize,
+    pub cout: usize,
+    pub pairs: &'a [i16],
+    pub scales: &'a [f32],
+    pub bias: &'a [f32],
+}
+
+impl Enc0Int8 {
+    pub(crate) fn panels(&self) -> PairPanels<'_> {
+        PairPanels { cin: FEATURES, cout: self.cout, pairs: &self.pairs, scales: &self.scales, bias: &self.bias }
+    }
+}
+
+/// A 1×1 layer (enc1…enc3) as whole 15-bit weights for the pair kernels:
+/// `q[i][o] = round(w[i][o] / σ_o)`, `σ_o = max_i |w[i][o]| / 16383`.
+#[derive(Clone, Debug)]
+pub struct Pairs1x1 {
+    pub cin: usize,
+    pub cout: usize,
+    /// `q` in the reference layout `[i][o]`.
+    pub q: Vec<i16>,
+    /// `σ_o` (zero-padded to whole blocks).
+    pub scales: Vec<f32>,
+    /// The layer's `bias2` (zero-padded).
+    pub bias: Vec<f32>,
+    /// `q` packed as [`Enc0Int8::pairs`] is.
+    pub pairs: Vec<i16>,
+}
+
+impl Pairs1x1 {
+    /// Quantises a 1×1 layer of an even number of inputs, at most [`MAX_CIN`]
+    /// (HWIO still present).
+    pub fn new(layer: &ConvWeights) -> Pairs1x1 {
+        let (cin, cout) = (layer.cin, layer.cout);
+        assert_eq!((layer.kh, layer.kw), (1, 1), "a 1×1 layer");
+        assert!(cin.is_multiple_of(2) && cin <= MAX_CIN, "an even number of inputs, at most {MAX_CIN}");
+        assert!(!layer.hwio.is_empty(), "quantise before dropping the HWIO layout");
+        let padded = cout.div_ceil(BLOCK) * BLOCK;
+        let (mut q, mut scales, mut bias) = (vec![0i16; cin * cout], vec![0.0f32; padded], vec![0.0f32; padded]);
+        for o in 0..cout {
+            let max = (0..cin).map(|i| f64::from(layer.hwio[i * cout + o]).abs()).fold(0.0, f64::max);
+            let sigma = max / WEIGHT_LEVELS;
+            scales[o] = sigma as f32;
+            bias[o] = layer.bias2[o];
+            for i in 0..cin {
+                let v = f64::from(layer.hwio[i * cout + o]);
+                let r = if sigma > 0.0 { (v / sigma).round().clamp(-WEIGHT_LEVELS, WEIGHT_LEVELS) } else { 0.0 };
+                q[i * cout + o] = r as i16;
+            }
+        }
+        let pairs = pack_pairs(&q, cin, cout);
+        Pairs1x1 { cin, cout, q, scales, bias, pairs }
+    }
+
+    pub(crate) fn panels(&self) -> PairPanels<'_> {
+        PairPanels { cin: self.cin, cout: self.cout, pairs: &self.pairs, scales: &self.scales, bias: &self.bias }
+    }
+}
+
+/// `q` (`[i][o]`) in the panels' layout, outputs past `cout` zero.
+pub(crate) fn pack_pairs(q: &[i16], cin: usize, cout: usize) -> Vec<i16> {
+    let (blocks, pairs) = (cout.div_ceil(BLOCK), cin / 2);
+    let mut panels = vec![0i16; blocks * pairs * BLOCK * 2];
+    for b in 0..blocks {
+        for j in 0..pairs {
+            for l in 0..BLOCK.min(cout - b * BLOCK) {
+                for t in 0..2 {
+                    panels[((b * pairs + j) * BLOCK + l) * 2 + t] = q[(2 * j + t) * cout + b * BLOCK + l];
+                }
+            }
+        }
+    }
+    panels
+}
+
+/// Each of `pixels` pixels of `channels` non-negative values (ReLU outputs)
+/// as `round(x / s_p)` in 0…511 with `s_p = max_p / 511`, and `s_p` into
+/// `steps` (0 for an all-zero pixel). Rounding is to nearest, ties to even.
+/// One loop for every tier: an integer max, then a multiply, a clamp and the
+/// 2²³ rounding trick, whose result is read from the mantissa bits — all
+/// plain lane-wise operations the compiler vectorises (a float-to-int cast
+/// here did not), with the same bits on every ISA.
+pub fn quantise_pixels(x: &[f32], pixels: usize, channels: usize, out: &mut [u16], steps: &mut [f32]) {
+    assert!(x.len() >= pixels * channels && out.len() >= pixels * channels, "pixels × channels values");
+    assert!(steps.len() >= pixels, "one step a pixel");
+    // 0 ≤ y ≤ 511: y + 2²³ rounds y to the nearest integer (ties to even) and
+    // holds it in the low mantissa bits.
+    const ROUND: f32 = 8_388_608.0;
+    for p in 0..pixels {
+        let row = &x[p * channels..(p + 1) * channels];
+        // |x| as bits is monotone in |x|, so the max is exact and order-free.
+        let max = f32::from_bits(row.iter().map(|v| v.to_bits() & 0x7fff_ffff).max().unwrap_or(0));
+        let (step, inv) = if max > 0.0 && max.is_finite() { (max / ACT_LEVELS, ACT_LEVELS / max) } else { (0.0, 0.0) };
+        steps[p] = step;
+        for (o, &v) in out[p * channels..(p + 1) * channels].iter_mut().zip(row) {
+            let y = (v * inv).clamp(0.0, ACT_LEVELS);
+            *o = ((y + ROUND).to_bits() & 0xffff) as u16;
+        }
+    }
+}
+
+/// Scalar oracle of [`pairs_1x1_with`]: `relu(b + σ_o · (s_p · f32(Σ_i x·q)))`
+/// from the reference layout of `q`.
+pub fn pairs_1x1_reference(x: &[u16], pixels: usize, w: &Pairs1x1, steps: &[f32], out: &mut [f32]) {
+    check_layer(x, pixels, w.panels(), out);
+    assert!(steps.len() >= pixels, "one step a pixel");
+    let (cin, cout) = (w.cin, w.cout);
+    for p in 0..pixels {
+        for o in 0..cout {
+            let mut acc = 0i32;
+            for i in 0..cin {
+                acc += i32::from(x[p * cin + i]) * i32::from(w.q[i * cout + o]);
+            }
+            let value = w.bias[o] + w.scales[o] * (steps[p] * acc as f32);
+            out[p * cout + o] = value.max(0.0);
+        }
+    }
+}
+
+/// A 1×1 layer on [`quantise_pixels`]' output with `isa`'s pair instruction,
+/// bit for bit [`pairs_1x1_reference`]. Panics if the CPU lacks it.
+pub fn pairs_1x1_with(isa: Enc0Isa, x: &[u16], pixels: usize, w: &Pairs1x1, steps: &[f32], out: &mut [f32]) {
+    assert!(steps.len() >= pixels, "one step a pixel");
+    run(isa, x, pixels, w.panels(), Some(steps), out);
+}
+
+/// [`pairs_1x1_with`] on AVX2.
+pub fn pairs_1x1_avx2(x: &[u16], pixels: usize, w: &Pairs1x1, steps: &[f32], out: &mut [f32]) {
+    pairs_1x1_with(Enc0Isa::Avx2, x, pixels, w, steps, out)
+}
+
+/// [`pairs_1x1_with`] on AVX-VNNI.
+pub fn pairs_1x1_avx_vnni(x: &[u16], pixels: usize, w: &Pairs1x1, steps: &[f32], out: &mut [f32]) {
+    pairs_1x1_with(Enc0Isa::AvxVnni, x, pixels, w, steps, out)
+}
+
+/// [`pairs_1x1_with`] on AVX512-VNNI.
+pub fn pairs_1x1_avx512_vnni(x: &[u16], pixels: usize, w: &Pairs1x1, steps: &[f32], out: &mut [f32]) {
+    pairs_1x1_with(Enc0Isa::Avx512Vnni, x, pixels, w, steps, out)
+}
+
+fn check_layer(x: &[u16], pixels: usize, w: PairPanels, out: &[f32]) {
+    assert!(x.len() >= pixels * w.cin, "cin values a pixel");
+    assert_eq!(out.len(), pixels * w.cout, "output size");
+    assert!(w.cin.is_multiple_of(2), "pairs of inputs");
+    assert_eq!(w.pairs.len(), w.cout.div_ceil(BLOCK) * (w.cin / 2) * BLOCK * 2, "packed pairs");
+    assert!(w.scales.len() >= w.cout.div_ceil(BLOCK) * BLOCK && w.bias.len() == w.scales.len(), "padded σ and b");
 }
 
 fn check(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &[f32]) {
@@ -93,17 +261,26 @@ impl Enc0Isa {
 /// [`Enc0Isa::available`] says).
 pub fn enc0_pairs_with(isa: Enc0Isa, costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
     check(costs, pixels, w, out);
+    run(isa, costs, pixels, w.panels(), None, out);
+}
+
+/// The pair loop of `isa` on a checked layer; `steps: None` is `s_p = 1`.
+fn run(isa: Enc0Isa, x: &[u16], pixels: usize, w: PairPanels, steps: Option<&[f32]>, out: &mut [f32]) {
+    check_layer(x, pixels, w, out);
     assert!(isa.available(), "{isa:?} kernel on a CPU without it");
     #[cfg(target_arch = "x86_64")]
     // SAFETY: the CPU has the instructions of each function (asserted just
-    // above); the sizes each reads and writes were checked by `check`.
+    // above); the sizes each reads and writes were checked by `check_layer`
+    // (and `steps` holds a step a pixel: the callers assert it).
     unsafe {
         match isa {
-            Enc0Isa::Avx2 => x86::enc0_avx2(costs, pixels, w, out),
-            Enc0Isa::AvxVnni => x86::enc0_avx_vnni(costs, pixels, w, out),
-            Enc0Isa::Avx512Vnni => x86::enc0_avx512_vnni(costs, pixels, w, out),
+            Enc0Isa::Avx2 => x86::pairs_avx2(x, pixels, w, steps, out),
+            Enc0Isa::AvxVnni => x86::pairs_avx_vnni(x, pixels, w, steps, out),
+            Enc0Isa::Avx512Vnni => x86::pairs_avx512_vnni(x, pixels, w, steps, out),
         }
     }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (x, pixels, w, steps, out);
 }
 
 /// [`enc0_pairs_with`] on AVX2.
@@ -123,8 +300,7 @@ pub fn enc0_pairs_avx512_vnni(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &
 
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod x86 {
-    use super::{BLOCK, Enc0Int8, PAIRS, TILE_PIXELS};
-    use crate::cost::FEATURES;
+    use super::{BLOCK, PairPanels, TILE_PIXELS};
     use std::arch::x86_64::*;
 
     /// `acc + Σ pairs a·b` in each i32 lane, however the ISA does it.
@@ -139,8 +315,8 @@ pub(crate) mod x86 {
     impl PairDot for Avx2 {
         #[inline(always)]
         unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i {
-            // SAFETY: only inlined into `enc0_avx2` (avx2 enabled). Costs ≤ 255
-            // never reach vpmaddwd's one saturating case (both words −32768).
+            // SAFETY: only inlined into `pairs_avx2` (avx2 enabled). Inputs
+            // ≤ 511 never reach vpmaddwd's one saturating case (both words −32768).
             unsafe { _mm256_add_epi32(acc, _mm256_madd_epi16(a, b)) }
         }
     }
@@ -148,15 +324,24 @@ pub(crate) mod x86 {
     impl PairDot for AvxVnni {
         #[inline(always)]
         unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i {
-            // SAFETY: only inlined into `enc0_avx_vnni` (avxvnni enabled).
-            unsafe { _mm256_dpwssd_avx_epi32(acc, a, b) }
+            // Through `asm!` because LLVM's machine combiner splits the
+            // intrinsic into `vpmaddwd` + `vpaddd` in short runtime-length
+            // loops (enc3's 24 pairs), which measured slower than fp32 there.
+            let mut acc = acc;
+            // SAFETY: only inlined into `pairs_avx_vnni` (avxvnni enabled);
+            // a register-only instruction.
+            unsafe {
+                std::arch::asm!("{{vex}} vpdpwssd {acc}, {a}, {b}", acc = inout(ymm_reg) acc, a = in(ymm_reg) a,
+                    b = in(ymm_reg) b, options(pure, nomem, nostack, preserves_flags));
+            }
+            acc
         }
     }
 
     impl PairDot for Avx512Vnni {
         #[inline(always)]
         unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i {
-            // SAFETY: only inlined into `enc0_avx512_vnni` (avx512vnni + vl enabled).
+            // SAFETY: only inlined into `pairs_avx512_vnni` (avx512vnni + vl enabled).
             unsafe { _mm256_dpwssd_epi32(acc, a, b) }
         }
     }
@@ -171,9 +356,21 @@ pub(crate) mod x86 {
     #[inline(always)]
     pub(crate) unsafe fn store_relu(acc: __m256i, scale: *const f32, bias: *const f32, dst: *mut f32, lanes: usize) {
         // SAFETY: the caller's contract.
+        unsafe { store_relu_f32(_mm256_cvtepi32_ps(acc), scale, bias, dst, lanes) }
+    }
+
+    /// `relu(b' + σ · x)` for float sums `x`, stored as [`store_relu`] does.
+    ///
+    /// # Safety
+    /// As [`store_relu`].
+    #[inline(always)]
+    unsafe fn store_relu_f32(x: __m256, scale: *const f32, bias: *const f32, dst: *mut f32, lanes: usize) {
+        // SAFETY: the caller's contract.
         unsafe {
-            let sum = _mm256_mul_ps(_mm256_loadu_ps(scale), _mm256_cvtepi32_ps(acc));
-            let v = _mm256_max_ps(_mm256_add_ps(_mm256_loadu_ps(bias), sum), _mm256_setzero_ps());
+            let v = _mm256_max_ps(
+                _mm256_add_ps(_mm256_loadu_ps(bias), _mm256_mul_ps(_mm256_loadu_ps(scale), x)),
+                _mm256_setzero_ps(),
+            );
             if lanes == BLOCK {
                 _mm256_storeu_ps(dst, v);
             } else {
@@ -184,20 +381,53 @@ pub(crate) mod x86 {
         }
     }
 
+    /// The epilogue of outputs `o .. o + 8` of pixel `p`: [`store_relu`], or
+    /// with `steps` [`store_relu_f32`] of `s_p · f32(acc)`.
+    ///
+    /// # Safety
+    /// As [`store_relu`] for `w`'s scales and biases at `o`; `steps`, when
+    /// given, holds pixel `p`.
+    #[inline(always)]
+    unsafe fn store_pixel(acc: __m256i, steps: Option<&[f32]>, p: usize, w: PairPanels, o: usize, dst: *mut f32) {
+        // SAFETY: the caller's contract.
+        unsafe {
+            let (scale, bias, lanes) = (w.scales.as_ptr().add(o), w.bias.as_ptr().add(o), (w.cout - o).min(BLOCK));
+            match steps {
+                None => store_relu(acc, scale, bias, dst, lanes),
+                Some(steps) => {
+                    let x = _mm256_mul_ps(_mm256_set1_ps(*steps.get_unchecked(p)), _mm256_cvtepi32_ps(acc));
+                    store_relu_f32(x, scale, bias, dst, lanes)
+                }
+            }
+        }
+    }
+
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn enc0_avx2(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
+    pub(super) unsafe fn pairs_avx2(x: &[u16], pixels: usize, w: PairPanels, steps: Option<&[f32]>, out: &mut [f32]) {
         // SAFETY: the caller's contract (sizes checked, CPU has AVX2).
-        unsafe { enc0::<Avx2>(costs, pixels, w, out) }
+        unsafe { layer::<Avx2>(x, pixels, w, steps, out) }
     }
 
     #[target_feature(enable = "avx2,avxvnni")]
-    pub(super) unsafe fn enc0_avx_vnni(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
+    pub(super) unsafe fn pairs_avx_vnni(
+        x: &[u16],
+        pixels: usize,
+        w: PairPanels,
+        steps: Option<&[f32]>,
+        out: &mut [f32],
+    ) {
         // SAFETY: as above, with AVX-VNNI.
-        unsafe { enc0::<AvxVnni>(costs, pixels, w, out) }
+        unsafe { layer::<AvxVnni>(x, pixels, w, steps, out) }
     }
 
     #[target_feature(enable = "avx2,avx512f,avx512vl,avx512vnni")]
-    pub(super) unsafe fn enc0_avx512_vnni(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
+    pub(super) unsafe fn pairs_avx512_vnni(
+        x: &[u16],
+        pixels: usize,
+        w: PairPanels,
+        steps: Option<&[f32]>,
+        out: &mut [f32],
+    ) {
         // Whole 12-pixel × 32-output tiles on zmm; the ragged pixels and an odd
         // last block on the ymm loop (the same integers, so the same bits).
         let (whole, blocks) = (pixels / ZMM_PIXELS * ZMM_PIXELS, w.cout.div_ceil(BLOCK));
@@ -207,20 +437,21 @@ pub(crate) mod x86 {
             for p in (0..whole).step_by(ZMM_PIXELS) {
                 let mut b = 0;
                 while b + 4 <= blocks {
-                    tile_zmm::<2>(costs, p, w, b, out);
+                    tile_zmm::<2>(x, p, w, steps, b, out);
                     b += 4;
                 }
                 if b + 2 <= blocks {
-                    tile_zmm::<1>(costs, p, w, b, out);
+                    tile_zmm::<1>(x, p, w, steps, b, out);
                     b += 2;
                 }
                 if b < blocks {
-                    tile::<Avx512Vnni, 6, 1>(costs, p, w, b, out);
-                    tile::<Avx512Vnni, 6, 1>(costs, p + 6, w, b, out);
+                    tile::<Avx512Vnni, 6, 1>(x, p, w, steps, b, out);
+                    tile::<Avx512Vnni, 6, 1>(x, p + 6, w, steps, b, out);
                 }
             }
             if whole < pixels {
-                enc0::<Avx512Vnni>(&costs[whole * FEATURES..], pixels - whole, w, &mut out[whole * w.cout..]);
+                let rest = steps.map(|s| &s[whole..]);
+                layer::<Avx512Vnni>(&x[whole * w.cin..], pixels - whole, w, rest, &mut out[whole * w.cout..]);
             }
         }
     }
@@ -232,23 +463,31 @@ pub(crate) mod x86 {
     /// Pixels `p0 .. p0 + 12` × blocks `b0 .. b0 + 2·NZ`, two blocks a zmm
     /// (their pair panels side by side): the ymm tile's sums, so its bits.
     #[inline(always)]
-    unsafe fn tile_zmm<const NZ: usize>(costs: &[u16], p0: usize, w: &Enc0Int8, b0: usize, out: &mut [f32]) {
-        // SAFETY (whole body): the caller's bounds — cost reads are pixels
-        // p0 .. p0 + 12 < pixels, pairs < 192; weight reads blocks
+    unsafe fn tile_zmm<const NZ: usize>(
+        input: &[u16],
+        p0: usize,
+        w: PairPanels,
+        steps: Option<&[f32]>,
+        b0: usize,
+        out: &mut [f32],
+    ) {
+        // SAFETY (whole body): the caller's bounds — input reads are pixels
+        // p0 .. p0 + 12 < pixels, pairs < cin / 2; weight reads blocks
         // b0 .. b0 + 2·NZ ≤ blocks; stores clipped to `cout`.
         unsafe {
-            let x = costs.as_ptr().add(p0 * FEATURES);
-            let wp = w.pairs.as_ptr().add(b0 * PAIRS * BLOCK * 2);
+            let (cin, pairs) = (w.cin, w.cin / 2);
+            let x = input.as_ptr().add(p0 * cin);
+            let wp = w.pairs.as_ptr().add(b0 * pairs * BLOCK * 2);
             let mut acc = [[_mm512_setzero_si512(); NZ]; ZMM_PIXELS];
-            for j in 0..PAIRS {
+            for j in 0..pairs {
                 let mut wv = [_mm512_setzero_si512(); NZ];
                 for (k, v) in wv.iter_mut().enumerate() {
-                    let lo = _mm256_loadu_si256(wp.add((2 * k * PAIRS + j) * BLOCK * 2).cast());
-                    let hi = _mm256_loadu_si256(wp.add(((2 * k + 1) * PAIRS + j) * BLOCK * 2).cast());
+                    let lo = _mm256_loadu_si256(wp.add((2 * k * pairs + j) * BLOCK * 2).cast());
+                    let hi = _mm256_loadu_si256(wp.add(((2 * k + 1) * pairs + j) * BLOCK * 2).cast());
                     *v = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(lo), hi);
                 }
                 for (p, row) in acc.iter_mut().enumerate() {
-                    let pair = _mm512_set1_epi32(x.add(p * FEATURES + 2 * j).cast::<i32>().read_unaligned());
+                    let pair = _mm512_set1_epi32(x.add(p * cin + 2 * j).cast::<i32>().read_unaligned());
                     for (a, v) in row.iter_mut().zip(wv) {
                         *a = _mm512_dpwssd_epi32(*a, pair, v);
                     }
@@ -262,7 +501,7 @@ pub(crate) mod x86 {
                     {
                         let o = (b0 + 2 * k + half) * BLOCK;
                         let dst = out.as_mut_ptr().add((p0 + p) * cout + o);
-                        store_relu(sums, w.scales.as_ptr().add(o), w.bias.as_ptr().add(o), dst, (cout - o).min(BLOCK));
+                        store_pixel(sums, steps, p0 + p, w, o, dst);
                     }
                 }
             }
@@ -271,7 +510,7 @@ pub(crate) mod x86 {
 
     /// Tiles of up to 6 pixels × 16 outputs over every pixel and output.
     #[inline(always)]
-    unsafe fn enc0<D: PairDot>(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
+    unsafe fn layer<D: PairDot>(x: &[u16], pixels: usize, w: PairPanels, steps: Option<&[f32]>, out: &mut [f32]) {
         let blocks = w.cout.div_ceil(BLOCK);
         let mut p = 0;
         while p < pixels {
@@ -279,21 +518,21 @@ pub(crate) mod x86 {
             let mut b = 0;
             while b < blocks {
                 // SAFETY: pixels p .. p + n and blocks b, b + 1 (when < blocks)
-                // are inside `costs`, the panels and `out` (sizes checked).
+                // are inside `x`, `steps`, the panels and `out` (sizes checked).
                 unsafe {
                     match (n, blocks - b >= 2) {
-                        (6, true) => tile::<D, 6, 2>(costs, p, w, b, out),
-                        (6, false) => tile::<D, 6, 1>(costs, p, w, b, out),
-                        (5, true) => tile::<D, 5, 2>(costs, p, w, b, out),
-                        (5, false) => tile::<D, 5, 1>(costs, p, w, b, out),
-                        (4, true) => tile::<D, 4, 2>(costs, p, w, b, out),
-                        (4, false) => tile::<D, 4, 1>(costs, p, w, b, out),
-                        (3, true) => tile::<D, 3, 2>(costs, p, w, b, out),
-                        (3, false) => tile::<D, 3, 1>(costs, p, w, b, out),
-                        (2, true) => tile::<D, 2, 2>(costs, p, w, b, out),
-                        (2, false) => tile::<D, 2, 1>(costs, p, w, b, out),
-                        (_, true) => tile::<D, 1, 2>(costs, p, w, b, out),
-                        (_, false) => tile::<D, 1, 1>(costs, p, w, b, out),
+                        (6, true) => tile::<D, 6, 2>(x, p, w, steps, b, out),
+                        (6, false) => tile::<D, 6, 1>(x, p, w, steps, b, out),
+                        (5, true) => tile::<D, 5, 2>(x, p, w, steps, b, out),
+                        (5, false) => tile::<D, 5, 1>(x, p, w, steps, b, out),
+                        (4, true) => tile::<D, 4, 2>(x, p, w, steps, b, out),
+                        (4, false) => tile::<D, 4, 1>(x, p, w, steps, b, out),
+                        (3, true) => tile::<D, 3, 2>(x, p, w, steps, b, out),
+                        (3, false) => tile::<D, 3, 1>(x, p, w, steps, b, out),
+                        (2, true) => tile::<D, 2, 2>(x, p, w, steps, b, out),
+                        (2, false) => tile::<D, 2, 1>(x, p, w, steps, b, out),
+                        (_, true) => tile::<D, 1, 2>(x, p, w, steps, b, out),
+                        (_, false) => tile::<D, 1, 1>(x, p, w, steps, b, out),
                     }
                 }
                 b += 2;
@@ -307,27 +546,29 @@ pub(crate) mod x86 {
     /// reference's epilogue in fp32.
     #[inline(always)]
     unsafe fn tile<D: PairDot, const P: usize, const NB: usize>(
-        costs: &[u16],
+        input: &[u16],
         p0: usize,
-        w: &Enc0Int8,
+        w: PairPanels,
+        steps: Option<&[f32]>,
         b0: usize,
         out: &mut [f32],
     ) {
-        // SAFETY (whole body): the caller's bounds — every cost read is pixel
-        // p0 + p < pixels, pair j < 192 (4 bytes at 2j of a 384-cost pixel);
-        // every weight read is block b0 + k < blocks, pair j < 192; stores are
-        // clipped to the `cout` outputs of pixels < pixels.
+        // SAFETY (whole body): the caller's bounds — every input read is pixel
+        // p0 + p < pixels, pair j < cin / 2 (4 bytes at 2j of a cin-value
+        // pixel); every weight read is block b0 + k < blocks, pair j; stores
+        // are clipped to the `cout` outputs of pixels < pixels.
         unsafe {
-            let x = costs.as_ptr().add(p0 * FEATURES);
-            let wp = w.pairs.as_ptr().add(b0 * PAIRS * BLOCK * 2);
+            let (cin, pairs) = (w.cin, w.cin / 2);
+            let x = input.as_ptr().add(p0 * cin);
+            let wp = w.pairs.as_ptr().add(b0 * pairs * BLOCK * 2);
             let mut acc = [[_mm256_setzero_si256(); NB]; P];
-            for j in 0..PAIRS {
+            for j in 0..pairs {
                 let mut wv = [_mm256_setzero_si256(); NB];
                 for (k, v) in wv.iter_mut().enumerate() {
-                    *v = _mm256_loadu_si256(wp.add((k * PAIRS + j) * BLOCK * 2).cast());
+                    *v = _mm256_loadu_si256(wp.add((k * pairs + j) * BLOCK * 2).cast());
                 }
                 for (p, row) in acc.iter_mut().enumerate() {
-                    let pair = _mm256_set1_epi32(x.add(p * FEATURES + 2 * j).cast::<i32>().read_unaligned());
+                    let pair = _mm256_set1_epi32(x.add(p * cin + 2 * j).cast::<i32>().read_unaligned());
                     for (a, v) in row.iter_mut().zip(wv) {
                         *a = D::dot(*a, pair, v);
                     }
@@ -338,7 +579,7 @@ pub(crate) mod x86 {
                 for (k, a) in row.iter().enumerate() {
                     let o = (b0 + k) * BLOCK;
                     let dst = out.as_mut_ptr().add((p0 + p) * cout + o);
-                    store_relu(*a, w.scales.as_ptr().add(o), w.bias.as_ptr().add(o), dst, (cout - o).min(BLOCK));
+                    store_pixel(*a, steps, p0 + p, w, o, dst);
                 }
             }
         }

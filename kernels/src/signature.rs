@@ -8,6 +8,7 @@
 use crate::amx::conv::{LayerOut, staged_flat_len};
 use crate::amx::int8::{Enc0Int8, JOB_PIXELS};
 use crate::cost::{CostSide, FEATURES, cost_scratch_len};
+use crate::int8::Pairs1x1;
 use crate::{AlignedBuf, ConvWeights, Epilogue, clamped};
 
 /// Signature of the cost-volume kernels (left, right, width, row, first column, out, scratch).
@@ -22,6 +23,8 @@ pub type Conv1x1StagedKernel = fn(&[u16], usize, &ConvWeights, Epilogue, LayerOu
 pub type Enc0Int8Kernel = fn(&[u8], usize, &Enc0Int8, &mut [u16]);
 /// enc0 on u16 raw costs into fp32 (`int8::enc0_pairs_*`: the int8 tier without AMX).
 pub type Enc0PairsKernel = fn(&[u16], usize, &Enc0Int8, &mut [f32]);
+/// enc1…enc3 on quantised pixels and their steps into fp32 (`int8::pairs_1x1_*`).
+pub type PairsKernel = fn(&[u16], usize, &Pairs1x1, &[f32], &mut [f32]);
 /// A row's clamped-disparity sums of enc0 (`clamped::clamped_suffix_sums`).
 pub type SuffixSumsKernel = fn(CostSide, CostSide, usize, usize, &ConvWeights, &mut [f32]);
 /// enc0 on a tile of pixels `x < 127` from those sums (`clamped::enc0_clamped_tile`).
@@ -41,8 +44,9 @@ pub struct SignatureKernels {
     pub clamped_enc0: Option<(SuffixSumsKernel, ClampedTileKernel)>,
     /// The int8 tile's kernels: raw u8 costs, int8 enc0, the bf16 1×1s on staged input.
     pub int8: Option<(RawCostKernel, Enc0Int8Kernel, Conv1x1StagedKernel)>,
-    /// The int8-enc0 tile's kernels: raw u8 costs and enc0 on their u16 widening.
-    pub int8_enc0: Option<(RawCostKernel, Enc0PairsKernel)>,
+    /// The int8 pair tile's kernels: raw u8 costs, enc0 on their u16
+    /// widening, and enc1…enc3 on quantised pixels.
+    pub int8_pairs: Option<(RawCostKernel, Enc0PairsKernel, PairsKernel)>,
 }
 
 /// Which pixels a tile covers: `n` pixels from column `x0` of row `y`.
@@ -56,19 +60,24 @@ pub struct SignatureTile<'a> {
     pub n: usize,
 }
 
-/// The stage's weights: enc0…enc3, and enc0 quantised for the int8 tile.
+/// The stage's weights: enc0…enc3, enc0 quantised for the int8 tiles, and
+/// enc1…enc3 for the pair tile.
 #[derive(Clone, Copy)]
 pub struct SignatureWeights<'a> {
     pub enc: [&'a ConvWeights; 4],
     pub enc0_int8: Option<&'a Enc0Int8>,
+    pub enc1_3_int8: Option<&'a [Pairs1x1; 3]>,
 }
 
 /// A thread's scratch for tiles of up to `tile` pixels of rows `width` wide.
 pub struct SignatureScratch {
     costs: AlignedBuf<f32>,
     raw_costs: AlignedBuf<u8>,
-    /// The raw costs widened for the pair kernels.
+    /// The raw costs widened for the pair kernels, then each later layer's
+    /// quantised input.
     wide_costs: AlignedBuf<u16>,
+    /// The quantised pixels' steps.
+    steps: AlignedBuf<f32>,
     /// The row's clamped-disparity sums of enc0 (pixels x < 127).
     clamped: AlignedBuf<f32>,
     enc0: AlignedBuf<f32>,
@@ -83,6 +92,7 @@ impl SignatureScratch {
             costs: AlignedBuf::zeroed(tile * FEATURES),
             raw_costs: AlignedBuf::zeroed(tile.next_multiple_of(JOB_PIXELS) * FEATURES),
             wide_costs: AlignedBuf::zeroed(tile * FEATURES),
+            steps: AlignedBuf::zeroed(tile),
             clamped: AlignedBuf::zeroed(clamped::CLAMPED_PIXELS * 192),
             enc0: AlignedBuf::zeroed(tile * 192),
             enc1: AlignedBuf::zeroed(tile * 96),
@@ -132,24 +142,32 @@ fn enc1_to_enc3_fp32(
     (k.conv1x1)(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, out);
 }
 
-/// The int8-enc0 tile: raw u8 costs, widened, into enc0 on 16-bit pairs, then
-/// the exact tile's fp32 enc1…enc3 (`out` is [`LayerOut::Map`]).
-pub fn signature_tile_int8_fp32(
+/// The int8 pair tile: raw u8 costs, widened, into enc0 on 16-bit pairs, then
+/// enc1…enc3 each on its input quantised a pixel at a time
+/// (`int8::quantise_pixels`); `out` is [`LayerOut::Map`].
+pub fn signature_tile_int8_pairs(
     k: &SignatureKernels,
     t: SignatureTile,
     w: &SignatureWeights,
     s: &mut SignatureScratch,
     out: LayerOut,
 ) {
-    let LayerOut::Map(out) = out else { panic!("the int8-enc0 tile writes fp32 pixels") };
-    let (raw_costs, enc0) = k.int8_enc0.expect("the int8-enc0 tile's kernels");
+    let LayerOut::Map(out) = out else { panic!("the int8 pair tile writes fp32 pixels") };
+    let (raw_costs, enc0, pairs) = k.int8_pairs.expect("the int8 pair tile's kernels");
     let quantised = w.enc0_int8.expect("enc0 quantised for the int8 tile");
-    let (n, enc) = (t.n, w.enc);
+    let [enc1, enc2, enc3] = w.enc1_3_int8.expect("enc1…enc3 quantised for the pair tile");
+    let n = t.n;
     let raw = &mut s.raw_costs[..n * FEATURES];
     raw_costs(t.left, t.right, t.width, t.y, t.x0, raw, &mut s.cost_words);
     crate::int8::widen_costs(raw, &mut s.wide_costs[..n * FEATURES]);
     enc0(&s.wide_costs[..n * FEATURES], n, quantised, &mut s.enc0[..n * 192]);
-    enc1_to_enc3_fp32(k, enc, s, n, out);
+    let (x, steps) = (&mut s.wide_costs, &mut s.steps[..n]);
+    crate::int8::quantise_pixels(&s.enc0[..n * 192], n, 192, &mut x[..n * 192], steps);
+    pairs(&x[..n * 192], n, enc1, steps, &mut s.enc1[..n * 96]);
+    crate::int8::quantise_pixels(&s.enc1[..n * 96], n, 96, &mut x[..n * 96], steps);
+    pairs(&x[..n * 96], n, enc2, steps, &mut s.enc2[..n * 48]);
+    crate::int8::quantise_pixels(&s.enc2[..n * 48], n, 48, &mut x[..n * 48], steps);
+    pairs(&x[..n * 48], n, enc3, steps, out);
 }
 
 /// The fast tile: raw u8 costs, the int8 enc0, then the bf16 1×1s, each layer

@@ -318,7 +318,7 @@ proptest! {
             let w: Vec<f32> = floats(&mut r, cin * cout).iter().map(|v| v / (cin as f32).sqrt()).collect();
             fdscs_kernels::ConvWeights::new(1, 1, cin, cout, &w, &floats(&mut r, cout))
         });
-        let sw = SignatureWeights { enc: [&layers[0], &layers[1], &layers[2], &layers[3]], enc0_int8: None };
+        let sw = SignatureWeights { enc: [&layers[0], &layers[1], &layers[2], &layers[3]], enc0_int8: None, enc1_3_int8: None };
         let row = |set: KernelSet| {
             let table = Kernels::of(set, Precision::Exact);
             let (k, tile) = (table.signature, table.tuning.signature_tile);

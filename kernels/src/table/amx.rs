@@ -45,7 +45,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
             signature: crate::signature::SignatureKernels {
                 tile: signature_tile_int8_bf16,
                 int8: Some((int8::raw_costs, int8::enc0_int8_staged, tiles::conv1x1_bf16_staged)),
-                int8_enc0: None,
+                int8_pairs: None,
                 ..exact.signature
             },
             conv3x3: tiles::conv3x3_bf16,
@@ -64,6 +64,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
             reserve_scratch: tiles::reserve_staging,
             prepare_weights: prepare_tiles,
             quantise_enc0: Some(quantise_enc0),
+            quantise_enc1_3: None,
             calibrated_rounding: true,
             tuning: TUNING,
             ..exact
@@ -77,7 +78,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
                     int8::enc0_int8_staged_reference,
                     tiles::conv1x1_bf16_staged_reference,
                 )),
-                int8_enc0: None,
+                int8_pairs: None,
                 ..exact.signature
             },
             conv3x3: tiles::conv3x3_bf16_reference,
@@ -96,6 +97,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
             reserve_scratch: tiles::reserve_staging,
             prepare_weights: prepare_emulation,
             quantise_enc0: Some(quantise_enc0),
+            quantise_enc1_3: None,
             calibrated_rounding: true,
             tuning: TUNING,
             ..exact

@@ -1,17 +1,22 @@
 //! The int8 tier without AMX (docs/fast-path.md): raw u8 costs into enc0 on
-//! 16-bit pairs (`crate::int8`, the AMX tier's integers), then the exact path's
-//! fp32 kernels for every other layer. One entry per ISA; they differ only in
-//! enc0's instruction and compute the same bits.
+//! 16-bit pairs (`crate::int8`, the AMX tier's integers), enc1…enc3 on the
+//! same pair loop with each pixel quantised on its own step, then the exact
+//! path's fp32 kernels for every other layer. One entry per ISA; they differ
+//! only in the pair instruction and compute the same bits.
 
 use super::isa::Isa;
 use super::{KernelSet, Kernels};
 use crate::amx::int8::{self as quant, Enc0Int8};
-use crate::int8::{Enc0Isa, enc0_pairs_avx_vnni, enc0_pairs_avx2, enc0_pairs_avx512_vnni, enc0_pairs_reference};
-use crate::signature::{Enc0PairsKernel, RawCostKernel, SignatureKernels, signature_tile_int8_fp32};
+use crate::int8::{self as pairs, Enc0Isa, Pairs1x1};
+use crate::signature::{Enc0PairsKernel, PairsKernel, RawCostKernel, SignatureKernels, signature_tile_int8_pairs};
 use crate::{ConvWeights, LayerRole};
 
 fn quantise_enc0(enc0: &ConvWeights) -> Enc0Int8 {
     Enc0Int8::new(enc0)
+}
+
+fn quantise_1x1(layer: &ConvWeights) -> Pairs1x1 {
+    Pairs1x1::new(layer)
 }
 
 /// The exact path's layouts, but enc0's fp32 panels: its int8 form replaces them.
@@ -26,28 +31,30 @@ fn prepare_simd(w: &mut ConvWeights, role: LayerRole) {
 pub fn kernels(set: KernelSet, tier: Isa) -> Kernels {
     let exact = super::fp32::kernels(set);
     let enc0_isa = tier.enc0().expect("an int8 tier without AMX");
-    let (tier, raw, enc0): (_, RawCostKernel, Enc0PairsKernel) = match set {
-        KernelSet::Simd => (
-            tier.name(),
-            quant::raw_costs,
-            match enc0_isa {
-                Enc0Isa::Avx2 => enc0_pairs_avx2,
-                Enc0Isa::AvxVnni => enc0_pairs_avx_vnni,
-                Enc0Isa::Avx512Vnni => enc0_pairs_avx512_vnni,
-            },
-        ),
-        KernelSet::Reference => ("int8-reference", quant::raw_costs_reference, enc0_pairs_reference),
+    let (tier, raw, enc0, layer): (_, RawCostKernel, Enc0PairsKernel, PairsKernel) = match set {
+        KernelSet::Simd => {
+            let (enc0, layer): (Enc0PairsKernel, PairsKernel) = match enc0_isa {
+                Enc0Isa::Avx2 => (pairs::enc0_pairs_avx2, pairs::pairs_1x1_avx2),
+                Enc0Isa::AvxVnni => (pairs::enc0_pairs_avx_vnni, pairs::pairs_1x1_avx_vnni),
+                Enc0Isa::Avx512Vnni => (pairs::enc0_pairs_avx512_vnni, pairs::pairs_1x1_avx512_vnni),
+            };
+            (tier.name(), quant::raw_costs, enc0, layer)
+        }
+        KernelSet::Reference => {
+            ("int8-reference", quant::raw_costs_reference, pairs::enc0_pairs_reference, pairs::pairs_1x1_reference)
+        }
     };
     Kernels {
         tier,
         signature: SignatureKernels {
-            tile: signature_tile_int8_fp32,
+            tile: signature_tile_int8_pairs,
             clamped_enc0: None,
-            int8_enc0: Some((raw, enc0)),
+            int8_pairs: Some((raw, enc0, layer)),
             ..exact.signature
         },
         prepare_weights: if set == KernelSet::Simd { prepare_simd } else { exact.prepare_weights },
         quantise_enc0: Some(quantise_enc0),
+        quantise_enc1_3: Some(quantise_1x1),
         ..exact
     }
 }

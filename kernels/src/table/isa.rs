@@ -12,11 +12,11 @@ pub const ISA_ENV: &str = "FDSCS_ISA";
 pub enum Isa {
     /// No low-precision tier: the exact fp32 path.
     Fp32,
-    /// int8 enc0 on 16-bit pairs (`vpmaddwd`), the other layers fp32.
+    /// int8 enc0…enc3 on 16-bit pairs (`vpmaddwd`), the other layers fp32.
     Avx2,
     /// The same sums with AVX-VNNI's `vpdpwssd` (ymm).
     AvxVnni,
-    /// The same sums with AVX512-VNNI's `vpdpwssd` (ymm, VL).
+    /// The same sums with AVX512-VNNI's `vpdpwssd` (zmm; ymm on ragged ends).
     Avx512Vnni,
     /// AMX tiles: int8 enc0, bf16 convolutions (`table::amx`).
     Amx,

@@ -4,7 +4,7 @@
 //! entry and never names a kernel, a precision or an ISA itself.
 //!
 //! Each precision or tier is one module that fills its entries — [`fp32`]
-//! (the exact contract, SIMD and scalar reference), [`int8`] (int8 enc0 on
+//! (the exact contract, SIMD and scalar reference), [`int8`] (int8 enc0…enc3 on
 //! AVX2, AVX-VNNI or AVX512-VNNI, fp32 elsewhere) and [`amx`] (the AMX tier,
 //! and its scalar emulation) — and [`isa`] picks the tier the CPU runs; so a
 //! new precision or ISA is one more module, its entry in [`Kernels::of_tier`],
@@ -17,6 +17,7 @@ pub mod isa;
 
 use crate::amx::conv::LayerOut;
 use crate::amx::int8::Enc0Int8;
+use crate::int8::Pairs1x1;
 use crate::signature::SignatureKernels;
 use crate::{Concat, ConvWeights, Epilogue, LayerRole};
 
@@ -39,7 +40,8 @@ pub enum Precision {
     Exact,
     /// The fastest low-precision tier this CPU has ([`isa::Isa`]): on AMX int8
     /// enc0, bf16 inputs and weights with fp32 sums for every other convolution
-    /// but `out` (fp32); on AVX512-VNNI, AVX-VNNI or AVX2 the same int8 enc0 and
+    /// but `out` (fp32); on AVX512-VNNI, AVX-VNNI or AVX2 the same int8 enc0,
+    /// enc1…enc3 on 16-bit pairs with each pixel quantised on its own step, and
     /// fp32 elsewhere. Without one the engine runs `Exact` and says so in its
     /// notice. Accuracy: docs/PERFORMANCE.md.
     Fast,
@@ -86,6 +88,8 @@ pub struct Kernels {
     pub prepare_weights: fn(&mut ConvWeights, LayerRole),
     /// enc0 quantised for an int8 signature tile (`None`: the tile is fp32).
     pub quantise_enc0: Option<fn(&ConvWeights) -> Enc0Int8>,
+    /// enc1…enc3 quantised for the int8 pair tile (`None`: not quantised).
+    pub quantise_enc1_3: Option<fn(&ConvWeights) -> Pairs1x1>,
     /// Whether the bf16 layers' weights are rounded against calibrated input
     /// means before they are packed (the engine measures the means first).
     pub calibrated_rounding: bool,
