@@ -67,10 +67,16 @@ fn layout(total: u32) -> (u32, u32, u32) {
 }
 
 impl Gpu {
-    /// The first adapter wgpu finds (any backend), with its own limits requested
-    /// explicitly so large frames can bind more than the 128 MiB default.
+    /// The first Vulkan, Metal or DX12 adapter wgpu finds (`WGPU_BACKEND`
+    /// overrides the list), with its own limits requested explicitly so large
+    /// frames can bind more than the 128 MiB default. Not GL: on Mesa's GL
+    /// software driver the YUV shader rounded an ulp away from the CPU's,
+    /// which flips census bits and moved Motorcycle's half-resolution map by
+    /// up to 2.8 px, where lavapipe (Vulkan) matches within 0.009 px.
     pub fn new() -> Result<Gpu> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle();
+        descriptor.backends = wgpu::Backends::PRIMARY;
+        let instance = wgpu::Instance::new(descriptor.with_env());
         let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
             .map_err(|e| gpu_err("no GPU adapter", e))?;
         let limits = adapter.limits();

@@ -384,3 +384,32 @@ proptest::proptest! {
         check_upsample(g, &mut r, 2 * h - (seed as usize >> 8) % 2, 2 * w - (seed as usize >> 9) % 2);
     }
 }
+
+/// With no Vulkan driver (`VK_ICD_FILENAMES` pointing nowhere) the backend
+/// takes no GL adapter in its place — Mesa's GL driver rounds the YUV shader
+/// differently (src/gpu.rs) — and says so in one `error:` line, writing nothing.
+#[cfg(target_os = "linux")]
+#[test]
+fn without_vulkan_the_gpu_backend_is_one_error_line_not_a_gl_adapter() {
+    let Some(dir) = require(shared_dir().join("data/middlebury2001/tsukuba")) else { return };
+    let Some(weights) = weights_path() else { return };
+    let out = std::env::temp_dir().join(format!("fdscs-nogpu-{}.png", std::process::id()));
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_fdscs"))
+        .arg("run")
+        .arg(dir.join("left.png"))
+        .arg(dir.join("right.png"))
+        .arg("-o")
+        .arg(&out)
+        .args(["--backend", "gpu", "--weights"])
+        .arg(weights)
+        .env("VK_ICD_FILENAMES", "/nonexistent/fdscs-no-icd.json")
+        .env_remove("WGPU_BACKEND")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let lines: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error:")).collect();
+    assert!(!o.status.success(), "ran without a Vulkan driver: {stderr}");
+    assert_eq!(lines.len(), 1, "{stderr}");
+    assert!(lines[0].starts_with("error: GPU backend: no GPU adapter"), "{stderr}");
+    assert!(!out.exists(), "wrote {}", out.display());
+}
