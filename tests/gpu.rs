@@ -394,7 +394,7 @@ fn without_vulkan_the_gpu_backend_is_one_error_line_not_a_gl_adapter() {
     let Some(dir) = require(shared_dir().join("data/middlebury2001/tsukuba")) else { return };
     let Some(weights) = weights_path() else { return };
     let out = std::env::temp_dir().join(format!("fdscs-nogpu-{}.png", std::process::id()));
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_fdscs"))
+    let o = fdscs()
         .arg("run")
         .arg(dir.join("left.png"))
         .arg(dir.join("right.png"))
@@ -406,10 +406,6 @@ fn without_vulkan_the_gpu_backend_is_one_error_line_not_a_gl_adapter() {
         .env_remove("WGPU_BACKEND")
         .output()
         .unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    let lines: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error:")).collect();
-    assert!(!o.status.success(), "ran without a Vulkan driver: {stderr}");
-    assert_eq!(lines.len(), 1, "{stderr}");
-    assert!(lines[0].starts_with("error: GPU backend: no GPU adapter"), "{stderr}");
+    assert_fails_with(&o, "GPU backend: no GPU adapter");
     assert!(!out.exists(), "wrote {}", out.display());
 }

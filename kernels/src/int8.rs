@@ -202,15 +202,9 @@ fn check_layer(x: &[u16], pixels: usize, w: PairPanels, out: &[f32]) {
     assert!(w.scales.len() >= w.cout.div_ceil(BLOCK) * BLOCK && w.bias.len() == w.scales.len(), "padded σ and b");
 }
 
-fn check(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &[f32]) {
-    assert!(costs.len() >= pixels * FEATURES, "384 costs a pixel");
-    assert_eq!(out.len(), pixels * w.cout, "output size");
-    assert_eq!(w.pairs.len(), w.cout.div_ceil(BLOCK) * PAIRS * BLOCK * 2, "packed pairs");
-}
-
 /// Scalar oracle of [`enc0_pairs_with`]: `q` rebuilt from the limbs, one i32 sum an output.
 pub fn enc0_pairs_reference(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-    check(costs, pixels, w, out);
+    check_layer(costs, pixels, w.panels(), out);
     let cout = w.cout;
     for p in 0..pixels {
         for o in 0..cout {
@@ -260,7 +254,6 @@ impl Enc0Isa {
 /// instruction. Panics if the CPU lacks it (the table only installs what
 /// [`Enc0Isa::available`] says).
 pub fn enc0_pairs_with(isa: Enc0Isa, costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-    check(costs, pixels, w, out);
     run(isa, costs, pixels, w.panels(), None, out);
 }
 

@@ -133,24 +133,10 @@ impl Enc0Int8 {
         self.bias.len()
     }
 
-    /// The [`Enc0Int8::pairs`] layout of `q`.
+    /// The [`Enc0Int8::pairs`] layout of `q = 128·hi + lo`.
     fn pack_pairs(&self) -> Vec<i16> {
-        let cout = self.cout;
-        let blocks = cout.div_ceil(PAIR_BLOCK);
-        let mut panels = vec![0i16; blocks * PAIRS * PAIR_BLOCK * 2];
-        for b in 0..blocks {
-            for j in 0..PAIRS {
-                for l in 0..PAIR_BLOCK.min(cout - b * PAIR_BLOCK) {
-                    let o = b * PAIR_BLOCK + l;
-                    for t in 0..2 {
-                        let i = 2 * j + t;
-                        let q = 128 * i32::from(self.high[i * cout + o]) + i32::from(self.low[i * cout + o]);
-                        panels[((b * PAIRS + j) * PAIR_BLOCK + l) * 2 + t] = q as i16;
-                    }
-                }
-            }
-        }
-        panels
+        let q: Vec<i16> = self.high.iter().zip(&self.low).map(|(&h, &l)| 128 * i16::from(h) + i16::from(l)).collect();
+        crate::int8::pack_pairs(&q, FEATURES, self.cout)
     }
 }
 

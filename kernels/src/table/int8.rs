@@ -11,14 +11,6 @@ use crate::int8::{self as pairs, Enc0Isa, Pairs1x1};
 use crate::signature::{Enc0PairsKernel, PairsKernel, RawCostKernel, SignatureKernels, signature_tile_int8_pairs};
 use crate::{ConvWeights, LayerRole};
 
-fn quantise_enc0(enc0: &ConvWeights) -> Enc0Int8 {
-    Enc0Int8::new(enc0)
-}
-
-fn quantise_1x1(layer: &ConvWeights) -> Pairs1x1 {
-    Pairs1x1::new(layer)
-}
-
 /// The exact path's layouts, but enc0's fp32 panels: its int8 form replaces them.
 fn prepare_simd(w: &mut ConvWeights, role: LayerRole) {
     super::fp32::prepare_simd(w, role);
@@ -53,8 +45,8 @@ pub fn kernels(set: KernelSet, tier: Isa) -> Kernels {
             ..exact.signature
         },
         prepare_weights: if set == KernelSet::Simd { prepare_simd } else { exact.prepare_weights },
-        quantise_enc0: Some(quantise_enc0),
-        quantise_enc1_3: Some(quantise_1x1),
+        quantise_enc0: Some(Enc0Int8::new),
+        quantise_enc1_3: Some(Pairs1x1::new),
         ..exact
     }
 }
