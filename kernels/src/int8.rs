@@ -26,6 +26,7 @@
 //! step an output, and `relu(b + σ · (s_p · f32(acc)))`.
 
 use crate::ConvWeights;
+use crate::amx::int8::pack_pairs;
 pub use crate::amx::int8::{Enc0Int8, PAIR_BLOCK as BLOCK, PAIRS};
 use crate::cost::FEATURES;
 
@@ -110,22 +111,6 @@ impl Pairs1x1 {
     pub(crate) fn panels(&self) -> PairPanels<'_> {
         PairPanels { cin: self.cin, cout: self.cout, pairs: &self.pairs, scales: &self.scales, bias: &self.bias }
     }
-}
-
-/// `q` (`[i][o]`) in the panels' layout, outputs past `cout` zero.
-pub(crate) fn pack_pairs(q: &[i16], cin: usize, cout: usize) -> Vec<i16> {
-    let (blocks, pairs) = (cout.div_ceil(BLOCK), cin / 2);
-    let mut panels = vec![0i16; blocks * pairs * BLOCK * 2];
-    for b in 0..blocks {
-        for j in 0..pairs {
-            for l in 0..BLOCK.min(cout - b * BLOCK) {
-                for t in 0..2 {
-                    panels[((b * pairs + j) * BLOCK + l) * 2 + t] = q[(2 * j + t) * cout + b * BLOCK + l];
-                }
-            }
-        }
-    }
-    panels
 }
 
 /// Each of `pixels` pixels of `channels` non-negative values (ReLU outputs)

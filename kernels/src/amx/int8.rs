@@ -136,8 +136,25 @@ impl Enc0Int8 {
     /// The [`Enc0Int8::pairs`] layout of `q = 128·hi + lo`.
     fn pack_pairs(&self) -> Vec<i16> {
         let q: Vec<i16> = self.high.iter().zip(&self.low).map(|(&h, &l)| 128 * i16::from(h) + i16::from(l)).collect();
-        crate::int8::pack_pairs(&q, FEATURES, self.cout)
+        pack_pairs(&q, FEATURES, self.cout)
     }
+}
+
+/// `q` (`[i][o]`, `cin` even) in the pair kernels' panels (`crate::int8`):
+/// `[block of 8 outputs][pair][output lane][2]`, outputs past `cout` zero.
+pub fn pack_pairs(q: &[i16], cin: usize, cout: usize) -> Vec<i16> {
+    let (blocks, pairs) = (cout.div_ceil(PAIR_BLOCK), cin / 2);
+    let mut panels = vec![0i16; blocks * pairs * PAIR_BLOCK * 2];
+    for b in 0..blocks {
+        for j in 0..pairs {
+            for l in 0..PAIR_BLOCK.min(cout - b * PAIR_BLOCK) {
+                for t in 0..2 {
+                    panels[((b * pairs + j) * PAIR_BLOCK + l) * 2 + t] = q[(2 * j + t) * cout + b * PAIR_BLOCK + l];
+                }
+            }
+        }
+    }
+    panels
 }
 
 // ---- raw costs -------------------------------------------------------------
