@@ -106,6 +106,7 @@ impl Model {
         for (spec, layer) in LAYERS.iter().zip(self.layers.iter_mut()) {
             let role = match spec.name {
                 "enc0" => LayerRole::CostInput,
+                "enc1" | "enc2" | "enc3" => LayerRole::SignatureTail,
                 "out" => LayerRole::Output,
                 _ => LayerRole::Hidden,
             };

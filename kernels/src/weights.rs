@@ -41,6 +41,8 @@ impl Epilogue {
 pub enum LayerRole {
     /// enc0, on the cost volume (int8 on the fast path).
     CostInput,
+    /// enc1…enc3, the signature's other 1×1 layers (int8 on the int8 tiers).
+    SignatureTail,
     /// `out`, fp32 in every precision.
     Output,
     /// Every other layer.

@@ -23,7 +23,7 @@ fn prepare_tiles(w: &mut ConvWeights, role: LayerRole) {
             w.tiles = AlignedBuf::new();
             w.packed = Vec::new();
         }
-        LayerRole::Hidden => w.packed = Vec::new(),
+        LayerRole::SignatureTail | LayerRole::Hidden => w.packed = Vec::new(),
     }
     w.drop_reference_layout();
 }

@@ -11,10 +11,11 @@ use crate::int8::{self as pairs, Enc0Isa, Pairs1x1};
 use crate::signature::{Enc0PairsKernel, PairsKernel, RawCostKernel, SignatureKernels, signature_tile_int8_pairs};
 use crate::{ConvWeights, LayerRole};
 
-/// The exact path's layouts, but enc0's fp32 panels: its int8 form replaces them.
+/// The exact path's layouts, but enc0…enc3's fp32 panels: their int8 forms
+/// (`quantise_enc0`, `quantise_enc1_3`) replace them.
 fn prepare_simd(w: &mut ConvWeights, role: LayerRole) {
     super::fp32::prepare_simd(w, role);
-    if role == LayerRole::CostInput {
+    if matches!(role, LayerRole::CostInput | LayerRole::SignatureTail) {
         w.packed = Vec::new();
     }
 }
