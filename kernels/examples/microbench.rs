@@ -5,12 +5,13 @@
 //! With `amx` as sixth argument it times the bf16 AMX kernels instead, and
 //! enc0 on int8 tiles (128-pixel tiles, as the fast path runs it); with
 //! `winograd`, the 3×3 layer on the Winograd F(4, 3) kernel (GMAC/s of the
-//! direct convolution's multiply-adds, so the two compare as rates).
+//! direct convolution's multiply-adds, so the two compare as rates); with
+//! `winograd-bf16`, on the bf16 F(2, 3) kernel of the `avx512-bf16` tier.
 //! 1×1: CIN1 → 192 channels on PIXELS pixels (enc0: 384 48, in cache).
 //! 3×3: CIN3 → COUT3 on a ROWS × 624 map (4 rows: in cache; 192: a whole level-5 map);
 //! its GMAC/s count the taps inside the map (before session 7 they counted nine
 //! taps a pixel, overstating a 4-row map by 20 %).
-use fdscs_kernels::{Concat, ConvWeights, Epilogue, amx, conv1x1, conv3x3, winograd};
+use fdscs_kernels::{Concat, ConvWeights, Epilogue, amx, conv1x1, conv3x3, winograd, winograd_bf16};
 use std::time::Instant;
 
 type Conv1x1 = fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]);
@@ -29,6 +30,9 @@ fn main() {
         )
     } else if std::env::args().nth(6).as_deref() == Some("winograd") {
         (conv1x1::conv1x1, winograd::conv3x3_winograd)
+    } else if std::env::args().nth(6).as_deref() == Some("winograd-bf16") {
+        assert!(winograd_bf16::available(), "no AVX512-BF16 here");
+        (conv1x1::conv1x1, winograd_bf16::conv3x3_winograd_bf16)
     } else {
         (conv1x1::conv1x1, conv3x3::conv3x3)
     };
@@ -53,6 +57,7 @@ fn main() {
     let (cin, cout, h, wd) = (arg(3, 32), arg(4, 32), arg(5, 4), 624);
     let mut w = ConvWeights::new(3, 3, cin, cout, &vec![0.01; 9 * cin * cout], &vec![0.0; cout]);
     w.pack_tiles();
+    w.pack_winograd_bf16(None);
     w.pack_winograd();
     let x = vec![0.5f32; h * wd * cin];
     let mut out = vec![0.0f32; h * wd * cout];

@@ -35,6 +35,7 @@ pub mod upsample;
 mod vector;
 mod weights;
 pub mod winograd;
+pub mod winograd_bf16;
 
 pub use aligned::AlignedBuf;
 pub use weights::{ConvWeights, Epilogue, LANES, LayerRole};

@@ -78,6 +78,9 @@ pub struct ConvWeights {
     /// The Winograd F(4, 3) form of a 3×3 layer; `None` until
     /// `ConvWeights::pack_winograd` (`winograd.rs`).
     pub(crate) winograd: Option<Box<ConvWeights>>,
+    /// The bf16 F(2, 3) form (`winograd_bf16.rs`); empty until
+    /// `ConvWeights::pack_winograd_bf16`.
+    pub(crate) winograd_bf16: Vec<u16>,
 }
 
 impl ConvWeights {
@@ -105,6 +108,7 @@ impl ConvWeights {
             packed_bias2,
             tiles: crate::AlignedBuf::new(),
             winograd: None,
+            winograd_bf16: Vec::new(),
         };
         weights.pack_panels();
         weights

@@ -245,7 +245,7 @@ impl Job<'_> {
 }
 
 /// Rows of taps of output row `y` inside a map of `height` rows.
-fn tap_rows(y: usize, height: usize) -> std::ops::Range<usize> {
+pub(crate) fn tap_rows(y: usize, height: usize) -> std::ops::Range<usize> {
     usize::from(y == 0)..(if y + 1 == height { 2 } else { 3 })
 }
 

@@ -80,6 +80,7 @@ pub fn cpu_has_isa(name: &str) -> bool {
         "avx2" => cpuid_bit(0, 1, 5),
         "avx-vnni" => cpuid_bit(1, 0, 4),
         "avx512-vnni" => cpuid_bit(0, 2, 11),
+        "avx512-bf16" => cpuid_bit(1, 0, 5),
         "amx" => cpu_has_amx(),
         _ => false,
     }

@@ -13,6 +13,7 @@ mod conv1x1;
 mod conv3x3;
 mod jobs;
 mod pack;
+pub(crate) use pack::other_bf16_neighbour;
 
 pub use super::layout::{LayerOut, reserve_staging, staged_flat_len, staged_row_len};
 pub use conv1x1::*;

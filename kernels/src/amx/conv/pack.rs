@@ -96,7 +96,7 @@ impl ConvWeights {
 
 /// The bf16 value on the other side of `w` from its nearest bf16 `nearest`
 /// (`nearest` itself when `w` is a bf16 value, zero, or not finite).
-pub(super) fn other_bf16_neighbour(w: f32, nearest: f32) -> f32 {
+pub(crate) fn other_bf16_neighbour(w: f32, nearest: f32) -> f32 {
     if nearest == w || nearest == 0.0 || !w.is_finite() {
         return nearest;
     }
