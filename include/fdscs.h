@@ -183,9 +183,9 @@ fdscs_status fdscs_engine_destroy(fdscs_engine *engine);
 const char *fdscs_engine_notice(fdscs_engine *engine);
 
 // The kernel tier the engine runs: "fp32", "avx2", "avx-vnni", "avx512-vnni",
-// "amx" (`FDSCS_ISA` caps it), a reference entry's name, or "gpu"; "" for a
-// handle that is not a live engine or while another thread runs it. Valid
-// until the engine is destroyed.
+// "avx512-bf16", "amx" (`FDSCS_ISA` caps it), a reference entry's name, or
+// "gpu"; "" for a handle that is not a live engine or while another thread
+// runs it. Valid until the engine is destroyed.
 const char *fdscs_engine_tier(fdscs_engine *engine);
 
 // Estimates the disparity of a rectified pair into the caller's buffers.

@@ -172,12 +172,12 @@ impl Engine {
             kernels.signature.clamped_enc0 = None;
         }
         let mut model = model;
-        if kernels.calibrated_rounding {
+        if let Some(calibrate) = kernels.calibrate {
             // The means do not depend on the thread count; a few threads suffice
             // for the small calibration frame.
             let (means, calibrated) = Engine::measure_input_means(model, threads.min(4))?;
             model = calibrated;
-            model.round_to_bf16_balanced(&means);
+            model.calibrate(&means, calibrate);
         }
         if !calibrating {
             // Each layer in the layouts this entry's kernels read, the others freed.
@@ -211,7 +211,7 @@ impl Engine {
     }
 
     /// The kernel tier that runs: "fp32", "avx2", "avx-vnni", "avx512-vnni",
-    /// "amx" ([`Isa::name`]), a reference entry's name, or "gpu".
+    /// "avx512-bf16", "amx" ([`Isa::name`]), a reference entry's name, or "gpu".
     pub fn tier(&self) -> &'static str {
         self.backend.tier()
     }

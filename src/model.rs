@@ -82,12 +82,13 @@ impl Model {
         self.layer(name).expect("the engine only names layers of the table")
     }
 
-    /// Rounds the bf16 layers' weights to bf16 so that their errors cancel on
-    /// the calibration's input means (`calibration.rs`), before they are packed.
-    pub(crate) fn round_to_bf16_balanced(&mut self, means: &InputMeans) {
+    /// Runs the kernel table's `calibrate` on each calibrated layer with its
+    /// input means (`calibration.rs`), before the layers are packed: the bf16
+    /// weights round so that their errors cancel on those means.
+    pub(crate) fn calibrate(&mut self, means: &InputMeans, calibrate: fn(&mut ConvWeights, &[f64])) {
         for (spec, layer) in LAYERS.iter().zip(self.layers.iter_mut()) {
             if let Some(m) = means.of(spec.name) {
-                layer.round_to_bf16_balanced(m);
+                calibrate(layer, m);
             }
         }
     }

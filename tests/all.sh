@@ -48,12 +48,12 @@ step "Rust and C tests (default build)"
 cargo test --release --workspace 2>&1 | tee -a "$RESULTS"
 
 if [ "$(uname -m)" = x86_64 ]; then
-  # The binary a fleet ships: built for x86-64-v3, it still picks each int8
-  # tier at run time (AVX2, AVX-VNNI, AVX512-VNNI), bit for bit the reference.
-  step "kernels built for x86-64-v3: the fp32 and int8 tier kernels"
+  # The binary a fleet ships: built for x86-64-v3, it still picks each tier
+  # at run time (AVX2, AVX-VNNI, AVX512-VNNI, AVX512-BF16), bit for bit the reference.
+  step "kernels built for x86-64-v3: the fp32, int8 and bf16 tier kernels"
   RUSTFLAGS="-C target-cpu=x86-64-v3" cargo test --release -p fdscs-kernels --target-dir target/x86-64-v3 \
-    --test int8_vs_reference --test simd_vs_reference 2>&1 | tee -a "$RESULTS"
-  step "the x86-64-v3 binary gives the native build's bits (exact, and each int8 tier)"
+    --test int8_vs_reference --test simd_vs_reference --test bf16_vs_reference 2>&1 | tee -a "$RESULTS"
+  step "the x86-64-v3 binary gives the native build's bits (exact, and each tier without AMX)"
   tests/fleet_build.sh 2>&1 | tee -a "$RESULTS"
 fi
 

@@ -1,7 +1,8 @@
 //! `Precision::Fast`, the fastest low-precision tier this CPU has (AMX: enc0
 //! on AMX-INT8, the other convolutions on AMX-BF16; AVX512-VNNI, AVX-VNNI,
 //! AVX2: the same int8 enc0 on 16-bit pairs, then enc1…enc3 on the pair
-//! kernel with each pixel quantised on its own step, fp32 elsewhere): accuracy against
+//! kernel with each pixel quantised on its own step, fp32 elsewhere;
+//! AVX512-BF16: that signature and bf16 Winograd 3×3 layers): accuracy against
 //! the fp32 path and the ground truth, determinism, `FDSCS_ISA` and the
 //! fallbacks, that the int8 tiers agree bit for bit, and that the AMX tiles
 //! agree with their emulation.
@@ -413,4 +414,42 @@ fn int8_tiers_agree_bit_for_bit() {
             Some(f) => assert!(*f == bits(&out), "{} differs from the first int8 tier", tier.name()),
         }
     }
+}
+
+/// The `avx512-bf16` tier runs its own 3×3 layers (its output differs from
+/// `avx512-vnni`'s, whose signature it shares) and its references
+/// (`KernelSet::Reference`) compute the same bits through the context layers
+/// (int8 signature, bf16 F(2, 3) `cenc`…`cenc2`, every kernel bit-exact with
+/// its reference); past them the fp32 references of the learned upsampling
+/// and `out` sum in another order, an ulp that can flip a bf16 rounding
+/// (2⁻⁹ of a value), so the disparity is compared by its median.
+#[test]
+fn bf16_tier_runs_its_kernels_and_tracks_its_reference() {
+    let Some(model) = model() else { return };
+    if !Isa::Avx512Bf16.available() {
+        skip_cpu_feature("avx512-bf16", cpu_has_isa("avx512-bf16"), "its bf16 Winograd tier cannot run here");
+        return;
+    }
+    let Some(dir) = golden_case("synth_37x261") else { return };
+    let (l, r) = pair(&dir);
+    let run = |tier, kernels| {
+        let mut context = Vec::new();
+        let mut out = vec![0.0; l.width * l.height];
+        tier_engine(&model, tier, kernels)
+            .infer_probed(&l.view(), &r.view(), &mut out, &mut |name, t| {
+                if let ("cenc2", Probe::F32(v)) = (name, t) {
+                    context = v.to_vec();
+                }
+            })
+            .unwrap();
+        (context, out)
+    };
+    let (simd, reference) = (run(Isa::Avx512Bf16, KernelSet::Simd), run(Isa::Avx512Bf16, KernelSet::Reference));
+    let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+    assert!(!simd.0.is_empty() && bits(&simd.0) == bits(&reference.0), "cenc2: SIMD and reference differ");
+    let median = quantile_abs_error(&simd.1, &reference.1, 0.5);
+    eprintln!("avx512-bf16: |SIMD − reference| median {median:e} px");
+    assert!(median < 1e-3, "median {median} px from its reference");
+    let int8 = run(Isa::Avx512Vnni, KernelSet::Simd);
+    assert!(bits(&int8.0) != bits(&simd.0), "the bf16 tier ran the fp32 3×3 kernels");
 }

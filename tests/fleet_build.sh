@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The binary a fleet ships, built for x86-64-v3, gives the native build's bits:
-# the exact path, and `--precision fast` capped to each int8 tier without AMX
-# that this CPU runs (the tiers pick their kernels at run time; every float
+# the exact path, and `--precision fast` capped to each tier without AMX
+# that this CPU runs (avx512-bf16 and the int8 tiers) (the tiers pick their kernels at run time; every float
 # step sums in an order that does not depend on the vector width). Run by
 # tests/all.sh after the native build; prints a cargo-style result line.
 set -euo pipefail
@@ -25,9 +25,9 @@ native=target/release/fdscs
 fleet=target/x86-64-v3/release/fdscs
 out="$(mktemp -d)"
 trap 'rm -rf "$out"' EXIT
-# The int8 tiers without AMX this CPU runs, by the native binary's own choice.
+# The tiers without AMX this CPU runs, by the native binary's own choice.
 tiers=()
-for tier in avx512-vnni avx-vnni avx2; do
+for tier in avx512-bf16 avx512-vnni avx-vnni avx2; do
   ran="$(FDSCS_ISA=$tier "$native" bench --synthetic 64x48 --runs 1 --json --precision fast --weights "$weights" 2>/dev/null |
     sed -n 's/.*"isa":"\([^"]*\)".*/\1/p')"
   [ "$ran" = "$tier" ] && tiers+=("$tier")

@@ -516,9 +516,9 @@ pub extern "C" fn fdscs_engine_notice(engine: *mut fdscs_engine) -> *const c_cha
 }
 
 /// The kernel tier the engine runs: "fp32", "avx2", "avx-vnni", "avx512-vnni",
-/// "amx" (`FDSCS_ISA` caps it), a reference entry's name, or "gpu"; "" for a
-/// handle that is not a live engine or while another thread runs it. Valid
-/// until the engine is destroyed.
+/// "avx512-bf16", "amx" (`FDSCS_ISA` caps it), a reference entry's name, or
+/// "gpu"; "" for a handle that is not a live engine or while another thread
+/// runs it. Valid until the engine is destroyed.
 #[unsafe(no_mangle)]
 pub extern "C" fn fdscs_engine_tier(engine: *mut fdscs_engine) -> *const c_char {
     slot_text(engine, "fdscs_engine_tier", |slot| &slot.tier)

@@ -56,8 +56,8 @@ class Engine:
         without its instructions; ``notice`` then says so)."""
     @property
     def tier(self) -> str:
-        """The kernel tier that runs: "fp32", "avx2", "avx-vnni", "avx512-vnni"
-        or "amx" (the environment variable ``FDSCS_ISA`` caps it)."""
+        """The kernel tier that runs: "fp32", "avx2", "avx-vnni", "avx512-vnni",
+        "avx512-bf16" or "amx" (the environment variable ``FDSCS_ISA`` caps it)."""
     @property
     def notice(self) -> Optional[str]:
         """Why the engine runs differently from what was asked, or None."""

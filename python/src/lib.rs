@@ -197,8 +197,8 @@ impl PyEngine {
         self.precision
     }
 
-    /// The kernel tier that runs: "fp32", "avx2", "avx-vnni", "avx512-vnni" or
-    /// "amx" (the environment variable FDSCS_ISA caps it).
+    /// The kernel tier that runs: "fp32", "avx2", "avx-vnni", "avx512-vnni",
+    /// "avx512-bf16" or "amx" (the environment variable FDSCS_ISA caps it).
     #[getter]
     fn tier(&self) -> &'static str {
         self.tier

@@ -65,7 +65,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
             prepare_weights: prepare_tiles,
             quantise_enc0: Some(quantise_enc0),
             quantise_enc1_3: None,
-            calibrated_rounding: true,
+            calibrate: Some(ConvWeights::round_to_bf16_balanced),
             tuning: TUNING,
             ..exact
         },
@@ -98,7 +98,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
             prepare_weights: prepare_emulation,
             quantise_enc0: Some(quantise_enc0),
             quantise_enc1_3: None,
-            calibrated_rounding: true,
+            calibrate: Some(ConvWeights::round_to_bf16_balanced),
             tuning: TUNING,
             ..exact
         },

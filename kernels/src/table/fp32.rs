@@ -58,7 +58,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
             prepare_weights: prepare_simd,
             quantise_enc0: None,
             quantise_enc1_3: None,
-            calibrated_rounding: false,
+            calibrate: None,
             tuning: TUNING,
         },
         KernelSet::Reference => Kernels {
@@ -86,7 +86,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
             prepare_weights: prepare_reference,
             quantise_enc0: None,
             quantise_enc1_3: None,
-            calibrated_rounding: false,
+            calibrate: None,
             tuning: TUNING,
         },
     }

@@ -3,12 +3,17 @@
 //! same pair loop with each pixel quantised on its own step, then the exact
 //! path's fp32 kernels for every other layer. One entry per ISA; they differ
 //! only in the pair instruction and compute the same bits.
+//!
+//! `avx512-bf16` is `avx512-vnni` with the 3×3 layers on bf16 Winograd F(2, 3)
+//! (`crate::winograd_bf16`), their weights rounded against the calibration's
+//! input means: a tier of its own, with its own bits.
 
 use super::isa::Isa;
 use super::{KernelSet, Kernels};
 use crate::amx::int8::{self as quant, Enc0Int8};
 use crate::int8::{self as pairs, Enc0Isa, Pairs1x1};
 use crate::signature::{Enc0PairsKernel, PairsKernel, RawCostKernel, SignatureKernels, signature_tile_int8_pairs};
+use crate::winograd_bf16::{conv3x3_winograd_bf16, conv3x3_winograd_bf16_reference};
 use crate::{ConvWeights, LayerRole};
 
 /// The exact path's layouts, but enc0…enc3's fp32 panels: their int8 forms
@@ -20,8 +25,35 @@ fn prepare_simd(w: &mut ConvWeights, role: LayerRole) {
     }
 }
 
+/// [`prepare_simd`], and the 3×3 layers' fp32 forms freed where the bf16
+/// form replaces them (packed before, by `calibrate`).
+fn prepare_simd_bf16(w: &mut ConvWeights, role: LayerRole) {
+    prepare_simd(w, role);
+    if w.has_winograd_bf16() {
+        w.winograd = None;
+        w.packed = Vec::new();
+    }
+}
+
+/// The bf16 form of a 3×3 layer, its `U₁` rounded against `means`.
+fn pack_bf16_balanced(w: &mut ConvWeights, means: &[f64]) {
+    w.pack_winograd_bf16(Some(means));
+}
+
 /// The entry of `tier` (one of the int8 tiers without AMX: `tier.enc0()` is `Some`).
 pub fn kernels(set: KernelSet, tier: Isa) -> Kernels {
+    let entry = int8_kernels(set, tier);
+    if tier != Isa::Avx512Bf16 {
+        return entry;
+    }
+    let (name, conv3x3, prepare): (_, super::Conv3x3Kernel, _) = match set {
+        KernelSet::Simd => (tier.name(), conv3x3_winograd_bf16, prepare_simd_bf16 as fn(&mut ConvWeights, LayerRole)),
+        KernelSet::Reference => ("avx512-bf16-reference", conv3x3_winograd_bf16_reference, entry.prepare_weights),
+    };
+    Kernels { tier: name, conv3x3, prepare_weights: prepare, calibrate: Some(pack_bf16_balanced), ..entry }
+}
+
+fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
     let exact = super::fp32::kernels(set);
     let enc0_isa = tier.enc0().expect("an int8 tier without AMX");
     let (tier, raw, enc0, layer): (_, RawCostKernel, Enc0PairsKernel, PairsKernel) = match set {

@@ -18,13 +18,16 @@ pub enum Isa {
     AvxVnni,
     /// The same sums with AVX512-VNNI's `vpdpwssd` (zmm; ymm on ragged ends).
     Avx512Vnni,
+    /// `Avx512Vnni`'s int8 signature, and the 3×3 layers in bf16 Winograd
+    /// F(2, 3) with AVX512-BF16's `vdpbf16ps` (`winograd_bf16.rs`).
+    Avx512Bf16,
     /// AMX tiles: int8 enc0, bf16 convolutions (`table::amx`).
     Amx,
 }
 
 impl Isa {
     /// Every tier, fastest first.
-    pub const ALL: [Isa; 5] = [Isa::Amx, Isa::Avx512Vnni, Isa::AvxVnni, Isa::Avx2, Isa::Fp32];
+    pub const ALL: [Isa; 6] = [Isa::Amx, Isa::Avx512Bf16, Isa::Avx512Vnni, Isa::AvxVnni, Isa::Avx2, Isa::Fp32];
 
     /// The name reports and `FDSCS_ISA` use.
     pub fn name(self) -> &'static str {
@@ -33,6 +36,7 @@ impl Isa {
             Isa::Avx2 => "avx2",
             Isa::AvxVnni => "avx-vnni",
             Isa::Avx512Vnni => "avx512-vnni",
+            Isa::Avx512Bf16 => "avx512-bf16",
             Isa::Amx => "amx",
         }
     }
@@ -50,6 +54,7 @@ impl Isa {
             Isa::Avx2 => Enc0Isa::Avx2.available(),
             Isa::AvxVnni => Enc0Isa::AvxVnni.available(),
             Isa::Avx512Vnni => Enc0Isa::Avx512Vnni.available(),
+            Isa::Avx512Bf16 => Enc0Isa::Avx512Vnni.available() && crate::winograd_bf16::available(),
             Isa::Amx => crate::amx::available(),
         }
     }
@@ -59,7 +64,7 @@ impl Isa {
         match self {
             Isa::Avx2 => Some(Enc0Isa::Avx2),
             Isa::AvxVnni => Some(Enc0Isa::AvxVnni),
-            Isa::Avx512Vnni => Some(Enc0Isa::Avx512Vnni),
+            Isa::Avx512Vnni | Isa::Avx512Bf16 => Some(Enc0Isa::Avx512Vnni),
             Isa::Fp32 | Isa::Amx => None,
         }
     }

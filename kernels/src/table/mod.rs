@@ -5,7 +5,8 @@
 //!
 //! Each precision or tier is one module that fills its entries — [`fp32`]
 //! (the exact contract, SIMD and scalar reference), [`int8`] (int8 enc0…enc3 on
-//! AVX2, AVX-VNNI or AVX512-VNNI, fp32 elsewhere) and [`amx`] (the AMX tier,
+//! AVX2, AVX-VNNI or AVX512-VNNI, fp32 elsewhere; with AVX512-BF16 the 3×3
+//! layers in bf16 Winograd) and [`amx`] (the AMX tier,
 //! and its scalar emulation) — and [`isa`] picks the tier the CPU runs; so a
 //! new precision or ISA is one more module, its entry in [`Kernels::of_tier`],
 //! and its kernels' proptests.
@@ -42,8 +43,9 @@ pub enum Precision {
     /// enc0, bf16 inputs and weights with fp32 sums for every other convolution
     /// but `out` (fp32); on AVX512-VNNI, AVX-VNNI or AVX2 the same int8 enc0,
     /// enc1…enc3 on 16-bit pairs with each pixel quantised on its own step, and
-    /// fp32 elsewhere. Without one the engine runs `Exact` and says so in its
-    /// notice. Accuracy: docs/PERFORMANCE.md.
+    /// fp32 elsewhere; with AVX512-BF16 too, that signature and the 3×3 layers
+    /// in bf16 Winograd F(2, 3). Without one the engine runs `Exact` and says
+    /// so in its notice. Accuracy: docs/PERFORMANCE.md.
     Fast,
 }
 
@@ -90,9 +92,11 @@ pub struct Kernels {
     pub quantise_enc0: Option<fn(&ConvWeights) -> Enc0Int8>,
     /// enc1…enc3 quantised for the int8 pair tile (`None`: not quantised).
     pub quantise_enc1_3: Option<fn(&ConvWeights) -> Pairs1x1>,
-    /// Whether the bf16 layers' weights are rounded against calibrated input
-    /// means before they are packed (the engine measures the means first).
-    pub calibrated_rounding: bool,
+    /// Rounds a bf16 layer's weights against its calibrated input means (one
+    /// a channel), before the weights are packed (`None`: nothing is
+    /// calibrated). The engine measures the means first (`calibration.rs`),
+    /// for the 3×3 and learned-upsampling layers.
+    pub calibrate: Option<fn(&mut ConvWeights, &[f64])>,
     /// Tile and band sizes that suit these kernels.
     pub tuning: Tuning,
 }
