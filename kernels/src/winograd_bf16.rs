@@ -245,6 +245,13 @@ pub fn conv3x3_winograd_bf16(
     let _ = rows;
 }
 
+/// Creates this thread's ring (the table's `reserve_scratch`: run on every
+/// worker thread after a first frame, so that no later frame allocates it).
+pub fn reserve_scratch() {
+    #[cfg(target_arch = "x86_64")]
+    x86::RING_BUF.with(|_| ());
+}
+
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use super::{CHUNK, COMPONENTS, PANEL_BLOCKS, RING, packed_at, ring_row, tile_pairs};
@@ -275,16 +282,28 @@ mod x86 {
         rows: usize,
     ) {
         let job = Job { src, height, width, w, epilogue, row0, rows };
-        let mut ring = [0u16; RING];
-        let blocks = w.cout.div_ceil(LANES);
-        for b0 in (0..blocks).step_by(PANEL_BLOCKS) {
-            match (blocks - b0).min(PANEL_BLOCKS) {
-                4 => job.panel::<{ tile_pairs(4) }, 4>(b0, out_rows, &mut ring),
-                3 => job.panel::<{ tile_pairs(3) }, 3>(b0, out_rows, &mut ring),
-                2 => job.panel::<{ tile_pairs(2) }, 2>(b0, out_rows, &mut ring),
-                _ => job.panel::<{ tile_pairs(1) }, 1>(b0, out_rows, &mut ring),
+        RING_BUF.with(|ring| {
+            let mut ring = ring.borrow_mut();
+            let ring: &mut [u16; RING] = &mut ring;
+            let blocks = w.cout.div_ceil(LANES);
+            for b0 in (0..blocks).step_by(PANEL_BLOCKS) {
+                match (blocks - b0).min(PANEL_BLOCKS) {
+                    4 => job.panel::<{ tile_pairs(4) }, 4>(b0, out_rows, ring),
+                    3 => job.panel::<{ tile_pairs(3) }, 3>(b0, out_rows, ring),
+                    2 => job.panel::<{ tile_pairs(2) }, 2>(b0, out_rows, ring),
+                    _ => job.panel::<{ tile_pairs(1) }, 1>(b0, out_rows, ring),
+                }
             }
-        }
+        })
+    }
+
+    thread_local! {
+        /// Each thread's ring, allocated by its first call and reused: on the
+        /// stack the 46 KB array was zeroed every call (`memset` took 3 % of
+        /// the samples on 4-row maps, as the streamed bands are). Every value
+        /// the kernel reads is written first (a slot is filled before it is held).
+        pub(super) static RING_BUF: std::cell::RefCell<Box<[u16; RING]>> =
+            std::cell::RefCell::new(vec![0u16; RING].into_boxed_slice().try_into().expect("RING values"));
     }
 
     impl Job<'_> {
@@ -409,19 +428,23 @@ mod x86 {
                     let mask = ((1u32 << lanes) - 1) as u16;
                     let column = ch - offset;
                     let at = ch / CHUNK * COMPONENTS * pairs * CHUNK + ch % CHUNK;
+                    let load = |x: isize| {
+                        if x >= 0 && x < width as isize {
+                            let from = x as usize * count + column;
+                            assert!(from + lanes <= row.len());
+                            // SAFETY: the mask reads `lanes` floats from `from`, inside the row.
+                            unsafe { _mm512_maskz_loadu_ps(mask, row.as_ptr().add(from)) }
+                        } else {
+                            _mm512_setzero_ps()
+                        }
+                    };
+                    // Pair p reads pixels 2(q0 + p) − 1 … + 2: two of them are the last pair's.
+                    let first = 2 * q0 as isize - 1;
+                    let mut carried = [load(first), load(first + 1)];
                     for p in 0..pairs {
-                        let x0 = 2 * (q0 + p) as isize - 1;
-                        let d: [__m512; 4] = std::array::from_fn(|j| {
-                            let x = x0 + j as isize;
-                            if x >= 0 && x < width as isize {
-                                let from = x as usize * count + column;
-                                assert!(from + lanes <= row.len());
-                                // SAFETY: the mask reads `lanes` floats from `from`, inside the row.
-                                unsafe { _mm512_maskz_loadu_ps(mask, row.as_ptr().add(from)) }
-                            } else {
-                                _mm512_setzero_ps()
-                            }
-                        });
+                        let x0 = first + 2 * p as isize;
+                        let d = [carried[0], carried[1], load(x0 + 2), load(x0 + 3)];
+                        carried = [d[2], d[3]];
                         let v = [
                             _mm512_sub_ps(d[0], d[2]),
                             _mm512_add_ps(d[1], d[2]),

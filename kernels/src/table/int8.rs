@@ -50,7 +50,14 @@ pub fn kernels(set: KernelSet, tier: Isa) -> Kernels {
         KernelSet::Simd => (tier.name(), conv3x3_winograd_bf16, prepare_simd_bf16 as fn(&mut ConvWeights, LayerRole)),
         KernelSet::Reference => ("avx512-bf16-reference", conv3x3_winograd_bf16_reference, entry.prepare_weights),
     };
-    Kernels { tier: name, conv3x3, prepare_weights: prepare, calibrate: Some(pack_bf16_balanced), ..entry }
+    Kernels {
+        tier: name,
+        conv3x3,
+        prepare_weights: prepare,
+        calibrate: Some(pack_bf16_balanced),
+        reserve_scratch: crate::winograd_bf16::reserve_scratch,
+        ..entry
+    }
 }
 
 fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
