@@ -17,13 +17,14 @@
 //!   cargo bench --bench layers                 # everything
 //!   cargo bench --bench layers -- enc0         # one layer
 //!   cargo bench --bench layers -- fast         # the AMX kernels and fast frames (needs AMX)
+//!   cargo bench --bench layers -- bf16_layer   # the avx512-bf16 tier's 3×3 layers (needs AVX512-BF16)
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use fdscs::{Engine, EngineOptions, KernelSet, LAYERS, Model, Precision};
 use fdscs_kernels::amx;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume};
 use fdscs_kernels::table::Kernels;
-use fdscs_kernels::{AlignedBuf, Concat, ConvWeights, Epilogue, clamped, conv3x3, shuffle};
+use fdscs_kernels::{AlignedBuf, Concat, ConvWeights, Epilogue, clamped, conv3x3, shuffle, winograd_bf16};
 use std::hint::black_box;
 use std::path::PathBuf;
 
@@ -138,6 +139,33 @@ fn layers(c: &mut Criterion) {
         let mut out = vec![0.0f32; h * wd * spec.cout];
         group.bench_function(spec.name, |b| {
             b.iter(|| in_bands(conv3x3::conv3x3, &input, spec.cin, h, wd, w, &mut out));
+            black_box(&out);
+        });
+    }
+    group.finish();
+}
+
+/// The `avx512-bf16` tier's 3×3 layers (bf16 Winograd F(2, 3)) in the same
+/// 4-row bands as `layer/…` (weights rounded to nearest: the tier balances
+/// `U₁` on calibration means, which does not change the time). Skipped,
+/// saying so, without AVX512-BF16.
+fn bf16_layers(c: &mut Criterion) {
+    if !winograd_bf16::available() {
+        eprintln!("SKIPPED bf16_layer/*: no AVX512-BF16 on this CPU");
+        return;
+    }
+    let model = model();
+    let mut group = c.benchmark_group("bf16_layer");
+    group.sample_size(10);
+    for spec in LAYERS.iter().filter(|l| l.kernel == 3) {
+        let mut w = model.layer(spec.name).unwrap().clone();
+        w.pack_winograd_bf16(None);
+        let (h, wd) = layer_size(spec.name);
+        group.throughput(Throughput::Elements((9 * spec.cin * spec.cout * h * wd) as u64));
+        let input = activations(h * wd * spec.cin);
+        let mut out = vec![0.0f32; h * wd * spec.cout];
+        group.bench_function(spec.name, |b| {
+            b.iter(|| in_bands(winograd_bf16::conv3x3_winograd_bf16, &input, spec.cin, h, wd, &w, &mut out));
             black_box(&out);
         });
     }
@@ -417,5 +445,5 @@ fn gpu_frame(c: &mut Criterion) {
 #[cfg(not(feature = "wgpu"))]
 fn gpu_frame(_: &mut Criterion) {}
 
-criterion_group!(benches, layers, fast_layers, int8_layers, cost, frame, gpu_frame);
+criterion_group!(benches, layers, bf16_layers, fast_layers, int8_layers, cost, frame, gpu_frame);
 criterion_main!(benches);
