@@ -151,14 +151,6 @@ fn dot_pair(acc: f32, v: [u16; 2], u: [u16; 2]) -> f32 {
     flushed(bf16_to_f32(v[0]).mul_add(bf16_to_f32(u[0]), odd))
 }
 
-fn epilogue_of(epilogue: Epilogue, sum: f32, bias: f32) -> f32 {
-    match epilogue {
-        Epilogue::Relu => (sum + bias).max(0.0),
-        Epilogue::Linear => sum + bias,
-        Epilogue::ReluAfterOffset(o) => ((sum + bias) + o).max(0.0),
-    }
-}
-
 /// Scalar oracle of [`conv3x3_winograd_bf16`], bit for bit (layers without a
 /// bf16 form: [`crate::conv3x3::conv3x3_reference`]).
 pub fn conv3x3_winograd_bf16_reference(
@@ -208,7 +200,7 @@ pub fn conv3x3_winograd_bf16_reference(
                 for (i, &o) in outputs.iter().enumerate() {
                     let x = 2 * q + i;
                     if x < width {
-                        out_rows[(r * width + x) * cout + co] = epilogue_of(epilogue, o, w.packed_bias2[co]);
+                        out_rows[(r * width + x) * cout + co] = epilogue.apply(o + w.packed_bias2[co]);
                     }
                 }
             }
