@@ -234,7 +234,7 @@ pub fn conv3x3_winograd_bf16(
         x86::conv(&src, height, width, w, epilogue, out_rows, row0, rows)
     };
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = rows;
+    let _ = (rows, epilogue);
 }
 
 /// Creates this thread's ring (the table's `reserve_scratch`: run on every
