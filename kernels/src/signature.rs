@@ -6,7 +6,7 @@
 //! calls ([`SignatureKernels`]); the engine's stage only walks the tiles.
 
 use crate::amx::conv::{LayerOut, staged_flat_len};
-use crate::amx::int8::{Enc0Int8, JOB_PIXELS};
+use crate::amx::int8::{Enc0Int8, Enc0Split, JOB_PIXELS};
 use crate::cost::{CostSide, FEATURES, cost_scratch_len};
 use crate::int8::Pairs1x1;
 use crate::{AlignedBuf, ConvWeights, Epilogue, clamped};
@@ -23,6 +23,8 @@ pub type Conv1x1StagedKernel = fn(&[u16], usize, &ConvWeights, Epilogue, LayerOu
 pub type Enc0Int8Kernel = fn(&[u8], usize, &Enc0Int8, &mut [u16]);
 /// enc0 on u16 raw costs into fp32 (`int8::enc0_pairs_*`: the int8 tier without AMX).
 pub type Enc0PairsKernel = fn(&[u16], usize, &Enc0Int8, &mut [f32]);
+/// enc0 split by cost kind on the raw bytes and their u16 widening (`int8_split`).
+pub type Enc0SplitKernel = fn(&[u8], &[u16], usize, &Enc0Split, &mut [f32]);
 /// enc1…enc3 on quantised pixels and their steps into fp32 (`int8::pairs_1x1_*`).
 pub type PairsKernel = fn(&[u16], usize, &Pairs1x1, &[f32], &mut [f32]);
 /// A row's clamped-disparity sums of enc0 (`clamped::clamped_suffix_sums`).
@@ -47,6 +49,9 @@ pub struct SignatureKernels {
     /// The int8 pair tile's kernels: raw u8 costs, enc0 on their u16
     /// widening, and enc1…enc3 on quantised pixels.
     pub int8_pairs: Option<(RawCostKernel, Enc0PairsKernel, PairsKernel)>,
+    /// enc0 split by cost kind, for [`signature_tile_int8_split`] (which takes
+    /// the raw costs and enc1…enc3 from `int8_pairs`).
+    pub enc0_split: Option<Enc0SplitKernel>,
 }
 
 /// Which pixels a tile covers: `n` pixels from column `x0` of row `y`.
@@ -155,12 +160,40 @@ pub fn signature_tile_int8_pairs(
     let LayerOut::Map(out) = out else { panic!("the int8 pair tile writes fp32 pixels") };
     let (raw_costs, enc0, pairs) = k.int8_pairs.expect("the int8 pair tile's kernels");
     let quantised = w.enc0_int8.expect("enc0 quantised for the int8 tile");
-    let [enc1, enc2, enc3] = w.enc1_3_int8.expect("enc1…enc3 quantised for the pair tile");
     let n = t.n;
     let raw = &mut s.raw_costs[..n * FEATURES];
     raw_costs(t.left, t.right, t.width, t.y, t.x0, raw, &mut s.cost_words);
     crate::int8::widen_costs(raw, &mut s.wide_costs[..n * FEATURES]);
     enc0(&s.wide_costs[..n * FEATURES], n, quantised, &mut s.enc0[..n * 192]);
+    int8_tail(pairs, w, s, n, out);
+}
+
+/// The int8 pair tile with enc0 split by cost kind (the `avx512-bf16` tier):
+/// raw u8 costs, [`crate::int8_split`]'s enc0 on them, then enc1…enc3 as
+/// [`signature_tile_int8_pairs`] runs them.
+pub fn signature_tile_int8_split(
+    k: &SignatureKernels,
+    t: SignatureTile,
+    w: &SignatureWeights,
+    s: &mut SignatureScratch,
+    out: LayerOut,
+) {
+    let LayerOut::Map(out) = out else { panic!("the int8 split tile writes fp32 pixels") };
+    let (raw_costs, _, pairs) = k.int8_pairs.expect("the int8 pair tile's kernels");
+    let enc0 = k.enc0_split.expect("the split enc0 kernel");
+    let split = w.enc0_int8.and_then(|q| q.split.as_ref()).expect("enc0 split by cost kind");
+    let n = t.n;
+    let raw = &mut s.raw_costs[..n * FEATURES];
+    raw_costs(t.left, t.right, t.width, t.y, t.x0, raw, &mut s.cost_words);
+    crate::int8::widen_costs(raw, &mut s.wide_costs[..n * FEATURES]);
+    enc0(&s.raw_costs[..n * FEATURES], &s.wide_costs[..n * FEATURES], n, split, &mut s.enc0[..n * 192]);
+    int8_tail(pairs, w, s, n, out);
+}
+
+/// enc1…enc3 of the int8 tiles on enc0's fp32 output in `s.enc0`: each layer's
+/// pixels quantised on their own steps, then the pair kernel.
+fn int8_tail(pairs: PairsKernel, w: &SignatureWeights, s: &mut SignatureScratch, n: usize, out: &mut [f32]) {
+    let [enc1, enc2, enc3] = w.enc1_3_int8.expect("enc1…enc3 quantised for the pair tile");
     let (x, steps) = (&mut s.wide_costs, &mut s.steps[..n]);
     crate::int8::quantise_pixels(&s.enc0[..n * 192], n, 192, &mut x[..n * 192], steps);
     pairs(&x[..n * 192], n, enc1, steps, &mut s.enc1[..n * 96]);

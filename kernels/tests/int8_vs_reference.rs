@@ -294,3 +294,66 @@ mod enc1_3 {
         }
     }
 }
+
+mod enc0_split {
+    //! The `avx512-bf16` tier's enc0 split by cost kind
+    //! (`fdscs_kernels::int8_split`): the SIMD kernel bit for bit against its
+    //! reference on ragged shapes, and the reference against the pair form
+    //! (15 bits on every kind) within the colour weights' quantisation bound.
+    use super::{common, raw_costs, skips, widened};
+    use fdscs_kernels::amx::int8::Enc0Int8;
+    use fdscs_kernels::cost::{DISPARITIES, FEATURES};
+    use fdscs_kernels::int8::enc0_pairs_reference;
+    use fdscs_kernels::int8_split::{available, enc0_split, enc0_split_reference};
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 32, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn enc0_split_is_bit_exact(pixels in 1usize..40,
+            cout in prop::sample::select(vec![1usize, 7, 16, 17, 32, 33, 48, 192]), seed: u64) {
+            let mut r = common::rng(seed);
+            let q = Enc0Int8::new_split(&common::weights(&mut r, 1, FEATURES, cout, false));
+            let w = q.split.as_ref().unwrap();
+            let raw = raw_costs(&mut r, pixels);
+            let wide = widened(&raw);
+            let mut expected = vec![f32::NAN; pixels * cout];
+            enc0_split_reference(&raw, &wide, pixels, w, &mut expected);
+            if !available() {
+                skips::skip_cpu_feature("avx512-vnni", skips::cpu_has_isa("avx512-vnni"), "its split enc0 cannot run here");
+                return Ok(());
+            }
+            let mut out = vec![f32::NAN; pixels * cout];
+            enc0_split(&raw, &wide, pixels, w, &mut out);
+            if let Some(i) = (0..out.len()).find(|&i| out[i].to_bits() != expected[i].to_bits()) {
+                prop_assert!(false, "pixel {} output {}: {} vs {}", i / cout, i % cout, out[i], expected[i]);
+            }
+        }
+
+        /// The split's weights are the layer's: within half a step of each
+        /// kind's scale of the 15-bit pair form, summed over the inputs (a
+        /// misplaced weight is off by whole weights).
+        #[test]
+        fn enc0_split_tracks_the_pair_form(pixels in 1usize..12, cout in prop::sample::select(vec![1usize, 17, 32]), seed: u64) {
+            let mut r = common::rng(seed);
+            let q = Enc0Int8::new_split(&common::weights(&mut r, 1, FEATURES, cout, false));
+            let w = q.split.as_ref().unwrap();
+            let raw = raw_costs(&mut r, pixels);
+            let wide = widened(&raw);
+            let (mut split, mut pairs) = (vec![0.0f32; pixels * cout], vec![0.0f32; pixels * cout]);
+            enc0_split_reference(&raw, &wide, pixels, w, &mut split);
+            enc0_pairs_reference(&wide, pixels, &q, &mut pairs);
+            for p in 0..pixels {
+                let sum = |k: usize| (0..DISPARITIES).map(|d| f32::from(raw[p * FEATURES + k * DISPARITIES + d])).sum::<f32>();
+                for o in 0..cout {
+                    let bound = 0.5 * (w.scales[0][o] * sum(0) + w.scales[1][o] * sum(1) + w.scales[2][o] * sum(2))
+                        + 0.5 * q.scales[o] * (sum(0) + sum(1) + sum(2))
+                        + 1e-4 * (1.0 + pairs[p * cout + o].abs());
+                    let (a, b) = (split[p * cout + o], pairs[p * cout + o]);
+                    prop_assert!((a - b).abs() <= bound, "pixel {} output {}: {} vs {} (bound {})", p, o, a, b, bound);
+                }
+            }
+        }
+    }
+}

@@ -71,6 +71,75 @@ pub struct Enc0Int8 {
     /// (`crate::int8`): `[block of 8 outputs][pair][output lane][2]`, outputs
     /// past `cout` zero; one 32-byte vector a (block, pair).
     pub pairs: Vec<i16>,
+    /// The `avx512-bf16` tier's enc0, split by cost kind ([`Enc0Split`]);
+    /// `None` but from [`Enc0Int8::new_split`].
+    pub split: Option<Enc0Split>,
+}
+
+/// enc0 split by cost kind (`crate::int8_split`): the Hamming counts keep
+/// 15-bit weights with a step an output (`σ₀ = max |E| / 16383`), |ΔU| and
+/// |ΔV| get int8 weights with a step an (output, kind) (`σ_k = max |E| / 127`),
+/// so that the 256 colour bytes run four a lane on `vpdpbusd`. Measured: the
+/// Hamming weights need their 15 bits, the colour weights do not
+/// (docs/fast-path.md, "enc0 on one limb").
+#[derive(Clone, Debug)]
+pub struct Enc0Split {
+    pub cout: usize,
+    /// Hamming weights `[d][o]` (the reference layout).
+    pub q0: Vec<i16>,
+    /// Colour weights `[k − 1][d][o]`.
+    pub q12: Vec<i8>,
+    /// `σ₀, σ₁, σ₂` an output, zero-padded to whole 16-output blocks.
+    pub scales: [Vec<f32>; 3],
+    /// Folded `b'` (as [`Enc0Int8::bias`]), zero-padded.
+    pub bias: Vec<f32>,
+    /// `q0` as `[block of 16][pair (64)][output (16)][2]`: one zmm a (block, pair).
+    pub hamming: Vec<i16>,
+    /// `q12` as `[block of 16][kind − 1][quad (32)][output (16)][4]`: one zmm a (block, kind, quad).
+    pub colour: Vec<i8>,
+}
+
+impl Enc0Split {
+    /// Largest Hamming weight magnitude.
+    const MAX_Q0: f64 = 16383.0;
+
+    fn new(enc0: &ConvWeights, bias: &[f32]) -> Enc0Split {
+        let cout = enc0.cout;
+        let padded = cout.div_ceil(LANES) * LANES;
+        let real = |k: usize, d: usize, o: usize| {
+            f64::from(enc0.hwio[(3 * d + k) * cout + o]) * f64::from(SCALE[k]) * f64::from(STEP[k])
+        };
+        let mut scales = [vec![0.0f32; padded], vec![0.0f32; padded], vec![0.0f32; padded]];
+        let (mut q0, mut q12) = (vec![0i16; DISPARITIES * cout], vec![0i8; 2 * DISPARITIES * cout]);
+        for o in 0..cout {
+            for (k, top) in [(0, Enc0Split::MAX_Q0), (1, 127.0), (2, 127.0)] {
+                let max = (0..DISPARITIES).map(|d| real(k, d, o).abs()).fold(0.0, f64::max);
+                let sigma = max / top;
+                scales[k][o] = sigma as f32;
+                for d in 0..DISPARITIES {
+                    let q = if sigma > 0.0 { (real(k, d, o) / sigma).round().clamp(-top, top) } else { 0.0 };
+                    match k {
+                        0 => q0[d * cout + o] = q as i16,
+                        _ => q12[((k - 1) * DISPARITIES + d) * cout + o] = q as i8,
+                    }
+                }
+            }
+        }
+        let blocks = padded / LANES;
+        let mut hamming = vec![0i16; blocks * DISPARITIES * LANES];
+        let mut colour = vec![0i8; blocks * 2 * DISPARITIES * LANES];
+        for o in 0..cout {
+            let (b, l) = (o / LANES, o % LANES);
+            for d in 0..DISPARITIES {
+                hamming[((b * DISPARITIES / 2 + d / 2) * LANES + l) * 2 + d % 2] = q0[d * cout + o];
+                for k in 0..2 {
+                    let at = (((b * 2 + k) * DISPARITIES / 4 + d / 4) * LANES + l) * 4 + d % 4;
+                    colour[at] = q12[(k * DISPARITIES + d) * cout + o];
+                }
+            }
+        }
+        Enc0Split { cout, q0, q12, scales, bias: bias.to_vec(), hamming, colour }
+    }
 }
 
 impl Enc0Int8 {
@@ -124,8 +193,15 @@ impl Enc0Int8 {
                 }
             }
         }
-        let mut quantised = Enc0Int8 { cout, high, low, scales, bias, tiles, pairs: Vec::new() };
+        let mut quantised = Enc0Int8 { cout, high, low, scales, bias, tiles, pairs: Vec::new(), split: None };
         quantised.pairs = quantised.pack_pairs();
+        quantised
+    }
+
+    /// [`Enc0Int8::new`] with the [`Enc0Split`] form too (the `avx512-bf16` tier's).
+    pub fn new_split(enc0: &ConvWeights) -> Enc0Int8 {
+        let mut quantised = Enc0Int8::new(enc0);
+        quantised.split = Some(Enc0Split::new(enc0, &quantised.bias));
         quantised
     }
 

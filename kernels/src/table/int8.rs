@@ -4,15 +4,18 @@
 //! path's fp32 kernels for every other layer. One entry per ISA; they differ
 //! only in the pair instruction and compute the same bits.
 //!
-//! `avx512-bf16` is `avx512-vnni` with the 3×3 layers on bf16 Winograd F(2, 3)
-//! (`crate::winograd_bf16`), their weights rounded against the calibration's
-//! input means: a tier of its own, with its own bits.
+//! `avx512-bf16` is `avx512-vnni` with enc0 split by cost kind (`crate::int8_split`:
+//! int8 colour weights on `vpdpbusd`) and the 3×3 layers on bf16 Winograd
+//! F(2, 3) (`crate::winograd_bf16`), their weights rounded against the
+//! calibration's input means: a tier of its own, with its own bits.
 
 use super::isa::Isa;
 use super::{KernelSet, Kernels};
 use crate::amx::int8::{self as quant, Enc0Int8};
 use crate::int8::{self as pairs, Enc0Isa, Pairs1x1};
-use crate::signature::{Enc0PairsKernel, PairsKernel, RawCostKernel, SignatureKernels, signature_tile_int8_pairs};
+use crate::int8_split::{enc0_split, enc0_split_reference};
+use crate::signature::{Enc0PairsKernel, Enc0SplitKernel, PairsKernel, RawCostKernel, SignatureKernels};
+use crate::signature::{signature_tile_int8_pairs, signature_tile_int8_split};
 use crate::winograd_bf16::{conv3x3_winograd_bf16, conv3x3_winograd_bf16_reference};
 use crate::{ConvWeights, LayerRole};
 
@@ -46,12 +49,18 @@ pub fn kernels(set: KernelSet, tier: Isa) -> Kernels {
     if tier != Isa::Avx512Bf16 {
         return entry;
     }
-    let (name, conv3x3, prepare): (_, super::Conv3x3Kernel, _) = match set {
-        KernelSet::Simd => (tier.name(), conv3x3_winograd_bf16, prepare_simd_bf16 as fn(&mut ConvWeights, LayerRole)),
-        KernelSet::Reference => ("avx512-bf16-reference", conv3x3_winograd_bf16_reference, entry.prepare_weights),
+    let (name, conv3x3, prepare, enc0): (_, super::Conv3x3Kernel, _, Enc0SplitKernel) = match set {
+        KernelSet::Simd => {
+            (tier.name(), conv3x3_winograd_bf16, prepare_simd_bf16 as fn(&mut ConvWeights, LayerRole), enc0_split)
+        }
+        KernelSet::Reference => {
+            ("avx512-bf16-reference", conv3x3_winograd_bf16_reference, entry.prepare_weights, enc0_split_reference)
+        }
     };
     Kernels {
         tier: name,
+        signature: SignatureKernels { tile: signature_tile_int8_split, enc0_split: Some(enc0), ..entry.signature },
+        quantise_enc0: Some(Enc0Int8::new_split),
         conv3x3,
         prepare_weights: prepare,
         calibrate: Some(pack_bf16_balanced),
