@@ -240,7 +240,7 @@ fn fast_layers(c: &mut Criterion) {
 /// enc0 of the int8 tier without AMX (`fdscs_kernels::int8`), each ISA this
 /// CPU has, on the exact path's 24-pixel signature tiles over the whole map
 /// (compare with `layer/enc0`); the costs widened to u16 in the tile, as the
-/// frame does.
+/// frame does; and `enc0_split`, the `avx512-bf16` tier's (`int8_split`).
 fn int8_layers(c: &mut Criterion) {
     use fdscs_kernels::int8::{Enc0Isa, enc0_pairs_with, widen_costs};
     let w = model().layer("enc0").unwrap().clone();
@@ -273,6 +273,27 @@ fn int8_layers(c: &mut Criterion) {
                 black_box(&out);
             })
         });
+    }
+    // The avx512-bf16 tier's enc0, split by cost kind: counts widened, colour bytes as they are.
+    if fdscs_kernels::int8_split::available() {
+        let split = amx::int8::Enc0Int8::new_split(&w);
+        let split = split.split.as_ref().expect("the split form");
+        group.bench_function("enc0_split", |b| {
+            b.iter(|| {
+                for _ in 0..h {
+                    for x0 in (0..wd).step_by(TILE) {
+                        let n = TILE.min(wd - x0);
+                        for (r, o) in raw.chunks_exact(FEATURES).zip(wide.chunks_exact_mut(FEATURES)).take(n) {
+                            widen_costs(&r[..128], &mut o[..128]);
+                        }
+                        fdscs_kernels::int8_split::enc0_split(&raw, &wide, n, split, &mut out[..n * 192]);
+                    }
+                }
+                black_box(&out);
+            })
+        });
+    } else {
+        eprintln!("SKIPPED int8_layer/enc0_split: no AVX512-VNNI on this CPU");
     }
     int8_tail_layers(&mut group);
     int8_conv3x3_layers(&mut group);

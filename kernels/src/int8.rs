@@ -27,14 +27,12 @@
 
 use crate::ConvWeights;
 use crate::amx::int8::pack_pairs;
-pub use crate::amx::int8::{Enc0Int8, PAIR_BLOCK as BLOCK, PAIRS};
+pub use crate::amx::int8::{Enc0Int8, PAIR_BLOCK as BLOCK, PAIRS, WEIGHT_LEVELS};
 use crate::cost::FEATURES;
 
 /// Largest quantised activation: `192 · 511 · 16383 < 2³¹`, so a layer of up
 /// to [`MAX_CIN`] inputs sums exactly in i32 in any order.
 pub const ACT_LEVELS: f32 = 511.0;
-/// Largest |weight| of [`Pairs1x1`].
-pub const WEIGHT_LEVELS: f64 = 16383.0;
 /// Most inputs a [`Pairs1x1`] layer may have (enc1's 192).
 pub const MAX_CIN: usize = 192;
 

@@ -77,29 +77,23 @@ mod x86 {
 
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
     pub(super) fn run(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &mut [f32]) {
+        // Whole tiles of P pixels, then single pixels; pairs of blocks, then one.
         let blocks = w.cout.div_ceil(LANES);
         let mut p0 = 0;
         while p0 < pixels {
-            let n = (pixels - p0).min(P);
+            let whole = pixels - p0 >= P;
             let mut b0 = 0;
             while b0 < blocks {
-                if blocks - b0 >= 2 {
-                    if n == P {
-                        tile::<P, 2>(raw, wide, p0, w, b0, out);
-                    } else {
-                        tile::<1, 2>(raw, wide, p0, w, b0, out);
-                    }
-                    b0 += 2;
-                } else {
-                    if n == P {
-                        tile::<P, 1>(raw, wide, p0, w, b0, out);
-                    } else {
-                        tile::<1, 1>(raw, wide, p0, w, b0, out);
-                    }
-                    b0 += 1;
+                let two = blocks - b0 >= 2;
+                match (whole, two) {
+                    (true, true) => tile::<P, 2>(raw, wide, p0, w, b0, out),
+                    (true, false) => tile::<P, 1>(raw, wide, p0, w, b0, out),
+                    (false, true) => tile::<1, 2>(raw, wide, p0, w, b0, out),
+                    (false, false) => tile::<1, 1>(raw, wide, p0, w, b0, out),
                 }
+                b0 += if two { 2 } else { 1 };
             }
-            p0 += if n == P { P } else { 1 };
+            p0 += if whole { P } else { 1 };
         }
     }
 

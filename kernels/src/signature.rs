@@ -7,7 +7,7 @@
 
 use crate::amx::conv::{LayerOut, staged_flat_len};
 use crate::amx::int8::{Enc0Int8, Enc0Split, JOB_PIXELS};
-use crate::cost::{CostSide, FEATURES, cost_scratch_len};
+use crate::cost::{CostSide, DISPARITIES, FEATURES, cost_scratch_len};
 use crate::int8::Pairs1x1;
 use crate::{AlignedBuf, ConvWeights, Epilogue, clamped};
 
@@ -185,7 +185,10 @@ pub fn signature_tile_int8_split(
     let n = t.n;
     let raw = &mut s.raw_costs[..n * FEATURES];
     raw_costs(t.left, t.right, t.width, t.y, t.x0, raw, &mut s.cost_words);
-    crate::int8::widen_costs(raw, &mut s.wide_costs[..n * FEATURES]);
+    // The kernel reads the colour bytes as they are: only the counts are widened.
+    for (r, wide) in raw.chunks_exact(FEATURES).zip(s.wide_costs.chunks_exact_mut(FEATURES)) {
+        crate::int8::widen_costs(&r[..DISPARITIES], &mut wide[..DISPARITIES]);
+    }
     enc0(&s.raw_costs[..n * FEATURES], &s.wide_costs[..n * FEATURES], n, split, &mut s.enc0[..n * 192]);
     int8_tail(pairs, w, s, n, out);
 }

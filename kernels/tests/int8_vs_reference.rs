@@ -337,8 +337,9 @@ mod enc0_split {
         #[test]
         fn enc0_split_tracks_the_pair_form(pixels in 1usize..12, cout in prop::sample::select(vec![1usize, 17, 32]), seed: u64) {
             let mut r = common::rng(seed);
-            let q = Enc0Int8::new_split(&common::weights(&mut r, 1, FEATURES, cout, false));
-            let w = q.split.as_ref().unwrap();
+            let layer = common::weights(&mut r, 1, FEATURES, cout, false);
+            let (q, split_form) = (Enc0Int8::new(&layer), Enc0Int8::new_split(&layer));
+            let w = split_form.split.as_ref().unwrap();
             let raw = raw_costs(&mut r, pixels);
             let wide = widened(&raw);
             let (mut split, mut pairs) = (vec![0.0f32; pixels * cout], vec![0.0f32; pixels * cout]);

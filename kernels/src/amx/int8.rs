@@ -48,6 +48,9 @@ const MAX_WEIGHT: f64 = 16319.0;
 const B_TILE: usize = 1024;
 /// Pixels of one tile job (two A tiles).
 pub const JOB_PIXELS: usize = 32;
+/// Largest |weight| of the 15-bit single-limb forms (`crate::int8::Pairs1x1`,
+/// [`Enc0Split`]'s Hamming weights).
+pub const WEIGHT_LEVELS: f64 = 16383.0;
 /// Input pairs of one pixel, for the 16-bit pair kernels (`crate::int8`).
 pub const PAIRS: usize = FEATURES / 2;
 /// Outputs of one pair-kernel weight vector (8 i32 lanes of a ymm).
@@ -100,9 +103,6 @@ pub struct Enc0Split {
 }
 
 impl Enc0Split {
-    /// Largest Hamming weight magnitude.
-    const MAX_Q0: f64 = 16383.0;
-
     fn new(enc0: &ConvWeights, bias: &[f32]) -> Enc0Split {
         let cout = enc0.cout;
         let padded = cout.div_ceil(LANES) * LANES;
@@ -112,7 +112,7 @@ impl Enc0Split {
         let mut scales = [vec![0.0f32; padded], vec![0.0f32; padded], vec![0.0f32; padded]];
         let (mut q0, mut q12) = (vec![0i16; DISPARITIES * cout], vec![0i8; 2 * DISPARITIES * cout]);
         for o in 0..cout {
-            for (k, top) in [(0, Enc0Split::MAX_Q0), (1, 127.0), (2, 127.0)] {
+            for (k, top) in [(0, WEIGHT_LEVELS), (1, 127.0), (2, 127.0)] {
                 let max = (0..DISPARITIES).map(|d| real(k, d, o).abs()).fold(0.0, f64::max);
                 let sigma = max / top;
                 scales[k][o] = sigma as f32;
@@ -198,9 +198,20 @@ impl Enc0Int8 {
         quantised
     }
 
-    /// [`Enc0Int8::new`] with the [`Enc0Split`] form too (the `avx512-bf16` tier's).
-    pub fn new_split(enc0: &ConvWeights) -> Enc0Int8 {
+    /// [`Enc0Int8::new`] for the pair kernels (the int8 tiers without AMX):
+    /// the B tiles freed, which only the AMX kernels read.
+    pub fn new_pairs(enc0: &ConvWeights) -> Enc0Int8 {
         let mut quantised = Enc0Int8::new(enc0);
+        quantised.tiles = AlignedBuf::new();
+        quantised
+    }
+
+    /// The [`Enc0Split`] form (the `avx512-bf16` tier's), with the limbs and
+    /// bias it is made from; its tile reads nothing else, so the B tiles and
+    /// the pair panels are freed.
+    pub fn new_split(enc0: &ConvWeights) -> Enc0Int8 {
+        let mut quantised = Enc0Int8::new_pairs(enc0);
+        quantised.pairs = Vec::new();
         quantised.split = Some(Enc0Split::new(enc0, &quantised.bias));
         quantised
     }

@@ -28,13 +28,14 @@ fn prepare_simd(w: &mut ConvWeights, role: LayerRole) {
     }
 }
 
-/// [`prepare_simd`], and the 3×3 layers' fp32 forms freed where the bf16
-/// form replaces them (packed before, by `calibrate`).
+/// [`prepare_simd`], but a layer with the bf16 form (packed before, by
+/// `calibrate`) keeps only that: no fp32 panels, no F(4, 3) form.
 fn prepare_simd_bf16(w: &mut ConvWeights, role: LayerRole) {
-    prepare_simd(w, role);
     if w.has_winograd_bf16() {
-        w.winograd = None;
         w.packed = Vec::new();
+        w.drop_reference_layout();
+    } else {
+        prepare_simd(w, role);
     }
 }
 
@@ -94,7 +95,7 @@ fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
             ..exact.signature
         },
         prepare_weights: if set == KernelSet::Simd { prepare_simd } else { exact.prepare_weights },
-        quantise_enc0: Some(Enc0Int8::new),
+        quantise_enc0: Some(Enc0Int8::new_pairs),
         quantise_enc1_3: Some(Pairs1x1::new),
         ..exact
     }
