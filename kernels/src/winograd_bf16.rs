@@ -4,7 +4,7 @@
 //!
 //! Why F(2, 3) and not the exact path's F(4, 3): bf16 keeps 8 bits of a value,
 //! and F(4, 3)'s transforms (×4, ×5, ×8, 1/24) amplify that rounding — tried
-//! on the shared pairs it moved KITTI D1 by +0.16 pp. F(2, 3)'s transforms are
+//! on the shared pairs (emulated) it moved KITTI D1 by +0.17 pp. F(2, 3)'s transforms are
 //! sums and differences of two values (`Bᵀ`, `Aᵀ` hold 0 and ±1; `G` ½), so
 //! the error stays near a direct bf16 convolution's. Four products for two
 //! outputs of a row of taps, where the direct kernel does six, and `vdpbf16ps`
@@ -23,7 +23,8 @@
 //! non-negative map: it rounds up or down so that the errors cancel on the
 //! calibration's input means ([`ConvWeights::pack_winograd_bf16`]), the drift
 //! that the AMX tier's bf16 weights cancel the same way. With nearest rounding
-//! everywhere Tsukuba's D1 moved −0.35 pp; balanced, +0.11.
+//! everywhere Tsukuba's D1 moved −0.35 pp (emulated); balanced, the tier moves
+//! it by less than ±0.3 pp (docs/PERFORMANCE.md).
 //!
 //! Order of the sums (the reference follows it, so the two agree bit for bit):
 //! per component, chunks of 32 input channels, then rows of taps, then channel
