@@ -24,7 +24,7 @@ use fdscs::{Engine, EngineOptions, KernelSet, LAYERS, Model, Precision};
 use fdscs_kernels::amx;
 use fdscs_kernels::cost::{CostSide, FEATURES, cost_scratch_len, cost_volume};
 use fdscs_kernels::table::Kernels;
-use fdscs_kernels::{AlignedBuf, Concat, ConvWeights, Epilogue, clamped, conv3x3, shuffle, winograd_bf16};
+use fdscs_kernels::{AlignedBuf, Concat, ConvWeights, Epilogue, clamped, conv3x3, shuffle, winograd_bf16, winograd2d};
 use std::hint::black_box;
 use std::path::PathBuf;
 
@@ -139,6 +139,28 @@ fn layers(c: &mut Criterion) {
         let mut out = vec![0.0f32; h * wd * spec.cout];
         group.bench_function(spec.name, |b| {
             b.iter(|| in_bands(conv3x3::conv3x3, &input, spec.cin, h, wd, w, &mut out));
+            black_box(&out);
+        });
+    }
+    group.finish();
+}
+
+/// The int8 tiers' 3×3 layers (fp32 Winograd F(4×4, 3×3)) in the same
+/// 4-row bands as `layer/…`: one row of tiles a call.
+fn wino2d_layers(c: &mut Criterion) {
+    let model = model();
+    let mut group = c.benchmark_group("wino2d_layer");
+    group.sample_size(10);
+    for spec in LAYERS.iter().filter(|l| l.kernel == 3) {
+        let mut w = model.layer(spec.name).unwrap().clone();
+        w.pack_winograd_2d();
+        w.drop_reference_layout();
+        let (h, wd) = layer_size(spec.name);
+        group.throughput(Throughput::Elements((9 * spec.cin * spec.cout * h * wd) as u64));
+        let input = activations(h * wd * spec.cin);
+        let mut out = vec![0.0f32; h * wd * spec.cout];
+        group.bench_function(spec.name, |b| {
+            b.iter(|| in_bands(winograd2d::conv3x3_winograd_2d, &input, spec.cin, h, wd, &w, &mut out));
             black_box(&out);
         });
     }
@@ -466,5 +488,5 @@ fn gpu_frame(c: &mut Criterion) {
 #[cfg(not(feature = "wgpu"))]
 fn gpu_frame(_: &mut Criterion) {}
 
-criterion_group!(benches, layers, bf16_layers, fast_layers, int8_layers, cost, frame, gpu_frame);
+criterion_group!(benches, layers, wino2d_layers, bf16_layers, fast_layers, int8_layers, cost, frame, gpu_frame);
 criterion_main!(benches);

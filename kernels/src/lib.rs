@@ -36,6 +36,7 @@ pub mod upsample;
 mod vector;
 mod weights;
 pub mod winograd;
+pub mod winograd2d;
 pub mod winograd_bf16;
 
 pub use aligned::AlignedBuf;

@@ -81,6 +81,9 @@ pub struct ConvWeights {
     /// The bf16 F(2, 3) form (`winograd_bf16.rs`); empty until
     /// `ConvWeights::pack_winograd_bf16`.
     pub(crate) winograd_bf16: Vec<u16>,
+    /// The F(4×4, 3×3) form (`winograd2d.rs`); `None` until
+    /// `ConvWeights::pack_winograd_2d`.
+    pub(crate) winograd_2d: Option<Box<ConvWeights>>,
 }
 
 impl ConvWeights {
@@ -109,6 +112,7 @@ impl ConvWeights {
             tiles: crate::AlignedBuf::new(),
             winograd: None,
             winograd_bf16: Vec::new(),
+            winograd_2d: None,
         };
         weights.pack_panels();
         weights

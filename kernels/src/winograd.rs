@@ -39,7 +39,7 @@ const QUAD: usize = 4;
 const CHUNK: usize = 32;
 
 /// `G` of F(4, 3): component `c` of the transformed taps is `Σ_tx G[c][tx] · g[tx]`.
-const G: [[f64; 3]; COMPONENTS] = [
+pub(crate) const G: [[f64; 3]; COMPONENTS] = [
     [0.25, 0.0, 0.0],
     [-1.0 / 6.0, -1.0 / 6.0, -1.0 / 6.0],
     [-1.0 / 6.0, 1.0 / 6.0, -1.0 / 6.0],
@@ -226,14 +226,7 @@ impl Job<'_> {
             }
             for j in 0..NB {
                 let bias = crate::vector::load(&self.w.packed_bias2, (b0 + j) * LANES);
-                let (m0, m1, m2, m3, m4, m5) = (m[0][q][j], m[1][q][j], m[2][q][j], m[3][q][j], m[4][q][j], m[5][q][j]);
-                let (sum12, diff12, sum34, diff34) = (m1 + m2, m1 - m2, m3 + m4, m3 - m4);
-                let outputs = [
-                    m0 + sum12 + sum34,
-                    diff34.mul_add(V::splat(2.0), diff12),
-                    sum34.mul_add(V::splat(4.0), sum12),
-                    diff34.mul_add(V::splat(8.0), diff12) + m5,
-                ];
+                let outputs = output_transform(std::array::from_fn(|c| m[c][q][j]));
                 let co = (b0 + j) * LANES;
                 let lanes = (cout - co).min(LANES);
                 for (i, &v) in outputs.iter().enumerate().take(width - x0) {
@@ -311,22 +304,45 @@ fn transform_inputs(src: &Concat, width: usize, y: usize, q0: usize, quads: usiz
     }
 }
 
+/// What the transforms compute on: a vector of 16 lanes in the kernels, one
+/// `f32` in the scalar references — the same operations, so the same bits.
+pub(crate) trait Lane: Copy + std::ops::Add<Output = Self> + std::ops::Sub<Output = Self> {
+    /// `self · k + c`, fused.
+    fn fma(self, k: f32, c: Self) -> Self;
+}
+
+impl Lane for V {
+    #[inline(always)]
+    fn fma(self, k: f32, c: V) -> V {
+        self.mul_add(V::splat(k), c)
+    }
+}
+
+impl Lane for f32 {
+    #[inline(always)]
+    fn fma(self, k: f32, c: f32) -> f32 {
+        self.mul_add(k, c)
+    }
+}
+
 /// `Bᵀ d` of F(4, 3):
 /// `[4d0 − 5d2 + d4, −4d1 − 4d2 + d3 + d4, 4d1 − 4d2 − d3 + d4,
 ///   −2d1 − d2 + 2d3 + d4, 2d1 − d2 − 2d3 + d4, 4d1 − 5d3 + d5]`.
 #[inline(always)]
-fn input_transform(d: [V; COMPONENTS]) -> [V; COMPONENTS] {
+pub(crate) fn input_transform<T: Lane>(d: [T; COMPONENTS]) -> [T; COMPONENTS] {
     let [d0, d1, d2, d3, d4, d5] = d;
-    let a = d2.mul_add(V::splat(-4.0), d4); // d4 − 4d2
-    let b = d1.mul_add(V::splat(-4.0), d3); // d3 − 4d1
+    let a = d2.fma(-4.0, d4); // d4 − 4d2
+    let b = d1.fma(-4.0, d3); // d3 − 4d1
     let e = d4 - d2;
     let f = d3 - d1;
-    [
-        d0.mul_add(V::splat(4.0), d2.mul_add(V::splat(-5.0), d4)),
-        a + b,
-        a - b,
-        f.mul_add(V::splat(2.0), e),
-        f.mul_add(V::splat(-2.0), e),
-        d1.mul_add(V::splat(4.0), d3.mul_add(V::splat(-5.0), d5)),
-    ]
+    [d0.fma(4.0, d2.fma(-5.0, d4)), a + b, a - b, f.fma(2.0, e), f.fma(-2.0, e), d1.fma(4.0, d3.fma(-5.0, d5))]
+}
+
+/// `Aᵀ m` of F(4, 3): `[m0 + m1 + m2 + m3 + m4, m1 − m2 + 2(m3 − m4),
+/// m1 + m2 + 4(m3 + m4), m1 − m2 + 8(m3 − m4) + m5]`.
+#[inline(always)]
+pub(crate) fn output_transform<T: Lane>(m: [T; COMPONENTS]) -> [T; QUAD] {
+    let [m0, m1, m2, m3, m4, m5] = m;
+    let (sum12, diff12, sum34, diff34) = (m1 + m2, m1 - m2, m3 + m4, m3 - m4);
+    [m0 + sum12 + sum34, diff34.fma(2.0, diff12), sum34.fma(4.0, sum12), diff34.fma(8.0, diff12) + m5]
 }

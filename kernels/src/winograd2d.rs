@@ -1,0 +1,339 @@
+//! 3×3 convolution by two-dimensional Winograd F(4×4, 3×3): the int8 tiers'
+//! 3×3 layers with half the multiply-adds of the exact path's row-wise
+//! F(4, 3) ([`crate::winograd`]) and a quarter of the direct kernel's.
+//!
+//! Contract: [`crate::conv3x3::conv3x3_reference`]'s signature, zero padding,
+//! bias and epilogue, in another order of operations; its scalar reference,
+//! [`conv3x3_winograd_2d_reference`], gives the same bits (the SIMD kernel is
+//! that loop with 16 output channels a vector).
+//!
+//! The maths (Lavin & Gray 2016): a tile of 4×4 outputs at rows `y0 … y0+3`
+//! and columns `x0 … x0+3` reads the 6×6 inputs `d` from `(y0 − 1, x0 − 1)`;
+//! with the F(4, 3) matrices `Bᵀ`, `G`, `Aᵀ` of [`crate::winograd`],
+//! `out = Aᵀ [ Σ_ci (Bᵀ d B) ⊙ (G g Gᵀ) ] A` — a GEMM over input channels for
+//! each of the 36 components: 36 multiply-adds for 16 outputs, where the
+//! row-wise kernel does 72 and the direct kernel 144.
+//!
+//! Tiles and bits: an output's value depends on which 4×4 tile holds it (the
+//! rows of a tile are summed together), so tiles start at multiples of 4 of
+//! the map's rows and columns: a caller hands row ranges that start at a
+//! multiple of [`ROW_ALIGN`] of the map (the first output row, `row0`, is
+//! taken as such) and end at one or at the map's last row — the table's
+//! `Tuning::row_align`, which the engine's bands and windows follow — so that
+//! each output is the same bits whichever thread and band computes it.
+//! Inputs outside the map are zeros, as everywhere.
+//!
+//! Per channel, the order is fixed: the input transform rows first, then
+//! columns; the GEMM over channels in increasing order from zero, one fused
+//! multiply-add a term; the output transform rows first, then columns; then
+//! bias and epilogue. Nothing depends on the vector width, so an AVX2 build
+//! and an AVX-512 build give the same bits.
+
+use crate::conv1x1::with_bias;
+use crate::conv3x3::check;
+use crate::microkernel::{TileInput, accumulate, tile_pixels};
+use crate::vector::{V, load_partial, store};
+use crate::weights::PANEL_BLOCKS;
+use crate::winograd::{G, input_transform, output_transform};
+use crate::{Concat, ConvWeights, Epilogue, LANES};
+
+/// Transformed values per axis of a tile, and per tile.
+const N: usize = 6;
+const COMPONENTS: usize = N * N;
+/// Outputs per axis of a tile.
+const QUAD: usize = 4;
+/// Input channels transformed at once (the GEMM's inner run).
+const CHUNK: usize = 32;
+/// The most tiles a register tile spans (AVX-512, one 16-channel block).
+const MAX_TILES: usize = 16;
+/// Floats of the transformed chunk a tile column holds: `[component][tile][CHUNK]`.
+const PLANE_FLOATS: usize = COMPONENTS * MAX_TILES * CHUNK;
+
+/// The rows a call's output range starts at (a multiple of, in map rows).
+pub const ROW_ALIGN: usize = QUAD;
+
+/// The transformed weights `U = G g Gᵀ` of a 3×3 layer, `[component][cin][cout]`
+/// (component `cy·6 + cx`), each summed in f64 and rounded once; subnormals
+/// flushed, as [`ConvWeights::new`] flushes the weights it is given.
+fn transformed(w: &ConvWeights) -> Vec<f32> {
+    assert!(!w.hwio.is_empty(), "the F(4×4, 3×3) weights are made from the HWIO weights");
+    let (cin, cout) = (w.cin, w.cout);
+    let mut u = vec![0.0f32; COMPONENTS * cin * cout];
+    for (cy, gy) in G.iter().enumerate() {
+        for (cx, gx) in G.iter().enumerate() {
+            for ci in 0..cin {
+                for co in 0..cout {
+                    let mut s = 0.0f64;
+                    for (ty, &a) in gy.iter().enumerate() {
+                        for (tx, &b) in gx.iter().enumerate() {
+                            s += a * b * f64::from(w.hwio[((ty * 3 + tx) * cin + ci) * cout + co]);
+                        }
+                    }
+                    let v = s as f32;
+                    u[((cy * N + cx) * cin + ci) * cout + co] = if v.is_subnormal() { 0.0 } else { v };
+                }
+            }
+        }
+    }
+    u
+}
+
+impl ConvWeights {
+    /// Packs the F(4×4, 3×3) form of a 3×3 layer (from `hwio`: call it before
+    /// [`ConvWeights::drop_reference_layout`]): a weight set of 36 taps, one
+    /// a component, in the usual panel layout. Nothing happens for other sizes.
+    pub fn pack_winograd_2d(&mut self) {
+        if (self.kh, self.kw) != (3, 3) {
+            return;
+        }
+        let mut form = ConvWeights::new(COMPONENTS, 1, self.cin, self.cout, &transformed(self), &vec![0.0; self.cout]);
+        form.drop_reference_layout();
+        self.winograd_2d = Some(Box::new(form));
+    }
+
+    /// Whether `pack_winograd_2d` gave this layer its F(4×4, 3×3) form.
+    pub fn has_winograd_2d(&self) -> bool {
+        self.winograd_2d.is_some()
+    }
+}
+
+/// The SIMD kernel (see the module docs): for each panel of output channels,
+/// each column of tiles a register tile spans and each row of tiles, 32
+/// input channels at a time, transforms the inputs into a plane, runs the 36
+/// GEMMs into sums kept across chunks, then the output transform.
+pub fn conv3x3_winograd_2d(
+    src: Concat,
+    height: usize,
+    width: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out_rows: &mut [f32],
+    row0: usize,
+) {
+    let rows = check(&src, height, width, w, out_rows, row0);
+    let wg = w.winograd_2d.as_deref().expect("conv3x3_winograd_2d runs on the F(4×4, 3×3) form");
+    let job = Job { src: &src, height, width, w, wg, row0, rows, epilogue };
+    let mut plane = [0.0f32; PLANE_FLOATS];
+    let blocks = w.blocks();
+    let mut b = 0;
+    while b < blocks {
+        let nb = (blocks - b).min(PANEL_BLOCKS);
+        match nb {
+            4 => job.run::<{ tile_pixels(4) }, 4>(b, out_rows, &mut plane),
+            3 => job.run::<{ tile_pixels(3) }, 3>(b, out_rows, &mut plane),
+            2 => job.run::<{ tile_pixels(2) }, 2>(b, out_rows, &mut plane),
+            _ => job.run::<{ tile_pixels(1) }, 1>(b, out_rows, &mut plane),
+        }
+        b += nb;
+    }
+}
+
+/// One call's map, weights and rows.
+struct Job<'a> {
+    src: &'a Concat<'a>,
+    height: usize,
+    width: usize,
+    w: &'a ConvWeights,
+    wg: &'a ConvWeights,
+    row0: usize,
+    rows: usize,
+    epilogue: Epilogue,
+}
+
+impl Job<'_> {
+    /// The tile columns of `P` tiles (the last one ragged) for the panel from block `b0`.
+    #[inline(always)]
+    fn run<const P: usize, const NB: usize>(&self, b0: usize, out_rows: &mut [f32], plane: &mut [f32; PLANE_FLOATS]) {
+        const { assert!(P <= MAX_TILES) };
+        let cin = self.w.cin;
+        let mut sums = [[[V::ZERO; NB]; P]; COMPONENTS];
+        for q0 in (0..self.width.div_ceil(QUAD)).step_by(P) {
+            for r0 in (0..self.rows).step_by(QUAD) {
+                for c0 in (0..cin).step_by(CHUNK) {
+                    let channels = CHUNK.min(cin - c0);
+                    self.transform_inputs::<P>(self.row0 + r0, q0, c0, channels, plane);
+                    for (c, sum) in sums.iter_mut().enumerate() {
+                        // A local tile, so that the accumulators stay in registers.
+                        let mut acc = if c0 == 0 { [[V::ZERO; NB]; P] } else { *sum };
+                        let run = TileInput { data: &plane[..], base: c * P * CHUNK, stride: CHUNK, channels };
+                        accumulate::<P, NB>(&mut acc, run, self.wg, b0, c, c0);
+                        *sum = acc;
+                    }
+                }
+                self.finish::<P, NB>(&sums, q0, r0, b0, out_rows);
+            }
+        }
+    }
+
+    /// `Bᵀ d B` of input channels `c0 .. c0 + channels` for the tiles
+    /// `q0 .. q0 + P` of the row of tiles whose first output row is map row
+    /// `y0`, into `plane[component][tile][channel − c0]`.
+    #[inline(always)]
+    fn transform_inputs<const P: usize>(&self, y0: usize, q0: usize, c0: usize, channels: usize, plane: &mut [f32]) {
+        let src = self.src;
+        let sources = [(src.first, 0, src.first_channels), (src.second, src.first_channels, src.second_channels)];
+        let (height, width) = (self.height, self.width);
+        // Tiles whose 6 input columns are all inside the map: q0 + q in 1 ..= (width − 5) / 4.
+        let inner =
+            (1usize.saturating_sub(q0)).min(P)..(width.saturating_sub(5) / QUAD + 1).saturating_sub(q0).min(P);
+        for (data, offset, count) in sources {
+            // This source's channels inside the chunk, in runs of at most 16.
+            let (lo, hi) = (offset.max(c0), (offset + count).min(c0 + channels));
+            let mut ch = lo;
+            while ch < hi {
+                let lanes = (hi - ch).min(LANES);
+                let column = ch - offset;
+                let rows_inside = y0 >= 1 && y0 + 5 <= height;
+                for q in 0..P {
+                    let at = q * CHUNK + ch - c0;
+                    if lanes == LANES && rows_inside && inner.contains(&q) {
+                        let first = ((y0 - 1) * width + (q0 + q) * QUAD - 1) * count + column;
+                        transform_inner::<P>(data, first, width * count, count, plane, at);
+                        continue;
+                    }
+                    let x0 = ((q0 + q) * QUAD) as isize - 1;
+                    let mut t = [[V::ZERO; N]; N];
+                    for (j, tj) in t.iter_mut().enumerate() {
+                        let sy = y0 as isize - 1 + j as isize;
+                        if sy < 0 || sy >= height as isize {
+                            continue;
+                        }
+                        let row = &data[sy as usize * width * count..(sy as usize + 1) * width * count];
+                        *tj = input_transform(std::array::from_fn(|i| {
+                            let x = x0 + i as isize;
+                            if x >= 0 && x < width as isize {
+                                load_partial(row, x as usize * count + column, lanes)
+                            } else {
+                                V::ZERO
+                            }
+                        }));
+                    }
+                    for cx in 0..N {
+                        let v = input_transform(std::array::from_fn(|j| t[j][cx]));
+                        for (cy, &vc) in v.iter().enumerate() {
+                            store(plane, (cy * N + cx) * P * CHUNK + at, vc, lanes);
+                        }
+                    }
+                }
+                ch += lanes;
+            }
+        }
+    }
+
+    /// `Aᵀ M A`, bias and epilogue; stores the outputs inside the map and the call's rows.
+    #[inline(always)]
+    fn finish<const P: usize, const NB: usize>(
+        &self,
+        m: &[[[V; NB]; P]; COMPONENTS],
+        q0: usize,
+        r0: usize,
+        b0: usize,
+        out_rows: &mut [f32],
+    ) {
+        let (width, cout) = (self.width, self.w.cout);
+        let row_len = width * cout;
+        for q in 0..P {
+            let x0 = (q0 + q) * QUAD;
+            if x0 >= width {
+                break;
+            }
+            for j in 0..NB {
+                let bias = crate::vector::load(&self.w.packed_bias2, (b0 + j) * LANES);
+                let by_row: [[V; QUAD]; N] =
+                    std::array::from_fn(|cy| output_transform(std::array::from_fn(|cx| m[cy * N + cx][q][j])));
+                let co = (b0 + j) * LANES;
+                let lanes = (cout - co).min(LANES);
+                for ix in 0..QUAD.min(width - x0) {
+                    let column = output_transform(std::array::from_fn(|cy| by_row[cy][ix]));
+                    for (iy, &v) in column.iter().enumerate().take(self.rows - r0) {
+                        store(out_rows, (r0 + iy) * row_len + (x0 + ix) * cout + co, with_bias(self.epilogue, v, bias), lanes);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `Bᵀ d B` of one tile whose 6×6 inputs are all inside the map, 16
+/// channels: pixel `(j, i)` of the tile at `data[first + j·row + i·pixel ..]`,
+/// component `c` stored at `plane[c·P·CHUNK + at ..]` — the common case, its
+/// bounds checked once instead of per load and store.
+#[inline(always)]
+fn transform_inner<const P: usize>(data: &[f32], first: usize, row: usize, pixel: usize, plane: &mut [f32], at: usize) {
+    assert!(first + 5 * row + 5 * pixel + LANES <= data.len(), "tile inputs inside the map");
+    assert!((COMPONENTS - 1) * P * CHUNK + at + LANES <= plane.len(), "tile inside the plane");
+    let (input, output) = (data.as_ptr(), plane.as_mut_ptr());
+    // SAFETY: every load reads 16 floats from `first + j·row + i·pixel`
+    // (j, i ≤ 5) and every store writes 16 floats at `c·P·CHUNK + at`
+    // (c ≤ 35): the two asserts bound the last of each.
+    unsafe {
+        let t: [[V; N]; N] = std::array::from_fn(|j| {
+            input_transform(std::array::from_fn(|i| {
+                V::from(*(input.add(first + j * row + i * pixel) as *const [f32; LANES]))
+            }))
+        });
+        for cx in 0..N {
+            let v = input_transform(std::array::from_fn(|j| t[j][cx]));
+            for (cy, vc) in v.into_iter().enumerate() {
+                *(output.add((cy * N + cx) * P * CHUNK + at) as *mut [f32; LANES]) = vc.to_array();
+            }
+        }
+    }
+}
+
+/// Scalar oracle of [`conv3x3_winograd_2d`], bit for bit: the same transforms
+/// and sums, one output channel at a time (weights from `hwio`).
+pub fn conv3x3_winograd_2d_reference(
+    src: Concat,
+    height: usize,
+    width: usize,
+    w: &ConvWeights,
+    epilogue: Epilogue,
+    out_rows: &mut [f32],
+    row0: usize,
+) {
+    let rows = check(&src, height, width, w, out_rows, row0);
+    let u = transformed(w);
+    let (cin, cout) = (w.cin, w.cout);
+    let input = |y: isize, x: isize, ci: usize| -> f32 {
+        if y < 0 || x < 0 || y >= height as isize || x >= width as isize {
+            return 0.0;
+        }
+        let p = y as usize * width + x as usize;
+        if ci < src.first_channels {
+            src.first[p * src.first_channels + ci]
+        } else {
+            src.second[p * src.second_channels + ci - src.first_channels]
+        }
+    };
+    let mut v = vec![0.0f32; COMPONENTS * cin];
+    for r0 in (0..rows).step_by(QUAD) {
+        let y0 = (row0 + r0) as isize;
+        for x0 in (0..width).step_by(QUAD) {
+            for ci in 0..cin {
+                let t: [[f32; N]; N] = std::array::from_fn(|j| {
+                    input_transform(std::array::from_fn(|i| input(y0 - 1 + j as isize, x0 as isize - 1 + i as isize, ci)))
+                });
+                for cx in 0..N {
+                    let col = input_transform(std::array::from_fn(|j| t[j][cx]));
+                    for cy in 0..N {
+                        v[(cy * N + cx) * cin + ci] = col[cy];
+                    }
+                }
+            }
+            for co in 0..cout {
+                let m: [f32; COMPONENTS] = std::array::from_fn(|c| {
+                    (0..cin).fold(0.0f32, |s, ci| v[c * cin + ci].mul_add(u[(c * cin + ci) * cout + co], s))
+                });
+                let by_row: [[f32; QUAD]; N] =
+                    std::array::from_fn(|cy| output_transform(std::array::from_fn(|cx| m[cy * N + cx])));
+                for ix in 0..QUAD.min(width - x0) {
+                    let column = output_transform(std::array::from_fn(|cy| by_row[cy][ix]));
+                    for (iy, &o) in column.iter().enumerate().take(rows - r0) {
+                        out_rows[((r0 + iy) * width + x0 + ix) * cout + co] = epilogue.apply(o + w.bias2[co]);
+                    }
+                }
+            }
+        }
+    }
+}
