@@ -211,27 +211,29 @@ pub(crate) struct BandScratch {
 }
 
 impl BandScratch {
-    /// Windows for bands of `band_rows` output rows of maps `width` wide
-    /// (`band_rows + 6` rows at most are ever needed, for the tail's upsampled
-    /// window; a staged merge input holds `band_rows + 4` rows, two zero rows
-    /// and a spare, of bf16 pairs).
-    pub fn new(band_rows: usize, width: usize) -> BandScratch {
+    /// Windows for bands of `band_rows` output rows of maps `width` wide, for
+    /// 3×3 kernels whose row ranges are whole tiles of `align` rows
+    /// (`Tuning::row_align`: each of a chain's layers widens its rows by
+    /// `align` each side, not 1): `band_rows + 4·align + 2` rows at most are
+    /// ever needed, for the tail's upsampled window; a staged merge input
+    /// holds `band_rows + 4` rows, two zero rows and a spare, of bf16 pairs.
+    pub fn new(band_rows: usize, align: usize, width: usize) -> BandScratch {
         BandScratch {
-            first: AlignedBuf::zeroed(BandScratch::first_len(band_rows, width)),
-            second: AlignedBuf::zeroed(BandScratch::second_len(band_rows, width)),
+            first: AlignedBuf::zeroed(BandScratch::first_len(band_rows, align, width)),
+            second: AlignedBuf::zeroed(BandScratch::second_len(band_rows, align, width)),
             third: AlignedBuf::zeroed(band_rows * width * 32),
             up_pair: AlignedBuf::zeroed(2 * width * 32),
         }
     }
 
     /// Floats of the `first` window that [`BandScratch::new`] makes.
-    pub fn first_len(band_rows: usize, width: usize) -> usize {
-        ((band_rows + 6) * width * 35).max(merge_input_link(band_rows, width))
+    pub fn first_len(band_rows: usize, align: usize, width: usize) -> usize {
+        ((band_rows + 4 * align + 2) * width * 35).max(merge_input_link(band_rows, width))
     }
 
     /// Floats of the `second` window that [`BandScratch::new`] makes.
-    pub fn second_len(band_rows: usize, width: usize) -> usize {
-        (band_rows + 2) * width * 32
+    pub fn second_len(band_rows: usize, align: usize, width: usize) -> usize {
+        (band_rows + 2 * align) * width * 32
     }
 }
 

@@ -171,6 +171,7 @@ impl Pipeline<'_, '_> {
         // Bands of at least ~0.5 MMAC keep rayon's overhead small on tiny levels.
         let band_rows = (500_000 / (row_len * 9 * weights.cin).max(1))
             .max(self.kernels.tuning.min_band_rows)
+            .next_multiple_of(self.kernels.tuning.row_align)
             .clamp(1, height.max(1));
         self.timed(name, layer_macs(weights, height * width), || {
             out.par_chunks_mut(band_rows * row_len).enumerate().for_each(|(band, rows)| {
@@ -180,8 +181,8 @@ impl Pipeline<'_, '_> {
         self.probe(name, Probe::F32(out));
     }
 
-    /// Runs `task` on chunks of rows of `out` (rows of `row_len` floats), two
-    /// chunks a thread, each with its thread's [`BandScratch`]; while probing, one
+    /// Runs `task` on chunks of rows of `out` (rows of `row_len` floats),
+    /// `Tuning::chunks_per_thread` chunks a thread, each with its thread's [`BandScratch`]; while probing, one
     /// chunk of every row with a whole-map scratch (allocated here).
     fn chunked(
         &self,
@@ -212,11 +213,14 @@ impl Pipeline<'_, '_> {
             assert!(rows.is_multiple_of(2) && p.len() == rows / 2 * (row_len / 2), "a pooled map of whole row pairs");
         }
         if self.whole_probe() {
-            let mut whole = BandScratch::new(rows, map_width);
+            let mut whole = BandScratch::new(rows, 1, map_width);
             task(0, out, pooled, &mut whole);
             return;
         }
-        let mut chunk_rows = rows.div_ceil(2 * ws_scratch.len()).max(1);
+        // Chunks of whole tiles of the 3×3 kernel's rows.
+        let tuning = self.kernels.tuning;
+        let mut chunk_rows =
+            rows.div_ceil(tuning.chunks_per_thread * ws_scratch.len()).max(1).next_multiple_of(tuning.row_align);
         if pooled.is_some() {
             chunk_rows = chunk_rows.next_multiple_of(2);
         }
@@ -252,16 +256,17 @@ impl Pipeline<'_, '_> {
             // Walk down this chunk in small bands; cenc (±2 rows) and cenc1 (±1
             // row) live in links that carry their overlapping rows downwards.
             let c1 = c0 + chunk.len() / (w * 32);
-            let held = |halo: usize| (!probing).then_some(band_rows + 2 * halo);
+            let align = kernels.tuning.row_align;
+            let held = |halo: usize| (!probing).then_some(band_rows + 2 * halo * align);
             let mut cenc = Carried::new(kernels, &mut s.first, h, w, 32, held(2));
             let mut cenc1 = Carried::new(kernels, &mut s.second, h, w, 32, held(1));
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                cenc.fill(rows.grow(2, h), |todo, out| {
+                cenc.fill(rows.reach(2, h, align), |todo, out| {
                     let head = (lrl, 3);
                     conv_on_pair(kernels, layers[0], head, (signature, 32, signature_format), todo, h, w, out)
                 });
-                cenc1.fill(rows.grow(1, h), |todo, out| cenc.feed(kernels, layers[1], todo, w, out.into()));
+                cenc1.fill(rows.reach(1, h, align), |todo, out| cenc.feed(kernels, layers[1], todo, w, out.into()));
                 let out = &mut chunk[(rows.start - c0) * w * 32..(rows.end - c0) * w * 32];
                 cenc1.feed(kernels, layers[2], rows, w, context_format.rows_out(out, w * 32));
             }
@@ -307,11 +312,13 @@ impl Pipeline<'_, '_> {
             // Padded input (±2 rows) in a window and u1u1_5 (±1 row) in a link, carried down the chunk.
             let c1 = c0 + chunk.len() / row_len;
             let mut padded = PaddedInput::new(&mut s.first, pw, context_format, kernels);
-            let mut first = Carried::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2));
+            let align = kernels.tuning.row_align;
+            let mut first =
+                Carried::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2 * align));
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                padded.hold(rows.grow(2, ph), kernels, lrl, context, h, w);
-                first.fill(rows.grow(1, ph), |todo, out| padded.first_layer(kernels, u1u1, todo, ph, pw, out));
+                padded.hold(rows.reach(2, ph, align), kernels, lrl, context, h, w);
+                first.fill(rows.reach(1, ph, align), |todo, out| padded.first_layer(kernels, u1u1, todo, ph, pw, out));
                 let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
                 // skip₅ is pooled band by band while its rows are in cache (in bf16 the
                 // max of rounded values is the rounding of the max: level 4 rounds its input).
@@ -420,10 +427,11 @@ impl Pipeline<'_, '_> {
         let start = Instant::now();
         self.chunked_pooled(scratch, out, row_len, width, pooled, |c0, chunk, mut pooled, s| {
             let c1 = c0 + chunk.len() / row_len;
-            let mut link = Carried::new(kernels, &mut s.second, height, width, first.cout, Some(band_rows + 2));
+            let align = kernels.tuning.row_align;
+            let mut link = Carried::new(kernels, &mut s.second, height, width, first.cout, Some(band_rows + 2 * align));
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                link.fill(rows.grow(1, height), |todo, out| {
+                link.fill(rows.reach(1, height, align), |todo, out| {
                     let src_rows = todo.grow(1, height);
                     let src = src.pixels(src_rows.start * width..src_rows.end * width);
                     conv_into(kernels, first, src, src_rows, width, out.into(), todo);
@@ -481,12 +489,12 @@ impl Pipeline<'_, '_> {
             probing: self.whole_probe(),
             skip_format: self.formats.skip5,
         };
-        // The half-res disparity of the refined rows inside the crop; `out_rows`
-        // starts at padded row `first`.
-        let output_layer = |rows: Rows, refined: &[f32], out_rows: &mut [f32], first: usize| {
-            for y in rows.start.max(pad_top)..rows.end.min(pad_top + h) {
+        // The half-res disparity of the refined rows inside `keep` (rows of the
+        // crop); `out_rows` starts at padded row `keep.start`.
+        let output_layer = |rows: Rows, refined: &[f32], out_rows: &mut [f32], keep: Rows| {
+            for y in rows.start.max(keep.start)..rows.end.min(keep.end) {
                 let at = ((y - rows.start) * pw + pad_left) * 32;
-                let dst = &mut out_rows[(y - first) * w..][..w];
+                let dst = &mut out_rows[(y - keep.start) * w..][..w];
                 k1(&refined[at..at + w * 32], w, out_layer, Epilogue::ReluAfterOffset(128.0), dst);
             }
         };
@@ -495,9 +503,9 @@ impl Pipeline<'_, '_> {
         let half = &mut ws.half_disp;
         if self.whole_probe() {
             // One band over the whole padded map, so that every tensor is whole.
-            let mut s = BandScratch::new(ph, pw);
+            let mut s = BandScratch::new(ph, 1, pw);
             up.stream(Rows { start: 0, end: ph }, self.band_rows(ph), &mut s, None, |rows, refined| {
-                output_layer(rows, refined, half, pad_top)
+                output_layer(rows, refined, half, Rows { start: pad_top, end: pad_top + h })
             });
             self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
             let m = ph * pw * 32;
@@ -507,7 +515,9 @@ impl Pipeline<'_, '_> {
         } else {
             self.chunked(&ws.band_scratch, half, w, pw, |c0, chunk, s| {
                 let span = Rows { start: pad_top + c0, end: pad_top + c0 + chunk.len() / w };
-                up.stream(span, band_rows, s, None, |rows, refined| output_layer(rows, refined, chunk, span.start));
+                // Bands of whole 3×3 tiles (the crop's rows are offset by the padding).
+                let tiles = span.aligned(ph, self.kernels.tuning.row_align);
+                up.stream(tiles, band_rows, s, None, |rows, refined| output_layer(rows, refined, chunk, span));
             });
             self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });
         }

@@ -24,6 +24,18 @@ impl Rows {
     pub fn grow(&self, k: usize, height: usize) -> Rows {
         Rows { start: self.start.saturating_sub(k), end: (self.end + k).min(height) }
     }
+
+    /// The rows a chain of `k` 3×3 layers needs to produce these when each
+    /// layer computes whole tiles of `align` rows (`Tuning::row_align`): `k`
+    /// times, grown by one and widened to tile bounds. `grow(k)` when `align` is 1.
+    pub fn reach(&self, k: usize, height: usize, align: usize) -> Rows {
+        (0..k).fold(*self, |r, _| r.grow(1, height).aligned(height, align))
+    }
+
+    /// These rows widened to tile bounds of `align` rows (clipped to the map).
+    pub fn aligned(&self, height: usize, align: usize) -> Rows {
+        Rows { start: self.start / align * align, end: self.end.next_multiple_of(align).min(height) }
+    }
 }
 
 /// The rows `rows` of one layer's output, kept at the front of `buf` while a
@@ -212,17 +224,18 @@ impl UpPath<'_> {
         let coarse_row = self.coarse_width * up_layer.cin;
         let (kernels, kup) = (self.kernels, self.kernels.learned_upsampling);
         let mut upsampled = CarriedBuf::new(&mut s.first, width * n);
-        let held = (!self.probing).then_some(band_rows + 2);
+        let align = kernels.tuning.row_align;
+        let held = (!self.probing).then_some(band_rows + 2 * align);
         let mut merged = Carried::new(kernels, &mut s.second, height, width, merge.cout, held);
         for y0 in (span.start..span.end).step_by(band_rows) {
             let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
-            let r2 = rows.grow(2, height);
+            let r2 = rows.reach(2, height, align);
             let todo = upsampled.slide(Rows { start: r2.start / 2 * 2, end: r2.end.div_ceil(2) * 2 });
             if todo.len() > 0 {
                 let coarse = &self.coarse[todo.start / 2 * coarse_row..todo.end / 2 * coarse_row];
                 kup(coarse, self.coarse_width, up_layer, Epilogue::Relu, upsampled.append(todo));
             }
-            merged.fill(rows.grow(1, height), |todo, out| {
+            merged.fill(rows.reach(1, height, align), |todo, out| {
                 let src_rows = todo.grow(1, height);
                 let skip = &self.skip[src_rows.start * width * n..src_rows.end * width * n];
                 let src = Concat::pair(skip, n, upsampled.rows(src_rows), n);
@@ -596,6 +609,22 @@ mod tests {
                 assert_eq!(held, &expect[..], "height {height} band {band} halo {halo} at {y0}");
             }
             assert!(computed.iter().all(|&c| c == 1), "each row computed once: {computed:?}");
+        }
+    }
+
+    #[test]
+    fn reach_is_grow_row_by_row_and_whole_tiles_with_tiles() {
+        for (height, start, end) in [(1, 0, 1), (9, 0, 4), (30, 8, 12), (30, 24, 30), (61, 28, 32), (7, 4, 7)] {
+            let rows = Rows { start, end };
+            for k in 0..4 {
+                assert_eq!(rows.reach(k, height, 1), rows.grow(k, height));
+                let r = rows.reach(k, height, 4);
+                assert!(r.start <= rows.grow(k, height).start && r.end >= rows.grow(k, height).end, "{r:?} covers");
+                assert!(r.start.is_multiple_of(4) && (r.end.is_multiple_of(4) || r.end == height), "{r:?} whole tiles");
+                // Each layer's source rows (its tiles grown by one) are held by the one before.
+                let next = rows.reach(k + 1, height, 4);
+                assert!(next.start <= r.grow(1, height).start && next.end >= r.grow(1, height).end);
+            }
         }
     }
 

@@ -46,7 +46,7 @@ impl Workspace {
             formats: MapFormats::of(kernels, w),
             signature_scratch: (0..threads.max(1)).map(|_| Mutex::new(scratch())).collect(),
             band_scratch: (0..threads.max(1))
-                .map(|_| Mutex::new(BandScratch::new(tuning.band_rows, padded_len(w))))
+                .map(|_| Mutex::new(BandScratch::new(tuning.band_rows, tuning.row_align, padded_len(w))))
                 .collect(),
         }
     }
@@ -75,9 +75,9 @@ pub(crate) struct MapFormats {
 impl MapFormats {
     /// The formats for a half-resolution map `w` wide with `kernels`.
     pub fn of(kernels: &Kernels, w: usize) -> MapFormats {
-        let (band, pw) = (kernels.tuning.band_rows, padded_len(w));
-        let first_window = BandScratch::first_len(band, pw);
-        let second_window = BandScratch::second_len(band, pw);
+        let (band, align, pw) = (kernels.tuning.band_rows, kernels.tuning.row_align, padded_len(w));
+        let first_window = BandScratch::first_len(band, align, pw);
+        let second_window = BandScratch::second_len(band, align, pw);
         let bf16 = |yes: bool| if yes { MapFormat::Bf16InSlots } else { MapFormat::F32 };
         let stores_bf16 = kernels.signature.int8.is_some();
         MapFormats {

@@ -170,6 +170,42 @@ fn fast_path_is_bitwise_independent_of_threads_and_probing() {
     }
 }
 
+/// The int8 tiers' 3×3 layers compute 4×4 tiles of outputs (Winograd
+/// F(4×4, 3×3)), so their bands and chunks start on tile rows: the output
+/// must not change with the thread count (other chunk bounds), nor with
+/// probing (whole maps), at sizes whose maps are not whole tiles.
+#[test]
+fn int8_tiers_are_bitwise_independent_of_threads_and_probing() {
+    let Some(model) = model() else { return };
+    let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+    for tier in int8_tiers() {
+        for case in ["synth_37x261", "synth_61x285", "min_32x32"] {
+            let Some(dir) = golden_case(case) else { continue };
+            let (l, r) = pair(&dir);
+            let with = |threads: usize| {
+                let options = EngineOptions {
+                    precision: Precision::Fast,
+                    isa: Some(tier),
+                    threads: Some(threads),
+                    ..Default::default()
+                };
+                let e = Engine::with_options(model.clone(), options).unwrap();
+                assert_eq!(e.tier(), tier.name());
+                e
+            };
+            let runs: Vec<Vec<u32>> = [1, 2, 3].map(|t| bits(&with(t).infer(&l.view(), &r.view()).unwrap())).into();
+            assert!(
+                runs[0] == runs[1] && runs[1] == runs[2],
+                "{}/{case}: thread count changed the output",
+                tier.name()
+            );
+            let mut probed = vec![0.0; l.width * l.height];
+            with(2).infer_probed(&l.view(), &r.view(), &mut probed, &mut |_, _| {}).unwrap();
+            assert_eq!(bits(&probed), runs[0], "{}/{case}: probing changed the output", tier.name());
+        }
+    }
+}
+
 /// The engine on tiles is closer to the engine on the emulating references
 /// than to fp32: they differ only in the tile unit's internal summation order,
 /// while fp32 differs by the bf16 and int8 roundings. Compared on the probed

@@ -81,9 +81,12 @@ fn transformed(w: &ConvWeights) -> Vec<f32> {
 impl ConvWeights {
     /// Packs the F(4×4, 3×3) form of a 3×3 layer (from `hwio`: call it before
     /// [`ConvWeights::drop_reference_layout`]): a weight set of 36 taps, one
-    /// a component, in the usual panel layout. Nothing happens for other sizes.
+    /// a component, in the usual panel layout. Layers the exact path runs on
+    /// the direct kernel ([`crate::winograd::fits`]: U-Net levels 1–2, 1 % of
+    /// the multiply-adds but 55 % of the 3×3 weights, which this form would
+    /// quadruple) get none and keep running it; so do other kernel sizes.
     pub fn pack_winograd_2d(&mut self) {
-        if (self.kh, self.kw) != (3, 3) {
+        if (self.kh, self.kw) != (3, 3) || !crate::winograd::fits(self) {
             return;
         }
         let mut form = ConvWeights::new(COMPONENTS, 1, self.cin, self.cout, &transformed(self), &vec![0.0; self.cout]);
@@ -110,8 +113,10 @@ pub fn conv3x3_winograd_2d(
     out_rows: &mut [f32],
     row0: usize,
 ) {
+    let Some(wg) = w.winograd_2d.as_deref() else {
+        return crate::conv3x3::conv3x3(src, height, width, w, epilogue, out_rows, row0);
+    };
     let rows = check(&src, height, width, w, out_rows, row0);
-    let wg = w.winograd_2d.as_deref().expect("conv3x3_winograd_2d runs on the F(4×4, 3×3) form");
     let job = Job { src: &src, height, width, w, wg, row0, rows, epilogue };
     let mut plane = [0.0f32; PLANE_FLOATS];
     let blocks = w.blocks();
@@ -169,13 +174,13 @@ impl Job<'_> {
     /// `q0 .. q0 + P` of the row of tiles whose first output row is map row
     /// `y0`, into `plane[component][tile][channel − c0]`.
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // the indices address components across arrays
     fn transform_inputs<const P: usize>(&self, y0: usize, q0: usize, c0: usize, channels: usize, plane: &mut [f32]) {
         let src = self.src;
         let sources = [(src.first, 0, src.first_channels), (src.second, src.first_channels, src.second_channels)];
         let (height, width) = (self.height, self.width);
         // Tiles whose 6 input columns are all inside the map: q0 + q in 1 ..= (width − 5) / 4.
-        let inner =
-            (1usize.saturating_sub(q0)).min(P)..(width.saturating_sub(5) / QUAD + 1).saturating_sub(q0).min(P);
+        let inner = (1usize.saturating_sub(q0)).min(P)..(width.saturating_sub(5) / QUAD + 1).saturating_sub(q0).min(P);
         for (data, offset, count) in sources {
             // This source's channels inside the chunk, in runs of at most 16.
             let (lo, hi) = (offset.max(c0), (offset + count).min(c0 + channels));
@@ -222,6 +227,7 @@ impl Job<'_> {
 
     /// `Aᵀ M A`, bias and epilogue; stores the outputs inside the map and the call's rows.
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // the indices address components across arrays
     fn finish<const P: usize, const NB: usize>(
         &self,
         m: &[[[V; NB]; P]; COMPONENTS],
@@ -246,7 +252,12 @@ impl Job<'_> {
                 for ix in 0..QUAD.min(width - x0) {
                     let column = output_transform(std::array::from_fn(|cy| by_row[cy][ix]));
                     for (iy, &v) in column.iter().enumerate().take(self.rows - r0) {
-                        store(out_rows, (r0 + iy) * row_len + (x0 + ix) * cout + co, with_bias(self.epilogue, v, bias), lanes);
+                        store(
+                            out_rows,
+                            (r0 + iy) * row_len + (x0 + ix) * cout + co,
+                            with_bias(self.epilogue, v, bias),
+                            lanes,
+                        );
                     }
                 }
             }
@@ -259,6 +270,7 @@ impl Job<'_> {
 /// component `c` stored at `plane[c·P·CHUNK + at ..]` — the common case, its
 /// bounds checked once instead of per load and store.
 #[inline(always)]
+#[allow(clippy::needless_range_loop)] // the indices address components across arrays
 fn transform_inner<const P: usize>(data: &[f32], first: usize, row: usize, pixel: usize, plane: &mut [f32], at: usize) {
     assert!(first + 5 * row + 5 * pixel + LANES <= data.len(), "tile inputs inside the map");
     assert!((COMPONENTS - 1) * P * CHUNK + at + LANES <= plane.len(), "tile inside the plane");
@@ -282,7 +294,10 @@ fn transform_inner<const P: usize>(data: &[f32], first: usize, row: usize, pixel
 }
 
 /// Scalar oracle of [`conv3x3_winograd_2d`], bit for bit: the same transforms
-/// and sums, one output channel at a time (weights from `hwio`).
+/// and sums, one output channel at a time (weights from `hwio`); a layer
+/// without the form goes to the direct kernel's reference, as the kernel
+/// goes to the direct kernel.
+#[allow(clippy::needless_range_loop)] // the indices address components across arrays
 pub fn conv3x3_winograd_2d_reference(
     src: Concat,
     height: usize,
@@ -292,6 +307,9 @@ pub fn conv3x3_winograd_2d_reference(
     out_rows: &mut [f32],
     row0: usize,
 ) {
+    if !crate::winograd::fits(w) {
+        return crate::conv3x3::conv3x3_reference(src, height, width, w, epilogue, out_rows, row0);
+    }
     let rows = check(&src, height, width, w, out_rows, row0);
     let u = transformed(w);
     let (cin, cout) = (w.cin, w.cout);
@@ -312,7 +330,9 @@ pub fn conv3x3_winograd_2d_reference(
         for x0 in (0..width).step_by(QUAD) {
             for ci in 0..cin {
                 let t: [[f32; N]; N] = std::array::from_fn(|j| {
-                    input_transform(std::array::from_fn(|i| input(y0 - 1 + j as isize, x0 as isize - 1 + i as isize, ci)))
+                    input_transform(std::array::from_fn(|i| {
+                        input(y0 - 1 + j as isize, x0 as isize - 1 + i as isize, ci)
+                    }))
                 });
                 for cx in 0..N {
                     let col = input_transform(std::array::from_fn(|j| t[j][cx]));

@@ -3,7 +3,8 @@
 //! and on the row bands the engine hands out (starting at multiples of 4).
 
 use fdscs_kernels::Concat;
-use fdscs_kernels::conv3x3::conv3x3_reference;
+use fdscs_kernels::conv3x3::{conv3x3, conv3x3_reference};
+use fdscs_kernels::winograd::fits;
 use fdscs_kernels::winograd2d::{ROW_ALIGN, conv3x3_winograd_2d, conv3x3_winograd_2d_reference};
 use proptest::prelude::*;
 
@@ -30,7 +31,8 @@ proptest! {
         let mut r = rng(seed);
         let mut w = weights(&mut r, 3, ca + cb, cout, exact);
         w.pack_winograd_2d();
-        prop_assert!(w.has_winograd_2d());
+        // Layers too wide for the exact path's Winograd form keep the direct kernel.
+        prop_assert_eq!(w.has_winograd_2d(), fits(&w));
         let draw = |r: &mut Rng, n| if exact { quarters(r, n) } else { floats(r, n) };
         let (first, second) = (draw(&mut r, height * width * ca), draw(&mut r, height * width * cb));
         let src = Concat::pair(&first, ca, &second, cb);
@@ -41,8 +43,13 @@ proptest! {
         let rows = end - row0;
         let (mut a, mut b) = (vec![f32::NAN; rows * row_len], vec![f32::NAN; rows * row_len]);
         conv3x3_winograd_2d(src, height, width, &w, epilogue(epi), &mut a, row0);
-        conv3x3_winograd_2d_reference(src, height, width, &w, epilogue(epi), &mut b, row0);
-        prop_assert!(same_bits(&a, &b), "the kernel repeats its reference bit for bit");
+        if fits(&w) {
+            conv3x3_winograd_2d_reference(src, height, width, &w, epilogue(epi), &mut b, row0);
+            prop_assert!(same_bits(&a, &b), "the kernel repeats its reference bit for bit");
+        } else {
+            conv3x3(src, height, width, &w, epilogue(epi), &mut b, row0);
+            prop_assert!(same_bits(&a, &b), "the direct kernel, bit for bit");
+        }
         // Against the direct sum: the transforms (×5, ×8, 1/6 …) on both axes
         // round about four times as much as the direct kernel.
         let mut direct = vec![f32::NAN; rows * row_len];

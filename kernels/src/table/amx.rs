@@ -11,7 +11,8 @@ use crate::{AlignedBuf, ConvWeights, LayerRole, pad, pool};
 
 /// Signature tiles of whole 32-pixel tile jobs; bands of at least 4 rows,
 /// since the kernels stage a halo row each side of every call.
-const TUNING: Tuning = Tuning { signature_tile: 128, min_band_rows: 4, band_rows: 4 };
+const TUNING: Tuning =
+    Tuning { signature_tile: 128, min_band_rows: 4, band_rows: 4, row_align: 1, chunks_per_thread: 2 };
 
 /// The tile kernels read only B tiles, but for `out` (the fp32 kernel's
 /// panels) and enc0 (quantised apart: `quantise_enc0`).

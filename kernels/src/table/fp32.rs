@@ -9,7 +9,8 @@ use crate::{census, clamped, confidence, conv1x1, conv3x3, cost, pad, pool, prep
 /// A signature tile of 24 pixels: a multiple of enc0…enc3's register-tile
 /// widths (6, 8, 12), small enough that a 64-channel chunk of the tile, its
 /// sums and its weights share L1.
-const TUNING: Tuning = Tuning { signature_tile: 24, min_band_rows: 1, band_rows: 4 };
+const TUNING: Tuning =
+    Tuning { signature_tile: 24, min_band_rows: 1, band_rows: 4, row_align: 1, chunks_per_thread: 2 };
 
 fn census_reference(yuv: &[f32], h: usize, w: usize, codes: &mut [u32], _scratch: &mut [f32]) {
     census::census_reference(yuv, h, w, codes)

@@ -1,8 +1,9 @@
 //! The int8 tier without AMX (docs/fast-path.md): raw u8 costs into enc0 on
 //! 16-bit pairs (`crate::int8`, the AMX tier's integers), enc1…enc3 on the
-//! same pair loop with each pixel quantised on its own step, then the exact
-//! path's fp32 kernels for every other layer. One entry per ISA; they differ
-//! only in the pair instruction and compute the same bits.
+//! same pair loop with each pixel quantised on its own step, the 3×3 layers
+//! on fp32 Winograd F(4×4, 3×3) (`crate::winograd2d`: rows in tiles of 4),
+//! then the exact path's fp32 kernels for every other layer. One entry per
+//! ISA; they differ only in the pair instruction and compute the same bits.
 //!
 //! `avx512-bf16` is `avx512-vnni` with enc0 split by cost kind (`crate::int8_split`:
 //! int8 colour weights on `vpdpbusd`) and the 3×3 layers on bf16 Winograd
@@ -10,18 +11,37 @@
 //! calibration's input means: a tier of its own, with its own bits.
 
 use super::isa::Isa;
-use super::{KernelSet, Kernels};
+use super::{KernelSet, Kernels, Tuning};
 use crate::amx::int8::{self as quant, Enc0Int8};
 use crate::int8::{self as pairs, Enc0Isa, Pairs1x1};
 use crate::int8_split::{enc0_split, enc0_split_reference};
 use crate::signature::{Enc0PairsKernel, Enc0SplitKernel, PairsKernel, RawCostKernel, SignatureKernels};
 use crate::signature::{signature_tile_int8_pairs, signature_tile_int8_split};
 use crate::winograd_bf16::{conv3x3_winograd_bf16, conv3x3_winograd_bf16_reference};
+use crate::winograd2d::{ROW_ALIGN, conv3x3_winograd_2d, conv3x3_winograd_2d_reference};
 use crate::{ConvWeights, LayerRole};
 
-/// The exact path's layouts, but enc0…enc3's fp32 panels: their int8 forms
-/// (`quantise_enc0`, `quantise_enc1_3`) replace them.
+/// The exact path's layouts, but enc0…enc3's fp32 panels (their int8 forms,
+/// `quantise_enc0` and `quantise_enc1_3`, replace them) and the 3×3 layers'
+/// panels (their F(4×4, 3×3) form replaces them).
 fn prepare_simd(w: &mut ConvWeights, role: LayerRole) {
+    if (w.kh, w.kw) == (3, 3) {
+        w.pack_winograd_2d();
+        if w.has_winograd_2d() {
+            w.packed = Vec::new();
+        }
+        w.drop_reference_layout();
+        return;
+    }
+    super::fp32::prepare_simd(w, role);
+    if matches!(role, LayerRole::CostInput | LayerRole::SignatureTail) {
+        w.packed = Vec::new();
+    }
+}
+
+/// The bf16 tier's layouts for the layers without a bf16 form: the exact
+/// path's (its bf16 kernel hands them to the exact path's 3×3 kernel).
+fn prepare_simd_exact_3x3(w: &mut ConvWeights, role: LayerRole) {
     super::fp32::prepare_simd(w, role);
     if matches!(role, LayerRole::CostInput | LayerRole::SignatureTail) {
         w.packed = Vec::new();
@@ -35,7 +55,7 @@ fn prepare_simd_bf16(w: &mut ConvWeights, role: LayerRole) {
         w.packed = Vec::new();
         w.drop_reference_layout();
     } else {
-        prepare_simd(w, role);
+        prepare_simd_exact_3x3(w, role);
     }
 }
 
@@ -66,6 +86,8 @@ pub fn kernels(set: KernelSet, tier: Isa) -> Kernels {
         prepare_weights: prepare,
         calibrate: Some(pack_bf16_balanced),
         reserve_scratch: crate::winograd_bf16::reserve_scratch,
+        // Its 3×3 kernels go row by row.
+        tuning: super::fp32::kernels(set).tuning,
         ..entry
     }
 }
@@ -73,19 +95,24 @@ pub fn kernels(set: KernelSet, tier: Isa) -> Kernels {
 fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
     let exact = super::fp32::kernels(set);
     let enc0_isa = tier.enc0().expect("an int8 tier without AMX");
-    let (tier, raw, enc0, layer): (_, RawCostKernel, Enc0PairsKernel, PairsKernel) = match set {
-        KernelSet::Simd => {
-            let (enc0, layer): (Enc0PairsKernel, PairsKernel) = match enc0_isa {
-                Enc0Isa::Avx2 => (pairs::enc0_pairs_avx2, pairs::pairs_1x1_avx2),
-                Enc0Isa::AvxVnni => (pairs::enc0_pairs_avx_vnni, pairs::pairs_1x1_avx_vnni),
-                Enc0Isa::Avx512Vnni => (pairs::enc0_pairs_avx512_vnni, pairs::pairs_1x1_avx512_vnni),
-            };
-            (tier.name(), quant::raw_costs, enc0, layer)
-        }
-        KernelSet::Reference => {
-            ("int8-reference", quant::raw_costs_reference, pairs::enc0_pairs_reference, pairs::pairs_1x1_reference)
-        }
-    };
+    let (tier, raw, enc0, layer, conv3x3): (_, RawCostKernel, Enc0PairsKernel, PairsKernel, super::Conv3x3Kernel) =
+        match set {
+            KernelSet::Simd => {
+                let (enc0, layer): (Enc0PairsKernel, PairsKernel) = match enc0_isa {
+                    Enc0Isa::Avx2 => (pairs::enc0_pairs_avx2, pairs::pairs_1x1_avx2),
+                    Enc0Isa::AvxVnni => (pairs::enc0_pairs_avx_vnni, pairs::pairs_1x1_avx_vnni),
+                    Enc0Isa::Avx512Vnni => (pairs::enc0_pairs_avx512_vnni, pairs::pairs_1x1_avx512_vnni),
+                };
+                (tier.name(), quant::raw_costs, enc0, layer, conv3x3_winograd_2d)
+            }
+            KernelSet::Reference => (
+                "int8-reference",
+                quant::raw_costs_reference,
+                pairs::enc0_pairs_reference,
+                pairs::pairs_1x1_reference,
+                conv3x3_winograd_2d_reference,
+            ),
+        };
     Kernels {
         tier,
         signature: SignatureKernels {
@@ -97,6 +124,8 @@ fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
         prepare_weights: if set == KernelSet::Simd { prepare_simd } else { exact.prepare_weights },
         quantise_enc0: Some(Enc0Int8::new_pairs),
         quantise_enc1_3: Some(Pairs1x1::new),
+        conv3x3,
+        tuning: Tuning { row_align: ROW_ALIGN, chunks_per_thread: 1, ..exact.tuning },
         ..exact
     }
 }

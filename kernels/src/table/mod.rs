@@ -131,6 +131,15 @@ pub struct Tuning {
     /// Band height of the chains that carry rows between bands: small, so
     /// that a band's windows, staging and output stay in L2.
     pub band_rows: usize,
+    /// The 3×3 kernel's rows come in tiles of this many (1: row by row): the
+    /// row ranges it is handed start at a multiple of it and end at one or at
+    /// the map's last row, so that each output is computed the same way
+    /// whichever band and thread computes it (`winograd2d::ROW_ALIGN`).
+    pub row_align: usize,
+    /// Chunks of rows a thread's streamed chains take: two balance the load,
+    /// but each chunk recomputes its chains' halo rows — `row_align` of them
+    /// a layer each side — so kernels with tiles of rows take one.
+    pub chunks_per_thread: usize,
 }
 
 /// Half-res disparity (`h`, `w`) to output rows `row0 ..` of the `height × width` map.
