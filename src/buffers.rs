@@ -214,8 +214,9 @@ impl BandScratch {
     /// Windows for bands of `band_rows` output rows of maps `width` wide, for
     /// 3×3 kernels whose row ranges are whole tiles of `align` rows
     /// (`Tuning::row_align`: each of a chain's layers widens its rows by
-    /// `align` each side, not 1): `band_rows + 4·align + 2` rows at most are
-    /// ever needed, for the tail's upsampled window; a staged merge input
+    /// `align` each side, not 1): `band_rows + 4·align` rows at most are
+    /// ever needed (2 more row by row, for the tail's upsampled window, which
+    /// holds whole coarse rows); a staged merge input
     /// holds `band_rows + 4` rows, two zero rows and a spare, of bf16 pairs.
     pub fn new(band_rows: usize, align: usize, width: usize) -> BandScratch {
         BandScratch {
@@ -228,7 +229,9 @@ impl BandScratch {
 
     /// Floats of the `first` window that [`BandScratch::new`] makes.
     pub fn first_len(band_rows: usize, align: usize, width: usize) -> usize {
-        ((band_rows + 4 * align + 2) * width * 35).max(merge_input_link(band_rows, width))
+        // Row by row, the tail's upsampled window (whole coarse rows) takes one row more each side.
+        let rounding = if align % 2 == 1 { 2 } else { 0 };
+        ((band_rows + 4 * align + rounding) * width * 35).max(merge_input_link(band_rows, width))
     }
 
     /// Floats of the `second` window that [`BandScratch::new`] makes.
