@@ -5,8 +5,8 @@
 //!
 //! Each precision or tier is one module that fills its entries — [`fp32`]
 //! (the exact contract, SIMD and scalar reference), [`int8`] (int8 enc0…enc3 on
-//! AVX2, AVX-VNNI or AVX512-VNNI, fp32 elsewhere; with AVX512-BF16 the 3×3
-//! layers in bf16 Winograd) and [`amx`] (the AMX tier,
+//! AVX2, AVX-VNNI or AVX512-VNNI, the 3×3 layers in fp32 Winograd F(4×4, 3×3),
+//! fp32 elsewhere; with AVX512-BF16 the 3×3 layers in bf16 Winograd) and [`amx`] (the AMX tier,
 //! and its scalar emulation) — and [`isa`] picks the tier the CPU runs; so a
 //! new precision or ISA is one more module, its entry in [`Kernels::of_tier`],
 //! and its kernels' proptests.
@@ -42,8 +42,8 @@ pub enum Precision {
     /// The fastest low-precision tier this CPU has ([`isa::Isa`]): on AMX int8
     /// enc0, bf16 inputs and weights with fp32 sums for every other convolution
     /// but `out` (fp32); on AVX512-VNNI, AVX-VNNI or AVX2 the same int8 enc0,
-    /// enc1…enc3 on 16-bit pairs with each pixel quantised on its own step, and
-    /// fp32 elsewhere; with AVX512-BF16 too, that signature and the 3×3 layers
+    /// enc1…enc3 on 16-bit pairs with each pixel quantised on its own step, the
+    /// 3×3 layers in fp32 Winograd F(4×4, 3×3) and fp32 elsewhere; with AVX512-BF16 too, that signature and the 3×3 layers
     /// in bf16 Winograd F(2, 3). Without one the engine runs `Exact` and says
     /// so in its notice. Accuracy: docs/PERFORMANCE.md.
     Fast,
