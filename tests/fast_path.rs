@@ -1,7 +1,8 @@
 //! `Precision::Fast`, the fastest low-precision tier this CPU has (AMX: enc0
 //! on AMX-INT8, the other convolutions on AMX-BF16; AVX512-VNNI, AVX-VNNI,
 //! AVX2: the same int8 enc0 on 16-bit pairs, then enc1…enc3 on the pair
-//! kernel with each pixel quantised on its own step, fp32 elsewhere;
+//! kernel with each pixel quantised on its own step, the 3×3 layers in fp32
+//! Winograd F(4×4, 3×3), fp32 elsewhere;
 //! AVX512-BF16: that signature and bf16 Winograd 3×3 layers): accuracy against
 //! the fp32 path and the ground truth, determinism, `FDSCS_ISA` and the
 //! fallbacks, that the int8 tiers agree bit for bit, and that the AMX tiles
