@@ -145,53 +145,46 @@ fn layers(c: &mut Criterion) {
     group.finish();
 }
 
-/// The int8 tiers' 3×3 layers (fp32 Winograd F(4×4, 3×3)) in the same
-/// 4-row bands as `layer/…`: one row of tiles a call.
-fn wino2d_layers(c: &mut Criterion) {
+/// Every 3×3 layer on `kernel`, its weights packed by `pack`, in the same
+/// 4-row bands as `layer/…`, as the group `name`.
+fn form_layers(c: &mut Criterion, name: &str, pack: fn(&mut ConvWeights), kernel: Conv3x3) {
     let model = model();
-    let mut group = c.benchmark_group("wino2d_layer");
+    let mut group = c.benchmark_group(name);
     group.sample_size(10);
     for spec in LAYERS.iter().filter(|l| l.kernel == 3) {
         let mut w = model.layer(spec.name).unwrap().clone();
-        w.pack_winograd_2d();
-        w.drop_reference_layout();
+        pack(&mut w);
         let (h, wd) = layer_size(spec.name);
         group.throughput(Throughput::Elements((9 * spec.cin * spec.cout * h * wd) as u64));
         let input = activations(h * wd * spec.cin);
         let mut out = vec![0.0f32; h * wd * spec.cout];
         group.bench_function(spec.name, |b| {
-            b.iter(|| in_bands(winograd2d::conv3x3_winograd_2d, &input, spec.cin, h, wd, &w, &mut out));
+            b.iter(|| in_bands(kernel, &input, spec.cin, h, wd, &w, &mut out));
             black_box(&out);
         });
     }
     group.finish();
 }
 
-/// The `avx512-bf16` tier's 3×3 layers (bf16 Winograd F(2, 3)) in the same
-/// 4-row bands as `layer/…` (weights rounded to nearest: the tier balances
-/// `U₁` on calibration means, which does not change the time). Skipped,
-/// saying so, without AVX512-BF16.
+/// The int8 tiers' 3×3 layers (fp32 Winograd F(4×4, 3×3); levels 1–2 direct),
+/// one row of tiles a call.
+fn wino2d_layers(c: &mut Criterion) {
+    let pack = |w: &mut ConvWeights| {
+        w.pack_winograd_2d();
+        w.drop_reference_layout();
+    };
+    form_layers(c, "wino2d_layer", pack, winograd2d::conv3x3_winograd_2d);
+}
+
+/// The `avx512-bf16` tier's 3×3 layers (bf16 Winograd F(2, 3)); weights
+/// rounded to nearest: the tier balances `U₁` on calibration means, which
+/// does not change the time. Skipped, saying so, without AVX512-BF16.
 fn bf16_layers(c: &mut Criterion) {
     if !winograd_bf16::available() {
         eprintln!("SKIPPED bf16_layer/*: no AVX512-BF16 on this CPU");
         return;
     }
-    let model = model();
-    let mut group = c.benchmark_group("bf16_layer");
-    group.sample_size(10);
-    for spec in LAYERS.iter().filter(|l| l.kernel == 3) {
-        let mut w = model.layer(spec.name).unwrap().clone();
-        w.pack_winograd_bf16(None);
-        let (h, wd) = layer_size(spec.name);
-        group.throughput(Throughput::Elements((9 * spec.cin * spec.cout * h * wd) as u64));
-        let input = activations(h * wd * spec.cin);
-        let mut out = vec![0.0f32; h * wd * spec.cout];
-        group.bench_function(spec.name, |b| {
-            b.iter(|| in_bands(winograd_bf16::conv3x3_winograd_bf16, &input, spec.cin, h, wd, &w, &mut out));
-            black_box(&out);
-        });
-    }
-    group.finish();
+    form_layers(c, "bf16_layer", |w| w.pack_winograd_bf16(None), winograd_bf16::conv3x3_winograd_bf16);
 }
 
 /// The fast path's kernels, layer by layer as `layers` (one thread, whole map):

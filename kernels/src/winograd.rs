@@ -155,16 +155,17 @@ fn by_winograd(
     }
 }
 
-/// One call's map, weights and rows.
-struct Job<'a> {
-    src: &'a Concat<'a>,
-    height: usize,
-    width: usize,
-    w: &'a ConvWeights,
-    wg: &'a ConvWeights,
-    row0: usize,
-    rows: usize,
-    epilogue: Epilogue,
+/// One call's map, weights (`wg`: the Winograd form) and rows; the 2-D
+/// kernel (`winograd2d.rs`) runs on it too.
+pub(crate) struct Job<'a> {
+    pub src: &'a Concat<'a>,
+    pub height: usize,
+    pub width: usize,
+    pub w: &'a ConvWeights,
+    pub wg: &'a ConvWeights,
+    pub row0: usize,
+    pub rows: usize,
+    pub epilogue: Epilogue,
 }
 
 impl Job<'_> {

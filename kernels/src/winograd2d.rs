@@ -34,7 +34,7 @@ use crate::conv3x3::check;
 use crate::microkernel::{TileInput, accumulate, tile_pixels};
 use crate::vector::{V, load_partial, store};
 use crate::weights::PANEL_BLOCKS;
-use crate::winograd::{G, input_transform, output_transform};
+use crate::winograd::{G, Job, input_transform, output_transform};
 use crate::{Concat, ConvWeights, Epilogue, LANES};
 
 /// Transformed values per axis of a tile, and per tile.
@@ -124,31 +124,25 @@ pub fn conv3x3_winograd_2d(
     while b < blocks {
         let nb = (blocks - b).min(PANEL_BLOCKS);
         match nb {
-            4 => job.run::<{ tile_pixels(4) }, 4>(b, out_rows, &mut plane),
-            3 => job.run::<{ tile_pixels(3) }, 3>(b, out_rows, &mut plane),
-            2 => job.run::<{ tile_pixels(2) }, 2>(b, out_rows, &mut plane),
-            _ => job.run::<{ tile_pixels(1) }, 1>(b, out_rows, &mut plane),
+            4 => job.run_2d::<{ tile_pixels(4) }, 4>(b, out_rows, &mut plane),
+            3 => job.run_2d::<{ tile_pixels(3) }, 3>(b, out_rows, &mut plane),
+            2 => job.run_2d::<{ tile_pixels(2) }, 2>(b, out_rows, &mut plane),
+            _ => job.run_2d::<{ tile_pixels(1) }, 1>(b, out_rows, &mut plane),
         }
         b += nb;
     }
 }
 
-/// One call's map, weights and rows.
-struct Job<'a> {
-    src: &'a Concat<'a>,
-    height: usize,
-    width: usize,
-    w: &'a ConvWeights,
-    wg: &'a ConvWeights,
-    row0: usize,
-    rows: usize,
-    epilogue: Epilogue,
-}
-
+/// The 2-D kernel's steps, on the row-wise kernel's call record.
 impl Job<'_> {
     /// The tile columns of `P` tiles (the last one ragged) for the panel from block `b0`.
     #[inline(always)]
-    fn run<const P: usize, const NB: usize>(&self, b0: usize, out_rows: &mut [f32], plane: &mut [f32; PLANE_FLOATS]) {
+    fn run_2d<const P: usize, const NB: usize>(
+        &self,
+        b0: usize,
+        out_rows: &mut [f32],
+        plane: &mut [f32; PLANE_FLOATS],
+    ) {
         const { assert!(P <= MAX_TILES) };
         let cin = self.w.cin;
         let mut sums = [[[V::ZERO; NB]; P]; COMPONENTS];
@@ -156,7 +150,7 @@ impl Job<'_> {
             for r0 in (0..self.rows).step_by(QUAD) {
                 for c0 in (0..cin).step_by(CHUNK) {
                     let channels = CHUNK.min(cin - c0);
-                    self.transform_inputs::<P>(self.row0 + r0, q0, c0, channels, plane);
+                    self.transform_tiles::<P>(self.row0 + r0, q0, c0, channels, plane);
                     for (c, sum) in sums.iter_mut().enumerate() {
                         // A local tile, so that the accumulators stay in registers.
                         let mut acc = if c0 == 0 { [[V::ZERO; NB]; P] } else { *sum };
@@ -165,7 +159,7 @@ impl Job<'_> {
                         *sum = acc;
                     }
                 }
-                self.finish::<P, NB>(&sums, q0, r0, b0, out_rows);
+                self.finish_tiles::<P, NB>(&sums, q0, r0, b0, out_rows);
             }
         }
     }
@@ -175,7 +169,7 @@ impl Job<'_> {
     /// `y0`, into `plane[component][tile][channel − c0]`.
     #[inline(always)]
     #[allow(clippy::needless_range_loop)] // the indices address components across arrays
-    fn transform_inputs<const P: usize>(&self, y0: usize, q0: usize, c0: usize, channels: usize, plane: &mut [f32]) {
+    fn transform_tiles<const P: usize>(&self, y0: usize, q0: usize, c0: usize, channels: usize, plane: &mut [f32]) {
         let src = self.src;
         let sources = [(src.first, 0, src.first_channels), (src.second, src.first_channels, src.second_channels)];
         let (height, width) = (self.height, self.width);
@@ -228,7 +222,7 @@ impl Job<'_> {
     /// `Aᵀ M A`, bias and epilogue; stores the outputs inside the map and the call's rows.
     #[inline(always)]
     #[allow(clippy::needless_range_loop)] // the indices address components across arrays
-    fn finish<const P: usize, const NB: usize>(
+    fn finish_tiles<const P: usize, const NB: usize>(
         &self,
         m: &[[[V; NB]; P]; COMPONENTS],
         q0: usize,
