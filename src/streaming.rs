@@ -272,6 +272,8 @@ impl UpPath<'_> {
         let coarse_row = self.coarse_width * up_layer.cin;
         let (kernels, kup) = (self.kernels, self.kernels.learned_upsampling);
         let chains = kernels.chains.expect("the staged up path runs with chains");
+        // The staged links' sizes assume a row-by-row 3×3 kernel (the chain tiers').
+        debug_assert_eq!(kernels.tuning.row_align, 1, "staged chains with tiles of rows");
         let BandScratch { first, second, third, up_pair } = s;
         let up_pair = &mut up_pair[..2 * width * n];
         let mut upsampled_coarse_row = None;
