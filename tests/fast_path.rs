@@ -152,23 +152,7 @@ fn fast_path_is_bitwise_independent_of_threads_and_probing() {
     if simd_tier().is_none() {
         return;
     }
-    // min_32x32: maps so narrow that the up paths' staged links fall back to fp32 rows.
-    for case in ["synth_37x261", "synth_61x285", "min_32x32"] {
-        let Some(dir) = golden_case(case) else { continue };
-        let (l, r) = pair(&dir);
-        let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
-        let runs: Vec<Vec<u32>> = [1, 2, 3]
-            .map(|threads| {
-                let mut e = engine(&model, Precision::Fast, KernelSet::Simd, threads);
-                bits(&e.infer(&l.view(), &r.view()).unwrap())
-            })
-            .into();
-        assert!(runs[0] == runs[1] && runs[1] == runs[2], "{case}: thread count changed the fast output");
-        let mut e = engine(&model, Precision::Fast, KernelSet::Simd, 2);
-        let mut probed = vec![0.0; l.width * l.height];
-        e.infer_probed(&l.view(), &r.view(), &mut probed, &mut |_, _| {}).unwrap();
-        assert_eq!(bits(&probed), runs[0], "{case}: probing changed the fast output");
-    }
+    assert_independent_of_threads_and_probing(&model, None);
 }
 
 /// The int8 tiers' 3×3 layers compute 4×4 tiles of outputs (Winograd
@@ -178,32 +162,34 @@ fn fast_path_is_bitwise_independent_of_threads_and_probing() {
 #[test]
 fn int8_tiers_are_bitwise_independent_of_threads_and_probing() {
     let Some(model) = model() else { return };
-    let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
     for tier in int8_tiers() {
-        for case in ["synth_37x261", "synth_61x285", "min_32x32"] {
-            let Some(dir) = golden_case(case) else { continue };
-            let (l, r) = pair(&dir);
-            let with = |threads: usize| {
-                let options = EngineOptions {
-                    precision: Precision::Fast,
-                    isa: Some(tier),
-                    threads: Some(threads),
-                    ..Default::default()
-                };
-                let e = Engine::with_options(model.clone(), options).unwrap();
-                assert_eq!(e.tier(), tier.name());
-                e
-            };
-            let runs: Vec<Vec<u32>> = [1, 2, 3].map(|t| bits(&with(t).infer(&l.view(), &r.view()).unwrap())).into();
-            assert!(
-                runs[0] == runs[1] && runs[1] == runs[2],
-                "{}/{case}: thread count changed the output",
-                tier.name()
-            );
-            let mut probed = vec![0.0; l.width * l.height];
-            with(2).infer_probed(&l.view(), &r.view(), &mut probed, &mut |_, _| {}).unwrap();
-            assert_eq!(bits(&probed), runs[0], "{}/{case}: probing changed the output", tier.name());
+        assert_independent_of_threads_and_probing(&model, Some(tier));
+    }
+}
+
+/// `Precision::Fast` on `isa` (`None`: the best tier here) gives the same
+/// bits with 1, 2 and 3 threads and probed (whole maps). min_32x32: maps so
+/// narrow that the up paths' staged links fall back to fp32 rows.
+fn assert_independent_of_threads_and_probing(model: &Model, isa: Option<Isa>) {
+    let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+    let with = |threads: usize| {
+        let options = EngineOptions { precision: Precision::Fast, isa, threads: Some(threads), ..Default::default() };
+        let e = Engine::with_options(model.clone(), options).unwrap();
+        assert_eq!(e.precision(), Precision::Fast, "{:?}", e.notice());
+        if let Some(tier) = isa {
+            assert_eq!(e.tier(), tier.name());
         }
+        e
+    };
+    for case in ["synth_37x261", "synth_61x285", "min_32x32"] {
+        let Some(dir) = golden_case(case) else { continue };
+        let (l, r) = pair(&dir);
+        let tier = with(1).tier();
+        let runs: Vec<Vec<u32>> = [1, 2, 3].map(|t| bits(&with(t).infer(&l.view(), &r.view()).unwrap())).into();
+        assert!(runs[0] == runs[1] && runs[1] == runs[2], "{tier}/{case}: thread count changed the fast output");
+        let mut probed = vec![0.0; l.width * l.height];
+        with(2).infer_probed(&l.view(), &r.view(), &mut probed, &mut |_, _| {}).unwrap();
+        assert_eq!(bits(&probed), runs[0], "{tier}/{case}: probing changed the fast output");
     }
 }
 

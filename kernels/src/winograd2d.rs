@@ -308,15 +308,8 @@ pub fn conv3x3_winograd_2d_reference(
     let u = transformed(w);
     let (cin, cout) = (w.cin, w.cout);
     let input = |y: isize, x: isize, ci: usize| -> f32 {
-        if y < 0 || x < 0 || y >= height as isize || x >= width as isize {
-            return 0.0;
-        }
-        let p = y as usize * width + x as usize;
-        if ci < src.first_channels {
-            src.first[p * src.first_channels + ci]
-        } else {
-            src.second[p * src.second_channels + ci - src.first_channels]
-        }
+        let inside = y >= 0 && x >= 0 && y < height as isize && x < width as isize;
+        if inside { src.at(y as usize * width + x as usize, ci) } else { 0.0 }
     };
     let mut v = vec![0.0f32; COMPONENTS * cin];
     for r0 in (0..rows).step_by(QUAD) {

@@ -33,14 +33,12 @@ fn prepare_simd(w: &mut ConvWeights, role: LayerRole) {
         w.drop_reference_layout();
         return;
     }
-    super::fp32::prepare_simd(w, role);
-    if matches!(role, LayerRole::CostInput | LayerRole::SignatureTail) {
-        w.packed = Vec::new();
-    }
+    prepare_simd_exact_3x3(w, role);
 }
 
-/// The bf16 tier's layouts for the layers without a bf16 form: the exact
-/// path's (its bf16 kernel hands them to the exact path's 3×3 kernel).
+/// The exact path's layouts but enc0…enc3's fp32 panels: every layer but the
+/// int8 tiers' 3×3 ones, and the bf16 tier's layers without a bf16 form (its
+/// kernel hands those to the exact path's 3×3 kernel).
 fn prepare_simd_exact_3x3(w: &mut ConvWeights, role: LayerRole) {
     super::fp32::prepare_simd(w, role);
     if matches!(role, LayerRole::CostInput | LayerRole::SignatureTail) {
@@ -48,7 +46,7 @@ fn prepare_simd_exact_3x3(w: &mut ConvWeights, role: LayerRole) {
     }
 }
 
-/// [`prepare_simd`], but a layer with the bf16 form (packed before, by
+/// The bf16 tier's layouts: a layer with the bf16 form (packed before, by
 /// `calibrate`) keeps only that: no fp32 panels, no F(4, 3) form.
 fn prepare_simd_bf16(w: &mut ConvWeights, role: LayerRole) {
     if w.has_winograd_bf16() {
