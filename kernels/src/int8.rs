@@ -29,6 +29,9 @@ use crate::ConvWeights;
 use crate::amx::int8::pack_pairs;
 pub use crate::amx::int8::{Enc0Int8, PAIR_BLOCK as BLOCK, PAIRS, WEIGHT_LEVELS};
 use crate::cost::FEATURES;
+use crate::vector::load;
+use crate::{LANES, vector::V};
+use wide::u32x16;
 
 /// Largest quantised activation: `192 · 511 · 16383 < 2³¹`, so a layer of up
 /// to [`MAX_CIN`] inputs sums exactly in i32 in any order.
@@ -113,26 +116,81 @@ impl Pairs1x1 {
 
 /// Each of `pixels` pixels of `channels` non-negative values (ReLU outputs)
 /// as `round(x / s_p)` in 0…511 with `s_p = max_p / 511`, and `s_p` into
-/// `steps` (0 for an all-zero pixel). Rounding is to nearest, ties to even.
-/// One loop for every tier: an integer max, then a multiply, a clamp and the
-/// 2²³ rounding trick, whose result is read from the mantissa bits — all
-/// plain lane-wise operations the compiler vectorises (a float-to-int cast
-/// here did not), with the same bits on every ISA.
+/// `steps`. Rounding is to nearest, ties to even. A pixel whose max is 0 or
+/// not finite gets step 0 and all-zero values (its layer output is then the
+/// bias alone). One loop for every tier, on 16-lane vectors: an integer max,
+/// then a multiply, a clamp and the 2²³ rounding trick, whose result is read
+/// from the mantissa bits — lane-wise operations with the same bits on every
+/// ISA, bit for bit [`quantise_pixels_reference`]. (The compiler's own
+/// vectorisation of the scalar loop left 48- and 96-channel pixels in scalar
+/// and 8-lane tails.)
 pub fn quantise_pixels(x: &[f32], pixels: usize, channels: usize, out: &mut [u16], steps: &mut [f32]) {
-    assert!(x.len() >= pixels * channels && out.len() >= pixels * channels, "pixels × channels values");
-    assert!(steps.len() >= pixels, "one step a pixel");
-    // 0 ≤ y ≤ 511: y + 2²³ rounds y to the nearest integer (ties to even) and
-    // holds it in the low mantissa bits.
-    const ROUND: f32 = 8_388_608.0;
+    check_quantise(x, pixels, channels, out, steps);
+    let whole = channels / LANES * LANES;
+    let (abs, levels, round) = (u32x16::splat(0x7fff_ffff), V::splat(ACT_LEVELS), V::splat(ROUND));
     for p in 0..pixels {
         let row = &x[p * channels..(p + 1) * channels];
+        let dst = &mut out[p * channels..(p + 1) * channels];
         // |x| as bits is monotone in |x|, so the max is exact and order-free.
-        let max = f32::from_bits(row.iter().map(|v| v.to_bits() & 0x7fff_ffff).max().unwrap_or(0));
-        let (step, inv) = if max > 0.0 && max.is_finite() { (max / ACT_LEVELS, ACT_LEVELS / max) } else { (0.0, 0.0) };
+        let mut m = u32x16::ZERO;
+        for c in (0..whole).step_by(LANES) {
+            m = m.max(bytemuck::cast::<V, u32x16>(load(row, c)) & abs);
+        }
+        let tail = row[whole..].iter().map(|v| v.to_bits() & 0x7fff_ffff);
+        let max = f32::from_bits(m.to_array().into_iter().chain(tail).max().unwrap_or(0));
+        let Some((step, inv)) = pixel_step(max) else {
+            steps[p] = 0.0;
+            dst.fill(0);
+            continue;
+        };
         steps[p] = step;
-        for (o, &v) in out[p * channels..(p + 1) * channels].iter_mut().zip(row) {
-            let y = (v * inv).clamp(0.0, ACT_LEVELS);
-            *o = ((y + ROUND).to_bits() & 0xffff) as u16;
+        let inv_v = V::splat(inv);
+        for c in (0..whole).step_by(LANES) {
+            // max then min: NaN-free here (finite inputs times a finite inverse).
+            let y = (load(row, c) * inv_v).fast_max(V::ZERO).fast_min(levels);
+            let bits = bytemuck::cast::<V, u32x16>(y + round).to_array();
+            for (o, b) in dst[c..c + LANES].iter_mut().zip(bits) {
+                *o = (b & 0xffff) as u16;
+            }
+        }
+        for (o, &v) in dst[whole..].iter_mut().zip(&row[whole..]) {
+            *o = quantise_value(v, inv);
+        }
+    }
+}
+
+/// `0 ≤ y ≤ 511`: `y + 2²³` rounds `y` to the nearest integer (ties to even)
+/// and holds it in the low mantissa bits.
+const ROUND: f32 = 8_388_608.0;
+
+/// `(s_p, 1 / s_p)` of a pixel whose largest value is `max`; `None` for 0 or
+/// a max that is not finite.
+fn pixel_step(max: f32) -> Option<(f32, f32)> {
+    (max > 0.0 && max.is_finite()).then(|| (max / ACT_LEVELS, ACT_LEVELS / max))
+}
+
+/// One value on its pixel's inverse step: `round(clamp(v · inv, 0, 511))`.
+fn quantise_value(v: f32, inv: f32) -> u16 {
+    let y = (v * inv).max(0.0).min(ACT_LEVELS);
+    ((y + ROUND).to_bits() & 0xffff) as u16
+}
+
+fn check_quantise(x: &[f32], pixels: usize, channels: usize, out: &[u16], steps: &[f32]) {
+    assert!(x.len() >= pixels * channels && out.len() >= pixels * channels, "pixels × channels values");
+    assert!(steps.len() >= pixels, "one step a pixel");
+}
+
+/// Scalar oracle of [`quantise_pixels`], one value at a time.
+pub fn quantise_pixels_reference(x: &[f32], pixels: usize, channels: usize, out: &mut [u16], steps: &mut [f32]) {
+    check_quantise(x, pixels, channels, out, steps);
+    for p in 0..pixels {
+        let row = &x[p * channels..(p + 1) * channels];
+        let dst = &mut out[p * channels..(p + 1) * channels];
+        let max = f32::from_bits(row.iter().map(|v| v.to_bits() & 0x7fff_ffff).max().unwrap_or(0));
+        let (step, inv) = pixel_step(max).unwrap_or((0.0, 0.0));
+        steps[p] = step;
+        for (o, &v) in dst.iter_mut().zip(row) {
+            *o = if step > 0.0 { quantise_value(v, inv) } else { 0 };
         }
     }
 }

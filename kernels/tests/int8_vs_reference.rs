@@ -167,7 +167,9 @@ mod enc1_3 {
     //! the fp32 reference within its quantisation error.
     use super::{ISAS, common, skips};
     use fdscs_kernels::conv1x1::conv1x1_reference;
-    use fdscs_kernels::int8::{ACT_LEVELS, MAX_CIN, Pairs1x1, pairs_1x1_reference, pairs_1x1_with, quantise_pixels};
+    use fdscs_kernels::int8::{
+        ACT_LEVELS, MAX_CIN, Pairs1x1, pairs_1x1_reference, pairs_1x1_with, quantise_pixels, quantise_pixels_reference,
+    };
     use fdscs_kernels::{ConvWeights, Epilogue};
     use proptest::prelude::*;
 
@@ -230,6 +232,31 @@ mod enc1_3 {
                 if max > 0.0 {
                     prop_assert!(row.iter().zip(&q[p * channels..]).any(|(&v, &k)| v == max && k == 511));
                 }
+            }
+        }
+
+        #[test]
+        fn quantise_pixels_is_bit_exact_against_its_reference(n in 1usize..20,
+            channels in prop::sample::select(vec![1usize, 3, 15, 16, 17, 32, 47, 48, 96, 192, 199]), seed: u64) {
+            // Hostile values too: negatives, -0, subnormals, huge, inf and NaN in some pixels.
+            let mut r = common::rng(seed);
+            let mut x = pixels(&mut r, n, channels);
+            let odd = [-1.5f32, -0.0, 1e-40, 3e38, f32::INFINITY, f32::NAN];
+            for v in x.iter_mut() {
+                if r.below(16) == 0 {
+                    *v = odd[r.below(odd.len() as u64) as usize];
+                }
+            }
+            let (mut got, mut got_steps) = (vec![u16::MAX; n * channels], vec![f32::NAN; n]);
+            let (mut want, mut want_steps) = (vec![0u16; n * channels], vec![0.0f32; n]);
+            quantise_pixels(&x, n, channels, &mut got, &mut got_steps);
+            quantise_pixels_reference(&x, n, channels, &mut want, &mut want_steps);
+            prop_assert_eq!(got, want);
+            prop_assert_eq!(got_steps.iter().map(|s| s.to_bits()).collect::<Vec<_>>(),
+                want_steps.iter().map(|s| s.to_bits()).collect::<Vec<_>>());
+            for p in 0..n {
+                let finite = x[p * channels..(p + 1) * channels].iter().all(|v| v.is_finite());
+                prop_assert!(finite || got_steps[p] == 0.0, "pixel {} with a non-finite value gets step 0", p);
             }
         }
 
