@@ -257,9 +257,10 @@ fn fast_layers(c: &mut Criterion) {
 /// (compare with `layer/enc0`); the costs widened to u16 in the tile, as the
 /// frame does; and `enc0_split`, the `avx512-bf16` tier's (`int8_split`).
 fn int8_layers(c: &mut Criterion) {
-    use fdscs_kernels::int8::{Enc0Isa, enc0_pairs_with, widen_costs};
+    use fdscs_kernels::int8::{Enc0Isa, widen_costs};
+    use fdscs_kernels::int8_split::{enc0_split, enc0_split_avx_vnni, enc0_split_avx2, enc0_split_ymm_evex};
+    use fdscs_kernels::signature::Enc0SplitKernel;
     let w = model().layer("enc0").unwrap().clone();
-    let quantised = amx::int8::Enc0Int8::new(&w);
     let (h, wd) = layer_size("enc0");
     let mut group = c.benchmark_group("int8_layer");
     group.sample_size(10);
@@ -271,44 +272,35 @@ fn int8_layers(c: &mut Criterion) {
     }
     let mut wide = vec![0u16; TILE * FEATURES];
     let mut out = vec![0.0f32; TILE * 192];
-    for (isa, name) in [(Enc0Isa::Avx2, "avx2"), (Enc0Isa::AvxVnni, "avx-vnni"), (Enc0Isa::Avx512Vnni, "avx512-vnni")] {
-        if !isa.available() {
-            eprintln!("SKIPPED int8_layer/enc0_{name}: not on this CPU");
+    // enc0 of the int8 tiers (every cost a byte) on each ISA's kernel, and the
+    // `avx512-bf16` tier's form (15-bit Hamming weights) on the zmm kernel;
+    // the tile widens the counts as the engine's does.
+    let (bytes, split) = (amx::int8::Enc0Int8::new_bytes(&w), amx::int8::Enc0Int8::new_split(&w));
+    let kernels: [(&str, bool, Enc0SplitKernel, _); 5] = [
+        ("enc0_avx2", Enc0Isa::Avx2.available(), enc0_split_avx2, &bytes),
+        ("enc0_avx-vnni", Enc0Isa::AvxVnni.available(), enc0_split_avx_vnni, &bytes),
+        ("enc0_avx512-vnni", fdscs_kernels::int8_split::available(), enc0_split, &bytes),
+        ("enc0_ymm-evex", Enc0Isa::Avx512Vnni.available(), enc0_split_ymm_evex, &bytes),
+        ("enc0_split", fdscs_kernels::int8_split::available(), enc0_split, &split),
+    ];
+    for (name, available, kernel, form) in kernels {
+        if !available {
+            eprintln!("SKIPPED int8_layer/{name}: not on this CPU");
             continue;
         }
-        group.bench_function(format!("enc0_{name}"), |b| {
+        let form = form.split.as_ref().expect("the split form");
+        group.bench_function(name, |b| {
             b.iter(|| {
                 for _ in 0..h {
                     for x0 in (0..wd).step_by(TILE) {
                         let n = TILE.min(wd - x0);
                         widen_costs(&raw[..n * FEATURES], &mut wide[..n * FEATURES]);
-                        enc0_pairs_with(isa, &wide, n, &quantised, &mut out[..n * 192]);
+                        kernel(&raw, &wide, n, form, &mut out[..n * 192]);
                     }
                 }
                 black_box(&out);
             })
         });
-    }
-    // The avx512-bf16 tier's enc0, split by cost kind: counts widened, colour bytes as they are.
-    if fdscs_kernels::int8_split::available() {
-        let split = amx::int8::Enc0Int8::new_split(&w);
-        let split = split.split.as_ref().expect("the split form");
-        group.bench_function("enc0_split", |b| {
-            b.iter(|| {
-                for _ in 0..h {
-                    for x0 in (0..wd).step_by(TILE) {
-                        let n = TILE.min(wd - x0);
-                        for (r, o) in raw.chunks_exact(FEATURES).zip(wide.chunks_exact_mut(FEATURES)).take(n) {
-                            widen_costs(&r[..128], &mut o[..128]);
-                        }
-                        fdscs_kernels::int8_split::enc0_split(&raw, &wide, n, split, &mut out[..n * 192]);
-                    }
-                }
-                black_box(&out);
-            })
-        });
-    } else {
-        eprintln!("SKIPPED int8_layer/enc0_split: no AVX512-VNNI on this CPU");
     }
     int8_tail_layers(&mut group);
     int8_conv3x3_layers(&mut group);

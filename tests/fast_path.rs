@@ -85,30 +85,45 @@ fn moved_percent(a: &[f32], b: &[f32]) -> f64 {
     100.0 * moved as f64 / a.len() as f64
 }
 
+/// The fast engines whose accuracy the shared pairs check: the best tier this
+/// CPU runs (else the AMX tier's scalar emulation), and `avx512-bf16` where
+/// the CPU has it (ranked below `avx512-vnni`, it runs only when asked for).
+fn fast_engines(model: &Model) -> Vec<Engine> {
+    let mut engines = vec![fast_engine(model)];
+    if Isa::Avx512Bf16.available() && simd_tier() != Some(Isa::Avx512Bf16) {
+        engines.push(tier_engine(model, Isa::Avx512Bf16, KernelSet::Simd));
+    }
+    engines
+}
+
 /// Issue acceptance on the KITTI pairs: D1 within +0.05 pp of fp32, EPE within
-/// +0.03 px, fewer than 0.5 % of pixels moving by more than 3 px.
+/// +0.03 px, fewer than 0.5 % of pixels moving by more than 3 px; for each
+/// of [`fast_engines`].
 #[test]
 fn fast_path_keeps_kitti_accuracy() {
     let Some(model) = model() else { return };
-    let (mut exact, mut fast) = (Engine::new(model.clone()).unwrap(), fast_engine(&model));
-    for set in ["kitti2015", "kitti2012"] {
-        let Some(dir) = require(shared_dir().join("data").join(set)) else { return };
-        for sample in discover(&dir).unwrap() {
-            let truth = load_truth(&sample).unwrap();
-            let (e, f) = (infer(&mut exact, &sample), infer(&mut fast, &sample));
-            let (se, sf) = (score(&e, &truth).all, score(&f, &truth).all);
-            let moved = moved_percent(&f, &e);
-            eprintln!(
-                "{set}/{}: fp32 EPE {:.3} D1 {:.3} | fast EPE {:.3} D1 {:.3} | moved >3px {moved:.3} %",
-                sample.name,
-                se.epe(),
-                se.d1(),
-                sf.epe(),
-                sf.d1()
-            );
-            assert!(sf.d1() <= se.d1() + 0.05, "{set}: D1 {} vs fp32 {}", sf.d1(), se.d1());
-            assert!(sf.epe() <= se.epe() + 0.03, "{set}: EPE {} vs fp32 {}", sf.epe(), se.epe());
-            assert!(moved < 0.5, "{set}: {moved} % of pixels moved by > 3 px");
+    let mut exact = Engine::new(model.clone()).unwrap();
+    for mut fast in fast_engines(&model) {
+        for set in ["kitti2015", "kitti2012"] {
+            let Some(dir) = require(shared_dir().join("data").join(set)) else { return };
+            for sample in discover(&dir).unwrap() {
+                let truth = load_truth(&sample).unwrap();
+                let (e, f) = (infer(&mut exact, &sample), infer(&mut fast, &sample));
+                let (se, sf) = (score(&e, &truth).all, score(&f, &truth).all);
+                let moved = moved_percent(&f, &e);
+                let tier = fast.tier();
+                eprintln!(
+                    "{set}/{}: fp32 EPE {:.3} D1 {:.3} | fast ({tier}) EPE {:.3} D1 {:.3} | moved >3px {moved:.3} %",
+                    sample.name,
+                    se.epe(),
+                    se.d1(),
+                    sf.epe(),
+                    sf.d1()
+                );
+                assert!(sf.d1() <= se.d1() + 0.05, "{set} ({tier}): D1 {} vs fp32 {}", sf.d1(), se.d1());
+                assert!(sf.epe() <= se.epe() + 0.03, "{set} ({tier}): EPE {} vs fp32 {}", sf.epe(), se.epe());
+                assert!(moved < 0.5, "{set} ({tier}): {moved} % of pixels moved by > 3 px");
+            }
         }
     }
 }
@@ -116,34 +131,38 @@ fn fast_path_keeps_kitti_accuracy() {
 /// Middlebury, every pair in `../shared/data`: D1 within ±0.3 pp of fp32 per
 /// pair on the int8 tiers (docs/PERFORMANCE.md publishes each pair), within
 /// +0.5 pp per pair and pooled on AMX (its Tsukuba moves −0.32 pp: bf16
-/// layers). Tsukuba, the network's worst case, is the tight one: one int8
-/// limb for enc0 and no bias correction gave +1.54 pp there. The emulation is
-/// too slow for these sizes, so this needs a tier's SIMD kernels.
+/// layers), for each of [`fast_engines`]. Tsukuba, the network's worst case,
+/// is the tight one (plain-rounded int8 Hamming weights in enc0 moved it by
+/// more than a point; error-diffused ones do not). The emulation is too slow
+/// for these sizes, so this needs a tier's SIMD kernels.
 #[test]
 fn fast_path_keeps_middlebury_accuracy() {
     let Some(model) = model() else { return };
-    let Some(tier) = simd_tier() else { return };
-    let (mut exact, mut fast) = (Engine::new(model.clone()).unwrap(), fast_engine(&model));
-    let (mut pooled_exact, mut pooled_fast) = (Counts::default(), Counts::default());
-    for set in ["middlebury2001", "middlebury2003", "middlebury2014"] {
-        let Some(dir) = require(shared_dir().join("data").join(set)) else { return };
-        for sample in discover(&dir).unwrap() {
-            let truth = load_truth(&sample).unwrap();
-            let (e, f) = (infer(&mut exact, &sample), infer(&mut fast, &sample));
-            let (se, sf) = (score(&e, &truth).all, score(&f, &truth).all);
-            eprintln!("{set}/{}: D1 fp32 {:.3} fast ({}) {:.3}", sample.name, se.d1(), tier.name(), sf.d1());
-            if tier == Isa::Amx {
-                assert!(sf.d1() <= se.d1() + 0.5, "{set}/{}: D1 {} vs fp32 {}", sample.name, sf.d1(), se.d1());
-            } else {
-                assert!((sf.d1() - se.d1()).abs() <= 0.3, "{set}/{}: D1 {} vs fp32 {}", sample.name, sf.d1(), se.d1());
-            }
-            pooled_exact.add(&se);
-            pooled_fast.add(&sf);
-        }
+    if simd_tier().is_none() {
+        return;
     }
-    let (e, f) = (pooled_exact.d1(), pooled_fast.d1());
-    eprintln!("Middlebury pooled: D1 fp32 {e:.3} fast {f:.3}");
-    assert!(f <= e + 0.5, "pooled Middlebury D1 {f} vs fp32 {e}");
+    let mut exact = Engine::new(model.clone()).unwrap();
+    for mut fast in fast_engines(&model) {
+        let tier = fast.tier();
+        let (mut pooled_exact, mut pooled_fast) = (Counts::default(), Counts::default());
+        for set in ["middlebury2001", "middlebury2003", "middlebury2014"] {
+            let Some(dir) = require(shared_dir().join("data").join(set)) else { return };
+            for sample in discover(&dir).unwrap() {
+                let truth = load_truth(&sample).unwrap();
+                let (e, f) = (infer(&mut exact, &sample), infer(&mut fast, &sample));
+                let (se, sf) = (score(&e, &truth).all, score(&f, &truth).all);
+                eprintln!("{set}/{}: D1 fp32 {:.3} fast ({tier}) {:.3}", sample.name, se.d1(), sf.d1());
+                let within =
+                    if tier == Isa::Amx.name() { sf.d1() <= se.d1() + 0.5 } else { (sf.d1() - se.d1()).abs() <= 0.3 };
+                assert!(within, "{set}/{} ({tier}): D1 {} vs fp32 {}", sample.name, sf.d1(), se.d1());
+                pooled_exact.add(&se);
+                pooled_fast.add(&sf);
+            }
+        }
+        let (e, f) = (pooled_exact.d1(), pooled_fast.d1());
+        eprintln!("Middlebury pooled: D1 fp32 {e:.3} fast ({tier}) {f:.3}");
+        assert!(f <= e + 0.5, "pooled Middlebury D1 {f} vs fp32 {e} ({tier})");
+    }
 }
 
 #[test]

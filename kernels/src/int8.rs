@@ -1,16 +1,12 @@
-//! enc0 of the int8 tier without AMX: the same integers as the tiles
-//! (`amx::int8`), summed as 16-bit pairs.
+//! enc1…enc3 of the int8 tiers without AMX: 1×1 layers on 16-bit pairs.
 //!
-//! `Enc0Int8` splits each output's 15-bit weight `q = 128·hi + lo` in two int8
-//! limbs because a tile multiplies bytes. Vector units without AMX multiply
-//! 16-bit pairs as fast as byte quads carry two limbs (`vpmaddwd` on AVX2,
-//! `vpdpwssd` on AVX-VNNI and AVX512-VNNI: 16 products a ymm instruction, the
-//! same as `vpdpbusd` on two limbs' 32 bytes), so these kernels take `q` whole
-//! and the raw costs widened to u16:
-//! `acc[p][o] = Σ_i x[p][i] · q[i][o]` over the 384 inputs, exact in i32
-//! (`384 · 255 · 16319 < 2³¹`), which is `128·Σ x·hi + Σ x·lo` — the tiles'
-//! integer — so `out = relu(b' + σ · f32(acc))` (multiply, then add) is bit for
-//! bit the AMX tier's enc0 and [`crate::amx::int8::enc0_int8_reference`]'s.
+//! Each input pixel is quantised to 0…511 with its own step
+//! ([`quantise_pixels`]: a step from the data, so nothing is calibrated), the
+//! weights to 15 bits with one step an output ([`Pairs1x1`]), and the pair
+//! instruction sums `acc[p][o] = Σ_i x[p][i] · q[i][o]` exactly in i32
+//! (`192 · 511 · 16383 < 2³¹`): `vpmaddwd` + `vpaddd` on AVX2, `vpdpwssd` on
+//! AVX-VNNI and AVX512-VNNI, 16 products a ymm instruction, 32 a zmm. Then
+//! `out = relu(b + σ_o · (s_p · f32(acc)))` in fp32, the same on every ISA.
 //!
 //! One register tile is 6 pixels × 16 outputs (two ymm of 8 i32 sums each):
 //! 12 accumulators, two weight vectors and a broadcast in AVX2's 16 registers.
@@ -18,17 +14,12 @@
 //! registers; the ymm tile for the ragged ends): twice the products an
 //! instruction, where the ymm form was no faster than fp32 on zmm.
 //! Each ISA is a `#[target_feature]` function over the same loop, chosen at run
-//! time ([`Enc0Isa`]), so one `x86-64-v3` binary carries all three.
-//!
-//! The same loop runs enc1…enc3 ([`Pairs1x1`], [`pairs_1x1_with`]): each
-//! input pixel quantised to 0…511 with its own step ([`quantise_pixels`]:
-//! a step from the data, so nothing is calibrated), 15-bit weights with one
-//! step an output, and `relu(b + σ · (s_p · f32(acc)))`.
+//! time ([`Enc0Isa`]), so one `x86-64-v3` binary carries all three. (enc0 of
+//! these tiers is `crate::int8_split`'s, on bytes.)
 
 use crate::ConvWeights;
 use crate::amx::int8::pack_pairs;
-pub use crate::amx::int8::{Enc0Int8, PAIR_BLOCK as BLOCK, PAIRS, WEIGHT_LEVELS};
-use crate::cost::FEATURES;
+pub use crate::amx::int8::{PAIR_BLOCK as BLOCK, WEIGHT_LEVELS};
 use crate::vector::load;
 use crate::{LANES, vector::V};
 use wide::u32x16;
@@ -62,12 +53,6 @@ pub(crate) struct PairPanels<'a> {
     pub bias: &'a [f32],
 }
 
-impl Enc0Int8 {
-    pub(crate) fn panels(&self) -> PairPanels<'_> {
-        PairPanels { cin: FEATURES, cout: self.cout, pairs: &self.pairs, scales: &self.scales, bias: &self.bias }
-    }
-}
-
 /// A 1×1 layer (enc1…enc3) as whole 15-bit weights for the pair kernels:
 /// `q[i][o] = round(w[i][o] / σ_o)`, `σ_o = max_i |w[i][o]| / 16383`.
 #[derive(Clone, Debug)]
@@ -80,7 +65,7 @@ pub struct Pairs1x1 {
     pub scales: Vec<f32>,
     /// The layer's `bias2` (zero-padded).
     pub bias: Vec<f32>,
-    /// `q` packed as [`Enc0Int8::pairs`] is.
+    /// `q` packed `[block of 8 outputs][pair][output lane][2]` (`amx::int8::pack_pairs`).
     pub pairs: Vec<i16>,
 }
 
@@ -171,7 +156,7 @@ fn pixel_step(max: f32) -> Option<(f32, f32)> {
 
 /// One value on its pixel's inverse step: `round(clamp(v · inv, 0, 511))`.
 fn quantise_value(v: f32, inv: f32) -> u16 {
-    let y = (v * inv).max(0.0).min(ACT_LEVELS);
+    let y = (v * inv).clamp(0.0, ACT_LEVELS);
     ((y + ROUND).to_bits() & 0xffff) as u16
 }
 
@@ -217,7 +202,7 @@ pub fn pairs_1x1_reference(x: &[u16], pixels: usize, w: &Pairs1x1, steps: &[f32]
 /// bit for bit [`pairs_1x1_reference`]. Panics if the CPU lacks it.
 pub fn pairs_1x1_with(isa: Enc0Isa, x: &[u16], pixels: usize, w: &Pairs1x1, steps: &[f32], out: &mut [f32]) {
     assert!(steps.len() >= pixels, "one step a pixel");
-    run(isa, x, pixels, w.panels(), Some(steps), out);
+    run(isa, x, pixels, w.panels(), steps, out);
 }
 
 /// [`pairs_1x1_with`] on AVX2.
@@ -241,23 +226,6 @@ fn check_layer(x: &[u16], pixels: usize, w: PairPanels, out: &[f32]) {
     assert!(w.cin.is_multiple_of(2), "pairs of inputs");
     assert_eq!(w.pairs.len(), w.cout.div_ceil(BLOCK) * (w.cin / 2) * BLOCK * 2, "packed pairs");
     assert!(w.scales.len() >= w.cout.div_ceil(BLOCK) * BLOCK && w.bias.len() == w.scales.len(), "padded σ and b");
-}
-
-/// Scalar oracle of [`enc0_pairs_with`]: `q` rebuilt from the limbs, one i32 sum an output.
-pub fn enc0_pairs_reference(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-    check_layer(costs, pixels, w.panels(), out);
-    let cout = w.cout;
-    for p in 0..pixels {
-        for o in 0..cout {
-            let mut acc = 0i32;
-            for i in 0..FEATURES {
-                let q = 128 * i32::from(w.high[i * cout + o]) + i32::from(w.low[i * cout + o]);
-                acc += i32::from(costs[p * FEATURES + i]) * q;
-            }
-            let value = w.bias[o] + w.scales[o] * acc as f32;
-            out[p * cout + o] = value.max(0.0);
-        }
-    }
 }
 
 /// The instruction that sums the pairs.
@@ -290,16 +258,8 @@ impl Enc0Isa {
     }
 }
 
-/// enc0 on u16 costs (`pixels × 384`, kind-major as `amx::int8::raw_costs`
-/// writes them, widened) into fp32 (`pixels × cout`), ReLU fused, with `isa`'s
-/// instruction. Panics if the CPU lacks it (the table only installs what
-/// [`Enc0Isa::available`] says).
-pub fn enc0_pairs_with(isa: Enc0Isa, costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-    run(isa, costs, pixels, w.panels(), None, out);
-}
-
 /// The pair loop of `isa` on a checked layer; `steps: None` is `s_p = 1`.
-fn run(isa: Enc0Isa, x: &[u16], pixels: usize, w: PairPanels, steps: Option<&[f32]>, out: &mut [f32]) {
+fn run(isa: Enc0Isa, x: &[u16], pixels: usize, w: PairPanels, steps: &[f32], out: &mut [f32]) {
     check_layer(x, pixels, w, out);
     assert!(isa.available(), "{isa:?} kernel on a CPU without it");
     #[cfg(target_arch = "x86_64")]
@@ -317,34 +277,20 @@ fn run(isa: Enc0Isa, x: &[u16], pixels: usize, w: PairPanels, steps: Option<&[f3
     let _ = (x, pixels, w, steps, out);
 }
 
-/// [`enc0_pairs_with`] on AVX2.
-pub fn enc0_pairs_avx2(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-    enc0_pairs_with(Enc0Isa::Avx2, costs, pixels, w, out)
-}
-
-/// [`enc0_pairs_with`] on AVX-VNNI.
-pub fn enc0_pairs_avx_vnni(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-    enc0_pairs_with(Enc0Isa::AvxVnni, costs, pixels, w, out)
-}
-
-/// [`enc0_pairs_with`] on AVX512-VNNI.
-pub fn enc0_pairs_avx512_vnni(costs: &[u16], pixels: usize, w: &Enc0Int8, out: &mut [f32]) {
-    enc0_pairs_with(Enc0Isa::Avx512Vnni, costs, pixels, w, out)
-}
-
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod x86 {
     use super::{BLOCK, PairPanels, TILE_PIXELS};
     use std::arch::x86_64::*;
 
-    /// `acc + Σ pairs a·b` in each i32 lane, however the ISA does it.
-    trait PairDot {
+    /// `acc + Σ pairs a·b` in each i32 lane, however the ISA does it (the
+    /// split enc0's ymm kernels too, `int8_split`).
+    pub(crate) trait PairDot {
         unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i;
     }
 
-    struct Avx2;
-    struct AvxVnni;
-    struct Avx512Vnni;
+    pub(crate) struct Avx2;
+    pub(crate) struct AvxVnni;
+    pub(crate) struct Avx512Vnni;
 
     impl PairDot for Avx2 {
         #[inline(always)]
@@ -415,53 +361,35 @@ pub(crate) mod x86 {
         }
     }
 
-    /// The epilogue of outputs `o .. o + 8` of pixel `p`: [`store_relu`], or
-    /// with `steps` [`store_relu_f32`] of `s_p · f32(acc)`.
+    /// The epilogue of outputs `o .. o + 8` of pixel `p`: [`store_relu_f32`]
+    /// of `s_p · f32(acc)`.
     ///
     /// # Safety
-    /// As [`store_relu`] for `w`'s scales and biases at `o`; `steps`, when
-    /// given, holds pixel `p`.
+    /// As [`store_relu`] for `w`'s scales and biases at `o`; `steps` holds pixel `p`.
     #[inline(always)]
-    unsafe fn store_pixel(acc: __m256i, steps: Option<&[f32]>, p: usize, w: PairPanels, o: usize, dst: *mut f32) {
+    unsafe fn store_pixel(acc: __m256i, steps: &[f32], p: usize, w: PairPanels, o: usize, dst: *mut f32) {
         // SAFETY: the caller's contract.
         unsafe {
             let (scale, bias, lanes) = (w.scales.as_ptr().add(o), w.bias.as_ptr().add(o), (w.cout - o).min(BLOCK));
-            match steps {
-                None => store_relu(acc, scale, bias, dst, lanes),
-                Some(steps) => {
-                    let x = _mm256_mul_ps(_mm256_set1_ps(*steps.get_unchecked(p)), _mm256_cvtepi32_ps(acc));
-                    store_relu_f32(x, scale, bias, dst, lanes)
-                }
-            }
+            let x = _mm256_mul_ps(_mm256_set1_ps(*steps.get_unchecked(p)), _mm256_cvtepi32_ps(acc));
+            store_relu_f32(x, scale, bias, dst, lanes)
         }
     }
 
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn pairs_avx2(x: &[u16], pixels: usize, w: PairPanels, steps: Option<&[f32]>, out: &mut [f32]) {
+    pub(super) unsafe fn pairs_avx2(x: &[u16], pixels: usize, w: PairPanels, steps: &[f32], out: &mut [f32]) {
         // SAFETY: the caller's contract (sizes checked, CPU has AVX2).
         unsafe { layer::<Avx2>(x, pixels, w, steps, out) }
     }
 
     #[target_feature(enable = "avx2,avxvnni")]
-    pub(super) unsafe fn pairs_avx_vnni(
-        x: &[u16],
-        pixels: usize,
-        w: PairPanels,
-        steps: Option<&[f32]>,
-        out: &mut [f32],
-    ) {
+    pub(super) unsafe fn pairs_avx_vnni(x: &[u16], pixels: usize, w: PairPanels, steps: &[f32], out: &mut [f32]) {
         // SAFETY: as above, with AVX-VNNI.
         unsafe { layer::<AvxVnni>(x, pixels, w, steps, out) }
     }
 
     #[target_feature(enable = "avx2,avx512f,avx512vl,avx512vnni")]
-    pub(super) unsafe fn pairs_avx512_vnni(
-        x: &[u16],
-        pixels: usize,
-        w: PairPanels,
-        steps: Option<&[f32]>,
-        out: &mut [f32],
-    ) {
+    pub(super) unsafe fn pairs_avx512_vnni(x: &[u16], pixels: usize, w: PairPanels, steps: &[f32], out: &mut [f32]) {
         // Whole 12-pixel × 32-output tiles on zmm; the ragged pixels and an odd
         // last block on the ymm loop (the same integers, so the same bits).
         let (whole, blocks) = (pixels / ZMM_PIXELS * ZMM_PIXELS, w.cout.div_ceil(BLOCK));
@@ -484,7 +412,7 @@ pub(crate) mod x86 {
                 }
             }
             if whole < pixels {
-                let rest = steps.map(|s| &s[whole..]);
+                let rest = &steps[whole..];
                 layer::<Avx512Vnni>(&x[whole * w.cin..], pixels - whole, w, rest, &mut out[whole * w.cout..]);
             }
         }
@@ -501,7 +429,7 @@ pub(crate) mod x86 {
         input: &[u16],
         p0: usize,
         w: PairPanels,
-        steps: Option<&[f32]>,
+        steps: &[f32],
         b0: usize,
         out: &mut [f32],
     ) {
@@ -544,7 +472,7 @@ pub(crate) mod x86 {
 
     /// Tiles of up to 6 pixels × 16 outputs over every pixel and output.
     #[inline(always)]
-    unsafe fn layer<D: PairDot>(x: &[u16], pixels: usize, w: PairPanels, steps: Option<&[f32]>, out: &mut [f32]) {
+    unsafe fn layer<D: PairDot>(x: &[u16], pixels: usize, w: PairPanels, steps: &[f32], out: &mut [f32]) {
         let blocks = w.cout.div_ceil(BLOCK);
         let mut p = 0;
         while p < pixels {
@@ -583,7 +511,7 @@ pub(crate) mod x86 {
         input: &[u16],
         p0: usize,
         w: PairPanels,
-        steps: Option<&[f32]>,
+        steps: &[f32],
         b0: usize,
         out: &mut [f32],
     ) {

@@ -1,8 +1,12 @@
-//! enc0 split by cost kind, the `avx512-bf16` tier's first signature layer
-//! ([`Enc0Split`]): the 128 Hamming counts (widened to u16) against 15-bit
-//! weights on `vpdpwssd`, two a lane; the 256 colour bytes |ΔU|, |ΔV| against
-//! int8 weights on `vpdpbusd`, four a lane — 128 instructions a pixel and
-//! 16 outputs where the pair kernel on all 384 costs takes 192.
+//! enc0 split by cost kind ([`Enc0Split`]): one i32 sum an output and kind
+//! over that kind's 128 costs, each kind with its own weight step. In the
+//! int8 tiers' all-byte form (`Enc0Int8::new_bytes`) every cost is a byte
+//! against an int8 weight, four a lane on `vpdpbusd`: 96 instructions a
+//! pixel and 16 outputs where 16-bit pairs on all 384 costs take 192. The
+//! `avx512-bf16` tier's form (`new_split`) keeps 15-bit Hamming weights on
+//! `vpdpwssd` pairs (128 instructions). Kernels without a byte dot product
+//! (AVX2) multiply every kind as 16-bit pairs of the widened costs: the same
+//! integers.
 //!
 //! Three exact i32 sums an output (`128·255·16383 < 2³¹`), then one fp32
 //! sequence: `f = σ₀·a₀`, `f = fma(σ₁, a₁, f)`, `f = fma(σ₂, a₂, f)`,
@@ -11,6 +15,7 @@
 use crate::LANES;
 use crate::amx::int8::Enc0Split;
 use crate::cost::{DISPARITIES, FEATURES};
+use crate::int8::Enc0Isa;
 
 fn check(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &[f32]) {
     assert!(raw.len() >= pixels * FEATURES && wide.len() >= pixels * FEATURES, "384 costs a pixel");
@@ -18,8 +23,8 @@ fn check(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &[f32]) {
 }
 
 /// Scalar oracle of [`enc0_split`]: `raw` the u8 costs kind-major
-/// (`[p][k·128 + d]`), `wide` the same widened to u16 (only its Hamming
-/// counts are read), ReLU outputs `[p][o]`.
+/// (`[p][k·128 + d]`), `wide` the same widened to u16 (the kernels on
+/// 16-bit pairs read it), ReLU outputs `[p][o]`.
 pub fn enc0_split_reference(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &mut [f32]) {
     check(raw, wide, pixels, w, out);
     let cout = w.cout;
@@ -54,9 +59,10 @@ pub fn available() -> bool {
     false
 }
 
-/// The SIMD kernel, bit for bit [`enc0_split_reference`]: tiles of 6 pixels
+/// The zmm kernel, bit for bit [`enc0_split_reference`]: tiles of 6 pixels
 /// × 32 outputs (12 zmm integer sums and 12 fp32 partial results), one kind
-/// after the other. Panics if the CPU lacks it ([`available`]).
+/// after the other, byte kinds on `vpdpbusd`, 15-bit Hamming weights on
+/// `vpdpwssd`. Panics if the CPU lacks it ([`available`]).
 pub fn enc0_split(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &mut [f32]) {
     check(raw, wide, pixels, w, out);
     assert!(available(), "enc0_split needs AVX512-VNNI");
@@ -65,6 +71,277 @@ pub fn enc0_split(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &
     unsafe {
         x86::run(raw, wide, pixels, w, out)
     };
+}
+
+/// [`enc0_split`] on AVX2 (`vpmaddwd`): every kind on 16-bit pairs — the
+/// costs widened (`wide`) and the int8 weights too, which `vpmaddwd` multiplies
+/// exactly where `vpmaddubsw` would saturate — the same i32 sums, so the same
+/// bits. Panics without AVX2.
+pub fn enc0_split_avx2(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &mut [f32]) {
+    check(raw, wide, pixels, w, out);
+    assert!(Enc0Isa::Avx2.available(), "enc0_split_avx2 needs AVX2");
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX2 was detected above.
+    unsafe {
+        ymm::run_avx2(raw, wide, pixels, w, out)
+    };
+}
+
+/// The ymm kernel with AVX-VNNI (VEX): every byte kind four a lane on
+/// `vpdpbusd` (the colour bytes always, the Hamming counts in the all-byte
+/// form), 15-bit Hamming weights on `vpdpwssd` pairs. Panics without AVX-VNNI.
+pub fn enc0_split_avx_vnni(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &mut [f32]) {
+    check(raw, wide, pixels, w, out);
+    assert!(Enc0Isa::AvxVnni.available(), "enc0_split_avx_vnni needs AVX-VNNI");
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX2 and AVX-VNNI were detected above.
+    unsafe {
+        ymm::run_avx_vnni(raw, wide, pixels, w, out)
+    };
+}
+
+/// [`enc0_split_avx_vnni`]'s loop with the EVEX encodings of the same two
+/// instructions (AVX512-VNNI with VL): what the AVX-VNNI kernel computes,
+/// runnable, and so tested, on AVX-512 CPUs without AVX-VNNI. Panics without them.
+pub fn enc0_split_ymm_evex(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &mut [f32]) {
+    check(raw, wide, pixels, w, out);
+    assert!(Enc0Isa::Avx512Vnni.available(), "enc0_split_ymm_evex needs AVX512-VNNI and VL");
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX512-VNNI and VL (hence AVX2 on every such CPU) were detected above.
+    unsafe {
+        ymm::run_evex(raw, wide, pixels, w, out)
+    };
+}
+
+#[cfg(target_arch = "x86_64")]
+mod ymm {
+    //! The ymm kernels: tiles of 6 pixels × 16 outputs (12 i32 sums, two
+    //! weight vectors and a broadcast in 16 registers; the fp32 partial
+    //! results wait in memory between kinds), one kind after the other. Byte
+    //! kinds run four a lane where the ISA has a byte dot product (`Q`),
+    //! else on 16-bit pairs, bytes and weights widened (`D`): the same i32
+    //! sums either way.
+    use super::{DISPARITIES, Enc0Split, FEATURES, LANES};
+    use crate::int8::x86::{Avx2, Avx512Vnni, AvxVnni, PairDot};
+    use std::arch::x86_64::*;
+
+    const P: usize = 6;
+    /// Outputs a ymm holds.
+    const HALF: usize = LANES / 2;
+
+    /// `acc + Σ quads a·b` (u8 × i8) in each i32 lane, where the ISA has it.
+    trait QuadDot {
+        const PRESENT: bool;
+        unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i;
+    }
+
+    /// AVX2: no byte dot product (`vpmaddubsw` saturates on |ΔU| · 127).
+    struct NoQuads;
+    /// VEX `vpdpbusd` (AVX-VNNI).
+    struct VexQuads;
+    /// EVEX `vpdpbusd` ymm (AVX512-VNNI with VL).
+    struct EvexQuads;
+
+    impl QuadDot for NoQuads {
+        const PRESENT: bool = false;
+        #[inline(always)]
+        unsafe fn dot(acc: __m256i, _: __m256i, _: __m256i) -> __m256i {
+            acc
+        }
+    }
+
+    impl QuadDot for VexQuads {
+        const PRESENT: bool = true;
+        #[inline(always)]
+        unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i {
+            // Through `asm!` for the VEX encoding, as `int8::x86::AvxVnni`.
+            let mut acc = acc;
+            // SAFETY: only inlined into `run_avx_vnni` (avxvnni enabled); a
+            // register-only instruction.
+            unsafe {
+                std::arch::asm!("{{vex}} vpdpbusd {acc}, {a}, {b}", acc = inout(ymm_reg) acc, a = in(ymm_reg) a,
+                    b = in(ymm_reg) b, options(pure, nomem, nostack, preserves_flags));
+            }
+            acc
+        }
+    }
+
+    impl QuadDot for EvexQuads {
+        const PRESENT: bool = true;
+        #[inline(always)]
+        unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i {
+            // SAFETY: only inlined into `run_evex` (avx512vnni + vl enabled).
+            unsafe { _mm256_dpbusd_epi32(acc, a, b) }
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn run_avx2(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &mut [f32]) {
+        // SAFETY: the caller's contract (AVX2 and FMA present).
+        unsafe { run::<Avx2, NoQuads>(raw, wide, pixels, w, out) }
+    }
+
+    #[target_feature(enable = "avx2,fma,avxvnni")]
+    pub(super) unsafe fn run_avx_vnni(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &mut [f32]) {
+        // SAFETY: the caller's contract (AVX2, FMA and AVX-VNNI present).
+        unsafe { run::<AvxVnni, VexQuads>(raw, wide, pixels, w, out) }
+    }
+
+    #[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512vnni")]
+    pub(super) unsafe fn run_evex(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &mut [f32]) {
+        // SAFETY: the caller's contract (AVX512-VNNI and VL present).
+        unsafe { run::<Avx512Vnni, EvexQuads>(raw, wide, pixels, w, out) }
+    }
+
+    #[inline(always)]
+    unsafe fn run<D: PairDot, Q: QuadDot>(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &mut [f32]) {
+        let blocks = w.cout.div_ceil(LANES);
+        let mut p0 = 0;
+        while p0 < pixels {
+            for b in 0..blocks {
+                // SAFETY: pixels and block inside the layer (asserted in `tile`).
+                unsafe {
+                    if pixels - p0 >= P {
+                        tile::<D, Q, P>(raw, wide, p0, w, b, out);
+                    } else {
+                        tile::<D, Q, 1>(raw, wide, p0, w, b, out);
+                    }
+                }
+            }
+            p0 += if pixels - p0 >= P { P } else { 1 };
+        }
+    }
+
+    /// Pixels `p0 .. p0 + PX` × the 16 outputs of block `b`.
+    #[inline(always)]
+    unsafe fn tile<D: PairDot, Q: QuadDot, const PX: usize>(
+        raw: &[u8],
+        wide: &[u16],
+        p0: usize,
+        w: &Enc0Split,
+        b: usize,
+        out: &mut [f32],
+    ) {
+        let bytes = !w.hamming_quads.is_empty();
+        assert!((p0 + PX) * FEATURES <= raw.len() && (p0 + PX) * FEATURES <= wide.len());
+        assert!((b + 1) * DISPARITIES * LANES <= w.hamming.len());
+        assert!((b + 1) * 2 * DISPARITIES * LANES <= w.colour_pairs.len());
+        assert!((b + 1) * 2 * DISPARITIES * LANES <= w.colour.len());
+        assert!(!bytes || (b + 1) * DISPARITIES * LANES <= w.hamming_quads.len());
+        // SAFETY: AVX, which the callers' features include.
+        let mut f = unsafe { [[_mm256_setzero_ps(); 2]; PX] };
+        for k in 0..3 {
+            // SAFETY: reads stay within the bounds asserted above — pixel
+            // p < PX, pair j < 64 or quad j < 32, half h < 2 of block b.
+            let sums = unsafe {
+                let at = |p: usize, j: usize, width: usize| (p0 + p) * FEATURES + k * DISPARITIES + width * j;
+                if Q::PRESENT && (k > 0 || bytes) {
+                    // Four bytes a lane: `[quad][16 outputs][4]` runs of the kind.
+                    let weights = match k {
+                        0 => w.hamming_quads.as_ptr().add(b * DISPARITIES * LANES),
+                        _ => w.colour.as_ptr().add((b * 2 + k - 1) * DISPARITIES * LANES),
+                    };
+                    quad_dots::<Q, PX>(weights, |p, j| (raw.as_ptr().add(at(p, j, 4)) as *const i32).read_unaligned())
+                } else {
+                    // The widened costs, pair by pair.
+                    let weights = match k {
+                        0 => w.hamming.as_ptr().add(b * DISPARITIES * LANES),
+                        _ => w.colour_pairs.as_ptr().add((b * 2 + k - 1) * DISPARITIES * LANES),
+                    };
+                    dots::<D, PX>(weights, |p, j| (wide.as_ptr().add(at(p, j, 2)) as *const i32).read_unaligned())
+                }
+            };
+            for (fp, sp) in f.iter_mut().zip(&sums) {
+                for h in 0..2 {
+                    // SAFETY: the scales hold whole blocks; AVX2 and FMA as above.
+                    unsafe {
+                        let scale = _mm256_loadu_ps(w.scales[k][b * LANES + h * HALF..].as_ptr());
+                        let x = _mm256_cvtepi32_ps(sp[h]);
+                        fp[h] = if k == 0 { _mm256_mul_ps(scale, x) } else { _mm256_fmadd_ps(scale, x, fp[h]) };
+                    }
+                }
+            }
+        }
+        let cout = w.cout;
+        for (p, fp) in f.iter().enumerate() {
+            for (h, &fh) in fp.iter().enumerate() {
+                let co = b * LANES + h * HALF;
+                if co >= cout {
+                    break;
+                }
+                let lanes = (cout - co).min(HALF);
+                let at = (p0 + p) * cout + co;
+                assert!(at + lanes <= out.len());
+                // SAFETY: `bias` holds whole blocks; `lanes` floats from `at` are inside `out`.
+                unsafe {
+                    let bias = _mm256_loadu_ps(w.bias[co..co + HALF].as_ptr());
+                    let v = _mm256_max_ps(_mm256_add_ps(bias, fh), _mm256_setzero_ps());
+                    let mut lane = [0.0f32; HALF];
+                    _mm256_storeu_ps(lane.as_mut_ptr(), v);
+                    std::ptr::copy_nonoverlapping(lane.as_ptr(), out.as_mut_ptr().add(at), lanes);
+                }
+            }
+        }
+    }
+
+    /// The 64 pair steps of one kind: `Σ_j pair(p, j) · weights[j]` for each
+    /// pixel `p` and half of the block (`weights`: `[pair][16 outputs][2]`).
+    ///
+    /// # Safety
+    /// AVX2 (and `D`'s ISA); `64 · 32` i16 readable at `weights`.
+    #[inline(always)]
+    unsafe fn dots<D: PairDot, const PX: usize>(
+        weights: *const i16,
+        pair: impl Fn(usize, usize) -> i32,
+    ) -> [[__m256i; 2]; PX] {
+        // SAFETY: the caller's contract (AVX2), as for the loop.
+        let mut acc = unsafe { [[_mm256_setzero_si256(); 2]; PX] };
+        // SAFETY: the caller's contract.
+        unsafe {
+            for j in 0..DISPARITIES / 2 {
+                let wv: [__m256i; 2] = std::array::from_fn(|h| {
+                    _mm256_loadu_si256(weights.add(j * 2 * LANES + h * LANES) as *const __m256i)
+                });
+                for (p, row) in acc.iter_mut().enumerate() {
+                    let x = _mm256_set1_epi32(pair(p, j));
+                    for (a, &wh) in row.iter_mut().zip(wv.iter()) {
+                        *a = D::dot(*a, x, wh);
+                    }
+                }
+            }
+        }
+        acc
+    }
+
+    /// The 32 quad steps of one byte kind: `Σ_j quad(p, j) · weights[j]`
+    /// for each pixel `p` and half of the block (`weights`: `[quad][16
+    /// outputs][4]` int8, a half's 8 outputs 32 contiguous bytes).
+    ///
+    /// # Safety
+    /// AVX2 and `Q`'s ISA; `32 · 64` bytes readable at `weights`.
+    #[inline(always)]
+    unsafe fn quad_dots<Q: QuadDot, const PX: usize>(
+        weights: *const i8,
+        quad: impl Fn(usize, usize) -> i32,
+    ) -> [[__m256i; 2]; PX] {
+        // SAFETY: the caller's contract (AVX2), as for the loop.
+        let mut acc = unsafe { [[_mm256_setzero_si256(); 2]; PX] };
+        // SAFETY: the caller's contract.
+        unsafe {
+            for j in 0..DISPARITIES / 4 {
+                let wv: [__m256i; 2] = std::array::from_fn(|h| {
+                    _mm256_loadu_si256(weights.add(j * 4 * LANES + h * 4 * HALF) as *const __m256i)
+                });
+                for (p, row) in acc.iter_mut().enumerate() {
+                    let x = _mm256_set1_epi32(quad(p, j));
+                    for (a, &wh) in row.iter_mut().zip(wv.iter()) {
+                        *a = Q::dot(*a, x, wh);
+                    }
+                }
+            }
+        }
+        acc
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -97,6 +374,34 @@ mod x86 {
         }
     }
 
+    /// One kind's 32 quad steps: `Σ_j bytes(p, j) · weights(b, j)` for each
+    /// pixel `p` and block `b` (`bytes`: 4 u8 costs; `weights`: a zmm of
+    /// `[16 outputs][4]` int8).
+    ///
+    /// # Safety
+    /// AVX512-VNNI; 4 bytes readable at every `bytes(p, j)` and 64 at every
+    /// `weights(b, j)`, for p < PX, b < NB, j < 32.
+    #[inline(always)]
+    unsafe fn quads<const PX: usize, const NB: usize>(
+        weights: impl Fn(usize, usize) -> *const i8,
+        bytes: impl Fn(usize, usize) -> *const u8,
+    ) -> [[__m512i; NB]; PX] {
+        // SAFETY: the caller's contract.
+        unsafe {
+            let mut acc = [[_mm512_setzero_si512(); NB]; PX];
+            for j in 0..DISPARITIES / 4 {
+                let wv: [__m512i; NB] = std::array::from_fn(|b| _mm512_loadu_si512(weights(b, j) as *const __m512i));
+                for (p, row) in acc.iter_mut().enumerate() {
+                    let x = _mm512_set1_epi32((bytes(p, j) as *const i32).read_unaligned());
+                    for (a, &wb) in row.iter_mut().zip(wv.iter()) {
+                        *a = _mm512_dpbusd_epi32(*a, x, wb);
+                    }
+                }
+            }
+            acc
+        }
+    }
+
     /// Pixels `p0 .. p0 + PX` × blocks `b0 .. b0 + NB`.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
     fn tile<const PX: usize, const NB: usize>(
@@ -112,25 +417,36 @@ mod x86 {
         assert!((p0 + PX) * FEATURES <= raw.len() && (p0 + PX) * FEATURES <= wide.len());
         assert!((b0 + NB) * DISPARITIES * LANES <= w.hamming.len());
         assert!((b0 + NB) * 2 * DISPARITIES * LANES <= w.colour.len());
+        let bytes = !w.hamming_quads.is_empty();
+        assert!(!bytes || (b0 + NB) * DISPARITIES * LANES <= w.hamming_quads.len());
         let (hamming, colour) = (w.hamming.as_ptr(), w.colour.as_ptr());
         let (xw, xr) = (wide.as_ptr(), raw.as_ptr());
         let mut f = [[_mm512_setzero_ps(); NB]; PX];
         // SAFETY (every block below): reads stay within the bounds asserted
         // above — pixel p < PX, pair j < 64, quad j < 32, block b < NB.
         unsafe {
-            let mut acc = [[_mm512_setzero_si512(); NB]; PX];
-            for j in 0..DISPARITIES / 2 {
-                let wv: [__m512i; NB] = std::array::from_fn(|b| {
-                    _mm512_loadu_si512(hamming.add(((b0 + b) * DISPARITIES / 2 + j) * 2 * LANES) as *const __m512i)
-                });
-                for (p, row) in acc.iter_mut().enumerate() {
-                    let pair = (xw.add((p0 + p) * FEATURES + 2 * j) as *const i32).read_unaligned();
-                    let x = _mm512_set1_epi32(pair);
-                    for (a, &wb) in row.iter_mut().zip(wv.iter()) {
-                        *a = _mm512_dpwssd_epi32(*a, x, wb);
+            let acc = if bytes {
+                // The Hamming counts as bytes, as the colour kinds.
+                quads::<PX, NB>(
+                    |b, j| w.hamming_quads.as_ptr().add(((b0 + b) * DISPARITIES / 4 + j) * 4 * LANES),
+                    |p, j| xr.add((p0 + p) * FEATURES + 4 * j),
+                )
+            } else {
+                let mut acc = [[_mm512_setzero_si512(); NB]; PX];
+                for j in 0..DISPARITIES / 2 {
+                    let wv: [__m512i; NB] = std::array::from_fn(|b| {
+                        _mm512_loadu_si512(hamming.add(((b0 + b) * DISPARITIES / 2 + j) * 2 * LANES) as *const __m512i)
+                    });
+                    for (p, row) in acc.iter_mut().enumerate() {
+                        let pair = (xw.add((p0 + p) * FEATURES + 2 * j) as *const i32).read_unaligned();
+                        let x = _mm512_set1_epi32(pair);
+                        for (a, &wb) in row.iter_mut().zip(wv.iter()) {
+                            *a = _mm512_dpwssd_epi32(*a, x, wb);
+                        }
                     }
                 }
-            }
+                acc
+            };
             for (p, row) in f.iter_mut().enumerate() {
                 for (b, fb) in row.iter_mut().enumerate() {
                     let scale = _mm512_loadu_ps(w.scales[0][(b0 + b) * LANES..].as_ptr());
@@ -141,20 +457,10 @@ mod x86 {
         for k in 0..2 {
             // SAFETY: as above.
             unsafe {
-                let mut acc = [[_mm512_setzero_si512(); NB]; PX];
-                for j in 0..DISPARITIES / 4 {
-                    let wv: [__m512i; NB] = std::array::from_fn(|b| {
-                        let at = (((b0 + b) * 2 + k) * DISPARITIES / 4 + j) * 4 * LANES;
-                        _mm512_loadu_si512(colour.add(at) as *const __m512i)
-                    });
-                    for (p, row) in acc.iter_mut().enumerate() {
-                        let at = (p0 + p) * FEATURES + (k + 1) * DISPARITIES + 4 * j;
-                        let x = _mm512_set1_epi32((xr.add(at) as *const i32).read_unaligned());
-                        for (a, &wb) in row.iter_mut().zip(wv.iter()) {
-                            *a = _mm512_dpbusd_epi32(*a, x, wb);
-                        }
-                    }
-                }
+                let acc = quads::<PX, NB>(
+                    |b, j| colour.add((((b0 + b) * 2 + k) * DISPARITIES / 4 + j) * 4 * LANES),
+                    |p, j| xr.add((p0 + p) * FEATURES + (k + 1) * DISPARITIES + 4 * j),
+                );
                 for (p, row) in f.iter_mut().enumerate() {
                     for (b, fb) in row.iter_mut().enumerate() {
                         let scale = _mm512_loadu_ps(w.scales[k + 1][(b0 + b) * LANES..].as_ptr());

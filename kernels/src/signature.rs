@@ -7,7 +7,7 @@
 
 use crate::amx::conv::{LayerOut, staged_flat_len};
 use crate::amx::int8::{Enc0Int8, Enc0Split, JOB_PIXELS};
-use crate::cost::{CostSide, DISPARITIES, FEATURES, cost_scratch_len};
+use crate::cost::{CostSide, FEATURES, cost_scratch_len};
 use crate::int8::Pairs1x1;
 use crate::{AlignedBuf, ConvWeights, Epilogue, clamped};
 
@@ -21,8 +21,6 @@ pub type Conv1x1Kernel = fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]);
 pub type Conv1x1StagedKernel = fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut);
 /// enc0 on int8, into enc1's staged bf16 input.
 pub type Enc0Int8Kernel = fn(&[u8], usize, &Enc0Int8, &mut [u16]);
-/// enc0 on u16 raw costs into fp32 (`int8::enc0_pairs_*`: the int8 tier without AMX).
-pub type Enc0PairsKernel = fn(&[u16], usize, &Enc0Int8, &mut [f32]);
 /// enc0 split by cost kind on the raw bytes and their u16 widening (`int8_split`).
 pub type Enc0SplitKernel = fn(&[u8], &[u16], usize, &Enc0Split, &mut [f32]);
 /// enc1…enc3 on quantised pixels and their steps into fp32 (`int8::pairs_1x1_*`).
@@ -46,12 +44,9 @@ pub struct SignatureKernels {
     pub clamped_enc0: Option<(SuffixSumsKernel, ClampedTileKernel)>,
     /// The int8 tile's kernels: raw u8 costs, int8 enc0, the bf16 1×1s on staged input.
     pub int8: Option<(RawCostKernel, Enc0Int8Kernel, Conv1x1StagedKernel)>,
-    /// The int8 pair tile's kernels: raw u8 costs, enc0 on their u16
-    /// widening, and enc1…enc3 on quantised pixels.
-    pub int8_pairs: Option<(RawCostKernel, Enc0PairsKernel, PairsKernel)>,
-    /// enc0 split by cost kind, for [`signature_tile_int8_split`] (which takes
-    /// the raw costs and enc1…enc3 from `int8_pairs`).
-    pub enc0_split: Option<Enc0SplitKernel>,
+    /// The int8 tiers' tile ([`signature_tile_int8_split`]): raw u8 costs,
+    /// enc0 split by cost kind, and enc1…enc3 on quantised pixels.
+    pub int8_split: Option<(RawCostKernel, Enc0SplitKernel, PairsKernel)>,
 }
 
 /// Which pixels a tile covers: `n` pixels from column `x0` of row `y`.
@@ -147,30 +142,11 @@ fn enc1_to_enc3_fp32(
     (k.conv1x1)(&s.enc2[..n * 48], n, enc[3], Epilogue::Relu, out);
 }
 
-/// The int8 pair tile: raw u8 costs, widened, into enc0 on 16-bit pairs, then
-/// enc1…enc3 each on its input quantised a pixel at a time
-/// (`int8::quantise_pixels`); `out` is [`LayerOut::Map`].
-pub fn signature_tile_int8_pairs(
-    k: &SignatureKernels,
-    t: SignatureTile,
-    w: &SignatureWeights,
-    s: &mut SignatureScratch,
-    out: LayerOut,
-) {
-    let LayerOut::Map(out) = out else { panic!("the int8 pair tile writes fp32 pixels") };
-    let (raw_costs, enc0, pairs) = k.int8_pairs.expect("the int8 pair tile's kernels");
-    let quantised = w.enc0_int8.expect("enc0 quantised for the int8 tile");
-    let n = t.n;
-    let raw = &mut s.raw_costs[..n * FEATURES];
-    raw_costs(t.left, t.right, t.width, t.y, t.x0, raw, &mut s.cost_words);
-    crate::int8::widen_costs(raw, &mut s.wide_costs[..n * FEATURES]);
-    enc0(&s.wide_costs[..n * FEATURES], n, quantised, &mut s.enc0[..n * 192]);
-    int8_tail(pairs, w, s, n, out);
-}
-
-/// The int8 pair tile with enc0 split by cost kind (the `avx512-bf16` tier):
-/// raw u8 costs, [`crate::int8_split`]'s enc0 on them, then enc1…enc3 as
-/// [`signature_tile_int8_pairs`] runs them.
+/// The tile of the int8 tiers without AMX: raw u8 costs, [`crate::int8_split`]'s
+/// enc0 on them (the Hamming counts also widened to u16, for the kernels that
+/// sum them as 16-bit pairs), then enc1…enc3, each layer's pixels quantised
+/// on their own steps (`int8::quantise_pixels`) into the pair kernel; `out`
+/// is [`LayerOut::Map`].
 pub fn signature_tile_int8_split(
     k: &SignatureKernels,
     t: SignatureTile,
@@ -179,16 +155,13 @@ pub fn signature_tile_int8_split(
     out: LayerOut,
 ) {
     let LayerOut::Map(out) = out else { panic!("the int8 split tile writes fp32 pixels") };
-    let (raw_costs, _, pairs) = k.int8_pairs.expect("the int8 pair tile's kernels");
-    let enc0 = k.enc0_split.expect("the split enc0 kernel");
+    let (raw_costs, enc0, pairs) = k.int8_split.expect("the int8 split tile's kernels");
     let split = w.enc0_int8.and_then(|q| q.split.as_ref()).expect("enc0 split by cost kind");
     let n = t.n;
     let raw = &mut s.raw_costs[..n * FEATURES];
     raw_costs(t.left, t.right, t.width, t.y, t.x0, raw, &mut s.cost_words);
-    // The kernel reads the colour bytes as they are: only the counts are widened.
-    for (r, wide) in raw.chunks_exact(FEATURES).zip(s.wide_costs.chunks_exact_mut(FEATURES)) {
-        crate::int8::widen_costs(&r[..DISPARITIES], &mut wide[..DISPARITIES]);
-    }
+    // The kernels on 16-bit pairs read the costs widened; those on bytes, as they are.
+    crate::int8::widen_costs(raw, &mut s.wide_costs[..n * FEATURES]);
     enc0(&s.raw_costs[..n * FEATURES], &s.wide_costs[..n * FEATURES], n, split, &mut s.enc0[..n * 192]);
     int8_tail(pairs, w, s, n, out);
 }

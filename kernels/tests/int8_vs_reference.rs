@@ -1,21 +1,18 @@
-//! The int8 tier's enc0 without AMX (`fdscs_kernels::int8`): each ISA's
-//! 16-bit pair kernel against the scalar reference, bit for bit, on ragged
-//! pixel and output counts; and the reference against the AMX tiles' own
-//! reference (`amx::int8::enc0_int8_reference`), so every int8 tier computes
-//! the same enc0. A CPU without an ISA skips its kernel, saying so (under
-//! `CI=true` a CPU whose CPUID lists it fails instead).
+//! The int8 tiers' kernels without AMX, each ISA bit for bit against its
+//! scalar reference on ragged shapes: enc0 on bytes and split by cost kind
+//! (`fdscs_kernels::int8_split`), enc1…enc3 on 16-bit pairs
+//! (`fdscs_kernels::int8`), the int8 3×3 groundwork (`int8_conv`). A CPU
+//! without an ISA skips its kernel, saying so (under `CI=true` a CPU whose
+//! CPUID lists it fails instead).
 
-use fdscs_kernels::amx::int8::{Enc0Int8, JOB_PIXELS, enc0_int8_reference};
+use fdscs_kernels::amx::int8::JOB_PIXELS;
 use fdscs_kernels::cost::FEATURES;
-use fdscs_kernels::int8::{Enc0Isa, enc0_pairs_reference, enc0_pairs_with, widen_costs};
-use proptest::prelude::*;
+use fdscs_kernels::int8::{Enc0Isa, widen_costs};
 
 mod common;
 
 #[path = "../../tests/common/skips.rs"]
 mod skips;
-
-use common::{rng, weights};
 
 /// Raw costs as the cost kernel writes them: counts 0..=24 for the first
 /// kind, any byte for |ΔU|, |ΔV| (255 included: the saturated case).
@@ -41,44 +38,6 @@ fn widened(raw: &[u8]) -> Vec<u16> {
 
 const ISAS: [(Enc0Isa, &str); 3] =
     [(Enc0Isa::Avx2, "avx2"), (Enc0Isa::AvxVnni, "avx-vnni"), (Enc0Isa::Avx512Vnni, "avx512-vnni")];
-
-proptest! {
-    #![proptest_config(ProptestConfig { cases: 32, failure_persistence: None, ..ProptestConfig::default() })]
-
-    /// Integers are exact: Σ x·(128·hi + lo) is the tiles' 128·Σ x·hi + Σ x·lo.
-    #[test]
-    fn pair_reference_is_the_tiles_reference(pixels in 1usize..40,
-        cout in prop::sample::select(vec![1usize, 8, 16, 17, 33, 192]), seed: u64) {
-        let mut r = rng(seed);
-        let w = Enc0Int8::new(&weights(&mut r, 1, FEATURES, cout, false));
-        let raw = raw_costs(&mut r, pixels);
-        let (mut a, mut b) = (vec![f32::NAN; pixels * cout], vec![f32::NAN; pixels * cout]);
-        enc0_pairs_reference(&widened(&raw), pixels, &w, &mut a);
-        enc0_int8_reference(&raw, pixels, &w, &mut b);
-        prop_assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "pairs and limbs disagree");
-    }
-
-    #[test]
-    fn enc0_pairs_is_bit_exact_on_every_isa(pixels in 1usize..40,
-        cout in prop::sample::select(vec![1usize, 7, 8, 9, 16, 17, 24, 33, 40, 192]), seed: u64) {
-        let mut r = rng(seed);
-        let w = Enc0Int8::new(&weights(&mut r, 1, FEATURES, cout, false));
-        let costs = widened(&raw_costs(&mut r, pixels));
-        let mut expected = vec![f32::NAN; pixels * cout];
-        enc0_pairs_reference(&costs, pixels, &w, &mut expected);
-        for (isa, name) in ISAS {
-            if !isa.available() {
-                skips::skip_cpu_feature(name, skips::cpu_has_isa(name), "its enc0 pair kernel cannot run here");
-                continue;
-            }
-            let mut out = vec![f32::NAN; pixels * cout];
-            enc0_pairs_with(isa, &costs, pixels, &w, &mut out);
-            if let Some(i) = (0..out.len()).find(|&i| out[i].to_bits() != expected[i].to_bits()) {
-                prop_assert!(false, "{}: pixel {} output {}: {} vs {}", name, i / cout, i % cout, out[i], expected[i]);
-            }
-        }
-    }
-}
 
 mod conv3x3 {
     //! The int8 3×3 groundwork (`fdscs_kernels::int8_conv`): each dot-product
@@ -323,25 +282,35 @@ mod enc1_3 {
 }
 
 mod enc0_split {
-    //! The `avx512-bf16` tier's enc0 split by cost kind
-    //! (`fdscs_kernels::int8_split`): the SIMD kernel bit for bit against its
-    //! reference on ragged shapes, and the reference against the pair form
-    //! (15 bits on every kind) within the colour weights' quantisation bound.
+    //! enc0 split by cost kind (`fdscs_kernels::int8_split`), in both forms:
+    //! 15-bit Hamming weights (`new_split`, the `avx512-bf16` tier) and int8
+    //! ones (`new_bytes`, the int8 tiers). The SIMD kernels bit for bit
+    //! against the reference on ragged shapes; the reference against the pair
+    //! form (15 bits on every kind, the AMX tier's) within the error-diffusion bound; the
+    //! diffused weights' partial sums within half a step.
     use super::{common, raw_costs, skips, widened};
-    use fdscs_kernels::amx::int8::Enc0Int8;
-    use fdscs_kernels::cost::{DISPARITIES, FEATURES};
-    use fdscs_kernels::int8::enc0_pairs_reference;
-    use fdscs_kernels::int8_split::{available, enc0_split, enc0_split_reference};
+    use fdscs_kernels::amx::int8::{Enc0Int8, STEP, enc0_int8_reference};
+    use fdscs_kernels::cost::{DISPARITIES, FEATURES, SCALE};
+    use fdscs_kernels::int8::Enc0Isa;
+    use fdscs_kernels::int8_split::{
+        available, enc0_split, enc0_split_avx_vnni, enc0_split_avx2, enc0_split_reference, enc0_split_ymm_evex,
+    };
+    use fdscs_kernels::signature::Enc0SplitKernel;
     use proptest::prelude::*;
+
+    /// The all-byte form or the 15-bit-Hamming one.
+    fn form(bytes: bool) -> fn(&fdscs_kernels::ConvWeights) -> Enc0Int8 {
+        if bytes { Enc0Int8::new_bytes } else { Enc0Int8::new_split }
+    }
 
     proptest! {
         #![proptest_config(ProptestConfig { cases: 32, failure_persistence: None, ..ProptestConfig::default() })]
 
         #[test]
         fn enc0_split_is_bit_exact(pixels in 1usize..40,
-            cout in prop::sample::select(vec![1usize, 7, 16, 17, 32, 33, 48, 192]), seed: u64) {
+            cout in prop::sample::select(vec![1usize, 7, 16, 17, 32, 33, 48, 192]), bytes: bool, seed: u64) {
             let mut r = common::rng(seed);
-            let q = Enc0Int8::new_split(&common::weights(&mut r, 1, FEATURES, cout, false));
+            let q = form(bytes)(&common::weights(&mut r, 1, FEATURES, cout, false));
             let w = q.split.as_ref().unwrap();
             let raw = raw_costs(&mut r, pixels);
             let wide = widened(&raw);
@@ -358,28 +327,99 @@ mod enc0_split {
             }
         }
 
-        /// The split's weights are the layer's: within half a step of each
-        /// kind's scale of the 15-bit pair form, summed over the inputs (a
-        /// misplaced weight is off by whole weights).
+        /// The ymm kernels of the int8 tiers without AVX-512 (AVX2: every
+        /// kind on 16-bit pairs; AVX-VNNI: byte kinds on `vpdpbusd`, run
+        /// here in its EVEX encoding where the CPU has no AVX-VNNI): the
+        /// same bits as the reference, on each ISA this CPU has.
         #[test]
-        fn enc0_split_tracks_the_pair_form(pixels in 1usize..12, cout in prop::sample::select(vec![1usize, 17, 32]), seed: u64) {
+        fn enc0_split_ymm_is_bit_exact(pixels in 1usize..40,
+            cout in prop::sample::select(vec![1usize, 7, 8, 9, 16, 17, 32, 33, 48, 192]), bytes: bool, seed: u64) {
+            let mut r = common::rng(seed);
+            let q = form(bytes)(&common::weights(&mut r, 1, FEATURES, cout, false));
+            let w = q.split.as_ref().unwrap();
+            let raw = raw_costs(&mut r, pixels);
+            let wide = widened(&raw);
+            let mut expected = vec![f32::NAN; pixels * cout];
+            enc0_split_reference(&raw, &wide, pixels, w, &mut expected);
+            let kernels: [(&str, Enc0Isa, Enc0SplitKernel); 3] = [
+                ("avx2", Enc0Isa::Avx2, enc0_split_avx2),
+                ("avx-vnni", Enc0Isa::AvxVnni, enc0_split_avx_vnni),
+                ("avx512-vnni", Enc0Isa::Avx512Vnni, enc0_split_ymm_evex),
+            ];
+            for (name, isa, kernel) in kernels {
+                if !isa.available() {
+                    skips::skip_cpu_feature(name, skips::cpu_has_isa(name), "its split enc0 cannot run here");
+                    continue;
+                }
+                let mut out = vec![f32::NAN; pixels * cout];
+                kernel(&raw, &wide, pixels, w, &mut out);
+                if let Some(i) = (0..out.len()).find(|&i| out[i].to_bits() != expected[i].to_bits()) {
+                    prop_assert!(false, "{name}: pixel {} output {}: {} vs {}", i / cout, i % cout, out[i], expected[i]);
+                }
+            }
+        }
+
+        /// The split's weights are the layer's: the difference from the
+        /// 15-bit pair form is within its bound (a misplaced weight is off by
+        /// whole weights) — for an error-diffused kind half its step times the
+        /// cost curve's total variation (plus its last value), for a 15-bit
+        /// kind half its step times the curve's sum.
+        #[test]
+        fn enc0_split_tracks_the_pair_form(pixels in 1usize..12, cout in prop::sample::select(vec![1usize, 17, 32]),
+            bytes: bool, seed: u64) {
             let mut r = common::rng(seed);
             let layer = common::weights(&mut r, 1, FEATURES, cout, false);
-            let (q, split_form) = (Enc0Int8::new(&layer), Enc0Int8::new_split(&layer));
+            let (q, split_form) = (Enc0Int8::new(&layer), form(bytes)(&layer));
             let w = split_form.split.as_ref().unwrap();
             let raw = raw_costs(&mut r, pixels);
             let wide = widened(&raw);
             let (mut split, mut pairs) = (vec![0.0f32; pixels * cout], vec![0.0f32; pixels * cout]);
             enc0_split_reference(&raw, &wide, pixels, w, &mut split);
-            enc0_pairs_reference(&wide, pixels, &q, &mut pairs);
+            enc0_int8_reference(&raw, pixels, &q, &mut pairs);
             for p in 0..pixels {
-                let sum = |k: usize| (0..DISPARITIES).map(|d| f32::from(raw[p * FEATURES + k * DISPARITIES + d])).sum::<f32>();
+                let x = |k: usize, d: usize| f32::from(raw[p * FEATURES + k * DISPARITIES + d]);
+                let sum = |k: usize| (0..DISPARITIES).map(|d| x(k, d)).sum::<f32>();
+                let variation = |k: usize| (1..DISPARITIES).map(|d| (x(k, d) - x(k, d - 1)).abs()).sum::<f32>() + x(k, DISPARITIES - 1);
+                let diffused = |k: usize| if k > 0 || bytes { variation(k) } else { sum(k) };
                 for o in 0..cout {
-                    let bound = 0.5 * (w.scales[0][o] * sum(0) + w.scales[1][o] * sum(1) + w.scales[2][o] * sum(2))
+                    let bound = 0.5 * (0..3).map(|k| w.scales[k][o] * diffused(k)).sum::<f32>()
                         + 0.5 * q.scales[o] * (sum(0) + sum(1) + sum(2))
                         + 1e-4 * (1.0 + pairs[p * cout + o].abs());
                     let (a, b) = (split[p * cout + o], pairs[p * cout + o]);
                     prop_assert!((a - b).abs() <= bound, "pixel {} output {}: {} vs {} (bound {})", p, o, a, b, bound);
+                }
+            }
+        }
+
+        /// Error diffusion's defining property: along the disparities, every
+        /// partial sum of an int8 kind's rounding errors `σ·q_d − E_d` stays
+        /// within half a step (plain rounding lets them grow with `√d`); the
+        /// 15-bit Hamming weights round each on its own, within half a step.
+        #[test]
+        fn enc0_int8_weights_carry_their_rounding_error(cout in prop::sample::select(vec![1usize, 5, 32]),
+            bytes: bool, seed: u64) {
+            let mut r = common::rng(seed);
+            let layer = common::weights(&mut r, 1, FEATURES, cout, false);
+            let quantised = form(bytes)(&layer);
+            let w = quantised.split.as_ref().unwrap();
+            for o in 0..cout {
+                for k in 0..3 {
+                    let real = |d: usize| {
+                        f64::from(layer.hwio[(3 * d + k) * cout + o]) * f64::from(SCALE[k]) * f64::from(STEP[k])
+                    };
+                    let top = if k == 0 && !bytes { 16383.0 } else { 127.0 };
+                    let sigma = (0..DISPARITIES).map(|d| real(d).abs()).fold(0.0, f64::max) / top;
+                    let q = |d: usize| if k == 0 { f64::from(w.q0[d * cout + o]) } else {
+                        f64::from(w.q12[((k - 1) * DISPARITIES + d) * cout + o])
+                    };
+                    let mut partial = 0.0f64;
+                    for d in 0..DISPARITIES {
+                        let error = sigma * q(d) - real(d);
+                        partial += error;
+                        let (checked, what) = if top <= 127.0 { (partial, "partial sum") } else { (error, "weight") };
+                        prop_assert!(checked.abs() <= 0.5 * sigma * (1.0 + 1e-9),
+                            "kind {} output {} disparity {}: {} error {} > σ/2 = {}", k, o, d, what, checked, 0.5 * sigma);
+                    }
                 }
             }
         }

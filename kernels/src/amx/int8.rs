@@ -70,21 +70,27 @@ pub struct Enc0Int8 {
     pub bias: Vec<f32>,
     /// B tiles: `[block][step 0..6][limb: high, low][K quad (16)][o (16)][4]`.
     tiles: AlignedBuf<i8>,
-    /// `q = 128·hi + lo` whole for the 16-bit pair kernels without AMX
-    /// (`crate::int8`): `[block of 8 outputs][pair][output lane][2]`, outputs
-    /// past `cout` zero; one 32-byte vector a (block, pair).
-    pub pairs: Vec<i16>,
     /// The `avx512-bf16` tier's enc0, split by cost kind ([`Enc0Split`]);
     /// `None` but from [`Enc0Int8::new_split`].
     pub split: Option<Enc0Split>,
 }
 
-/// enc0 split by cost kind (`crate::int8_split`): the Hamming counts keep
-/// 15-bit weights with a step an output (`σ₀ = max |E| / 16383`), |ΔU| and
-/// |ΔV| get int8 weights with a step an (output, kind) (`σ_k = max |E| / 127`),
-/// so that the 256 colour bytes run four a lane on `vpdpbusd`. Measured: the
-/// Hamming weights need their 15 bits, the colour weights do not
-/// (docs/fast-path.md, "enc0 on one limb").
+/// enc0 split by cost kind (`crate::int8_split`): one integer sum an output
+/// and cost kind, each kind with its own step an output. |ΔU| and |ΔV| get
+/// int8 weights (`σ_k = max |E| / 127`), so that their 256 bytes run four a
+/// lane on `vpdpbusd`; the Hamming counts get 15-bit weights
+/// ([`Enc0Int8::new_split`], the `avx512-bf16` tier) or int8 ones too
+/// ([`Enc0Int8::new_bytes`], the int8 tiers: every cost a byte).
+///
+/// The int8 weights are rounded along the disparities with the rounding
+/// error carried to the next one (first-order error diffusion):
+/// `t_d = E_d/σ + c_d`, `q_d = clamp(round(t_d), ±127)`, `c_{d+1} = t_d − q_d`,
+/// so every partial sum `Σ_{d<D} (σ·q_d − E_d)` stays within `σ/2`. A cost curve
+/// changes little from one disparity to the next, so the layer's error
+/// `Σ_d x_d (σ·q_d − E_d)` is a sum over the curve's steps
+/// `x_d − x_{d+1}` instead of its values: on the shared pairs it halves the
+/// disparities' deviation from the exact engine against plain rounding
+/// (docs/fast-path.md), with nothing fitted to any image.
 #[derive(Clone, Debug)]
 pub struct Enc0Split {
     pub cout: usize,
@@ -100,10 +106,18 @@ pub struct Enc0Split {
     pub hamming: Vec<i16>,
     /// `q12` as `[block of 16][kind − 1][quad (32)][output (16)][4]`: one zmm a (block, kind, quad).
     pub colour: Vec<i8>,
+    /// For the all-byte form ([`Enc0Int8::new_bytes`]), `q0` as `colour`
+    /// holds a kind: `[block of 16][quad (32)][output (16)][4]`; empty otherwise.
+    pub hamming_quads: Vec<i8>,
+    /// `q12` widened to i16 as `[block of 16][kind − 1][pair (64)][output (16)][2]`:
+    /// two ymm a (block, kind, pair), for the ymm kernels' 16-bit pairs.
+    pub colour_pairs: Vec<i16>,
 }
 
 impl Enc0Split {
-    fn new(enc0: &ConvWeights, bias: &[f32]) -> Enc0Split {
+    /// The split form with Hamming weights of `hamming_levels` (16383: 15
+    /// bits; 127: int8, error-diffused as the colour weights are).
+    fn new(enc0: &ConvWeights, bias: &[f32], hamming_levels: f64) -> Enc0Split {
         let cout = enc0.cout;
         let padded = cout.div_ceil(LANES) * LANES;
         let real = |k: usize, d: usize, o: usize| {
@@ -112,12 +126,19 @@ impl Enc0Split {
         let mut scales = [vec![0.0f32; padded], vec![0.0f32; padded], vec![0.0f32; padded]];
         let (mut q0, mut q12) = (vec![0i16; DISPARITIES * cout], vec![0i8; 2 * DISPARITIES * cout]);
         for o in 0..cout {
-            for (k, top) in [(0, WEIGHT_LEVELS), (1, 127.0), (2, 127.0)] {
+            for (k, top) in [(0, hamming_levels), (1, 127.0), (2, 127.0)] {
                 let max = (0..DISPARITIES).map(|d| real(k, d, o).abs()).fold(0.0, f64::max);
                 let sigma = max / top;
                 scales[k][o] = sigma as f32;
+                // 15-bit weights round on their own; int8 ones carry their error on.
+                let diffuse = top <= 127.0;
+                let mut carry = 0.0f64;
                 for d in 0..DISPARITIES {
-                    let q = if sigma > 0.0 { (real(k, d, o) / sigma).round().clamp(-top, top) } else { 0.0 };
+                    let target = if sigma > 0.0 { real(k, d, o) / sigma + carry } else { 0.0 };
+                    let q = target.round().clamp(-top, top);
+                    if diffuse {
+                        carry = target - q;
+                    }
                     match k {
                         0 => q0[d * cout + o] = q as i16,
                         _ => q12[((k - 1) * DISPARITIES + d) * cout + o] = q as i8,
@@ -128,17 +149,24 @@ impl Enc0Split {
         let blocks = padded / LANES;
         let mut hamming = vec![0i16; blocks * DISPARITIES * LANES];
         let mut colour = vec![0i8; blocks * 2 * DISPARITIES * LANES];
+        let bytes = hamming_levels <= 127.0;
+        let mut hamming_quads = vec![0i8; if bytes { blocks * DISPARITIES * LANES } else { 0 }];
+        let mut colour_pairs = vec![0i16; blocks * 2 * DISPARITIES * LANES];
         for o in 0..cout {
             let (b, l) = (o / LANES, o % LANES);
             for d in 0..DISPARITIES {
                 hamming[((b * DISPARITIES / 2 + d / 2) * LANES + l) * 2 + d % 2] = q0[d * cout + o];
+                if bytes {
+                    hamming_quads[((b * DISPARITIES / 4 + d / 4) * LANES + l) * 4 + d % 4] = q0[d * cout + o] as i8;
+                }
                 for k in 0..2 {
-                    let at = (((b * 2 + k) * DISPARITIES / 4 + d / 4) * LANES + l) * 4 + d % 4;
-                    colour[at] = q12[(k * DISPARITIES + d) * cout + o];
+                    let q = q12[(k * DISPARITIES + d) * cout + o];
+                    colour[(((b * 2 + k) * DISPARITIES / 4 + d / 4) * LANES + l) * 4 + d % 4] = q;
+                    colour_pairs[(((b * 2 + k) * DISPARITIES / 2 + d / 2) * LANES + l) * 2 + d % 2] = i16::from(q);
                 }
             }
         }
-        Enc0Split { cout, q0, q12, scales, bias: bias.to_vec(), hamming, colour }
+        Enc0Split { cout, q0, q12, scales, bias: bias.to_vec(), hamming, colour, colour_pairs, hamming_quads }
     }
 }
 
@@ -193,41 +221,35 @@ impl Enc0Int8 {
                 }
             }
         }
-        let mut quantised = Enc0Int8 { cout, high, low, scales, bias, tiles, pairs: Vec::new(), split: None };
-        quantised.pairs = quantised.pack_pairs();
-        quantised
-    }
-
-    /// [`Enc0Int8::new`] for the pair kernels (the int8 tiers without AMX):
-    /// the B tiles freed, which only the AMX kernels read.
-    pub fn new_pairs(enc0: &ConvWeights) -> Enc0Int8 {
-        let mut quantised = Enc0Int8::new(enc0);
-        quantised.tiles = AlignedBuf::new();
-        quantised
+        Enc0Int8 { cout, high, low, scales, bias, tiles, split: None }
     }
 
     /// The [`Enc0Split`] form (the `avx512-bf16` tier's), with the limbs and
-    /// bias it is made from; its tile reads nothing else, so the B tiles and
-    /// the pair panels are freed.
+    /// bias it is made from; its tile reads nothing else, so the B tiles are
+    /// freed.
     pub fn new_split(enc0: &ConvWeights) -> Enc0Int8 {
-        let mut quantised = Enc0Int8::new_pairs(enc0);
-        quantised.pairs = Vec::new();
-        quantised.split = Some(Enc0Split::new(enc0, &quantised.bias));
+        Enc0Int8::with_split(enc0, WEIGHT_LEVELS)
+    }
+
+    /// [`Enc0Int8::new_split`] with int8 Hamming weights too (the int8
+    /// tiers): every one of the 384 costs a byte on `vpdpbusd`.
+    pub fn new_bytes(enc0: &ConvWeights) -> Enc0Int8 {
+        Enc0Int8::with_split(enc0, 127.0)
+    }
+
+    fn with_split(enc0: &ConvWeights, hamming_levels: f64) -> Enc0Int8 {
+        let mut quantised = Enc0Int8::new(enc0);
+        quantised.tiles = AlignedBuf::new();
+        quantised.split = Some(Enc0Split::new(enc0, &quantised.bias, hamming_levels));
         quantised
     }
 
     fn padded(&self) -> usize {
         self.bias.len()
     }
-
-    /// The [`Enc0Int8::pairs`] layout of `q = 128·hi + lo`.
-    fn pack_pairs(&self) -> Vec<i16> {
-        let q: Vec<i16> = self.high.iter().zip(&self.low).map(|(&h, &l)| 128 * i16::from(h) + i16::from(l)).collect();
-        pack_pairs(&q, FEATURES, self.cout)
-    }
 }
 
-/// `q` (`[i][o]`, `cin` even) in the pair kernels' panels (`crate::int8`):
+/// `q` (`[i][o]`, `cin` even) in the pair kernels' panels (`crate::int8`, enc1…enc3):
 /// `[block of 8 outputs][pair][output lane][2]`, outputs past `cout` zero.
 pub fn pack_pairs(q: &[i16], cin: usize, cout: usize) -> Vec<i16> {
     let (blocks, pairs) = (cout.div_ceil(PAIR_BLOCK), cin / 2);

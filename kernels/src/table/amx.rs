@@ -46,7 +46,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
             signature: crate::signature::SignatureKernels {
                 tile: signature_tile_int8_bf16,
                 int8: Some((int8::raw_costs, int8::enc0_int8_staged, tiles::conv1x1_bf16_staged)),
-                int8_pairs: None,
+                int8_split: None,
                 ..exact.signature
             },
             conv3x3: tiles::conv3x3_bf16,
@@ -79,7 +79,7 @@ pub fn kernels(set: KernelSet) -> Kernels {
                     int8::enc0_int8_staged_reference,
                     tiles::conv1x1_bf16_staged_reference,
                 )),
-                int8_pairs: None,
+                int8_split: None,
                 ..exact.signature
             },
             conv3x3: tiles::conv3x3_bf16_reference,

@@ -1,22 +1,24 @@
-//! The int8 tier without AMX (docs/fast-path.md): raw u8 costs into enc0 on
-//! 16-bit pairs (`crate::int8`, the AMX tier's integers), enc1…enc3 on the
-//! same pair loop with each pixel quantised on its own step, the 3×3 layers
-//! on fp32 Winograd F(4×4, 3×3) (`crate::winograd2d`: rows in tiles of 4),
-//! then the exact path's fp32 kernels for every other layer. One entry per
-//! ISA; they differ only in the pair instruction and compute the same bits.
+//! The int8 tiers without AMX (docs/fast-path.md): raw u8 costs into enc0
+//! on bytes (`crate::int8_split`: one int8 weight a cost, error-diffused
+//! along the disparities, a step an output and cost kind), enc1…enc3 on
+//! 16-bit pairs with each pixel quantised on its own step (`crate::int8`),
+//! the 3×3 layers on fp32 Winograd F(4×4, 3×3) (`crate::winograd2d`: rows in
+//! tiles of 4), then the exact path's fp32 kernels for every other layer.
+//! One entry per ISA; they differ only in their dot-product instructions and
+//! compute the same bits.
 //!
-//! `avx512-bf16` is `avx512-vnni` with enc0 split by cost kind (`crate::int8_split`:
-//! int8 colour weights on `vpdpbusd`) and the 3×3 layers on bf16 Winograd
-//! F(2, 3) (`crate::winograd_bf16`), their weights rounded against the
-//! calibration's input means: a tier of its own, with its own bits.
+//! `avx512-bf16` keeps 15-bit Hamming weights in enc0 (the colour bytes int8,
+//! as above) and runs the 3×3 layers on bf16 Winograd F(2, 3)
+//! (`crate::winograd_bf16`), their weights rounded against the calibration's
+//! input means: a tier of its own, with its own bits.
 
 use super::isa::Isa;
 use super::{KernelSet, Kernels, Tuning};
 use crate::amx::int8::{self as quant, Enc0Int8};
 use crate::int8::{self as pairs, Enc0Isa, Pairs1x1};
-use crate::int8_split::{enc0_split, enc0_split_reference};
-use crate::signature::{Enc0PairsKernel, Enc0SplitKernel, PairsKernel, RawCostKernel, SignatureKernels};
-use crate::signature::{signature_tile_int8_pairs, signature_tile_int8_split};
+use crate::int8_split::{enc0_split, enc0_split_avx_vnni, enc0_split_avx2, enc0_split_reference};
+use crate::signature::signature_tile_int8_split;
+use crate::signature::{Enc0SplitKernel, PairsKernel, RawCostKernel, SignatureKernels};
 use crate::winograd_bf16::{conv3x3_winograd_bf16, conv3x3_winograd_bf16_reference};
 use crate::winograd2d::{ROW_ALIGN, conv3x3_winograd_2d, conv3x3_winograd_2d_reference};
 use crate::{ConvWeights, LayerRole};
@@ -68,17 +70,14 @@ pub fn kernels(set: KernelSet, tier: Isa) -> Kernels {
     if tier != Isa::Avx512Bf16 {
         return entry;
     }
-    let (name, conv3x3, prepare, enc0): (_, super::Conv3x3Kernel, _, Enc0SplitKernel) = match set {
-        KernelSet::Simd => {
-            (tier.name(), conv3x3_winograd_bf16, prepare_simd_bf16 as fn(&mut ConvWeights, LayerRole), enc0_split)
-        }
-        KernelSet::Reference => {
-            ("avx512-bf16-reference", conv3x3_winograd_bf16_reference, entry.prepare_weights, enc0_split_reference)
-        }
+    let (name, conv3x3, prepare): (_, super::Conv3x3Kernel, _) = match set {
+        KernelSet::Simd => (tier.name(), conv3x3_winograd_bf16, prepare_simd_bf16 as fn(&mut ConvWeights, LayerRole)),
+        KernelSet::Reference => ("avx512-bf16-reference", conv3x3_winograd_bf16_reference, entry.prepare_weights),
     };
     Kernels {
         tier: name,
-        signature: SignatureKernels { tile: signature_tile_int8_split, enc0_split: Some(enc0), ..entry.signature },
+        // 15-bit Hamming weights: with its bf16 3×3 layers, int8 ones moved
+        // Tsukuba +0.34 pp (docs/fast-path.md).
         quantise_enc0: Some(Enc0Int8::new_split),
         conv3x3,
         prepare_weights: prepare,
@@ -93,20 +92,20 @@ pub fn kernels(set: KernelSet, tier: Isa) -> Kernels {
 fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
     let exact = super::fp32::kernels(set);
     let enc0_isa = tier.enc0().expect("an int8 tier without AMX");
-    let (tier, raw, enc0, layer, conv3x3): (_, RawCostKernel, Enc0PairsKernel, PairsKernel, super::Conv3x3Kernel) =
+    let (tier, raw, enc0, layer, conv3x3): (_, RawCostKernel, Enc0SplitKernel, PairsKernel, super::Conv3x3Kernel) =
         match set {
             KernelSet::Simd => {
-                let (enc0, layer): (Enc0PairsKernel, PairsKernel) = match enc0_isa {
-                    Enc0Isa::Avx2 => (pairs::enc0_pairs_avx2, pairs::pairs_1x1_avx2),
-                    Enc0Isa::AvxVnni => (pairs::enc0_pairs_avx_vnni, pairs::pairs_1x1_avx_vnni),
-                    Enc0Isa::Avx512Vnni => (pairs::enc0_pairs_avx512_vnni, pairs::pairs_1x1_avx512_vnni),
+                let (enc0, layer): (Enc0SplitKernel, PairsKernel) = match enc0_isa {
+                    Enc0Isa::Avx2 => (enc0_split_avx2, pairs::pairs_1x1_avx2),
+                    Enc0Isa::AvxVnni => (enc0_split_avx_vnni, pairs::pairs_1x1_avx_vnni),
+                    Enc0Isa::Avx512Vnni => (enc0_split, pairs::pairs_1x1_avx512_vnni),
                 };
                 (tier.name(), quant::raw_costs, enc0, layer, conv3x3_winograd_2d)
             }
             KernelSet::Reference => (
                 "int8-reference",
                 quant::raw_costs_reference,
-                pairs::enc0_pairs_reference,
+                enc0_split_reference,
                 pairs::pairs_1x1_reference,
                 conv3x3_winograd_2d_reference,
             ),
@@ -114,13 +113,13 @@ fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
     Kernels {
         tier,
         signature: SignatureKernels {
-            tile: signature_tile_int8_pairs,
+            tile: signature_tile_int8_split,
             clamped_enc0: None,
-            int8_pairs: Some((raw, enc0, layer)),
+            int8_split: Some((raw, enc0, layer)),
             ..exact.signature
         },
         prepare_weights: if set == KernelSet::Simd { prepare_simd } else { exact.prepare_weights },
-        quantise_enc0: Some(Enc0Int8::new_pairs),
+        quantise_enc0: Some(Enc0Int8::new_bytes),
         quantise_enc1_3: Some(Pairs1x1::new),
         conv3x3,
         tuning: Tuning { row_align: ROW_ALIGN, chunks_per_thread: 1, ..exact.tuning },

@@ -12,22 +12,28 @@ pub const ISA_ENV: &str = "FDSCS_ISA";
 pub enum Isa {
     /// No low-precision tier: the exact fp32 path.
     Fp32,
-    /// int8 enc0…enc3 on 16-bit pairs (`vpmaddwd`), the other layers fp32.
+    /// int8 enc0 on bytes and enc1…enc3 on 16-bit pairs, summed as 16-bit
+    /// pairs (`vpmaddwd`); the 3×3 layers in fp32 Winograd F(4×4, 3×3), the
+    /// other layers fp32.
     Avx2,
-    /// The same sums with AVX-VNNI's `vpdpwssd` (ymm).
+    /// The same sums with AVX-VNNI (ymm: `vpdpbusd` for bytes, `vpdpwssd` for pairs).
     AvxVnni,
-    /// The same sums with AVX512-VNNI's `vpdpwssd` (zmm; ymm on ragged ends).
-    Avx512Vnni,
-    /// `Avx512Vnni`'s int8 signature, and the 3×3 layers in bf16 Winograd
-    /// F(2, 3) with AVX512-BF16's `vdpbf16ps` (`winograd_bf16.rs`).
+    /// enc0 with 15-bit Hamming weights (the colour bytes int8), enc1…enc3 as
+    /// the int8 tiers, the 3×3 layers in bf16 Winograd F(2, 3) with
+    /// AVX512-BF16's `vdpbf16ps` (`winograd_bf16.rs`). Ranked below
+    /// `Avx512Vnni`, which every CPU with it has and which is faster and more
+    /// exact since enc0 runs on bytes (docs/fast-path.md): it runs only when
+    /// asked for (`FDSCS_ISA=avx512-bf16`).
     Avx512Bf16,
+    /// The int8 tiers' sums with AVX512-VNNI (zmm; ymm on ragged ends).
+    Avx512Vnni,
     /// AMX tiles: int8 enc0, bf16 convolutions (`table::amx`).
     Amx,
 }
 
 impl Isa {
     /// Every tier, fastest first.
-    pub const ALL: [Isa; 6] = [Isa::Amx, Isa::Avx512Bf16, Isa::Avx512Vnni, Isa::AvxVnni, Isa::Avx2, Isa::Fp32];
+    pub const ALL: [Isa; 6] = [Isa::Amx, Isa::Avx512Vnni, Isa::Avx512Bf16, Isa::AvxVnni, Isa::Avx2, Isa::Fp32];
 
     /// The name reports and `FDSCS_ISA` use.
     pub fn name(self) -> &'static str {
