@@ -276,8 +276,9 @@ fn int8_layers(c: &mut Criterion) {
     // `avx512-bf16` tier's form (15-bit Hamming weights) on the zmm kernel;
     // the tile widens the counts as the engine's does.
     let (bytes, split) = (amx::int8::Enc0Int8::new_bytes(&w), amx::int8::Enc0Int8::new_split(&w));
+    let widened = amx::int8::Enc0Int8::new_bytes_widened(&w);
     let kernels: [(&str, bool, Enc0SplitKernel, _); 5] = [
-        ("enc0_avx2", Enc0Isa::Avx2.available(), enc0_split_avx2, &bytes),
+        ("enc0_avx2", Enc0Isa::Avx2.available(), enc0_split_avx2, &widened),
         ("enc0_avx-vnni", Enc0Isa::AvxVnni.available(), enc0_split_avx_vnni, &bytes),
         ("enc0_avx512-vnni", fdscs_kernels::int8_split::available(), enc0_split, &bytes),
         ("enc0_ymm-evex", Enc0Isa::Avx512Vnni.available(), enc0_split_ymm_evex, &bytes),

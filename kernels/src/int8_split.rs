@@ -13,7 +13,7 @@
 //! `out = relu(b' + f)`. The scalar reference repeats it bit for bit.
 
 use crate::LANES;
-use crate::amx::int8::Enc0Split;
+use crate::amx::int8::{Enc0Form, Enc0Split};
 use crate::cost::{DISPARITIES, FEATURES};
 use crate::int8::Enc0Isa;
 
@@ -121,7 +121,7 @@ mod ymm {
     //! kinds run four a lane where the ISA has a byte dot product (`Q`),
     //! else on 16-bit pairs, bytes and weights widened (`D`): the same i32
     //! sums either way.
-    use super::{DISPARITIES, Enc0Split, FEATURES, LANES};
+    use super::{DISPARITIES, Enc0Form, Enc0Split, FEATURES, LANES};
     use crate::int8::x86::{Avx2, Avx512Vnni, AvxVnni, PairDot};
     use std::arch::x86_64::*;
 
@@ -222,12 +222,18 @@ mod ymm {
         b: usize,
         out: &mut [f32],
     ) {
-        let bytes = !w.hamming_quads.is_empty();
+        let bytes = w.form == Enc0Form::Bytes;
         assert!((p0 + PX) * FEATURES <= raw.len() && (p0 + PX) * FEATURES <= wide.len());
-        assert!((b + 1) * DISPARITIES * LANES <= w.hamming.len());
-        assert!((b + 1) * 2 * DISPARITIES * LANES <= w.colour_pairs.len());
-        assert!((b + 1) * 2 * DISPARITIES * LANES <= w.colour.len());
-        assert!(!bytes || (b + 1) * DISPARITIES * LANES <= w.hamming_quads.len());
+        // The layouts this ISA reads for the form: byte quads where it has a
+        // byte dot product, 16-bit pairs of the widened costs where not.
+        let (hamming_len, colour_len) = match (Q::PRESENT, bytes) {
+            (true, true) => (w.hamming_quads.len(), w.colour.len()),
+            (true, false) => (w.hamming.len(), w.colour.len()),
+            (false, _) => (w.hamming.len(), w.colour_pairs.len()),
+        };
+        assert!(Q::PRESENT || w.form == Enc0Form::BytesWidened, "the AVX2 kernel reads the widened form");
+        assert!((b + 1) * DISPARITIES * LANES <= hamming_len);
+        assert!((b + 1) * 2 * DISPARITIES * LANES <= colour_len);
         // SAFETY: AVX, which the callers' features include.
         let mut f = unsafe { [[_mm256_setzero_ps(); 2]; PX] };
         for k in 0..3 {
@@ -346,7 +352,7 @@ mod ymm {
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{DISPARITIES, Enc0Split, FEATURES, LANES};
+    use super::{DISPARITIES, Enc0Form, Enc0Split, FEATURES, LANES};
     use std::arch::x86_64::*;
 
     /// Pixels of a register tile.
@@ -415,10 +421,11 @@ mod x86 {
         // Bounds of every access below, once: the tile's last pixel's costs,
         // and the last block's weights.
         assert!((p0 + PX) * FEATURES <= raw.len() && (p0 + PX) * FEATURES <= wide.len());
-        assert!((b0 + NB) * DISPARITIES * LANES <= w.hamming.len());
+        let bytes = w.form == Enc0Form::Bytes;
+        assert!(matches!(w.form, Enc0Form::Bytes | Enc0Form::Split), "the zmm kernel reads byte quads");
+        let hamming_len = if bytes { w.hamming_quads.len() } else { w.hamming.len() };
+        assert!((b0 + NB) * DISPARITIES * LANES <= hamming_len);
         assert!((b0 + NB) * 2 * DISPARITIES * LANES <= w.colour.len());
-        let bytes = !w.hamming_quads.is_empty();
-        assert!(!bytes || (b0 + NB) * DISPARITIES * LANES <= w.hamming_quads.len());
         let (hamming, colour) = (w.hamming.as_ptr(), w.colour.as_ptr());
         let (xw, xr) = (wide.as_ptr(), raw.as_ptr());
         let mut f = [[_mm512_setzero_ps(); NB]; PX];

@@ -328,31 +328,44 @@ mod enc0_split {
         }
 
         /// The ymm kernels of the int8 tiers without AVX-512 (AVX2: every
-        /// kind on 16-bit pairs; AVX-VNNI: byte kinds on `vpdpbusd`, run
-        /// here in its EVEX encoding where the CPU has no AVX-VNNI): the
-        /// same bits as the reference, on each ISA this CPU has.
+        /// kind on 16-bit pairs, the widened form; AVX-VNNI: byte kinds on
+        /// `vpdpbusd`, run here in its EVEX encoding where the CPU has no
+        /// AVX-VNNI, on the byte and the split forms): the same bits as the
+        /// reference, on each ISA this CPU has.
         #[test]
         fn enc0_split_ymm_is_bit_exact(pixels in 1usize..40,
             cout in prop::sample::select(vec![1usize, 7, 8, 9, 16, 17, 32, 33, 48, 192]), bytes: bool, seed: u64) {
             let mut r = common::rng(seed);
-            let q = form(bytes)(&common::weights(&mut r, 1, FEATURES, cout, false));
-            let w = q.split.as_ref().unwrap();
+            let layer = common::weights(&mut r, 1, FEATURES, cout, false);
+            let (q, widened_form) = (form(bytes)(&layer), Enc0Int8::new_bytes_widened(&layer));
             let raw = raw_costs(&mut r, pixels);
             let wide = widened(&raw);
-            let mut expected = vec![f32::NAN; pixels * cout];
-            enc0_split_reference(&raw, &wide, pixels, w, &mut expected);
-            let kernels: [(&str, Enc0Isa, Enc0SplitKernel); 3] = [
-                ("avx2", Enc0Isa::Avx2, enc0_split_avx2),
-                ("avx-vnni", Enc0Isa::AvxVnni, enc0_split_avx_vnni),
-                ("avx512-vnni", Enc0Isa::Avx512Vnni, enc0_split_ymm_evex),
+            // AVX2 reads the widened layouts of the all-byte weights: the same
+            // weights, so the reference gives the same bits on either form.
+            let reference = |w: &fdscs_kernels::amx::int8::Enc0Split| {
+                let mut expected = vec![f32::NAN; pixels * cout];
+                enc0_split_reference(&raw, &wide, pixels, w, &mut expected);
+                expected
+            };
+            let (w, w_widened) = (q.split.as_ref().unwrap(), widened_form.split.as_ref().unwrap());
+            let expected_widened = reference(w_widened);
+            if bytes {
+                let same = reference(w).iter().zip(&expected_widened).all(|(a, b)| a.to_bits() == b.to_bits());
+                prop_assert!(same, "the widened form's weights are the byte form's");
+            }
+            let kernels: [(&str, Enc0Isa, Enc0SplitKernel, _); 3] = [
+                ("avx2", Enc0Isa::Avx2, enc0_split_avx2, w_widened),
+                ("avx-vnni", Enc0Isa::AvxVnni, enc0_split_avx_vnni, w),
+                ("avx512-vnni", Enc0Isa::Avx512Vnni, enc0_split_ymm_evex, w),
             ];
-            for (name, isa, kernel) in kernels {
+            for (name, isa, kernel, form) in kernels {
                 if !isa.available() {
                     skips::skip_cpu_feature(name, skips::cpu_has_isa(name), "its split enc0 cannot run here");
                     continue;
                 }
+                let expected = reference(form);
                 let mut out = vec![f32::NAN; pixels * cout];
-                kernel(&raw, &wide, pixels, w, &mut out);
+                kernel(&raw, &wide, pixels, form, &mut out);
                 if let Some(i) = (0..out.len()).find(|&i| out[i].to_bits() != expected[i].to_bits()) {
                     prop_assert!(false, "{name}: pixel {} output {}: {} vs {}", i / cout, i % cout, out[i], expected[i]);
                 }

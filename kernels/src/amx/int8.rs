@@ -60,7 +60,7 @@ pub const PAIR_BLOCK: usize = 8;
 #[derive(Clone, Debug)]
 pub struct Enc0Int8 {
     pub cout: usize,
-    /// High limbs `[kind][d][o]`, the reference layout.
+    /// High limbs `[kind][d][o]`, the reference layout (empty in a split form).
     pub high: Vec<i8>,
     /// Low limbs, same layout.
     pub low: Vec<i8>,
@@ -91,9 +91,25 @@ pub struct Enc0Int8 {
 /// `x_d − x_{d+1}` instead of its values: on the shared pairs it halves the
 /// disparities' deviation from the exact engine against plain rounding
 /// (docs/fast-path.md), with nothing fitted to any image.
+/// The weights of an [`Enc0Split`] and the layouts its kernels read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Enc0Form {
+    /// 15-bit Hamming weights as i16 pairs (`hamming`), int8 colour weights
+    /// as quads (`colour`): the `avx512-bf16` tier's zmm kernel.
+    Split,
+    /// Every weight int8, as quads (`hamming_quads`, `colour`): the kernels
+    /// with a byte dot product (AVX512-VNNI, AVX-VNNI).
+    Bytes,
+    /// [`Enc0Form::Bytes`]' weights as i16 pairs (`hamming`, `colour_pairs`):
+    /// the kernel that multiplies 16-bit pairs of the widened costs (AVX2).
+    BytesWidened,
+}
+
 #[derive(Clone, Debug)]
 pub struct Enc0Split {
     pub cout: usize,
+    /// Which weights and layouts (the table picks the form its kernels read).
+    pub form: Enc0Form,
     /// Hamming weights `[d][o]` (the reference layout).
     pub q0: Vec<i16>,
     /// Colour weights `[k − 1][d][o]`.
@@ -102,22 +118,24 @@ pub struct Enc0Split {
     pub scales: [Vec<f32>; 3],
     /// Folded `b'` (as [`Enc0Int8::bias`]), zero-padded.
     pub bias: Vec<f32>,
-    /// `q0` as `[block of 16][pair (64)][output (16)][2]`: one zmm a (block, pair).
+    /// `q0` as `[block of 16][pair (64)][output (16)][2]`: one zmm a (block,
+    /// pair); `Split` and `BytesWidened` only.
     pub hamming: Vec<i16>,
-    /// `q12` as `[block of 16][kind − 1][quad (32)][output (16)][4]`: one zmm a (block, kind, quad).
+    /// `q12` as `[block of 16][kind − 1][quad (32)][output (16)][4]`: one zmm a
+    /// (block, kind, quad); `Split` and `Bytes` only.
     pub colour: Vec<i8>,
-    /// For the all-byte form ([`Enc0Int8::new_bytes`]), `q0` as `colour`
-    /// holds a kind: `[block of 16][quad (32)][output (16)][4]`; empty otherwise.
+    /// `q0` as `colour` holds a kind, `[block of 16][quad (32)][output (16)][4]`;
+    /// `Bytes` only.
     pub hamming_quads: Vec<i8>,
     /// `q12` widened to i16 as `[block of 16][kind − 1][pair (64)][output (16)][2]`:
-    /// two ymm a (block, kind, pair), for the ymm kernels' 16-bit pairs.
+    /// two ymm a (block, kind, pair); `BytesWidened` only.
     pub colour_pairs: Vec<i16>,
 }
 
 impl Enc0Split {
-    /// The split form with Hamming weights of `hamming_levels` (16383: 15
-    /// bits; 127: int8, error-diffused as the colour weights are).
-    fn new(enc0: &ConvWeights, bias: &[f32], hamming_levels: f64) -> Enc0Split {
+    /// `form`'s weights and the layouts its kernels read.
+    fn new(enc0: &ConvWeights, bias: &[f32], form: Enc0Form) -> Enc0Split {
+        let hamming_levels = if form == Enc0Form::Split { WEIGHT_LEVELS } else { 127.0 };
         let cout = enc0.cout;
         let padded = cout.div_ceil(LANES) * LANES;
         let real = |k: usize, d: usize, o: usize| {
@@ -147,26 +165,36 @@ impl Enc0Split {
             }
         }
         let blocks = padded / LANES;
-        let mut hamming = vec![0i16; blocks * DISPARITIES * LANES];
-        let mut colour = vec![0i8; blocks * 2 * DISPARITIES * LANES];
-        let bytes = hamming_levels <= 127.0;
-        let mut hamming_quads = vec![0i8; if bytes { blocks * DISPARITIES * LANES } else { 0 }];
-        let mut colour_pairs = vec![0i16; blocks * 2 * DISPARITIES * LANES];
+        // Only the layouts the form's kernels read (the others stay empty).
+        let (pairs, quads) = (form == Enc0Form::BytesWidened, form != Enc0Form::BytesWidened);
+        let (bytes, sized) = (
+            form == Enc0Form::Bytes,
+            |on: bool, kinds: usize| if on { blocks * kinds * DISPARITIES * LANES } else { 0 },
+        );
+        let mut hamming = vec![0i16; sized(!bytes, 1)];
+        let mut colour = vec![0i8; sized(quads, 2)];
+        let mut hamming_quads = vec![0i8; sized(bytes, 1)];
+        let mut colour_pairs = vec![0i16; sized(pairs, 2)];
         for o in 0..cout {
             let (b, l) = (o / LANES, o % LANES);
             for d in 0..DISPARITIES {
-                hamming[((b * DISPARITIES / 2 + d / 2) * LANES + l) * 2 + d % 2] = q0[d * cout + o];
                 if bytes {
                     hamming_quads[((b * DISPARITIES / 4 + d / 4) * LANES + l) * 4 + d % 4] = q0[d * cout + o] as i8;
+                } else {
+                    hamming[((b * DISPARITIES / 2 + d / 2) * LANES + l) * 2 + d % 2] = q0[d * cout + o];
                 }
                 for k in 0..2 {
                     let q = q12[(k * DISPARITIES + d) * cout + o];
-                    colour[(((b * 2 + k) * DISPARITIES / 4 + d / 4) * LANES + l) * 4 + d % 4] = q;
-                    colour_pairs[(((b * 2 + k) * DISPARITIES / 2 + d / 2) * LANES + l) * 2 + d % 2] = i16::from(q);
+                    if quads {
+                        colour[(((b * 2 + k) * DISPARITIES / 4 + d / 4) * LANES + l) * 4 + d % 4] = q;
+                    }
+                    if pairs {
+                        colour_pairs[(((b * 2 + k) * DISPARITIES / 2 + d / 2) * LANES + l) * 2 + d % 2] = i16::from(q);
+                    }
                 }
             }
         }
-        Enc0Split { cout, q0, q12, scales, bias: bias.to_vec(), hamming, colour, colour_pairs, hamming_quads }
+        Enc0Split { cout, form, q0, q12, scales, bias: bias.to_vec(), hamming, colour, colour_pairs, hamming_quads }
     }
 }
 
@@ -224,24 +252,28 @@ impl Enc0Int8 {
         Enc0Int8 { cout, high, low, scales, bias, tiles, split: None }
     }
 
-    /// The [`Enc0Split`] form (the `avx512-bf16` tier's), with the limbs and
-    /// bias it is made from; its tile reads nothing else, so the B tiles are
-    /// freed.
-    pub fn new_split(enc0: &ConvWeights) -> Enc0Int8 {
-        Enc0Int8::with_split(enc0, WEIGHT_LEVELS)
-    }
-
-    /// [`Enc0Int8::new_split`] with int8 Hamming weights too (the int8
-    /// tiers): every one of the 384 costs a byte on `vpdpbusd`.
-    pub fn new_bytes(enc0: &ConvWeights) -> Enc0Int8 {
-        Enc0Int8::with_split(enc0, 127.0)
-    }
-
-    fn with_split(enc0: &ConvWeights, hamming_levels: f64) -> Enc0Int8 {
+    /// The [`Enc0Split`] form `form` and the bias it folds; its kernels read
+    /// nothing else, so the B tiles and the limbs are freed.
+    pub fn new_form(enc0: &ConvWeights, form: Enc0Form) -> Enc0Int8 {
         let mut quantised = Enc0Int8::new(enc0);
-        quantised.tiles = AlignedBuf::new();
-        quantised.split = Some(Enc0Split::new(enc0, &quantised.bias, hamming_levels));
+        quantised.split = Some(Enc0Split::new(enc0, &quantised.bias, form));
+        (quantised.tiles, quantised.high, quantised.low) = (AlignedBuf::new(), Vec::new(), Vec::new());
         quantised
+    }
+
+    /// [`Enc0Form::Split`] (the `avx512-bf16` tier).
+    pub fn new_split(enc0: &ConvWeights) -> Enc0Int8 {
+        Enc0Int8::new_form(enc0, Enc0Form::Split)
+    }
+
+    /// [`Enc0Form::Bytes`] (the int8 tiers with VNNI).
+    pub fn new_bytes(enc0: &ConvWeights) -> Enc0Int8 {
+        Enc0Int8::new_form(enc0, Enc0Form::Bytes)
+    }
+
+    /// [`Enc0Form::BytesWidened`] (the `avx2` tier).
+    pub fn new_bytes_widened(enc0: &ConvWeights) -> Enc0Int8 {
+        Enc0Int8::new_form(enc0, Enc0Form::BytesWidened)
     }
 
     fn padded(&self) -> usize {

@@ -92,24 +92,33 @@ pub fn kernels(set: KernelSet, tier: Isa) -> Kernels {
 fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
     let exact = super::fp32::kernels(set);
     let enc0_isa = tier.enc0().expect("an int8 tier without AMX");
-    let (tier, raw, enc0, layer, conv3x3): (_, RawCostKernel, Enc0SplitKernel, PairsKernel, super::Conv3x3Kernel) =
-        match set {
-            KernelSet::Simd => {
-                let (enc0, layer): (Enc0SplitKernel, PairsKernel) = match enc0_isa {
-                    Enc0Isa::Avx2 => (enc0_split_avx2, pairs::pairs_1x1_avx2),
-                    Enc0Isa::AvxVnni => (enc0_split_avx_vnni, pairs::pairs_1x1_avx_vnni),
-                    Enc0Isa::Avx512Vnni => (enc0_split, pairs::pairs_1x1_avx512_vnni),
-                };
-                (tier.name(), quant::raw_costs, enc0, layer, conv3x3_winograd_2d)
-            }
-            KernelSet::Reference => (
-                "int8-reference",
-                quant::raw_costs_reference,
-                enc0_split_reference,
-                pairs::pairs_1x1_reference,
-                conv3x3_winograd_2d_reference,
-            ),
-        };
+    type Quantise = fn(&ConvWeights) -> Enc0Int8;
+    let (tier, raw, enc0, quantise, layer, conv3x3): (
+        _,
+        RawCostKernel,
+        Enc0SplitKernel,
+        Quantise,
+        PairsKernel,
+        super::Conv3x3Kernel,
+    ) = match set {
+        KernelSet::Simd => {
+            // Each enc0 kernel with the weight layouts it reads (the same weights).
+            let (enc0, quantise, layer): (Enc0SplitKernel, Quantise, PairsKernel) = match enc0_isa {
+                Enc0Isa::Avx2 => (enc0_split_avx2, Enc0Int8::new_bytes_widened, pairs::pairs_1x1_avx2),
+                Enc0Isa::AvxVnni => (enc0_split_avx_vnni, Enc0Int8::new_bytes, pairs::pairs_1x1_avx_vnni),
+                Enc0Isa::Avx512Vnni => (enc0_split, Enc0Int8::new_bytes, pairs::pairs_1x1_avx512_vnni),
+            };
+            (tier.name(), quant::raw_costs, enc0, quantise, layer, conv3x3_winograd_2d)
+        }
+        KernelSet::Reference => (
+            "int8-reference",
+            quant::raw_costs_reference,
+            enc0_split_reference,
+            Enc0Int8::new_bytes,
+            pairs::pairs_1x1_reference,
+            conv3x3_winograd_2d_reference,
+        ),
+    };
     Kernels {
         tier,
         signature: SignatureKernels {
@@ -119,7 +128,7 @@ fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
             ..exact.signature
         },
         prepare_weights: if set == KernelSet::Simd { prepare_simd } else { exact.prepare_weights },
-        quantise_enc0: Some(Enc0Int8::new_bytes),
+        quantise_enc0: Some(quantise),
         quantise_enc1_3: Some(Pairs1x1::new),
         conv3x3,
         tuning: Tuning { row_align: ROW_ALIGN, chunks_per_thread: 1, ..exact.tuning },
