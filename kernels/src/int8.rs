@@ -228,14 +228,15 @@ fn check_layer(x: &[u16], pixels: usize, w: PairPanels, out: &[f32]) {
     assert!(w.scales.len() >= w.cout.div_ceil(BLOCK) * BLOCK && w.bias.len() == w.scales.len(), "padded σ and b");
 }
 
-/// The instruction that sums the pairs.
+/// The dot-product ISA of an int8 tier's signature kernels (enc0 in
+/// `int8_split`, enc1…enc3 here).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Enc0Isa {
-    /// `vpmaddwd` + `vpaddd`.
+    /// `vpmaddwd` + `vpaddd` on 16-bit pairs.
     Avx2,
-    /// VEX `vpdpwssd` ymm.
+    /// VEX `vpdpbusd` (bytes) and `vpdpwssd` (pairs) on ymm.
     AvxVnni,
-    /// EVEX `vpdpwssd` zmm (ymm for the ragged pixels; AVX512-VNNI with VL).
+    /// EVEX `vpdpbusd` and `vpdpwssd` on zmm (ymm for the ragged pixels; AVX512-VNNI with VL).
     Avx512Vnni,
 }
 

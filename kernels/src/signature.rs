@@ -73,7 +73,7 @@ pub struct SignatureWeights<'a> {
 pub struct SignatureScratch {
     costs: AlignedBuf<f32>,
     raw_costs: AlignedBuf<u8>,
-    /// The raw costs widened for the pair kernels, then each later layer's
+    /// The raw costs widened (for the kernels on 16-bit pairs), then each later layer's
     /// quantised input.
     wide_costs: AlignedBuf<u16>,
     /// The quantised pixels' steps.
