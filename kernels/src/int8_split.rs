@@ -5,8 +5,8 @@
 //! pixel and 16 outputs where 16-bit pairs on all 384 costs take 192. The
 //! `avx512-bf16` tier's form (`new_split`) keeps 15-bit Hamming weights on
 //! `vpdpwssd` pairs (128 instructions). Kernels without a byte dot product
-//! (AVX2) multiply every kind as 16-bit pairs of the widened costs: the same
-//! integers.
+//! for every byte (AVX2) multiply the colour kinds as 16-bit pairs of the
+//! widened costs: the same integers.
 //!
 //! Three exact i32 sums an output (`128·255·16383 < 2³¹`), then one fp32
 //! sequence: `f = σ₀·a₀`, `f = fma(σ₁, a₁, f)`, `f = fma(σ₂, a₂, f)`,
@@ -73,10 +73,11 @@ pub fn enc0_split(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &
     };
 }
 
-/// [`enc0_split`] on AVX2 (`vpmaddwd`): every kind on 16-bit pairs — the
-/// costs widened (`wide`) and the int8 weights too, which `vpmaddwd` multiplies
-/// exactly where `vpmaddubsw` would saturate — the same i32 sums, so the same
-/// bits. Panics without AVX2.
+/// [`enc0_split`] on AVX2, on the `BytesWidened` form: the Hamming counts
+/// four a lane on `vpmaddubsw` + `vpmaddwd` (exact: a count is at most 24),
+/// the colour bytes as 16-bit pairs of the widened costs (`wide`) on
+/// `vpmaddwd`, exact where `vpmaddubsw` would saturate — the same i32 sums,
+/// so the same bits. Panics without AVX2.
 pub fn enc0_split_avx2(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &mut [f32]) {
     check(raw, wide, pixels, w, out);
     assert!(Enc0Isa::Avx2.available(), "enc0_split_avx2 needs AVX2");
@@ -118,9 +119,9 @@ mod ymm {
     //! The ymm kernels: tiles of 6 pixels × 16 outputs (12 i32 sums, two
     //! weight vectors and a broadcast in 16 registers; the fp32 partial
     //! results wait in memory between kinds), one kind after the other. Byte
-    //! kinds run four a lane where the ISA has a byte dot product (`Q`),
-    //! else on 16-bit pairs, bytes and weights widened (`D`): the same i32
-    //! sums either way.
+    //! kinds run four a lane on the ISA's byte dot product (`Q`) where it is
+    //! exact for them, else on 16-bit pairs, bytes and weights widened (`D`):
+    //! the same i32 sums either way.
     use super::{DISPARITIES, Enc0Form, Enc0Split, FEATURES, LANES};
     use crate::int8::x86::{Avx2, Avx512Vnni, AvxVnni, PairDot};
     use std::arch::x86_64::*;
@@ -129,29 +130,35 @@ mod ymm {
     /// Outputs a ymm holds.
     const HALF: usize = LANES / 2;
 
-    /// `acc + Σ quads a·b` (u8 × i8) in each i32 lane, where the ISA has it.
+    /// `acc + Σ quads a·b` (u8 × i8) in each i32 lane.
     trait QuadDot {
-        const PRESENT: bool;
+        /// Exact for any byte `a`; otherwise only for `a ≤ 129` (`2·129·127 <
+        /// 2¹⁵`), which the Hamming counts (0…24) are and |ΔU|, |ΔV| are not.
+        const ANY_BYTE: bool;
         unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i;
     }
 
-    /// AVX2: no byte dot product (`vpmaddubsw` saturates on |ΔU| · 127).
-    struct NoQuads;
+    /// AVX2: `vpmaddubsw` (two products into a saturating i16), `vpmaddwd` by
+    /// ones and `vpaddd`: three instructions for 32 products where 16-bit
+    /// pairs take two for 16, exact for the counts only.
+    struct MaddubsQuads;
     /// VEX `vpdpbusd` (AVX-VNNI).
     struct VexQuads;
     /// EVEX `vpdpbusd` ymm (AVX512-VNNI with VL).
     struct EvexQuads;
 
-    impl QuadDot for NoQuads {
-        const PRESENT: bool = false;
+    impl QuadDot for MaddubsQuads {
+        const ANY_BYTE: bool = false;
         #[inline(always)]
-        unsafe fn dot(acc: __m256i, _: __m256i, _: __m256i) -> __m256i {
-            acc
+        unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i {
+            // SAFETY: only inlined into `run_avx2` (avx2 enabled); the caller
+            // passes counts ≤ 24, so no pair sum saturates.
+            unsafe { _mm256_add_epi32(acc, _mm256_madd_epi16(_mm256_maddubs_epi16(a, b), _mm256_set1_epi16(1))) }
         }
     }
 
     impl QuadDot for VexQuads {
-        const PRESENT: bool = true;
+        const ANY_BYTE: bool = true;
         #[inline(always)]
         unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i {
             // Through `asm!` for the VEX encoding, as `int8::x86::AvxVnni`.
@@ -167,7 +174,7 @@ mod ymm {
     }
 
     impl QuadDot for EvexQuads {
-        const PRESENT: bool = true;
+        const ANY_BYTE: bool = true;
         #[inline(always)]
         unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i {
             // SAFETY: only inlined into `run_evex` (avx512vnni + vl enabled).
@@ -178,7 +185,7 @@ mod ymm {
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn run_avx2(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &mut [f32]) {
         // SAFETY: the caller's contract (AVX2 and FMA present).
-        unsafe { run::<Avx2, NoQuads>(raw, wide, pixels, w, out) }
+        unsafe { run::<Avx2, MaddubsQuads>(raw, wide, pixels, w, out) }
     }
 
     #[target_feature(enable = "avx2,fma,avxvnni")]
@@ -222,16 +229,15 @@ mod ymm {
         b: usize,
         out: &mut [f32],
     ) {
-        let bytes = w.form == Enc0Form::Bytes;
+        // int8 Hamming weights run as byte quads; 15-bit ones as 16-bit pairs.
+        let hamming_quads = w.form != Enc0Form::Split;
         assert!((p0 + PX) * FEATURES <= raw.len() && (p0 + PX) * FEATURES <= wide.len());
-        // The layouts this ISA reads for the form: byte quads where it has a
-        // byte dot product, 16-bit pairs of the widened costs where not.
-        let (hamming_len, colour_len) = match (Q::PRESENT, bytes) {
-            (true, true) => (w.hamming_quads.len(), w.colour.len()),
-            (true, false) => (w.hamming.len(), w.colour.len()),
-            (false, _) => (w.hamming.len(), w.colour_pairs.len()),
-        };
-        assert!(Q::PRESENT || w.form == Enc0Form::BytesWidened, "the AVX2 kernel reads the widened form");
+        // The layouts this ISA reads for the form: colour bytes as quads where
+        // its byte dot product takes any byte, as 16-bit pairs of the widened
+        // costs where not (AVX2, which reads the `BytesWidened` form).
+        assert!(Q::ANY_BYTE != (w.form == Enc0Form::BytesWidened), "{:?} on this ISA's kernel", w.form);
+        let hamming_len = if hamming_quads { w.hamming_quads.len() } else { w.hamming.len() };
+        let colour_len = if Q::ANY_BYTE { w.colour.len() } else { w.colour_pairs.len() };
         assert!((b + 1) * DISPARITIES * LANES <= hamming_len);
         assert!((b + 1) * 2 * DISPARITIES * LANES <= colour_len);
         // SAFETY: AVX, which the callers' features include.
@@ -241,7 +247,7 @@ mod ymm {
             // p < PX, pair j < 64 or quad j < 32, half h < 2 of block b.
             let sums = unsafe {
                 let at = |p: usize, j: usize, width: usize| (p0 + p) * FEATURES + k * DISPARITIES + width * j;
-                if Q::PRESENT && (k > 0 || bytes) {
+                if if k == 0 { hamming_quads } else { Q::ANY_BYTE } {
                     // Four bytes a lane: `[quad][16 outputs][4]` runs of the kind.
                     let weights = match k {
                         0 => w.hamming_quads.as_ptr().add(b * DISPARITIES * LANES),

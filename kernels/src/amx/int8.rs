@@ -100,8 +100,9 @@ pub enum Enc0Form {
     /// Every weight int8, as quads (`hamming_quads`, `colour`): the kernels
     /// with a byte dot product (AVX512-VNNI, AVX-VNNI).
     Bytes,
-    /// [`Enc0Form::Bytes`]' weights as i16 pairs (`hamming`, `colour_pairs`):
-    /// the kernel that multiplies 16-bit pairs of the widened costs (AVX2).
+    /// [`Enc0Form::Bytes`]' weights, the colour ones as i16 pairs
+    /// (`hamming_quads`, `colour_pairs`): the AVX2 kernel, whose byte dot
+    /// product (`vpmaddubsw`) is exact for the counts but not the colour bytes.
     BytesWidened,
 }
 
@@ -119,13 +120,13 @@ pub struct Enc0Split {
     /// Folded `b'` (as [`Enc0Int8::bias`]), zero-padded.
     pub bias: Vec<f32>,
     /// `q0` as `[block of 16][pair (64)][output (16)][2]`: one zmm a (block,
-    /// pair); `Split` and `BytesWidened` only.
+    /// pair); `Split` only.
     pub hamming: Vec<i16>,
     /// `q12` as `[block of 16][kind − 1][quad (32)][output (16)][4]`: one zmm a
     /// (block, kind, quad); `Split` and `Bytes` only.
     pub colour: Vec<i8>,
     /// `q0` as `colour` holds a kind, `[block of 16][quad (32)][output (16)][4]`;
-    /// `Bytes` only.
+    /// `Bytes` and `BytesWidened`.
     pub hamming_quads: Vec<i8>,
     /// `q12` widened to i16 as `[block of 16][kind − 1][pair (64)][output (16)][2]`:
     /// two ymm a (block, kind, pair); `BytesWidened` only.
@@ -167,8 +168,9 @@ impl Enc0Split {
         let blocks = padded / LANES;
         // Only the layouts the form's kernels read (the others stay empty).
         let (pairs, quads) = (form == Enc0Form::BytesWidened, form != Enc0Form::BytesWidened);
+        // int8 Hamming weights (every form but `Split`) run as byte quads.
         let (bytes, sized) = (
-            form == Enc0Form::Bytes,
+            form != Enc0Form::Split,
             |on: bool, kinds: usize| if on { blocks * kinds * DISPARITIES * LANES } else { 0 },
         );
         let mut hamming = vec![0i16; sized(!bytes, 1)];
