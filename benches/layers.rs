@@ -274,7 +274,7 @@ fn int8_layers(c: &mut Criterion) {
     let mut out = vec![0.0f32; TILE * 192];
     // enc0 of the int8 tiers (every cost a byte) on each ISA's kernel, and the
     // `avx512-bf16` tier's form (15-bit Hamming weights) on the zmm kernel;
-    // the tile widens the counts as the engine's does.
+    // the tile widens what each form's kernel reads as pairs, as the engine's does.
     let (bytes, split) = (amx::int8::Enc0Int8::new_bytes(&w), amx::int8::Enc0Int8::new_split(&w));
     let widened = amx::int8::Enc0Int8::new_bytes_widened(&w);
     let kernels: [(&str, bool, Enc0SplitKernel, _); 5] = [
@@ -295,7 +295,10 @@ fn int8_layers(c: &mut Criterion) {
                 for _ in 0..h {
                     for x0 in (0..wd).step_by(TILE) {
                         let n = TILE.min(wd - x0);
-                        widen_costs(&raw[..n * FEATURES], &mut wide[..n * FEATURES]);
+                        let range = form.form.widened();
+                        for (r, o) in raw.chunks_exact(FEATURES).zip(wide.chunks_exact_mut(FEATURES)).take(n) {
+                            widen_costs(&r[range.clone()], &mut o[range.clone()]);
+                        }
                         kernel(&raw, &wide, n, form, &mut out[..n * 192]);
                     }
                 }

@@ -23,8 +23,9 @@ fn check(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &[f32]) {
 }
 
 /// Scalar oracle of [`enc0_split`]: `raw` the u8 costs kind-major
-/// (`[p][k·128 + d]`), `wide` the same widened to u16 (the kernels on
-/// 16-bit pairs read it), ReLU outputs `[p][o]`.
+/// (`[p][k·128 + d]`), ReLU outputs `[p][o]`. `wide` holds the costs of
+/// `w.form.widened()` widened to u16 for the kernels that read them as
+/// 16-bit pairs (the rest of it is not read); the oracle reads `raw` only.
 pub fn enc0_split_reference(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, out: &mut [f32]) {
     check(raw, wide, pixels, w, out);
     let cout = w.cout;
@@ -32,7 +33,7 @@ pub fn enc0_split_reference(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Spl
         for o in 0..cout {
             let mut a = [0i32; 3];
             for d in 0..DISPARITIES {
-                a[0] += i32::from(wide[p * FEATURES + d]) * i32::from(w.q0[d * cout + o]);
+                a[0] += i32::from(raw[p * FEATURES + d]) * i32::from(w.q0[d * cout + o]);
                 for k in 1..3 {
                     let x = i32::from(raw[p * FEATURES + k * DISPARITIES + d]);
                     a[k] += x * i32::from(w.q12[((k - 1) * DISPARITIES + d) * cout + o]);
@@ -247,7 +248,8 @@ mod ymm {
             // p < PX, pair j < 64 or quad j < 32, half h < 2 of block b.
             let sums = unsafe {
                 let at = |p: usize, j: usize, width: usize| (p0 + p) * FEATURES + k * DISPARITIES + width * j;
-                if if k == 0 { hamming_quads } else { Q::ANY_BYTE } {
+                let quads = if k == 0 { hamming_quads } else { Q::ANY_BYTE };
+                if quads {
                     // Four bytes a lane: `[quad][16 outputs][4]` runs of the kind.
                     let weights = match k {
                         0 => w.hamming_quads.as_ptr().add(b * DISPARITIES * LANES),

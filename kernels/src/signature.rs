@@ -143,8 +143,8 @@ fn enc1_to_enc3_fp32(
 }
 
 /// The tile of the int8 tiers without AMX: raw u8 costs, [`crate::int8_split`]'s
-/// enc0 on them (the Hamming counts also widened to u16, for the kernels that
-/// sum them as 16-bit pairs), then enc1…enc3, each layer's pixels quantised
+/// enc0 on them (the costs its form's kernels sum as 16-bit pairs also widened
+/// to u16, `Enc0Form::widened`), then enc1…enc3, each layer's pixels quantised
 /// on their own steps (`int8::quantise_pixels`) into the pair kernel; `out`
 /// is [`LayerOut::Map`].
 pub fn signature_tile_int8_split(
@@ -160,8 +160,12 @@ pub fn signature_tile_int8_split(
     let n = t.n;
     let raw = &mut s.raw_costs[..n * FEATURES];
     raw_costs(t.left, t.right, t.width, t.y, t.x0, raw, &mut s.cost_words);
-    // The kernels on 16-bit pairs read the costs widened; those on bytes, as they are.
-    crate::int8::widen_costs(raw, &mut s.wide_costs[..n * FEATURES]);
+    let widened = split.form.widened();
+    if !widened.is_empty() {
+        for (r, wide) in raw.chunks_exact(FEATURES).zip(s.wide_costs.chunks_exact_mut(FEATURES)) {
+            crate::int8::widen_costs(&r[widened.clone()], &mut wide[widened.clone()]);
+        }
+    }
     enc0(&s.raw_costs[..n * FEATURES], &s.wide_costs[..n * FEATURES], n, split, &mut s.enc0[..n * 192]);
     int8_tail(pairs, w, s, n, out);
 }

@@ -7,7 +7,7 @@
 
 use fdscs_kernels::amx::int8::JOB_PIXELS;
 use fdscs_kernels::cost::FEATURES;
-use fdscs_kernels::int8::{Enc0Isa, widen_costs};
+use fdscs_kernels::int8::Enc0Isa;
 
 mod common;
 
@@ -28,12 +28,6 @@ fn raw_costs(r: &mut common::Rng, pixels: usize) -> Vec<u8> {
             }
         })
         .collect()
-}
-
-fn widened(raw: &[u8]) -> Vec<u16> {
-    let mut wide = vec![0u16; raw.len()];
-    widen_costs(raw, &mut wide);
-    wide
 }
 
 const ISAS: [(Enc0Isa, &str); 3] =
@@ -288,10 +282,10 @@ mod enc0_split {
     //! against the reference on ragged shapes; the reference against the pair
     //! form (15 bits on every kind, the AMX tier's) within the error-diffusion bound; the
     //! diffused weights' partial sums within half a step.
-    use super::{common, raw_costs, skips, widened};
-    use fdscs_kernels::amx::int8::{Enc0Int8, STEP, enc0_int8_reference};
+    use super::{common, raw_costs, skips};
+    use fdscs_kernels::amx::int8::{Enc0Int8, Enc0Split, STEP, enc0_int8_reference};
     use fdscs_kernels::cost::{DISPARITIES, FEATURES, SCALE};
-    use fdscs_kernels::int8::Enc0Isa;
+    use fdscs_kernels::int8::{Enc0Isa, widen_costs};
     use fdscs_kernels::int8_split::{
         available, enc0_split, enc0_split_avx_vnni, enc0_split_avx2, enc0_split_reference, enc0_split_ymm_evex,
     };
@@ -301,6 +295,17 @@ mod enc0_split {
     /// The all-byte form or the 15-bit-Hamming one.
     fn form(bytes: bool) -> fn(&fdscs_kernels::ConvWeights) -> Enc0Int8 {
         if bytes { Enc0Int8::new_bytes } else { Enc0Int8::new_split }
+    }
+
+    /// `raw` as the signature tile widens it for `w`: only `w.form.widened()`
+    /// a pixel, the rest garbage (a kernel that read it would fail).
+    fn widened_for(raw: &[u8], w: &Enc0Split) -> Vec<u16> {
+        let range = w.form.widened();
+        let mut wide = vec![u16::MAX; raw.len()];
+        for (r, o) in raw.chunks_exact(FEATURES).zip(wide.chunks_exact_mut(FEATURES)) {
+            widen_costs(&r[range.clone()], &mut o[range.clone()]);
+        }
+        wide
     }
 
     proptest! {
@@ -313,7 +318,7 @@ mod enc0_split {
             let q = form(bytes)(&common::weights(&mut r, 1, FEATURES, cout, false));
             let w = q.split.as_ref().unwrap();
             let raw = raw_costs(&mut r, pixels);
-            let wide = widened(&raw);
+            let wide = widened_for(&raw, w);
             let mut expected = vec![f32::NAN; pixels * cout];
             enc0_split_reference(&raw, &wide, pixels, w, &mut expected);
             if !available() {
@@ -339,12 +344,11 @@ mod enc0_split {
             let layer = common::weights(&mut r, 1, FEATURES, cout, false);
             let (q, widened_form) = (form(bytes)(&layer), Enc0Int8::new_bytes_widened(&layer));
             let raw = raw_costs(&mut r, pixels);
-            let wide = widened(&raw);
             // AVX2 reads the widened layouts of the all-byte weights: the same
             // weights, so the reference gives the same bits on either form.
-            let reference = |w: &fdscs_kernels::amx::int8::Enc0Split| {
+            let reference = |w: &Enc0Split| {
                 let mut expected = vec![f32::NAN; pixels * cout];
-                enc0_split_reference(&raw, &wide, pixels, w, &mut expected);
+                enc0_split_reference(&raw, &widened_for(&raw, w), pixels, w, &mut expected);
                 expected
             };
             let (w, w_widened) = (q.split.as_ref().unwrap(), widened_form.split.as_ref().unwrap());
@@ -365,7 +369,7 @@ mod enc0_split {
                 }
                 let expected = reference(form);
                 let mut out = vec![f32::NAN; pixels * cout];
-                kernel(&raw, &wide, pixels, form, &mut out);
+                kernel(&raw, &widened_for(&raw, form), pixels, form, &mut out);
                 if let Some(i) = (0..out.len()).find(|&i| out[i].to_bits() != expected[i].to_bits()) {
                     prop_assert!(false, "{name}: pixel {} output {}: {} vs {}", i / cout, i % cout, out[i], expected[i]);
                 }
@@ -385,7 +389,7 @@ mod enc0_split {
             let (q, split_form) = (Enc0Int8::new(&layer), form(bytes)(&layer));
             let w = split_form.split.as_ref().unwrap();
             let raw = raw_costs(&mut r, pixels);
-            let wide = widened(&raw);
+            let wide = widened_for(&raw, w);
             let (mut split, mut pairs) = (vec![0.0f32; pixels * cout], vec![0.0f32; pixels * cout]);
             enc0_split_reference(&raw, &wide, pixels, w, &mut split);
             enc0_int8_reference(&raw, pixels, &q, &mut pairs);

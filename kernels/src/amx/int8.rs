@@ -51,8 +51,6 @@ pub const JOB_PIXELS: usize = 32;
 /// Largest |weight| of the 15-bit single-limb forms (`crate::int8::Pairs1x1`,
 /// [`Enc0Split`]'s Hamming weights).
 pub const WEIGHT_LEVELS: f64 = 16383.0;
-/// Input pairs of one pixel, for the 16-bit pair kernels (`crate::int8`).
-pub const PAIRS: usize = FEATURES / 2;
 /// Outputs of one pair-kernel weight vector (8 i32 lanes of a ymm).
 pub const PAIR_BLOCK: usize = 8;
 
@@ -70,9 +68,37 @@ pub struct Enc0Int8 {
     pub bias: Vec<f32>,
     /// B tiles: `[block][step 0..6][limb: high, low][K quad (16)][o (16)][4]`.
     tiles: AlignedBuf<i8>,
-    /// The `avx512-bf16` tier's enc0, split by cost kind ([`Enc0Split`]);
-    /// `None` but from [`Enc0Int8::new_split`].
+    /// enc0 split by cost kind ([`Enc0Split`]) for the tiers without AMX;
+    /// `None` but from [`Enc0Int8::new_form`].
     pub split: Option<Enc0Split>,
+}
+
+/// The weights of an [`Enc0Split`] and the layouts its kernels read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Enc0Form {
+    /// 15-bit Hamming weights as i16 pairs (`hamming`), int8 colour weights
+    /// as quads (`colour`): the `avx512-bf16` tier's zmm kernel.
+    Split,
+    /// Every weight int8, as quads (`hamming_quads`, `colour`): the kernels
+    /// with a byte dot product (AVX512-VNNI, AVX-VNNI).
+    Bytes,
+    /// [`Enc0Form::Bytes`]' weights, the colour ones as i16 pairs
+    /// (`hamming_quads`, `colour_pairs`): the AVX2 kernel, whose byte dot
+    /// product (`vpmaddubsw`) is exact for the counts but not the colour bytes.
+    BytesWidened,
+}
+
+impl Enc0Form {
+    /// The costs of a pixel (`k·128 + d`) its kernels read widened to u16,
+    /// as 16-bit pairs: the 15-bit Hamming weights' counts, or AVX2's colour
+    /// bytes; the rest they read as bytes.
+    pub fn widened(self) -> std::ops::Range<usize> {
+        match self {
+            Enc0Form::Split => 0..DISPARITIES,
+            Enc0Form::Bytes => 0..0,
+            Enc0Form::BytesWidened => DISPARITIES..FEATURES,
+        }
+    }
 }
 
 /// enc0 split by cost kind (`crate::int8_split`): one integer sum an output
@@ -91,21 +117,6 @@ pub struct Enc0Int8 {
 /// `x_d − x_{d+1}` instead of its values: on the shared pairs it halves the
 /// disparities' deviation from the exact engine against plain rounding
 /// (docs/fast-path.md), with nothing fitted to any image.
-/// The weights of an [`Enc0Split`] and the layouts its kernels read.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Enc0Form {
-    /// 15-bit Hamming weights as i16 pairs (`hamming`), int8 colour weights
-    /// as quads (`colour`): the `avx512-bf16` tier's zmm kernel.
-    Split,
-    /// Every weight int8, as quads (`hamming_quads`, `colour`): the kernels
-    /// with a byte dot product (AVX512-VNNI, AVX-VNNI).
-    Bytes,
-    /// [`Enc0Form::Bytes`]' weights, the colour ones as i16 pairs
-    /// (`hamming_quads`, `colour_pairs`): the AVX2 kernel, whose byte dot
-    /// product (`vpmaddubsw`) is exact for the counts but not the colour bytes.
-    BytesWidened,
-}
-
 #[derive(Clone, Debug)]
 pub struct Enc0Split {
     pub cout: usize,
@@ -169,10 +180,8 @@ impl Enc0Split {
         // Only the layouts the form's kernels read (the others stay empty).
         let (pairs, quads) = (form == Enc0Form::BytesWidened, form != Enc0Form::BytesWidened);
         // int8 Hamming weights (every form but `Split`) run as byte quads.
-        let (bytes, sized) = (
-            form != Enc0Form::Split,
-            |on: bool, kinds: usize| if on { blocks * kinds * DISPARITIES * LANES } else { 0 },
-        );
+        let bytes = form != Enc0Form::Split;
+        let sized = |on: bool, kinds: usize| if on { blocks * kinds * DISPARITIES * LANES } else { 0 };
         let mut hamming = vec![0i16; sized(!bytes, 1)];
         let mut colour = vec![0i8; sized(quads, 2)];
         let mut hamming_quads = vec![0i8; sized(bytes, 1)];
