@@ -29,9 +29,43 @@ pub(crate) fn store(s: &mut [f32], at: usize, v: V, n: usize) {
             _mm512_mask_storeu_ps(dst.as_mut_ptr(), mask, std::mem::transmute::<V, std::arch::x86_64::__m512>(v));
             return;
         }
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx2", not(target_feature = "avx512f")))]
+        // SAFETY: avx2 is enabled at compile time (cfg); the two masks hold the
+        // first `n` lanes, all inside `dst`; masked-off lanes are neither
+        // written nor faulted on (`vmaskmovps`).
+        unsafe {
+            use std::arch::x86_64::{__m256, _mm256_maskstore_ps};
+            let [lo, hi] = std::mem::transmute::<V, [__m256; 2]>(v);
+            let [mlo, mhi] = avx2_masks(n);
+            _mm256_maskstore_ps(dst.as_mut_ptr(), mlo, lo);
+            _mm256_maskstore_ps(dst.as_mut_ptr().wrapping_add(8), mhi, hi);
+            return;
+        }
         #[allow(unreachable_code)]
         dst.copy_from_slice(&v.to_array()[..n]);
     }
+}
+
+/// The `vmaskmovps` masks of the first `n < 16` lanes, low and high ymm: a
+/// window into 16 set lanes followed by 16 clear ones.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2", not(target_feature = "avx512f")))]
+#[inline(always)]
+fn avx2_masks(n: usize) -> [std::arch::x86_64::__m256i; 2] {
+    use std::arch::x86_64::_mm256_loadu_si256;
+    const WINDOW: [i32; 32] = {
+        let mut w = [0i32; 32];
+        let mut i = 0;
+        while i < 16 {
+            w[i] = -1;
+            i += 1;
+        }
+        w
+    };
+    let window = &WINDOW[16 - n.min(16)..];
+    assert!(window.len() >= 16, "16 lanes of mask");
+    // SAFETY: avx2 is enabled at compile time (cfg); both loads read 8 i32
+    // inside `window` (asserted above).
+    unsafe { [_mm256_loadu_si256(window.as_ptr().cast()), _mm256_loadu_si256(window.as_ptr().add(8).cast())] }
 }
 
 /// Loads `s[at..at + n]` (n ≤ 16) into the first `n` lanes, zeros above.
@@ -48,6 +82,15 @@ pub(crate) fn load_partial(s: &[f32], at: usize, n: usize) -> V {
         use std::arch::x86_64::_mm512_maskz_loadu_ps;
         let mask = ((1u32 << n) - 1) as u16;
         return std::mem::transmute::<std::arch::x86_64::__m512, V>(_mm512_maskz_loadu_ps(mask, src.as_ptr()));
+    }
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2", not(target_feature = "avx512f")))]
+    // SAFETY: as in `store`: the masks cover the `n` floats of `src`;
+    // masked-off lanes are not read (no fault past the slice) and come back zero.
+    unsafe {
+        use std::arch::x86_64::{__m256, _mm256_maskload_ps};
+        let [mlo, mhi] = avx2_masks(n);
+        let halves = [_mm256_maskload_ps(src.as_ptr(), mlo), _mm256_maskload_ps(src.as_ptr().wrapping_add(8), mhi)];
+        return std::mem::transmute::<[__m256; 2], V>(halves);
     }
     #[allow(unreachable_code)]
     {
@@ -176,5 +219,31 @@ pub(crate) fn interleave3(kinds: [V; 3]) -> [V; 3] {
         std::array::from_fn(|j| {
             V::from(std::array::from_fn::<f32, 16, _>(|i| lanes[(16 * j + i) % 3][(16 * j + i) / 3]))
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every partial width reads and writes exactly its lanes, at the very
+    /// end of a slice too (the masked lanes must not touch memory past it).
+    #[test]
+    fn partial_loads_and_stores_touch_only_their_lanes() {
+        let src: Vec<f32> = (0..40).map(|i| i as f32 + 0.5).collect();
+        for n in 0..=16 {
+            for at in [0, 3, 40 - n] {
+                let v = load_partial(&src[..at + n], at, n).to_array();
+                for (i, &x) in v.iter().enumerate() {
+                    assert_eq!(x, if i < n { src[at + i] } else { 0.0 }, "load n={n} at={at} lane {i}");
+                }
+                let mut dst = vec![-1.0f32; at + n + 5];
+                store(&mut dst[..at + n], at, V::from(v), n);
+                for (i, &x) in dst.iter().enumerate() {
+                    let want = if (at..at + n).contains(&i) { src[i] } else { -1.0 };
+                    assert_eq!(x, want, "store n={n} at={at} index {i}");
+                }
+            }
+        }
     }
 }

@@ -148,8 +148,7 @@ impl Job<'_> {
         let mut sums = [[[V::ZERO; NB]; P]; COMPONENTS];
         for q0 in (0..self.width.div_ceil(QUAD)).step_by(P) {
             for r0 in (0..self.rows).step_by(QUAD) {
-                for c0 in (0..cin).step_by(CHUNK) {
-                    let channels = CHUNK.min(cin - c0);
+                for (c0, channels) in chunks(cin, self.src.first_channels) {
                     self.transform_tiles::<P>(self.row0 + r0, q0, c0, channels, plane);
                     for (c, sum) in sums.iter_mut().enumerate() {
                         // A local tile, so that the accumulators stay in registers.
@@ -185,9 +184,13 @@ impl Job<'_> {
                 let rows_inside = y0 >= 1 && y0 + 5 <= height;
                 for q in 0..P {
                     let at = q * CHUNK + ch - c0;
-                    if lanes == LANES && rows_inside && inner.contains(&q) {
+                    if rows_inside && inner.contains(&q) {
                         let first = ((y0 - 1) * width + (q0 + q) * QUAD - 1) * count + column;
-                        transform_inner::<P>(data, first, width * count, count, plane, at);
+                        if lanes == LANES {
+                            transform_inner::<P>(data, first, width * count, count, plane, at);
+                        } else {
+                            transform_inner_partial::<P>(data, first, width * count, count, lanes, plane, at);
+                        }
                         continue;
                     }
                     let x0 = ((q0 + q) * QUAD) as isize - 1;
@@ -285,6 +288,41 @@ fn transform_inner<const P: usize>(data: &[f32], first: usize, row: usize, pixel
             }
         }
     }
+}
+
+/// [`transform_inner`] for a run of fewer than 16 channels (the 3 `lrl`
+/// channels of a concatenated input): masked loads and stores, no copies.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // the indices address components across arrays
+fn transform_inner_partial<const P: usize>(
+    data: &[f32],
+    first: usize,
+    row: usize,
+    pixel: usize,
+    lanes: usize,
+    plane: &mut [f32],
+    at: usize,
+) {
+    let t: [[V; N]; N] = std::array::from_fn(|j| {
+        input_transform(std::array::from_fn(|i| load_partial(data, first + j * row + i * pixel, lanes)))
+    });
+    for cx in 0..N {
+        let v = input_transform(std::array::from_fn(|j| t[j][cx]));
+        for (cy, vc) in v.into_iter().enumerate() {
+            store(plane, (cy * N + cx) * P * CHUNK + at, vc, lanes);
+        }
+    }
+}
+
+/// The input channel chunks `(c0, channels)` of a layer with `cin` inputs,
+/// the first `first` from one map: runs of [`CHUNK`], split at the maps'
+/// boundary when it is not a multiple of 16 (`[lrl, features]`: 3 + 32), so
+/// that only one run of each chunk is a partial vector. The GEMM sums the
+/// channels in the same increasing order whatever the chunks.
+fn chunks(cin: usize, first: usize) -> impl Iterator<Item = (usize, usize)> {
+    let split = if !first.is_multiple_of(LANES) && first < cin { first } else { 0 };
+    let runs = [(0, split), (split, cin)];
+    runs.into_iter().flat_map(|(lo, hi)| (lo..hi).step_by(CHUNK).map(move |c0| (c0, CHUNK.min(hi - c0))))
 }
 
 /// Scalar oracle of [`conv3x3_winograd_2d`], bit for bit: the same transforms
