@@ -51,6 +51,17 @@ pub(crate) struct Pipeline<'a, 'p> {
     pub formats: MapFormats,
 }
 
+/// The rows [`Pipeline::chunked`] splits a map into: `row_len` floats a row
+/// of the output, its map `map_width` pixels wide, chunks starting at
+/// multiples of `align` rows ([`fdscs_kernels::table::Kernels::row_align`]
+/// of the chain's layers).
+#[derive(Clone, Copy)]
+struct ChunkRows {
+    row_len: usize,
+    map_width: usize,
+    align: usize,
+}
+
 impl Pipeline<'_, '_> {
     pub(crate) fn frame(
         &mut self,
@@ -171,7 +182,7 @@ impl Pipeline<'_, '_> {
         // Bands of at least ~0.5 MMAC keep rayon's overhead small on tiny levels.
         let band_rows = (500_000 / (row_len * 9 * weights.cin).max(1))
             .max(self.kernels.tuning.min_band_rows)
-            .next_multiple_of(self.kernels.tuning.row_align)
+            .next_multiple_of(self.kernels.row_align(&[weights]))
             .clamp(1, height.max(1));
         self.timed(name, layer_macs(weights, height * width), || {
             out.par_chunks_mut(band_rows * row_len).enumerate().for_each(|(band, rows)| {
@@ -181,18 +192,17 @@ impl Pipeline<'_, '_> {
         self.probe(name, Probe::F32(out));
     }
 
-    /// Runs `task` on chunks of rows of `out` (rows of `row_len` floats),
+    /// Runs `task` on chunks of rows of `out` (`rows`),
     /// `Tuning::chunks_per_thread` chunks a thread, each with its thread's [`BandScratch`]; while probing, one
     /// chunk of every row with a whole-map scratch (allocated here).
     fn chunked(
         &self,
         ws_scratch: &[Mutex<BandScratch>],
         out: &mut [f32],
-        row_len: usize,
-        map_width: usize,
+        rows: ChunkRows,
         task: impl Fn(usize, &mut [f32], &mut BandScratch) + Sync,
     ) {
-        self.chunked_pooled(ws_scratch, out, row_len, map_width, None, |c0, chunk, _, s| task(c0, chunk, s));
+        self.chunked_pooled(ws_scratch, out, rows, None, |c0, chunk, _, s| task(c0, chunk, s));
     }
 
     /// As [`Pipeline::chunked`], with `pooled` — the 2×2 max-pool of `out`: half
@@ -203,8 +213,7 @@ impl Pipeline<'_, '_> {
         &self,
         ws_scratch: &[Mutex<BandScratch>],
         out: &mut [f32],
-        row_len: usize,
-        map_width: usize,
+        ChunkRows { row_len, map_width, align }: ChunkRows,
         pooled: Option<&mut [f32]>,
         task: impl Fn(usize, &mut [f32], Option<&mut [f32]>, &mut BandScratch) + Sync,
     ) {
@@ -217,10 +226,9 @@ impl Pipeline<'_, '_> {
             task(0, out, pooled, &mut whole);
             return;
         }
-        // Chunks of whole tiles of the 3×3 kernel's rows.
+        // Chunks of whole tiles (`align` rows) of the 3×3 kernels' rows.
         let tuning = self.kernels.tuning;
-        let mut chunk_rows =
-            rows.div_ceil(tuning.chunks_per_thread * ws_scratch.len()).max(1).next_multiple_of(tuning.row_align);
+        let mut chunk_rows = rows.div_ceil(tuning.chunks_per_thread * ws_scratch.len()).max(1).next_multiple_of(align);
         if pooled.is_some() {
             chunk_rows = chunk_rows.next_multiple_of(2);
         }
@@ -252,11 +260,11 @@ impl Pipeline<'_, '_> {
         let (lrl, signature): (&[f32], &[f32]) = (lrl, signature);
         let start = Instant::now();
         let (band_rows, kernels, probing) = (self.band_rows(h), self.kernels, self.whole_probe());
-        self.chunked(&ws.band_scratch, context, w * 32, w, |c0, chunk, s| {
+        let align = kernels.row_align(&layers);
+        self.chunked(&ws.band_scratch, context, ChunkRows { row_len: w * 32, map_width: w, align }, |c0, chunk, s| {
             // Walk down this chunk in small bands; cenc (±2 rows) and cenc1 (±1
             // row) live in links that carry their overlapping rows downwards.
             let c1 = c0 + chunk.len() / (w * 32);
-            let align = kernels.tuning.row_align;
             let held = |halo: usize| (!probing).then_some(band_rows + 2 * halo * align);
             let mut cenc = Carried::new(kernels, &mut s.first, h, w, 32, held(2));
             let mut cenc1 = Carried::new(kernels, &mut s.second, h, w, 32, held(1));
@@ -308,24 +316,32 @@ impl Pipeline<'_, '_> {
         let band_rows = self.band_rows(ph);
         let kernels = self.kernels;
         let row_len = pw * 32;
-        self.chunked_pooled(&ws.band_scratch, skip5, row_len, pw, Some(input4), |c0, chunk, mut pooled, s| {
-            // Padded input (±2 rows) in a window and u1u1_5 (±1 row) in a link, carried down the chunk.
-            let c1 = c0 + chunk.len() / row_len;
-            let mut padded = PaddedInput::new(&mut s.first, pw, context_format, kernels);
-            let align = kernels.tuning.row_align;
-            let mut first =
-                Carried::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2 * align));
-            for y0 in (c0..c1).step_by(band_rows) {
-                let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                padded.hold(rows.reach(2, ph, align), kernels, lrl, context, h, w);
-                first.fill(rows.reach(1, ph, align), |todo, out| padded.first_layer(kernels, u1u1, todo, ph, pw, out));
-                let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
-                // skip₅ is pooled band by band while its rows are in cache (in bf16 the
-                // max of rounded values is the rounding of the max: level 4 rounds its input).
-                first.feed(kernels, u2, rows, pw, skip5_format.rows_out(out, row_len));
-                pool_rows(kernels, skip5_format, out, rows, c0, pw, 32, pooled.as_deref_mut());
-            }
-        });
+        let align = kernels.row_align(&[u1u1, u2]);
+        self.chunked_pooled(
+            &ws.band_scratch,
+            skip5,
+            ChunkRows { row_len, map_width: pw, align },
+            Some(input4),
+            |c0, chunk, mut pooled, s| {
+                // Padded input (±2 rows) in a window and u1u1_5 (±1 row) in a link, carried down the chunk.
+                let c1 = c0 + chunk.len() / row_len;
+                let mut padded = PaddedInput::new(&mut s.first, pw, context_format, kernels);
+                let mut first =
+                    Carried::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2 * align));
+                for y0 in (c0..c1).step_by(band_rows) {
+                    let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
+                    padded.hold(rows.reach(2, ph, align), kernels, lrl, context, h, w);
+                    first.fill(rows.reach(1, ph, align), |todo, out| {
+                        padded.first_layer(kernels, u1u1, todo, ph, pw, out)
+                    });
+                    let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
+                    // skip₅ is pooled band by band while its rows are in cache (in bf16 the
+                    // max of rounded values is the rounding of the max: level 4 rounds its input).
+                    first.feed(kernels, u2, rows, pw, skip5_format.rows_out(out, row_len));
+                    pool_rows(kernels, skip5_format, out, rows, c0, pw, 32, pooled.as_deref_mut());
+                }
+            },
+        );
         self.profile.push(StageTime { name: "pad+u1u1_5+u2_5+pool", time: start.elapsed(), macs });
         if probing {
             padded_probe.resize(ph * pw * 35, 0.0);
@@ -384,7 +400,8 @@ impl Pipeline<'_, '_> {
             let macs = layer_macs(up_layer, coarse_pixels) + layer_macs(merge, fine) + layer_macs(refine, fine);
             let row_len = l.width * l.channels;
             let start = Instant::now();
-            self.chunked(scratch, output, row_len, l.width, |c0, chunk, s| {
+            let align = self.kernels.row_align(&[merge, refine]);
+            self.chunked(scratch, output, ChunkRows { row_len, map_width: l.width, align }, |c0, chunk, s| {
                 let span = Rows { start: c0, end: c0 + chunk.len() / row_len };
                 path.stream(span, self.kernels.tuning.band_rows, s, Some(chunk), |_, _| {});
             });
@@ -425,22 +442,29 @@ impl Pipeline<'_, '_> {
         let band_rows = self.band_rows(height);
         let row_len = width * second.cout;
         let start = Instant::now();
-        self.chunked_pooled(scratch, out, row_len, width, pooled, |c0, chunk, mut pooled, s| {
-            let c1 = c0 + chunk.len() / row_len;
-            let align = kernels.tuning.row_align;
-            let mut link = Carried::new(kernels, &mut s.second, height, width, first.cout, Some(band_rows + 2 * align));
-            for y0 in (c0..c1).step_by(band_rows) {
-                let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                link.fill(rows.reach(1, height, align), |todo, out| {
-                    let src_rows = todo.grow(1, height);
-                    let src = src.pixels(src_rows.start * width..src_rows.end * width);
-                    conv_into(kernels, first, src, src_rows, width, out.into(), todo);
-                });
-                let dst = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
-                link.feed(kernels, second, rows, width, LayerOut::Map(dst));
-                pool_rows(kernels, MapFormat::F32, dst, rows, c0, width, second.cout, pooled.as_deref_mut());
-            }
-        });
+        let align = kernels.row_align(&[first, second]);
+        self.chunked_pooled(
+            scratch,
+            out,
+            ChunkRows { row_len, map_width: width, align },
+            pooled,
+            |c0, chunk, mut pooled, s| {
+                let c1 = c0 + chunk.len() / row_len;
+                let mut link =
+                    Carried::new(kernels, &mut s.second, height, width, first.cout, Some(band_rows + 2 * align));
+                for y0 in (c0..c1).step_by(band_rows) {
+                    let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
+                    link.fill(rows.reach(1, height, align), |todo, out| {
+                        let src_rows = todo.grow(1, height);
+                        let src = src.pixels(src_rows.start * width..src_rows.end * width);
+                        conv_into(kernels, first, src, src_rows, width, out.into(), todo);
+                    });
+                    let dst = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
+                    link.feed(kernels, second, rows, width, LayerOut::Map(dst));
+                    pool_rows(kernels, MapFormat::F32, dst, rows, c0, width, second.cout, pooled.as_deref_mut());
+                }
+            },
+        );
         self.profile.push(StageTime { name: profile_name, time: start.elapsed(), macs });
         // The second layer's map (a skip, or a level's output) is whole.
         self.probe(names[1], Probe::F32(out));
@@ -513,10 +537,11 @@ impl Pipeline<'_, '_> {
             self.probe("u4_5", Probe::F32(&s.second[..m]));
             self.probe("u1u5_5", Probe::F32(&s.third[..m]));
         } else {
-            self.chunked(&ws.band_scratch, half, w, pw, |c0, chunk, s| {
+            let align = self.kernels.row_align(&up.layers[1..]);
+            self.chunked(&ws.band_scratch, half, ChunkRows { row_len: w, map_width: pw, align }, |c0, chunk, s| {
                 let span = Rows { start: pad_top + c0, end: pad_top + c0 + chunk.len() / w };
                 // Bands of whole 3×3 tiles (the crop's rows are offset by the padding).
-                let tiles = span.aligned(ph, self.kernels.tuning.row_align);
+                let tiles = span.aligned(ph, align);
                 up.stream(tiles, band_rows, s, None, |rows, refined| output_layer(rows, refined, chunk, span));
             });
             self.profile.push(StageTime { name: "u1u3_5+u4_5+u1u5_5+out", time: start.elapsed(), macs });

@@ -224,7 +224,7 @@ impl UpPath<'_> {
         let coarse_row = self.coarse_width * up_layer.cin;
         let (kernels, kup) = (self.kernels, self.kernels.learned_upsampling);
         let mut upsampled = CarriedBuf::new(&mut s.first, width * n);
-        let align = kernels.tuning.row_align;
+        let align = kernels.row_align(&[merge, refine]);
         let held = (!self.probing).then_some(band_rows + 2 * align);
         let mut merged = Carried::new(kernels, &mut s.second, height, width, merge.cout, held);
         for y0 in (span.start..span.end).step_by(band_rows) {

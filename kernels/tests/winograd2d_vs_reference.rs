@@ -61,3 +61,22 @@ proptest! {
         prop_assert!(same_bits(&whole[row0 * row_len..end * row_len], &a));
     }
 }
+
+/// The table asks for whole tiles of rows only for the layers its tiled
+/// kernel runs (those with a Winograd form); the direct kernel's layers
+/// (U-Net levels 1–2) and the exact tier go row by row.
+#[test]
+fn row_tiles_only_for_the_tiled_layers() {
+    use fdscs_kernels::table::{KernelSet, Kernels, isa::Isa};
+    let mut r = rng(7);
+    let level5 = weights(&mut r, 3, 32, 32, true);
+    let level1 = weights(&mut r, 3, 96, 96, true);
+    assert!(fits(&level5) && !fits(&level1), "level 5 has a Winograd form, level 1 none");
+    for set in [KernelSet::Simd, KernelSet::Reference] {
+        let int8 = Kernels::of_tier(set, Isa::Avx2);
+        assert_eq!(int8.row_align(&[&level5]), ROW_ALIGN);
+        assert_eq!(int8.row_align(&[&level1, &level5]), ROW_ALIGN, "a chain with one tiled layer");
+        assert_eq!(int8.row_align(&[&level1, &level1]), 1);
+        assert_eq!(Kernels::of_tier(set, Isa::Fp32).row_align(&[&level5]), 1);
+    }
+}

@@ -117,6 +117,16 @@ impl Kernels {
             int8_tier => int8::kernels(set, int8_tier),
         }
     }
+
+    /// The row tiles a chain of 3×3 `layers` is computed in: the tier's
+    /// `Tuning::row_align` when one of them has a Winograd form (the tiled
+    /// kernels' layers, U-Net levels 3–5), else 1 — the direct kernel the
+    /// others run on computes each row the same way whatever range it is in,
+    /// so levels 1–2 need not recompute whole tiles at every band's edge.
+    pub fn row_align(&self, layers: &[&ConvWeights]) -> usize {
+        let tiled = layers.iter().any(|w| (w.kh, w.kw) == (3, 3) && crate::winograd::fits(w));
+        if tiled { self.tuning.row_align } else { 1 }
+    }
 }
 
 /// Tile and band sizes that suit a table's kernels: the arithmetic of an
@@ -134,7 +144,8 @@ pub struct Tuning {
     /// The 3×3 kernel's rows come in tiles of this many (1: row by row): the
     /// row ranges it is handed start at a multiple of it and end at one or at
     /// the map's last row, so that each output is computed the same way
-    /// whichever band and thread computes it (`winograd2d::ROW_ALIGN`).
+    /// whichever band and thread computes it (`winograd2d::ROW_ALIGN`). For
+    /// the layers with a Winograd form only: [`Kernels::row_align`].
     pub row_align: usize,
     /// Chunks of rows a thread's streamed chains take: two balance the load,
     /// but each chunk recomputes its chains' halo rows — `row_align` of them
