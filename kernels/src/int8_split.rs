@@ -290,9 +290,14 @@ mod ymm {
                 unsafe {
                     let bias = _mm256_loadu_ps(w.bias[co..co + HALF].as_ptr());
                     let v = _mm256_max_ps(_mm256_add_ps(bias, fh), _mm256_setzero_ps());
-                    let mut lane = [0.0f32; HALF];
-                    _mm256_storeu_ps(lane.as_mut_ptr(), v);
-                    std::ptr::copy_nonoverlapping(lane.as_ptr(), out.as_mut_ptr().add(at), lanes);
+                    if lanes == HALF {
+                        // A whole half: one store, not a variable-length copy call.
+                        _mm256_storeu_ps(out.as_mut_ptr().add(at), v);
+                    } else {
+                        let mut lane = [0.0f32; HALF];
+                        _mm256_storeu_ps(lane.as_mut_ptr(), v);
+                        std::ptr::copy_nonoverlapping(lane.as_ptr(), out.as_mut_ptr().add(at), lanes);
+                    }
                 }
             }
         }
