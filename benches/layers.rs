@@ -64,9 +64,21 @@ fn layer_size(name: &str) -> (usize, usize) {
 /// chains call it (a band's halo rows come from the map itself here).
 fn in_bands(kernel: Conv3x3, input: &[f32], cin: usize, h: usize, wd: usize, w: &ConvWeights, out: &mut [f32]) {
     let row_len = wd * w.cout;
+    // The engine's concatenations: [lrl, features] (3 + 32) and [skip, upsampled] (halves).
+    let first = match cin {
+        35 => 3,
+        _ if is_merge(w) => cin / 2,
+        _ => cin,
+    };
+    let (a, b) = input.split_at(h * wd * first);
     for (band, rows) in out.chunks_mut(4 * row_len).enumerate() {
-        kernel(Concat::single(input, cin), h, wd, w, Epilogue::Relu, rows, 4 * band);
+        kernel(Concat::pair(a, first, b, cin - first), h, wd, w, Epilogue::Relu, rows, 4 * band);
     }
+}
+
+/// Whether a 3×3 layer is a U-Net merge (`u4_*`: twice its outputs in, a concatenation).
+fn is_merge(w: &ConvWeights) -> bool {
+    w.cin == 2 * w.cout
 }
 
 type Conv3x3 = fn(Concat, usize, usize, &ConvWeights, Epilogue, &mut [f32], usize);
