@@ -270,11 +270,15 @@ impl Pipeline<'_, '_> {
             let mut cenc1 = Carried::new(kernels, &mut s.second, h, w, 32, held(1));
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                cenc.fill(rows.reach(2, h, align), |todo, out| {
+                // Each link carries only the rows its consumer will read again.
+                let (r2, r1) = (rows.reach(2, h, align), rows.reach(1, h, align));
+                cenc.fill_keeping(r2, cenc1.first_read(r1, rows.start.saturating_sub(1)), |todo, out| {
                     let head = (lrl, 3);
                     conv_on_pair(kernels, layers[0], head, (signature, 32, signature_format), todo, h, w, out)
                 });
-                cenc1.fill(rows.reach(1, h, align), |todo, out| cenc.feed(kernels, layers[1], todo, w, out.into()));
+                cenc1.fill_keeping(r1, rows.start.saturating_sub(1), |todo, out| {
+                    cenc.feed(kernels, layers[1], todo, w, out.into())
+                });
                 let out = &mut chunk[(rows.start - c0) * w * 32..(rows.end - c0) * w * 32];
                 cenc1.feed(kernels, layers[2], rows, w, context_format.rows_out(out, w * 32));
             }
@@ -330,8 +334,9 @@ impl Pipeline<'_, '_> {
                     Carried::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2 * align));
                 for y0 in (c0..c1).step_by(band_rows) {
                     let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                    padded.hold(rows.reach(2, ph, align), kernels, lrl, context, h, w);
-                    first.fill(rows.reach(1, ph, align), |todo, out| {
+                    let (r2, r1) = (rows.reach(2, ph, align), rows.reach(1, ph, align));
+                    padded.hold((r2, first.first_read(r1, rows.start.saturating_sub(1))), kernels, lrl, context, h, w);
+                    first.fill_keeping(r1, rows.start.saturating_sub(1), |todo, out| {
                         padded.first_layer(kernels, u1u1, todo, ph, pw, out)
                     });
                     let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
@@ -454,7 +459,7 @@ impl Pipeline<'_, '_> {
                     Carried::new(kernels, &mut s.second, height, width, first.cout, Some(band_rows + 2 * align));
                 for y0 in (c0..c1).step_by(band_rows) {
                     let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                    link.fill(rows.reach(1, height, align), |todo, out| {
+                    link.fill_keeping(rows.reach(1, height, align), rows.start.saturating_sub(1), |todo, out| {
                         let src_rows = todo.grow(1, height);
                         let src = src.pixels(src_rows.start * width..src_rows.end * width);
                         conv_into(kernels, first, src, src_rows, width, out.into(), todo);

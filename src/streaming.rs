@@ -55,14 +55,36 @@ impl<'a, T: Copy> CarriedBuf<'a, T> {
     /// Makes the window hold `need` (rows only ever move down): keeps the rows
     /// already computed, and returns the rows still to compute.
     pub fn slide(&mut self, need: Rows) -> Rows {
-        if need.start < self.rows.start || need.start >= self.rows.end {
+        self.slide_keeping(need, 0)
+    }
+
+    /// As [`CarriedBuf::slide`], but the held rows above `keep` — rows of
+    /// `need` that the consumer has read already — are dropped instead of
+    /// carried down, so that fewer rows move to the front. A window that
+    /// starts over still computes all of `need`, whose start is aligned.
+    pub fn slide_keeping(&mut self, need: Rows, keep: usize) -> Rows {
+        if self.starts_over(need, keep) {
             self.rows = Rows { start: need.start, end: need.start };
-        } else {
-            let drop = (need.start - self.rows.start) * self.row_len;
+        } else if need.start > self.rows.start {
+            // Rows move anyway: move only those still to be read.
+            let start = need.start.max(keep);
+            let drop = (start - self.rows.start) * self.row_len;
             self.buf.copy_within(drop..self.rows.len() * self.row_len, 0);
-            self.rows.start = need.start;
+            self.rows.start = start;
         }
         Rows { start: self.rows.end, end: need.end }
+    }
+
+    /// The rows `slide_keeping(need, keep)` would return to compute, without sliding.
+    pub fn pending(&self, need: Rows, keep: usize) -> Rows {
+        if self.starts_over(need, keep) { need } else { Rows { start: self.rows.end, end: need.end } }
+    }
+
+    /// Whether the held rows cannot serve `need` from `keep` on: the window
+    /// then starts over at `need`'s (aligned) start.
+    fn starts_over(&self, need: Rows, keep: usize) -> bool {
+        let start = need.start.max(keep);
+        start < self.rows.start || start >= self.rows.end
     }
 
     /// Room for rows `todo` (which `slide` returned); they count as held afterwards.
@@ -133,11 +155,20 @@ impl<'a> PaddedInput<'a> {
     }
 
     /// Makes the windows hold padded rows `need`, padding the rows they lack
-    /// from the `h × w` maps `lrl` and `context`.
-    pub(crate) fn hold(&mut self, need: Rows, k: &Kernels, lrl: &[f32], context: &[f32], h: usize, w: usize) {
+    /// from the `h × w` maps `lrl` and `context`; the fp32 window carries only
+    /// its rows from `keep` on ([`CarriedBuf::slide_keeping`]).
+    pub(crate) fn hold(
+        &mut self,
+        (need, keep): (Rows, usize),
+        k: &Kernels,
+        lrl: &[f32],
+        context: &[f32],
+        h: usize,
+        w: usize,
+    ) {
         match self {
             PaddedInput::F32(window) => {
-                let todo = window.slide(need);
+                let todo = window.slide_keeping(need, keep);
                 if todo.len() > 0 {
                     (k.reflect_pad)(Concat::pair(lrl, 3, context, 32), h, w, window.append(todo), todo.start);
                 }
@@ -229,13 +260,15 @@ impl UpPath<'_> {
         let mut merged = Carried::new(kernels, &mut s.second, height, width, merge.cout, held);
         for y0 in (span.start..span.end).step_by(band_rows) {
             let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
-            let r2 = rows.reach(2, height, align);
-            let todo = upsampled.slide(Rows { start: r2.start / 2 * 2, end: r2.end.div_ceil(2) * 2 });
+            let (r2, r1) = (rows.reach(2, height, align), rows.reach(1, height, align));
+            // Whole coarse rows: pairs of fine rows.
+            let keep = merged.first_read(r1, rows.start.saturating_sub(1)) / 2 * 2;
+            let todo = upsampled.slide_keeping(Rows { start: r2.start / 2 * 2, end: r2.end.div_ceil(2) * 2 }, keep);
             if todo.len() > 0 {
                 let coarse = &self.coarse[todo.start / 2 * coarse_row..todo.end / 2 * coarse_row];
                 kup(coarse, self.coarse_width, up_layer, Epilogue::Relu, upsampled.append(todo));
             }
-            merged.fill(rows.reach(1, height, align), |todo, out| {
+            merged.fill_keeping(r1, rows.start.saturating_sub(1), |todo, out| {
                 let src_rows = todo.grow(1, height);
                 let skip = &self.skip[src_rows.start * width * n..src_rows.end * width * n];
                 let src = Concat::pair(skip, n, upsampled.rows(src_rows), n);
@@ -415,9 +448,16 @@ impl<'a> Carried<'a> {
     /// Makes the link hold map rows `need`; `produce(todo, out)` computes the
     /// rows `todo` it lacks into `out`.
     pub(crate) fn fill(&mut self, need: Rows, produce: impl FnOnce(Rows, CarriedSlots)) {
+        self.fill_keeping(need, 0, produce)
+    }
+
+    /// As [`Carried::fill`], carrying only the held rows from `keep` on: the
+    /// consumer reads no row above it again (fp32 links; staged links carry
+    /// every held row, as `fill`).
+    pub(crate) fn fill_keeping(&mut self, need: Rows, keep: usize, produce: impl FnOnce(Rows, CarriedSlots)) {
         match self {
             Carried::F32 { rows, .. } => {
-                let todo = rows.slide(need);
+                let todo = rows.slide_keeping(need, keep);
                 if todo.len() > 0 {
                     produce(todo, CarriedSlots::Map(rows.append(todo)));
                 }
@@ -446,6 +486,16 @@ impl<'a> Carried<'a> {
                     produce(map, CarriedSlots::Staged(&mut dst[at..at + map.len() * row_len]));
                 }
             }
+        }
+    }
+
+    /// The first row of the layer before that `fill_keeping(need, keep)`
+    /// reads (each row it computes reads the row above): what that layer's
+    /// link must still hold. 0 for a staged link, which does not tell.
+    pub(crate) fn first_read(&self, need: Rows, keep: usize) -> usize {
+        match self {
+            Carried::F32 { rows, .. } => rows.pending(need, keep).start.saturating_sub(1),
+            Carried::Staged { .. } => 0,
         }
     }
 
@@ -589,6 +639,55 @@ mod tests {
     /// Marks map row `y` as `y + 1`, so that 0 stands for a zero row.
     fn mark(y: usize) -> f32 {
         (y + 1) as f32
+    }
+
+    /// A window that drops the rows its consumer has read still holds every
+    /// row the consumer reads next, computes each row once, and moves fewer
+    /// rows than one that carries all it was asked for (4-row tiles, as the
+    /// int8 tiers' chains: the producer's rows reach two tiles past the band).
+    #[test]
+    fn a_window_keeping_only_unread_rows_serves_its_consumer() {
+        for (height, band, align) in [(30, 4, 4), (13, 4, 4), (9, 4, 1), (47, 8, 4), (5, 4, 4)] {
+            let row_len = 2;
+            let mut moved = [0usize; 2];
+            for (k, keeping) in [false, true].into_iter().enumerate() {
+                let mut buf = vec![0.0f32; (band + 4 * align + 2) * row_len];
+                let mut window = CarriedBuf::new(&mut buf, row_len);
+                let mut consumer = Rows { start: 0, end: 0 };
+                let mut computed = vec![0; height];
+                for y0 in (0..height).step_by(band) {
+                    let rows = Rows { start: y0, end: (y0 + band).min(height) };
+                    // The consumer (one 3×3 layer) computes its rows of `rows.reach(1)` it lacks.
+                    let want = rows.reach(1, height, align);
+                    let from = want.start.max(if keeping { rows.start.saturating_sub(1) } else { 0 });
+                    let todo_c = if from < consumer.start || from >= consumer.end {
+                        want
+                    } else {
+                        Rows { start: consumer.end, end: want.end }
+                    };
+                    let keep = if keeping { todo_c.start.saturating_sub(1) } else { 0 };
+                    let before = window.rows;
+                    let todo = window.slide_keeping(rows.reach(2, height, align), keep);
+                    if window.rows.start > before.start && window.rows.start < before.end {
+                        moved[k] += before.end - window.rows.start;
+                    }
+                    let out = window.append(todo);
+                    for (i, y) in (todo.start..todo.end).enumerate() {
+                        out[i * row_len..(i + 1) * row_len].fill(mark(y));
+                        computed[y] += 1;
+                    }
+                    let read = todo_c.grow(1, height);
+                    let expect: Vec<f32> = (read.start..read.end).flat_map(|y| [mark(y); 2]).collect();
+                    assert_eq!(window.rows(read), &expect[..], "height {height} band {band} at {y0}");
+                    consumer = if todo_c == want { want } else { Rows { start: from, end: want.end } };
+                }
+                assert!(computed.iter().all(|&c| c == 1), "each row computed once: {computed:?}");
+            }
+            assert!(moved[1] <= moved[0], "keeping fewer rows moves fewer: {moved:?}");
+            if height > 3 * band && align > 1 {
+                assert!(moved[1] < moved[0], "and strictly fewer with tiles of rows: {moved:?}");
+            }
+        }
     }
 
     #[test]
