@@ -118,19 +118,35 @@ pub fn conv3x3_winograd_2d(
     };
     let rows = check(&src, height, width, w, out_rows, row0);
     let job = Job { src: &src, height, width, w, wg, row0, rows, epilogue };
-    let mut plane = [0.0f32; PLANE_FLOATS];
-    let blocks = w.blocks();
-    let mut b = 0;
-    while b < blocks {
-        let nb = (blocks - b).min(PANEL_BLOCKS);
-        match nb {
-            4 => job.run_2d::<{ tile_pixels(4) }, 4>(b, out_rows, &mut plane),
-            3 => job.run_2d::<{ tile_pixels(3) }, 3>(b, out_rows, &mut plane),
-            2 => job.run_2d::<{ tile_pixels(2) }, 2>(b, out_rows, &mut plane),
-            _ => job.run_2d::<{ tile_pixels(1) }, 1>(b, out_rows, &mut plane),
+    PLANE.with_borrow_mut(|plane| {
+        let blocks = w.blocks();
+        let mut b = 0;
+        while b < blocks {
+            let nb = (blocks - b).min(PANEL_BLOCKS);
+            match nb {
+                4 => job.run_2d::<{ tile_pixels(4) }, 4>(b, out_rows, plane),
+                3 => job.run_2d::<{ tile_pixels(3) }, 3>(b, out_rows, plane),
+                2 => job.run_2d::<{ tile_pixels(2) }, 2>(b, out_rows, plane),
+                _ => job.run_2d::<{ tile_pixels(1) }, 1>(b, out_rows, plane),
+            }
+            b += nb;
         }
-        b += nb;
-    }
+    })
+}
+
+thread_local! {
+    /// Each thread's transformed-input plane, allocated by its first call and
+    /// reused: on the stack the 72 KB array was zeroed every call (`memset`,
+    /// 1.1 % of the samples with the engine's 4-row bands). Every value the
+    /// GEMM reads is written by the chunk's transform first.
+    static PLANE: std::cell::RefCell<Box<[f32; PLANE_FLOATS]>> =
+        std::cell::RefCell::new(vec![0.0f32; PLANE_FLOATS].into_boxed_slice().try_into().expect("PLANE_FLOATS values"));
+}
+
+/// Creates this thread's plane (the table's `reserve_scratch`: run on every
+/// worker thread after a first frame, so that no later frame allocates it).
+pub fn reserve_scratch() {
+    PLANE.with(|_| ());
 }
 
 /// The 2-D kernel's steps, on the row-wise kernel's call record.

@@ -131,6 +131,7 @@ fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
         quantise_enc0: Some(quantise),
         quantise_enc1_3: Some(Pairs1x1::new),
         conv3x3,
+        reserve_scratch: crate::winograd2d::reserve_scratch,
         tuning: Tuning { row_align: ROW_ALIGN, chunks_per_thread: 1, ..exact.tuning },
         ..exact
     }
