@@ -62,7 +62,7 @@ pub struct Enc0Int8 {
     pub high: Vec<i8>,
     /// Low limbs, same layout.
     pub low: Vec<i8>,
-    /// `σ[o]` (zero-padded to whole blocks).
+    /// `σ[o]` (zero-padded to whole blocks; empty in a split form).
     pub scales: Vec<f32>,
     /// Folded `b'` (zero-padded).
     pub bias: Vec<f32>,
@@ -209,6 +209,27 @@ impl Enc0Split {
     }
 }
 
+/// enc0's inputs `(kind, disparity)` in the order their terms are folded.
+fn enc0_inputs() -> impl Iterator<Item = (usize, usize)> {
+    (0..3).flat_map(|k| (0..DISPARITIES).map(move |d| (k, d)))
+}
+
+/// `b'` of every output, zero-padded to whole blocks: `2b` less the cost
+/// means' share, `Σ w · SCALE_k · MEAN_k`, summed in f64 (the raw costs the
+/// integer forms read are not centred).
+fn folded_bias(enc0: &ConvWeights) -> Vec<f32> {
+    let cout = enc0.cout;
+    let mut bias = vec![0.0f32; cout.div_ceil(LANES) * LANES];
+    for (o, b) in bias.iter_mut().enumerate().take(cout) {
+        let mut fold = f64::from(enc0.bias2[o]);
+        for (k, d) in enc0_inputs() {
+            fold -= f64::from(enc0.hwio[(3 * d + k) * cout + o]) * f64::from(SCALE[k]) * f64::from(MEAN[k]);
+        }
+        *b = fold as f32;
+    }
+    bias
+}
+
 impl Enc0Int8 {
     /// Quantises enc0 (`384 → cout`, HWIO still present).
     pub fn new(enc0: &ConvWeights) -> Enc0Int8 {
@@ -222,23 +243,19 @@ impl Enc0Int8 {
         let mut high = vec![0i8; 3 * DISPARITIES * cout];
         let mut low = vec![0i8; 3 * DISPARITIES * cout];
         let mut scales = vec![0.0f32; padded];
-        let mut bias = vec![0.0f32; padded];
-        let inputs = || (0..3).flat_map(|k| (0..DISPARITIES).map(move |d| (k, d)));
         for o in 0..cout {
-            let max = inputs().map(|(k, d)| real(k, d, o).abs()).fold(0.0, f64::max);
+            let max = enc0_inputs().map(|(k, d)| real(k, d, o).abs()).fold(0.0, f64::max);
             let sigma = max / MAX_WEIGHT;
             scales[o] = sigma as f32;
-            let mut fold = f64::from(enc0.bias2[o]);
-            for (k, d) in inputs() {
+            for (k, d) in enc0_inputs() {
                 let q = if sigma > 0.0 { (real(k, d, o) / sigma).round().clamp(-MAX_WEIGHT, MAX_WEIGHT) } else { 0.0 };
                 let q = q as i32;
                 let hi = (q + 64).div_euclid(128);
                 high[(k * DISPARITIES + d) * cout + o] = hi as i8;
                 low[(k * DISPARITIES + d) * cout + o] = (q - 128 * hi) as i8;
-                fold -= f64::from(enc0.hwio[(3 * d + k) * cout + o]) * f64::from(SCALE[k]) * f64::from(MEAN[k]);
             }
-            bias[o] = fold as f32;
         }
+        let bias = folded_bias(enc0);
         let blocks = padded / LANES;
         let mut tiles = AlignedBuf::<i8>::zeroed(blocks * STEPS * 2 * B_TILE);
         for b in 0..blocks {
@@ -266,10 +283,12 @@ impl Enc0Int8 {
     /// The [`Enc0Split`] form `form` and the bias it folds; its kernels read
     /// nothing else, so the B tiles and the limbs are freed.
     pub fn new_form(enc0: &ConvWeights, form: Enc0Form) -> Enc0Int8 {
-        let mut quantised = Enc0Int8::new(enc0);
-        quantised.split = Some(Enc0Split::new(enc0, &quantised.bias, form));
-        (quantised.tiles, quantised.high, quantised.low) = (AlignedBuf::new(), Vec::new(), Vec::new());
-        quantised
+        assert_eq!((enc0.kh, enc0.kw, enc0.cin), (1, 1, FEATURES), "enc0 is a 1×1 layer over the 384 costs");
+        assert!(!enc0.hwio.is_empty(), "quantise before dropping the HWIO layout");
+        let bias = folded_bias(enc0);
+        let split = Some(Enc0Split::new(enc0, &bias, form));
+        let (high, low, scales, tiles) = (Vec::new(), Vec::new(), Vec::new(), AlignedBuf::new());
+        Enc0Int8 { cout: enc0.cout, high, low, scales, bias, tiles, split }
     }
 
     /// [`Enc0Form::Split`] (the `avx512-bf16` tier).
