@@ -271,14 +271,13 @@ impl Pipeline<'_, '_> {
             for y0 in (c0..c1).step_by(band_rows) {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
                 // Each link carries only the rows its consumer will read again.
-                let (r2, r1) = (rows.reach(2, h, align), rows.reach(1, h, align));
-                cenc.fill_keeping(r2, cenc1.first_read(r1, rows.start.saturating_sub(1)), |todo, out| {
+                // cenc2 reads cenc1's rows from `read` on.
+                let (r2, r1, read) = (rows.reach(2, h, align), rows.reach(1, h, align), rows.grow(1, h).start);
+                cenc.fill_keeping(r2, cenc1.first_read(r1, read), |todo, out| {
                     let head = (lrl, 3);
                     conv_on_pair(kernels, layers[0], head, (signature, 32, signature_format), todo, h, w, out)
                 });
-                cenc1.fill_keeping(r1, rows.start.saturating_sub(1), |todo, out| {
-                    cenc.feed(kernels, layers[1], todo, w, out.into())
-                });
+                cenc1.fill_keeping(r1, read, |todo, out| cenc.feed(kernels, layers[1], todo, w, out.into()));
                 let out = &mut chunk[(rows.start - c0) * w * 32..(rows.end - c0) * w * 32];
                 cenc1.feed(kernels, layers[2], rows, w, context_format.rows_out(out, w * 32));
             }
@@ -334,11 +333,10 @@ impl Pipeline<'_, '_> {
                     Carried::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2 * align));
                 for y0 in (c0..c1).step_by(band_rows) {
                     let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                    let (r2, r1) = (rows.reach(2, ph, align), rows.reach(1, ph, align));
-                    padded.hold((r2, first.first_read(r1, rows.start.saturating_sub(1))), kernels, lrl, context, h, w);
-                    first.fill_keeping(r1, rows.start.saturating_sub(1), |todo, out| {
-                        padded.first_layer(kernels, u1u1, todo, ph, pw, out)
-                    });
+                    // u2_5 reads u1u1_5's rows from `read` on.
+                    let (r2, r1, read) = (rows.reach(2, ph, align), rows.reach(1, ph, align), rows.grow(1, ph).start);
+                    padded.hold((r2, first.first_read(r1, read)), kernels, lrl, context, h, w);
+                    first.fill_keeping(r1, read, |todo, out| padded.first_layer(kernels, u1u1, todo, ph, pw, out));
                     let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
                     // skip₅ is pooled band by band while its rows are in cache (in bf16 the
                     // max of rounded values is the rounding of the max: level 4 rounds its input).
@@ -459,7 +457,7 @@ impl Pipeline<'_, '_> {
                     Carried::new(kernels, &mut s.second, height, width, first.cout, Some(band_rows + 2 * align));
                 for y0 in (c0..c1).step_by(band_rows) {
                     let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                    link.fill_keeping(rows.reach(1, height, align), rows.start.saturating_sub(1), |todo, out| {
+                    link.fill_keeping(rows.reach(1, height, align), rows.grow(1, height).start, |todo, out| {
                         let src_rows = todo.grow(1, height);
                         let src = src.pixels(src_rows.start * width..src_rows.end * width);
                         conv_into(kernels, first, src, src_rows, width, out.into(), todo);

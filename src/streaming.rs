@@ -260,15 +260,17 @@ impl UpPath<'_> {
         let mut merged = Carried::new(kernels, &mut s.second, height, width, merge.cout, held);
         for y0 in (span.start..span.end).step_by(band_rows) {
             let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
-            let (r2, r1) = (rows.reach(2, height, align), rows.reach(1, height, align));
+            // refine reads the merged rows from `read` on.
+            let (r2, r1, read) =
+                (rows.reach(2, height, align), rows.reach(1, height, align), rows.grow(1, height).start);
             // Whole coarse rows: pairs of fine rows.
-            let keep = merged.first_read(r1, rows.start.saturating_sub(1)) / 2 * 2;
+            let keep = merged.first_read(r1, read) / 2 * 2;
             let todo = upsampled.slide_keeping(Rows { start: r2.start / 2 * 2, end: r2.end.div_ceil(2) * 2 }, keep);
             if todo.len() > 0 {
                 let coarse = &self.coarse[todo.start / 2 * coarse_row..todo.end / 2 * coarse_row];
                 kup(coarse, self.coarse_width, up_layer, Epilogue::Relu, upsampled.append(todo));
             }
-            merged.fill_keeping(r1, rows.start.saturating_sub(1), |todo, out| {
+            merged.fill_keeping(r1, read, |todo, out| {
                 let src_rows = todo.grow(1, height);
                 let skip = &self.skip[src_rows.start * width * n..src_rows.end * width * n];
                 let src = Concat::pair(skip, n, upsampled.rows(src_rows), n);
@@ -494,7 +496,7 @@ impl<'a> Carried<'a> {
     /// link must still hold. 0 for a staged link, which does not tell.
     pub(crate) fn first_read(&self, need: Rows, keep: usize) -> usize {
         match self {
-            Carried::F32 { rows, .. } => rows.pending(need, keep).start.saturating_sub(1),
+            Carried::F32 { rows, height, .. } => rows.pending(need, keep).grow(1, *height).start,
             Carried::Staged { .. } => 0,
         }
     }
