@@ -90,7 +90,14 @@ mod conv3x3 {
 
         /// The quantisation is right (steps folded into the weights, zero
         /// points and their padding, the per-output scale): the int8 layer
-        /// tracks the fp32 layer within a few steps of the output scale.
+        /// tracks the fp32 layer within the bound its roundings allow, and
+        /// each piece holds its own — every weight `σ·q` within `σ/2` of
+        /// `W·s`, every staged input `s·(u − z)` within `s/2` of `x` (the
+        /// border the zero point), every output `relu(b' + σ·Σ q·(u − z))` of
+        /// those integers to float rounding. Together: `|out_q − out| ≤
+        /// Σ σ/2·(|x|/s + 1/2) + |W|·s/2` over the taps inside the map. (A
+        /// bound of 3 % of the largest output failed on 49 of 20,000 draws:
+        /// tiny maps whose outputs ReLU nearly zeroes.)
         #[test]
         fn conv3x3_u8_tracks_the_fp32_layer(h in 1usize..6, w in 1usize..12, cout in 1usize..20, seed: u64) {
             let (first, second) = (3, 32);
@@ -104,9 +111,64 @@ mod conv3x3 {
             let (mut quantised, mut exact) = (vec![0.0f32; h * w * cout], vec![0.0f32; h * w * cout]);
             conv3x3_u8_reference(&staged, h, w, &q, Epilogue::Relu, &mut quantised);
             conv3x3_reference(input, h, w, &weights, Epilogue::Relu, &mut exact, 0);
-            let scale = exact.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
-            for (i, (&x, &e)) in quantised.iter().zip(&exact).enumerate() {
-                prop_assert!((x - e).abs() <= 0.03 * scale, "output {}: {} vs {} (scale {})", i, x, e, scale);
+            let (cin, cin4) = (first + second, q.cin4);
+            let part = |ci: usize| usize::from(ci >= first);
+            for t in 0..9 {
+                for ci in 0..cin {
+                    for o in 0..cout {
+                        let real = f64::from(weights.hwio[(t * cin + ci) * cout + o]) * f64::from(q.step[part(ci)]);
+                        let got = f64::from(q.scale[o]) * f64::from(q.q[(t * cin4 + ci) * cout + o]);
+                        // σ is stored in f32: its rounding times |q| ≤ 127 on top of the half step.
+                        prop_assert!((got - real).abs() <= f64::from(q.scale[o]) * (0.5 + 1e-4), "weight {} {} {}", t, ci, o);
+                    }
+                }
+            }
+            let staged_at = |y: usize, x: usize, ci: usize| staged[(y * (w + 2) + x) * cin4 + ci];
+            let value = |p: usize, ci: usize| if ci < first { a[p * first + ci] } else { b[p * second + ci - first] };
+            for y in 0..h + 2 {
+                for x in 0..w + 2 {
+                    for ci in 0..cin {
+                        let (s, z) = (f64::from(q.step[part(ci)]), i32::from(q.zero[part(ci)]));
+                        let u = i32::from(staged_at(y, x, ci));
+                        let inside = (1..=h).contains(&y) && (1..=w).contains(&x);
+                        if !inside {
+                            prop_assert_eq!(u, z, "the border holds the zero point");
+                            continue;
+                        }
+                        let v = f64::from(value((y - 1) * w + x - 1, ci));
+                        // x / s is rounded in f32 first.
+                        prop_assert!((s * f64::from(u - z) - v).abs() <= s * (0.5 + 1e-4), "input {} {} {}", y, x, ci);
+                    }
+                }
+            }
+            for (i, &got) in quantised.iter().enumerate() {
+                let (p, o) = (i / cout, i % cout);
+                let (y, x) = (p / w, p % w);
+                let mut acc = 0i64;
+                for t in 0..9 {
+                    for ci in 0..cin {
+                        let u = i64::from(staged_at(y + t / 3, x + t % 3, ci)) - i64::from(q.zero[part(ci)]);
+                        acc += u * i64::from(q.q[(t * cin4 + ci) * cout + o]);
+                    }
+                }
+                let want = (f64::from(q.bias[o]) + f64::from(q.scale[o]) * acc as f64).max(0.0);
+                prop_assert!((f64::from(got) - want).abs() <= 1e-5 * (want.abs() + 1.0), "output {}: {} vs {}", i, got, want);
+                let (mut bound, mut magnitude) = (0.0f64, f64::from(weights.bias2[o].abs()));
+                for t in 0..9 {
+                    let (sy, sx) = ((y + t / 3).wrapping_sub(1), (x + t % 3).wrapping_sub(1));
+                    if sy >= h || sx >= w {
+                        continue;
+                    }
+                    for ci in 0..cin {
+                        let v = f64::from(value(sy * w + sx, ci).abs());
+                        let wt = f64::from(weights.hwio[(t * cin + ci) * cout + o].abs());
+                        let s = f64::from(q.step[part(ci)]);
+                        bound += f64::from(q.scale[o]) / 2.0 * (v / s + 0.5) + wt * s / 2.0;
+                        magnitude += wt * v;
+                    }
+                }
+                let error = f64::from((got - exact[i]).abs());
+                prop_assert!(error <= bound * (1.0 + 1e-3) + 1e-5 * magnitude + 1e-6, "output {}: {} vs {} (bound {})", i, got, exact[i], bound);
             }
         }
     }
