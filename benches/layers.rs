@@ -323,18 +323,18 @@ fn int8_layers(c: &mut Criterion) {
     group.finish();
 }
 
-/// enc1…enc3 of the int8 tier (`int8::pairs_1x1_*`): each input pixel
-/// quantised on its own step, then the pair kernel, on 24-pixel tiles over
+/// enc1…enc3 of the int8 tier (`int8::bytes_1x1_*`): each input pixel
+/// quantised to bytes on its own step, then the byte kernel, on 24-pixel tiles over
 /// the whole map as the frame runs them (compare with the sum of
 /// `layer/enc1`, `layer/enc2` and `layer/enc3`).
 fn int8_tail_layers(group: &mut criterion::BenchmarkGroup<criterion::measurement::WallTime>) {
-    use fdscs_kernels::int8::{Enc0Isa, Pairs1x1, pairs_1x1_with, quantise_pixels};
+    use fdscs_kernels::int8::{Bytes1x1, Enc0Isa, bytes_1x1_with, quantise_pixels};
     let model = model();
-    let layers = ["enc1", "enc2", "enc3"].map(|n| Pairs1x1::new(model.layer(n).unwrap()));
+    let layers = ["enc1", "enc2", "enc3"].map(|n| Bytes1x1::new(model.layer(n).unwrap()));
     let (h, wd) = layer_size("enc1");
     const TILE: usize = 24;
     let input = activations(TILE * 192);
-    let (mut x, mut steps) = (vec![0u16; TILE * 192], vec![0.0f32; TILE]);
+    let (mut x, mut steps) = (vec![0u8; TILE * 192], vec![0.0f32; TILE]);
     let mut maps = [vec![0.0f32; TILE * 96], vec![0.0f32; TILE * 48], vec![0.0f32; TILE * 32]];
     group.throughput(Throughput::Elements(((192 * 96 + 96 * 48 + 48 * 32) * h * wd) as u64));
     for (isa, name) in [(Enc0Isa::Avx2, "avx2"), (Enc0Isa::AvxVnni, "avx-vnni"), (Enc0Isa::Avx512Vnni, "avx512-vnni")] {
@@ -350,7 +350,7 @@ fn int8_tail_layers(group: &mut criterion::BenchmarkGroup<criterion::measurement
                         let mut src: &[f32] = &input;
                         for (w, dst) in layers.iter().zip(maps.iter_mut()) {
                             quantise_pixels(&src[..n * w.cin], n, w.cin, &mut x[..n * w.cin], &mut steps[..n]);
-                            pairs_1x1_with(isa, &x[..n * w.cin], n, w, &steps[..n], &mut dst[..n * w.cout]);
+                            bytes_1x1_with(isa, &x[..n * w.cin], n, w, &steps[..n], &mut dst[..n * w.cout]);
                             src = dst;
                         }
                     }

@@ -5,7 +5,7 @@ use crate::error::{Error, Result};
 use crate::layers::LAYERS;
 use crate::weights::{Tensor, read_npz, read_npz_file};
 use fdscs_kernels::amx::int8::Enc0Int8;
-use fdscs_kernels::int8::Pairs1x1;
+use fdscs_kernels::int8::Bytes1x1;
 use fdscs_kernels::table::Kernels;
 use fdscs_kernels::{ConvWeights, LayerRole};
 use std::path::{Path, PathBuf};
@@ -17,7 +17,7 @@ pub struct Model {
     /// enc0 quantised for an int8 signature tile (built by `prepare`).
     enc0_int8: Option<Enc0Int8>,
     /// enc1…enc3 quantised for the int8 pair tile (built by `prepare`).
-    enc1_3_int8: Option<Box<[Pairs1x1; 3]>>,
+    enc1_3_int8: Option<Box<[Bytes1x1; 3]>>,
 }
 
 impl Model {
@@ -119,7 +119,7 @@ impl Model {
         self.enc0_int8.as_ref()
     }
 
-    pub(crate) fn enc1_3_int8(&self) -> Option<&[Pairs1x1; 3]> {
+    pub(crate) fn enc1_3_int8(&self) -> Option<&[Bytes1x1; 3]> {
         self.enc1_3_int8.as_deref()
     }
 

@@ -307,10 +307,12 @@ fn fast_capped_to_fp32_is_the_fp32_path() {
 
 /// Tiny and odd sizes (the U-Net's coarsest levels are 1–2 pixels wide, bands
 /// are shorter than the fast path's bands): finite output that tracks fp32.
-/// Measured medians 0.04 px on the larger two; on 32×32, a chaotic case (1024
-/// pixels, borders everywhere), 0.04–0.17 px depending on the calibration
-/// scene's size (0.10 with the shipped one; 0.08 before the balanced rounding,
-/// 0.39 with a whole-kernel bias correction instead).
+/// Measured medians 0.008–0.05 px on the larger two (bound 0.1); on 32×32, a
+/// chaotic case (1024 pixels, borders everywhere, 16×16 at half resolution
+/// so that every pixel's disparities run past the image), 0.04–0.17 px on
+/// AMX depending on the calibration scene's size (0.10 with the shipped one),
+/// 0.14 px on `avx512-bf16` and 0.32 on the int8 tiers with enc1…enc3 on
+/// bytes (0.19 with 16-bit pairs): bound 0.4.
 #[test]
 fn fast_path_tracks_fp32_on_tiny_and_odd_sizes() {
     let Some(model) = model() else { return };
@@ -326,7 +328,8 @@ fn fast_path_tracks_fp32_on_tiny_and_odd_sizes() {
         assert!(f.iter().all(|v| v.is_finite() && *v >= 0.0), "{case}: non-finite fast output");
         let median = quantile_abs_error(&f, &e, 0.5);
         eprintln!("{case}: median |fast − fp32| {median} px");
-        assert!(median < 0.25, "{case}: median difference {median} px");
+        let bound = if case == "min_32x32" { 0.4 } else { 0.1 };
+        assert!(median < bound, "{case}: median difference {median} px (bound {bound})");
     }
 }
 

@@ -124,30 +124,17 @@ mod ymm {
     //! exact for them, else on 16-bit pairs, bytes and weights widened (`D`):
     //! the same i32 sums either way.
     use super::{DISPARITIES, Enc0Form, Enc0Split, FEATURES, LANES};
-    use crate::int8::x86::{Avx2, Avx512Vnni, AvxVnni, PairDot};
+    use crate::int8::x86::{Avx2, Avx512Vnni, AvxVnni, EvexQuads, PairDot, QuadDot, VexQuads};
     use std::arch::x86_64::*;
 
     const P: usize = 6;
     /// Outputs a ymm holds.
     const HALF: usize = LANES / 2;
 
-    /// `acc + Σ quads a·b` (u8 × i8) in each i32 lane.
-    trait QuadDot {
-        /// Exact for any byte `a`; otherwise only for `a ≤ 129` (`2·129·127 <
-        /// 2¹⁵`), which the Hamming counts (0…24) are and |ΔU|, |ΔV| are not.
-        const ANY_BYTE: bool;
-        unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i;
-    }
-
     /// AVX2: `vpmaddubsw` (two products into a saturating i16), `vpmaddwd` by
     /// ones and `vpaddd`: three instructions for 32 products where 16-bit
     /// pairs take two for 16, exact for the counts only.
     struct MaddubsQuads;
-    /// VEX `vpdpbusd` (AVX-VNNI).
-    struct VexQuads;
-    /// EVEX `vpdpbusd` ymm (AVX512-VNNI with VL).
-    struct EvexQuads;
-
     impl QuadDot for MaddubsQuads {
         const ANY_BYTE: bool = false;
         #[inline(always)]
@@ -155,31 +142,6 @@ mod ymm {
             // SAFETY: only inlined into `run_avx2` (avx2 enabled); the caller
             // passes counts ≤ 24, so no pair sum saturates.
             unsafe { _mm256_add_epi32(acc, _mm256_madd_epi16(_mm256_maddubs_epi16(a, b), _mm256_set1_epi16(1))) }
-        }
-    }
-
-    impl QuadDot for VexQuads {
-        const ANY_BYTE: bool = true;
-        #[inline(always)]
-        unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i {
-            // Through `asm!` for the VEX encoding, as `int8::x86::AvxVnni`.
-            let mut acc = acc;
-            // SAFETY: only inlined into `run_avx_vnni` (avxvnni enabled); a
-            // register-only instruction.
-            unsafe {
-                std::arch::asm!("{{vex}} vpdpbusd {acc}, {a}, {b}", acc = inout(ymm_reg) acc, a = in(ymm_reg) a,
-                    b = in(ymm_reg) b, options(pure, nomem, nostack, preserves_flags));
-            }
-            acc
-        }
-    }
-
-    impl QuadDot for EvexQuads {
-        const ANY_BYTE: bool = true;
-        #[inline(always)]
-        unsafe fn dot(acc: __m256i, a: __m256i, b: __m256i) -> __m256i {
-            // SAFETY: only inlined into `run_evex` (avx512vnni + vl enabled).
-            unsafe { _mm256_dpbusd_epi32(acc, a, b) }
         }
     }
 

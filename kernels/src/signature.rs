@@ -8,7 +8,7 @@
 use crate::amx::conv::{LayerOut, staged_flat_len};
 use crate::amx::int8::{Enc0Int8, Enc0Split, JOB_PIXELS};
 use crate::cost::{CostSide, FEATURES, cost_scratch_len};
-use crate::int8::Pairs1x1;
+use crate::int8::Bytes1x1;
 use crate::{AlignedBuf, ConvWeights, Epilogue, clamped};
 
 /// Signature of the cost-volume kernels (left, right, width, row, first column, out, scratch).
@@ -23,8 +23,8 @@ pub type Conv1x1StagedKernel = fn(&[u16], usize, &ConvWeights, Epilogue, LayerOu
 pub type Enc0Int8Kernel = fn(&[u8], usize, &Enc0Int8, &mut [u16]);
 /// enc0 split by cost kind on the raw bytes and their u16 widening (`int8_split`).
 pub type Enc0SplitKernel = fn(&[u8], &[u16], usize, &Enc0Split, &mut [f32]);
-/// enc1…enc3 on quantised pixels and their steps into fp32 (`int8::pairs_1x1_*`).
-pub type PairsKernel = fn(&[u16], usize, &Pairs1x1, &[f32], &mut [f32]);
+/// enc1…enc3 on quantised pixels and their steps into fp32 (`int8::bytes_1x1_*`).
+pub type Bytes1x1Kernel = fn(&[u8], usize, &Bytes1x1, &[f32], &mut [f32]);
 /// A row's clamped-disparity sums of enc0 (`clamped::clamped_suffix_sums`).
 pub type SuffixSumsKernel = fn(CostSide, CostSide, usize, usize, &ConvWeights, &mut [f32]);
 /// enc0 on a tile of pixels `x < 127` from those sums (`clamped::enc0_clamped_tile`).
@@ -46,7 +46,7 @@ pub struct SignatureKernels {
     pub int8: Option<(RawCostKernel, Enc0Int8Kernel, Conv1x1StagedKernel)>,
     /// The int8 tiers' tile ([`signature_tile_int8_split`]): raw u8 costs,
     /// enc0 split by cost kind, and enc1…enc3 on quantised pixels.
-    pub int8_split: Option<(RawCostKernel, Enc0SplitKernel, PairsKernel)>,
+    pub int8_split: Option<(RawCostKernel, Enc0SplitKernel, Bytes1x1Kernel)>,
 }
 
 /// Which pixels a tile covers: `n` pixels from column `x0` of row `y`.
@@ -61,21 +61,22 @@ pub struct SignatureTile<'a> {
 }
 
 /// The stage's weights: enc0…enc3, enc0 quantised for the int8 tiles, and
-/// enc1…enc3 for the pair tile.
+/// enc1…enc3 for the int8 tiers' tile.
 #[derive(Clone, Copy)]
 pub struct SignatureWeights<'a> {
     pub enc: [&'a ConvWeights; 4],
     pub enc0_int8: Option<&'a Enc0Int8>,
-    pub enc1_3_int8: Option<&'a [Pairs1x1; 3]>,
+    pub enc1_3_int8: Option<&'a [Bytes1x1; 3]>,
 }
 
 /// A thread's scratch for tiles of up to `tile` pixels of rows `width` wide.
 pub struct SignatureScratch {
     costs: AlignedBuf<f32>,
     raw_costs: AlignedBuf<u8>,
-    /// The raw costs widened (for the kernels on 16-bit pairs), then each later layer's
-    /// quantised input.
+    /// The raw costs widened (for the kernels on 16-bit pairs).
     wide_costs: AlignedBuf<u16>,
+    /// enc1…enc3's quantised input.
+    quantised: AlignedBuf<u8>,
     /// The quantised pixels' steps.
     steps: AlignedBuf<f32>,
     /// The row's clamped-disparity sums of enc0 (pixels x < 127).
@@ -92,6 +93,7 @@ impl SignatureScratch {
             costs: AlignedBuf::zeroed(tile * FEATURES),
             raw_costs: AlignedBuf::zeroed(tile.next_multiple_of(JOB_PIXELS) * FEATURES),
             wide_costs: AlignedBuf::zeroed(tile * FEATURES),
+            quantised: AlignedBuf::zeroed(tile * 192),
             steps: AlignedBuf::zeroed(tile),
             clamped: AlignedBuf::zeroed(clamped::CLAMPED_PIXELS * 192),
             enc0: AlignedBuf::zeroed(tile * 192),
@@ -145,7 +147,7 @@ fn enc1_to_enc3_fp32(
 /// The tile of the int8 tiers without AMX: raw u8 costs, [`crate::int8_split`]'s
 /// enc0 on them (the costs its form's kernels sum as 16-bit pairs also widened
 /// to u16, `Enc0Form::widened`), then enc1…enc3, each layer's pixels quantised
-/// on their own steps (`int8::quantise_pixels`) into the pair kernel; `out`
+/// on their own steps (`int8::quantise_pixels`) into the byte kernel; `out`
 /// is [`LayerOut::Map`].
 pub fn signature_tile_int8_split(
     k: &SignatureKernels,
@@ -155,7 +157,7 @@ pub fn signature_tile_int8_split(
     out: LayerOut,
 ) {
     let LayerOut::Map(out) = out else { panic!("the int8 split tile writes fp32 pixels") };
-    let (raw_costs, enc0, pairs) = k.int8_split.expect("the int8 split tile's kernels");
+    let (raw_costs, enc0, bytes) = k.int8_split.expect("the int8 split tile's kernels");
     let split = w.enc0_int8.and_then(|q| q.split.as_ref()).expect("enc0 split by cost kind");
     let n = t.n;
     let raw = &mut s.raw_costs[..n * FEATURES];
@@ -167,20 +169,20 @@ pub fn signature_tile_int8_split(
         }
     }
     enc0(&s.raw_costs[..n * FEATURES], &s.wide_costs[..n * FEATURES], n, split, &mut s.enc0[..n * 192]);
-    int8_tail(pairs, w, s, n, out);
+    int8_tail(bytes, w, s, n, out);
 }
 
 /// enc1…enc3 of the int8 tiles on enc0's fp32 output in `s.enc0`: each layer's
-/// pixels quantised on their own steps, then the pair kernel.
-fn int8_tail(pairs: PairsKernel, w: &SignatureWeights, s: &mut SignatureScratch, n: usize, out: &mut [f32]) {
-    let [enc1, enc2, enc3] = w.enc1_3_int8.expect("enc1…enc3 quantised for the pair tile");
-    let (x, steps) = (&mut s.wide_costs, &mut s.steps[..n]);
+/// pixels quantised to bytes on their own steps, then the byte kernel.
+fn int8_tail(bytes: Bytes1x1Kernel, w: &SignatureWeights, s: &mut SignatureScratch, n: usize, out: &mut [f32]) {
+    let [enc1, enc2, enc3] = w.enc1_3_int8.expect("enc1…enc3 quantised for the int8 tile");
+    let (x, steps) = (&mut s.quantised, &mut s.steps[..n]);
     crate::int8::quantise_pixels(&s.enc0[..n * 192], n, 192, &mut x[..n * 192], steps);
-    pairs(&x[..n * 192], n, enc1, steps, &mut s.enc1[..n * 96]);
+    bytes(&x[..n * 192], n, enc1, steps, &mut s.enc1[..n * 96]);
     crate::int8::quantise_pixels(&s.enc1[..n * 96], n, 96, &mut x[..n * 96], steps);
-    pairs(&x[..n * 96], n, enc2, steps, &mut s.enc2[..n * 48]);
+    bytes(&x[..n * 96], n, enc2, steps, &mut s.enc2[..n * 48]);
     crate::int8::quantise_pixels(&s.enc2[..n * 48], n, 48, &mut x[..n * 48], steps);
-    pairs(&x[..n * 48], n, enc3, steps, out);
+    bytes(&x[..n * 48], n, enc3, steps, out);
 }
 
 /// The fast tile: raw u8 costs, the int8 enc0, then the bf16 1×1s, each layer

@@ -1,6 +1,6 @@
 //! The int8 tiers' kernels without AMX, each ISA bit for bit against its
 //! scalar reference on ragged shapes: enc0 on bytes and split by cost kind
-//! (`fdscs_kernels::int8_split`), enc1…enc3 on 16-bit pairs
+//! (`fdscs_kernels::int8_split`), enc1…enc3 on bytes
 //! (`fdscs_kernels::int8`), the int8 3×3 groundwork (`int8_conv`). A CPU
 //! without an ISA skips its kernel, saying so (under `CI=true` a CPU whose
 //! CPUID lists it fails instead).
@@ -175,15 +175,15 @@ mod conv3x3 {
 }
 
 mod enc1_3 {
-    //! enc1…enc3 of the int8 tier (`fdscs_kernels::int8::pairs_1x1_*`): the
-    //! per-pixel quantiser against round-to-nearest-even, each ISA's pair
+    //! enc1…enc3 of the int8 tier (`fdscs_kernels::int8::bytes_1x1_*`): the
+    //! per-pixel quantiser against round-to-nearest-even, each ISA's byte
     //! kernel bit for bit against the scalar reference on ragged shapes (and
     //! at the largest sums the layer allows), and the quantised layer against
     //! the fp32 reference within its quantisation error.
     use super::{ISAS, common, skips};
     use fdscs_kernels::conv1x1::conv1x1_reference;
     use fdscs_kernels::int8::{
-        ACT_LEVELS, MAX_CIN, Pairs1x1, pairs_1x1_reference, pairs_1x1_with, quantise_pixels, quantise_pixels_reference,
+        ACT_LEVELS, Bytes1x1, MAX_CIN, bytes_1x1_reference, bytes_1x1_with, quantise_pixels, quantise_pixels_reference,
     };
     use fdscs_kernels::{ConvWeights, Epilogue};
     use proptest::prelude::*;
@@ -200,16 +200,16 @@ mod enc1_3 {
         x
     }
 
-    fn check_isas(x: &[u16], n: usize, w: &Pairs1x1, steps: &[f32]) -> Result<(), TestCaseError> {
+    fn check_isas(x: &[u8], n: usize, w: &Bytes1x1, steps: &[f32]) -> Result<(), TestCaseError> {
         let mut expected = vec![f32::NAN; n * w.cout];
-        pairs_1x1_reference(x, n, w, steps, &mut expected);
+        bytes_1x1_reference(x, n, w, steps, &mut expected);
         for (isa, name) in ISAS {
             if !isa.available() {
-                skips::skip_cpu_feature(name, skips::cpu_has_isa(name), "its 1×1 pair kernel cannot run here");
+                skips::skip_cpu_feature(name, skips::cpu_has_isa(name), "its 1×1 byte kernel cannot run here");
                 continue;
             }
             let mut out = vec![f32::NAN; n * w.cout];
-            pairs_1x1_with(isa, x, n, w, steps, &mut out);
+            bytes_1x1_with(isa, x, n, w, steps, &mut out);
             if let Some(i) = (0..out.len()).find(|&i| out[i].to_bits() != expected[i].to_bits()) {
                 prop_assert!(
                     false,
@@ -232,7 +232,7 @@ mod enc1_3 {
         fn quantise_pixels_rounds_each_pixel_to_nearest_even(n in 1usize..20, channels in 1usize..200, seed: u64) {
             let mut r = common::rng(seed);
             let x = pixels(&mut r, n, channels);
-            let (mut q, mut steps) = (vec![u16::MAX; n * channels], vec![f32::NAN; n]);
+            let (mut q, mut steps) = (vec![u8::MAX; n * channels], vec![f32::NAN; n]);
             quantise_pixels(&x, n, channels, &mut q, &mut steps);
             for p in 0..n {
                 let row = &x[p * channels..(p + 1) * channels];
@@ -240,12 +240,12 @@ mod enc1_3 {
                 prop_assert_eq!(steps[p].to_bits(), (if max > 0.0 { max / ACT_LEVELS } else { 0.0 }).to_bits());
                 let inv = if max > 0.0 { ACT_LEVELS / max } else { 0.0 };
                 for (c, &v) in row.iter().enumerate() {
-                    let want = (v * inv).round_ties_even().min(ACT_LEVELS) as u16;
+                    let want = (v * inv).round_ties_even().min(ACT_LEVELS) as u8;
                     prop_assert_eq!(q[p * channels + c], want, "pixel {} channel {}", p, c);
                     prop_assert!((f32::from(want) * steps[p] - v).abs() <= 0.5001 * steps[p]);
                 }
                 if max > 0.0 {
-                    prop_assert!(row.iter().zip(&q[p * channels..]).any(|(&v, &k)| v == max && k == 511));
+                    prop_assert!(row.iter().zip(&q[p * channels..]).any(|(&v, &k)| v == max && k == 255));
                 }
             }
         }
@@ -262,8 +262,8 @@ mod enc1_3 {
                     *v = odd[r.below(odd.len() as u64) as usize];
                 }
             }
-            let (mut got, mut got_steps) = (vec![u16::MAX; n * channels], vec![f32::NAN; n]);
-            let (mut want, mut want_steps) = (vec![0u16; n * channels], vec![0.0f32; n]);
+            let (mut got, mut got_steps) = (vec![u8::MAX; n * channels], vec![f32::NAN; n]);
+            let (mut want, mut want_steps) = (vec![0u8; n * channels], vec![0.0f32; n]);
             quantise_pixels(&x, n, channels, &mut got, &mut got_steps);
             quantise_pixels_reference(&x, n, channels, &mut want, &mut want_steps);
             prop_assert_eq!(got, want);
@@ -276,27 +276,27 @@ mod enc1_3 {
         }
 
         #[test]
-        fn pairs_1x1_is_bit_exact_on_every_isa(n in 1usize..40, half_cin in 1usize..=MAX_CIN / 2,
+        fn bytes_1x1_is_bit_exact_on_every_isa(n in 1usize..40, quarter_cin in 1usize..=MAX_CIN / 4,
             cout in prop::sample::select(vec![1usize, 7, 8, 9, 16, 17, 24, 32, 33, 40, 48, 96]), seed: u64) {
             let mut r = common::rng(seed);
-            let w = Pairs1x1::new(&common::weights(&mut r, 1, 2 * half_cin, cout, false));
-            let x: Vec<u16> = (0..n * 2 * half_cin).map(|_| r.below(512) as u16).collect();
+            let w = Bytes1x1::new(&common::weights(&mut r, 1, 4 * quarter_cin, cout, false));
+            let x: Vec<u8> = (0..n * 4 * quarter_cin).map(|_| r.below(256) as u8).collect();
             let steps: Vec<f32> = (0..n).map(|p| if p == 1 { 0.0 } else { r.below(1000) as f32 / 4096.0 }).collect();
             check_isas(&x, n, &w, &steps)?;
         }
 
         #[test]
-        fn pairs_1x1_tracks_the_fp32_layer(n in 1usize..12, half_cin in 1usize..=MAX_CIN / 2,
+        fn bytes_1x1_tracks_the_fp32_layer(n in 1usize..12, quarter_cin in 1usize..=MAX_CIN / 4,
             cout in 1usize..40, seed: u64) {
             let mut r = common::rng(seed);
-            let cin = 2 * half_cin;
+            let cin = 4 * quarter_cin;
             let layer = common::weights(&mut r, 1, cin, cout, false);
-            let w = Pairs1x1::new(&layer);
+            let w = Bytes1x1::new(&layer);
             let x = pixels(&mut r, n, cin);
-            let (mut q, mut steps) = (vec![0u16; n * cin], vec![0.0f32; n]);
+            let (mut q, mut steps) = (vec![0u8; n * cin], vec![0.0f32; n]);
             quantise_pixels(&x, n, cin, &mut q, &mut steps);
             let (mut got, mut want) = (vec![f32::NAN; n * cout], vec![f32::NAN; n * cout]);
-            pairs_1x1_reference(&q, n, &w, &steps, &mut got);
+            bytes_1x1_reference(&q, n, &w, &steps, &mut got);
             conv1x1_reference(&x, n, &layer, Epilogue::Relu, &mut want);
             for p in 0..n {
                 for o in 0..cout {
@@ -313,23 +313,23 @@ mod enc1_3 {
         }
     }
 
-    /// The largest sums: 192 inputs at 511 against weights at ±16383 (every
+    /// The largest sums: 192 inputs at 255 against weights at ±127 (every
     /// weight ±1, so each output's step makes them whole): exact in i32, the
     /// same on every ISA, and the value the i64 sum gives.
     #[test]
-    fn pairs_1x1_sums_exactly_at_the_largest_inputs() {
+    fn bytes_1x1_sums_exactly_at_the_largest_inputs() {
         let (cin, cout, n) = (MAX_CIN, 16, 13);
         let hwio: Vec<f32> =
             (0..cin * cout).map(|i| if (i / cout) % 5 == 0 && i % cout != 3 { -1.0 } else { 1.0 }).collect();
-        let w = Pairs1x1::new(&ConvWeights::new(1, 1, cin, cout, &hwio, &vec![0.0; cout]));
-        assert!(w.q.iter().all(|&q| q.unsigned_abs() == 16383));
-        let x = vec![511u16; n * cin];
+        let w = Bytes1x1::new(&ConvWeights::new(1, 1, cin, cout, &hwio, &vec![0.0; cout]));
+        assert!(w.q.iter().all(|&q| q.unsigned_abs() == 127));
+        let x = vec![255u8; n * cin];
         let steps = vec![1.0f32; n];
         check_isas(&x, n, &w, &steps).unwrap();
         let mut out = vec![0.0f32; n * cout];
-        pairs_1x1_reference(&x, n, &w, &steps, &mut out);
-        let sum = |o: usize| (0..cin).map(|i| 511i64 * i64::from(w.q[i * cout + o])).sum::<i64>();
-        assert_eq!(sum(3), 192 * 511 * 16383, "output 3 has every weight +1");
+        bytes_1x1_reference(&x, n, &w, &steps, &mut out);
+        let sum = |o: usize| (0..cin).map(|i| 255i64 * i64::from(w.q[i * cout + o])).sum::<i64>();
+        assert_eq!(sum(3), 192 * 255 * 127, "output 3 has every weight +1");
         for (o, got) in out[..cout].iter().enumerate() {
             let want = (w.scales[o] * sum(o) as f32).max(0.0);
             assert_eq!(got.to_bits(), want.to_bits(), "output {o}");

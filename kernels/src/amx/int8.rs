@@ -48,8 +48,8 @@ const MAX_WEIGHT: f64 = 16319.0;
 const B_TILE: usize = 1024;
 /// Pixels of one tile job (two A tiles).
 pub const JOB_PIXELS: usize = 32;
-/// Largest |weight| of the 15-bit single-limb forms (`crate::int8::Pairs1x1`,
-/// [`Enc0Split`]'s Hamming weights).
+/// Largest |weight| of the 15-bit single-limb form ([`Enc0Split`]'s Hamming
+/// weights in the `avx512-bf16` tier).
 pub const WEIGHT_LEVELS: f64 = 16383.0;
 /// Outputs of one pair-kernel weight vector (8 i32 lanes of a ymm).
 pub const PAIR_BLOCK: usize = 8;

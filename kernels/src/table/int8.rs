@@ -1,7 +1,7 @@
 //! The int8 tiers without AMX (docs/fast-path.md): raw u8 costs into enc0
 //! on bytes (`crate::int8_split`: one int8 weight a cost, error-diffused
 //! along the disparities, a step an output and cost kind), enc1…enc3 on
-//! 16-bit pairs with each pixel quantised on its own step (`crate::int8`),
+//! bytes with each pixel quantised on its own step (`crate::int8`),
 //! the 3×3 layers on fp32 Winograd F(4×4, 3×3) (`crate::winograd2d`: rows in
 //! tiles of 4), then the exact path's fp32 kernels for every other layer.
 //! One entry per ISA; they differ only in their dot-product instructions and
@@ -15,10 +15,10 @@
 use super::isa::Isa;
 use super::{KernelSet, Kernels, Tuning};
 use crate::amx::int8::{self as quant, Enc0Int8};
-use crate::int8::{self as pairs, Enc0Isa, Pairs1x1};
+use crate::int8::{self as bytes, Bytes1x1, Enc0Isa};
 use crate::int8_split::{enc0_split, enc0_split_avx_vnni, enc0_split_avx2, enc0_split_reference};
 use crate::signature::signature_tile_int8_split;
-use crate::signature::{Enc0SplitKernel, PairsKernel, RawCostKernel, SignatureKernels};
+use crate::signature::{Bytes1x1Kernel, Enc0SplitKernel, RawCostKernel, SignatureKernels};
 use crate::winograd_bf16::{conv3x3_winograd_bf16, conv3x3_winograd_bf16_reference};
 use crate::winograd2d::{ROW_ALIGN, conv3x3_winograd_2d, conv3x3_winograd_2d_reference};
 use crate::{ConvWeights, LayerRole};
@@ -98,15 +98,15 @@ fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
         RawCostKernel,
         Enc0SplitKernel,
         Quantise,
-        PairsKernel,
+        Bytes1x1Kernel,
         super::Conv3x3Kernel,
     ) = match set {
         KernelSet::Simd => {
             // Each enc0 kernel with the weight layouts it reads (the same weights).
-            let (enc0, quantise, layer): (Enc0SplitKernel, Quantise, PairsKernel) = match enc0_isa {
-                Enc0Isa::Avx2 => (enc0_split_avx2, Enc0Int8::new_bytes_widened, pairs::pairs_1x1_avx2),
-                Enc0Isa::AvxVnni => (enc0_split_avx_vnni, Enc0Int8::new_bytes, pairs::pairs_1x1_avx_vnni),
-                Enc0Isa::Avx512Vnni => (enc0_split, Enc0Int8::new_bytes, pairs::pairs_1x1_avx512_vnni),
+            let (enc0, quantise, layer): (Enc0SplitKernel, Quantise, Bytes1x1Kernel) = match enc0_isa {
+                Enc0Isa::Avx2 => (enc0_split_avx2, Enc0Int8::new_bytes_widened, bytes::bytes_1x1_avx2),
+                Enc0Isa::AvxVnni => (enc0_split_avx_vnni, Enc0Int8::new_bytes, bytes::bytes_1x1_avx_vnni),
+                Enc0Isa::Avx512Vnni => (enc0_split, Enc0Int8::new_bytes, bytes::bytes_1x1_avx512_vnni),
             };
             (tier.name(), quant::raw_costs, enc0, quantise, layer, conv3x3_winograd_2d)
         }
@@ -115,7 +115,7 @@ fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
             quant::raw_costs_reference,
             enc0_split_reference,
             Enc0Int8::new_bytes,
-            pairs::pairs_1x1_reference,
+            bytes::bytes_1x1_reference,
             conv3x3_winograd_2d_reference,
         ),
     };
@@ -129,7 +129,7 @@ fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
         },
         prepare_weights: if set == KernelSet::Simd { prepare_simd } else { exact.prepare_weights },
         quantise_enc0: Some(quantise),
-        quantise_enc1_3: Some(Pairs1x1::new),
+        quantise_enc1_3: Some(Bytes1x1::new),
         conv3x3,
         reserve_scratch: crate::winograd2d::reserve_scratch,
         tuning: Tuning { row_align: ROW_ALIGN, chunks_per_thread: 1, ..exact.tuning },

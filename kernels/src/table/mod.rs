@@ -18,7 +18,7 @@ pub mod isa;
 
 use crate::amx::conv::LayerOut;
 use crate::amx::int8::Enc0Int8;
-use crate::int8::Pairs1x1;
+use crate::int8::Bytes1x1;
 use crate::signature::SignatureKernels;
 use crate::{Concat, ConvWeights, Epilogue, LayerRole};
 
@@ -42,7 +42,7 @@ pub enum Precision {
     /// The fastest low-precision tier this CPU has ([`isa::Isa`]): on AMX int8
     /// enc0, bf16 inputs and weights with fp32 sums for every other convolution
     /// but `out` (fp32); on AVX512-VNNI, AVX-VNNI or AVX2 the same int8 enc0,
-    /// enc1…enc3 on 16-bit pairs with each pixel quantised on its own step, the
+    /// enc1…enc3 on bytes with each pixel quantised on its own step, the
     /// 3×3 layers in fp32 Winograd F(4×4, 3×3) and fp32 elsewhere; with AVX512-BF16 too, that signature and the 3×3 layers
     /// in bf16 Winograd F(2, 3). Without one the engine runs `Exact` and says
     /// so in its notice. Accuracy: docs/PERFORMANCE.md.
@@ -91,7 +91,7 @@ pub struct Kernels {
     /// enc0 quantised for an int8 signature tile (`None`: the tile is fp32).
     pub quantise_enc0: Option<fn(&ConvWeights) -> Enc0Int8>,
     /// enc1…enc3 quantised for the int8 pair tile (`None`: not quantised).
-    pub quantise_enc1_3: Option<fn(&ConvWeights) -> Pairs1x1>,
+    pub quantise_enc1_3: Option<fn(&ConvWeights) -> Bytes1x1>,
     /// Rounds a bf16 layer's weights against its calibrated input means (one
     /// a channel), before the weights are packed (`None`: nothing is
     /// calibrated). The engine measures the means first (`calibration.rs`),
