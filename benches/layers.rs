@@ -311,7 +311,7 @@ fn int8_layers(c: &mut Criterion) {
                         for (r, o) in raw.chunks_exact(FEATURES).zip(wide.chunks_exact_mut(FEATURES)).take(n) {
                             widen_costs(&r[range.clone()], &mut o[range.clone()]);
                         }
-                        kernel(&raw, &wide, n, form, &mut out[..n * 192]);
+                        kernel(&raw, &wide, n, form, None, &mut out[..n * 192]);
                     }
                 }
                 black_box(&out);

@@ -9,6 +9,7 @@ use crate::amx::conv::{LayerOut, staged_flat_len};
 use crate::amx::int8::{Enc0Int8, Enc0Split, JOB_PIXELS};
 use crate::cost::{CostSide, FEATURES, cost_scratch_len};
 use crate::int8::Bytes1x1;
+use crate::int8_split::{Clamped, clamped_suffix_sums, suffix_len};
 use crate::{AlignedBuf, ConvWeights, Epilogue, clamped};
 
 /// Signature of the cost-volume kernels (left, right, width, row, first column, out, scratch).
@@ -21,8 +22,9 @@ pub type Conv1x1Kernel = fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]);
 pub type Conv1x1StagedKernel = fn(&[u16], usize, &ConvWeights, Epilogue, LayerOut);
 /// enc0 on int8, into enc1's staged bf16 input.
 pub type Enc0Int8Kernel = fn(&[u8], usize, &Enc0Int8, &mut [u16]);
-/// enc0 split by cost kind on the raw bytes and their u16 widening (`int8_split`).
-pub type Enc0SplitKernel = fn(&[u8], &[u16], usize, &Enc0Split, &mut [f32]);
+/// enc0 split by cost kind on the raw bytes and their u16 widening, given
+/// the row's clamped-disparity sums for pixels `x < 127` (`int8_split`).
+pub type Enc0SplitKernel = fn(&[u8], &[u16], usize, &Enc0Split, Option<Clamped>, &mut [f32]);
 /// enc1…enc3 on quantised pixels and their steps into fp32 (`int8::bytes_1x1_*`).
 pub type Bytes1x1Kernel = fn(&[u8], usize, &Bytes1x1, &[f32], &mut [f32]);
 /// A row's clamped-disparity sums of enc0 (`clamped::clamped_suffix_sums`).
@@ -79,7 +81,9 @@ pub struct SignatureScratch {
     quantised: AlignedBuf<u8>,
     /// The quantised pixels' steps.
     steps: AlignedBuf<f32>,
-    /// The row's clamped-disparity sums of enc0 (pixels x < 127).
+    /// The row's clamped-disparity sums of enc0 (pixels x < 127): fp32
+    /// `[x][o]` for the exact tile, i32 `[quad][kind][o]` for the int8 one
+    /// (`int8_split::clamped_suffix_sums`, fewer values).
     clamped: AlignedBuf<f32>,
     enc0: AlignedBuf<f32>,
     enc1: AlignedBuf<f32>,
@@ -168,7 +172,17 @@ pub fn signature_tile_int8_split(
             crate::int8::widen_costs(&r[widened.clone()], &mut wide[widened.clone()]);
         }
     }
-    enc0(&s.raw_costs[..n * FEATURES], &s.wide_costs[..n * FEATURES], n, split, &mut s.enc0[..n * 192]);
+    // Pixels x < 127: enc0 sums their costs only up to the disparities the
+    // tile's pixels match inside the row; the rest is the row's suffix sums,
+    // made from pixel 0's costs when the row starts.
+    let sums: &mut [i32] = bytemuck::cast_slice_mut(&mut s.clamped[..]);
+    let clamped = (t.x0 < clamped::CLAMPED_PIXELS).then(|| {
+        if t.x0 == 0 {
+            clamped_suffix_sums(&s.raw_costs[..FEATURES], split, sums);
+        }
+        Clamped { x0: t.x0, sums: &sums[..suffix_len(split)] }
+    });
+    enc0(&s.raw_costs[..n * FEATURES], &s.wide_costs[..n * FEATURES], n, split, clamped, &mut s.enc0[..n * 192]);
     int8_tail(bytes, w, s, n, out);
 }
 

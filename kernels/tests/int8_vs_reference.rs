@@ -349,7 +349,8 @@ mod enc0_split {
     use fdscs_kernels::cost::{DISPARITIES, FEATURES, SCALE};
     use fdscs_kernels::int8::{Enc0Isa, widen_costs};
     use fdscs_kernels::int8_split::{
-        available, enc0_split, enc0_split_avx_vnni, enc0_split_avx2, enc0_split_reference, enc0_split_ymm_evex,
+        Clamped, available, clamped_suffix_sums, enc0_split, enc0_split_avx_vnni, enc0_split_avx2,
+        enc0_split_reference, enc0_split_ymm_evex, suffix_len,
     };
     use fdscs_kernels::signature::Enc0SplitKernel;
     use proptest::prelude::*;
@@ -382,13 +383,13 @@ mod enc0_split {
             let raw = raw_costs(&mut r, pixels);
             let wide = widened_for(&raw, w);
             let mut expected = vec![f32::NAN; pixels * cout];
-            enc0_split_reference(&raw, &wide, pixels, w, &mut expected);
+            enc0_split_reference(&raw, &wide, pixels, w, None, &mut expected);
             if !available() {
                 skips::skip_cpu_feature("avx512-vnni", skips::cpu_has_isa("avx512-vnni"), "its split enc0 cannot run here");
                 return Ok(());
             }
             let mut out = vec![f32::NAN; pixels * cout];
-            enc0_split(&raw, &wide, pixels, w, &mut out);
+            enc0_split(&raw, &wide, pixels, w, None, &mut out);
             if let Some(i) = (0..out.len()).find(|&i| out[i].to_bits() != expected[i].to_bits()) {
                 prop_assert!(false, "pixel {} output {}: {} vs {}", i / cout, i % cout, out[i], expected[i]);
             }
@@ -410,7 +411,7 @@ mod enc0_split {
             // weights, so the reference gives the same bits on either form.
             let reference = |w: &Enc0Split| {
                 let mut expected = vec![f32::NAN; pixels * cout];
-                enc0_split_reference(&raw, &widened_for(&raw, w), pixels, w, &mut expected);
+                enc0_split_reference(&raw, &widened_for(&raw, w), pixels, w, None, &mut expected);
                 expected
             };
             let (w, w_widened) = (q.split.as_ref().unwrap(), widened_form.split.as_ref().unwrap());
@@ -431,7 +432,53 @@ mod enc0_split {
                 }
                 let expected = reference(form);
                 let mut out = vec![f32::NAN; pixels * cout];
-                kernel(&raw, &widened_for(&raw, form), pixels, form, &mut out);
+                kernel(&raw, &widened_for(&raw, form), pixels, form, None, &mut out);
+                if let Some(i) = (0..out.len()).find(|&i| out[i].to_bits() != expected[i].to_bits()) {
+                    prop_assert!(false, "{name}: pixel {} output {}: {} vs {}", i / cout, i % cout, out[i], expected[i]);
+                }
+            }
+        }
+
+        /// Pixels `x < 127` of a row whose costs at `d > x` are the row's
+        /// clamped ones (as `raw_costs` writes them): each kernel, given the
+        /// row's suffix sums, skips those it can and still gives the
+        /// reference's bits over every cost (tiles from `x0` before, across
+        /// and past column 127; every form and ISA this CPU has).
+        #[test]
+        fn enc0_split_skips_the_clamped_disparities_exactly(pixels in 1usize..40, x0 in 0usize..140,
+            cout in prop::sample::select(vec![1usize, 16, 17, 33, 192]), bytes: bool, seed: u64) {
+            let mut r = common::rng(seed);
+            let layer = common::weights(&mut r, 1, FEATURES, cout, false);
+            let (q, widened_form) = (form(bytes)(&layer), Enc0Int8::new_bytes_widened(&layer));
+            let first = raw_costs(&mut r, 1)[..FEATURES].to_vec();
+            let mut raw = raw_costs(&mut r, pixels);
+            for p in 0..pixels {
+                for d in (x0 + p + 1).min(DISPARITIES)..DISPARITIES {
+                    for k in 0..3 {
+                        raw[p * FEATURES + k * DISPARITIES + d] = first[k * DISPARITIES + d];
+                    }
+                }
+            }
+            let (w, w_widened) = (q.split.as_ref().unwrap(), widened_form.split.as_ref().unwrap());
+            let kernels: [(&str, bool, Enc0SplitKernel, &Enc0Split); 4] = [
+                ("avx512-vnni zmm", available(), enc0_split, w),
+                ("avx512-vnni ymm", Enc0Isa::Avx512Vnni.available(), enc0_split_ymm_evex, w),
+                ("avx-vnni", Enc0Isa::AvxVnni.available(), enc0_split_avx_vnni, w),
+                ("avx2", Enc0Isa::Avx2.available(), enc0_split_avx2, w_widened),
+            ];
+            for (name, runs, kernel, form) in kernels {
+                if !runs {
+                    let isa = name.split(' ').next().unwrap();
+                    skips::skip_cpu_feature(isa, skips::cpu_has_isa(isa), "its split enc0 cannot run here");
+                    continue;
+                }
+                let wide = widened_for(&raw, form);
+                let mut expected = vec![f32::NAN; pixels * cout];
+                enc0_split_reference(&raw, &wide, pixels, form, None, &mut expected);
+                let mut sums = vec![i32::MIN; suffix_len(form)];
+                clamped_suffix_sums(&first, form, &mut sums);
+                let mut out = vec![f32::NAN; pixels * cout];
+                kernel(&raw, &wide, pixels, form, Some(Clamped { x0, sums: &sums }), &mut out);
                 if let Some(i) = (0..out.len()).find(|&i| out[i].to_bits() != expected[i].to_bits()) {
                     prop_assert!(false, "{name}: pixel {} output {}: {} vs {}", i / cout, i % cout, out[i], expected[i]);
                 }
@@ -453,7 +500,7 @@ mod enc0_split {
             let raw = raw_costs(&mut r, pixels);
             let wide = widened_for(&raw, w);
             let (mut split, mut pairs) = (vec![0.0f32; pixels * cout], vec![0.0f32; pixels * cout]);
-            enc0_split_reference(&raw, &wide, pixels, w, &mut split);
+            enc0_split_reference(&raw, &wide, pixels, w, None, &mut split);
             enc0_int8_reference(&raw, pixels, &q, &mut pairs);
             for p in 0..pixels {
                 let x = |k: usize, d: usize| f32::from(raw[p * FEATURES + k * DISPARITIES + d]);
