@@ -21,7 +21,6 @@
 
 use crate::ConvWeights;
 pub use crate::amx::int8::PAIR_BLOCK as BLOCK;
-use crate::amx::int8::pack_pairs;
 use crate::vector::load;
 use crate::{LANES, vector::V};
 use wide::u32x16;
@@ -100,7 +99,7 @@ impl Bytes1x1 {
             }
         }
         let wide: Vec<i16> = q.iter().map(|&v| i16::from(v)).collect();
-        let (quads, pairs) = (pack_quads(&q, cin, cout), pack_pairs(&wide, cin, cout));
+        let (quads, pairs) = (pack_groups::<_, 4>(&q, cin, cout), pack_groups::<_, 2>(&wide, cin, cout));
         Bytes1x1 { cin, cout, q, scales, bias, quads, pairs }
     }
 
@@ -116,16 +115,17 @@ impl Bytes1x1 {
     }
 }
 
-/// `q` (`[i][o]`, `cin` a multiple of 4) as `[block of 8 outputs][quad][lane][4]`,
-/// zero-padded to whole blocks.
-fn pack_quads(q: &[i8], cin: usize, cout: usize) -> Vec<i8> {
-    let (blocks, quads) = (cout.div_ceil(BLOCK), cin / 4);
-    let mut panels = vec![0i8; blocks * quads * BLOCK * 4];
+/// `q` (`[i][o]`, `cin` a multiple of `G`) as `[block of 8 outputs][group of
+/// G inputs][lane][G]`, zero-padded to whole blocks: the quads (`G = 4`) and
+/// the pairs (`G = 2`) the kernels read, 32 bytes a block and group either way.
+fn pack_groups<T: Copy + Default, const G: usize>(q: &[T], cin: usize, cout: usize) -> Vec<T> {
+    let (blocks, groups) = (cout.div_ceil(BLOCK), cin / G);
+    let mut panels = vec![T::default(); blocks * groups * BLOCK * G];
     for b in 0..blocks {
-        for j in 0..quads {
+        for j in 0..groups {
             for l in 0..BLOCK.min(cout - b * BLOCK) {
-                for t in 0..4 {
-                    panels[((b * quads + j) * BLOCK + l) * 4 + t] = q[(4 * j + t) * cout + b * BLOCK + l];
+                for t in 0..G {
+                    panels[((b * groups + j) * BLOCK + l) * G + t] = q[(G * j + t) * cout + b * BLOCK + l];
                 }
             }
         }

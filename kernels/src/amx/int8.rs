@@ -311,23 +311,6 @@ impl Enc0Int8 {
     }
 }
 
-/// `q` (`[i][o]`, `cin` even) in the pair kernels' panels (`crate::int8`, enc1…enc3):
-/// `[block of 8 outputs][pair][output lane][2]`, outputs past `cout` zero.
-pub fn pack_pairs(q: &[i16], cin: usize, cout: usize) -> Vec<i16> {
-    let (blocks, pairs) = (cout.div_ceil(PAIR_BLOCK), cin / 2);
-    let mut panels = vec![0i16; blocks * pairs * PAIR_BLOCK * 2];
-    for b in 0..blocks {
-        for j in 0..pairs {
-            for l in 0..PAIR_BLOCK.min(cout - b * PAIR_BLOCK) {
-                for t in 0..2 {
-                    panels[((b * pairs + j) * PAIR_BLOCK + l) * 2 + t] = q[(2 * j + t) * cout + b * PAIR_BLOCK + l];
-                }
-            }
-        }
-    }
-    panels
-}
-
 // ---- raw costs -------------------------------------------------------------
 
 #[inline(always)]
