@@ -435,8 +435,11 @@ fn fdscs_isa_caps_the_tier_and_says_which_ran() {
 }
 
 /// Integers are exact, so the int8 tiers without AMX give the same bits
-/// whichever ISA sums them, and their references (`KernelSet::Reference`,
-/// the direct fp32 convolutions, not Winograd) stay within rounding.
+/// whichever ISA sums them; their signature (enc3) is their references'
+/// (`KernelSet::Reference`, which sums every cost, where the kernels skip the
+/// clamped disparities of pixels `x < 127`: most of this image's), and the
+/// references' disparity (the direct fp32 convolutions, not Winograd)
+/// stays within rounding.
 #[test]
 fn int8_tiers_agree_bit_for_bit() {
     let Some(model) = model() else { return };
@@ -444,12 +447,28 @@ fn int8_tiers_agree_bit_for_bit() {
     let Some(dir) = golden_case("synth_37x261") else { return };
     let (l, r) = pair(&dir);
     let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
-    let reference = tier_engine(&model, Isa::Avx2, KernelSet::Reference).infer(&l.view(), &r.view()).unwrap();
+    let run = |tier, kernels| {
+        let mut signature = Vec::new();
+        let mut out = vec![0.0; l.width * l.height];
+        let mut e = tier_engine(&model, tier, kernels);
+        e.infer_probed(&l.view(), &r.view(), &mut out, &mut |name, t| {
+            if let ("enc3", Probe::F32(v)) = (name, t) {
+                signature = v.to_vec();
+            }
+        })
+        .unwrap();
+        (e.tier().to_string(), signature, out)
+    };
+    let (_, reference_signature, reference) = run(Isa::Avx2, KernelSet::Reference);
     let mut first: Option<Vec<u32>> = None;
     for tier in tiers {
-        let mut e = tier_engine(&model, tier, KernelSet::Simd);
-        assert_eq!(e.tier(), tier.name());
-        let out = e.infer(&l.view(), &r.view()).unwrap();
+        let (name, signature, out) = run(tier, KernelSet::Simd);
+        assert_eq!(name, tier.name());
+        assert!(
+            !signature.is_empty() && bits(&signature) == bits(&reference_signature),
+            "{}: the signature differs from its reference's",
+            tier.name()
+        );
         let median = quantile_abs_error(&out, &reference, 0.5);
         let worst = quantile_abs_error(&out, &reference, 1.0);
         eprintln!("{}: |SIMD − reference| median {median:e}, max {worst:e} px", tier.name());
