@@ -550,4 +550,51 @@ mod enc0_split {
             }
         }
     }
+
+    /// The largest sums: every count 24 and every colour byte 255 against
+    /// int8 weights at ±127 (one magnitude an output, so every weight is ±127
+    /// and error diffusion leaves nothing to carry): each kernel gives the
+    /// reference's bits (AVX2's `vpmaddubsw` would saturate on the colour
+    /// bytes, which it takes as 16-bit pairs).
+    #[test]
+    fn enc0_split_sums_exactly_at_the_largest_counts() {
+        let (cout, pixels) = (32usize, 13usize);
+        let hwio: Vec<f32> =
+            (0..FEATURES * cout).map(|i| if (i / cout) % 7 == 3 && i % cout != 5 { -1.0 } else { 1.0 }).collect();
+        let q = Enc0Int8::new_bytes(&fdscs_kernels::ConvWeights::new(1, 1, FEATURES, cout, &hwio, &vec![0.0; cout]));
+        let w = q.split.as_ref().unwrap();
+        assert!(w.q0.iter().all(|&v| v.unsigned_abs() == 127), "every Hamming weight ±127");
+        let raw: Vec<u8> = (0..pixels.div_ceil(super::JOB_PIXELS) * super::JOB_PIXELS * FEATURES)
+            .map(|i| if i % FEATURES < DISPARITIES { 24 } else { 255 })
+            .collect();
+        let wide = widened_for(&raw, w);
+        let mut expected = vec![f32::NAN; pixels * cout];
+        enc0_split_reference(&raw, &wide, pixels, w, None, &mut expected);
+        let widened = Enc0Int8::new_bytes_widened(&fdscs_kernels::ConvWeights::new(
+            1,
+            1,
+            FEATURES,
+            cout,
+            &hwio,
+            &vec![0.0; cout],
+        ));
+        let w_widened = widened.split.as_ref().unwrap();
+        let kernels: [(&str, bool, Enc0SplitKernel, &Enc0Split); 4] = [
+            ("avx512-vnni", available(), enc0_split, w),
+            ("avx512-vnni", Enc0Isa::Avx512Vnni.available(), enc0_split_ymm_evex, w),
+            ("avx-vnni", Enc0Isa::AvxVnni.available(), enc0_split_avx_vnni, w),
+            ("avx2", Enc0Isa::Avx2.available(), enc0_split_avx2, w_widened),
+        ];
+        for (name, runs, kernel, form) in kernels {
+            if !runs {
+                skips::skip_cpu_feature(name, skips::cpu_has_isa(name), "its split enc0 cannot run here");
+                continue;
+            }
+            let mut out = vec![f32::NAN; pixels * cout];
+            kernel(&raw, &widened_for(&raw, form), pixels, form, None, &mut out);
+            for (i, (a, b)) in out.iter().zip(&expected).enumerate() {
+                assert_eq!(a.to_bits(), b.to_bits(), "{name}: pixel {} output {}: {a} vs {b}", i / cout, i % cout);
+            }
+        }
+    }
 }
