@@ -85,12 +85,32 @@ pub fn clamped_suffix_sums(first: &[u8], w: &Enc0Split, sums: &mut [i32]) {
     }
 }
 
-/// The quads of disparities a tile of pixels `p0 .. p0 + px` sums from its
-/// costs: up to the one holding its last pixel's `d = x` (all of them without
-/// `clamped`); the rest come from the suffix sums.
-#[inline(always)]
-fn quads_read(clamped: Option<Clamped>, p0: usize, px: usize) -> usize {
-    clamped.map_or(QUADS, |c| (c.x0 + p0 + px).div_ceil(4).min(QUADS))
+/// What the SIMD loops read of a call: the raw costs, their widened copy
+/// and the row's clamped-disparity sums.
+#[derive(Clone, Copy)]
+struct Costs<'a> {
+    raw: &'a [u8],
+    wide: &'a [u16],
+    clamped: Option<Clamped<'a>>,
+}
+
+impl Costs<'_> {
+    /// The quads of disparities a tile of pixels `p0 .. p0 + px` sums from
+    /// its costs: up to the one holding its last pixel's `d = x` (all of them
+    /// without `clamped`); the rest come from the suffix sums.
+    #[inline(always)]
+    fn quads_read(&self, p0: usize, px: usize) -> usize {
+        self.clamped.map_or(QUADS, |c| (c.x0 + p0 + px).div_ceil(4).min(QUADS))
+    }
+
+    /// Kind `k`'s suffix sums of the 16 outputs from `o` (a block) from quad
+    /// `count`, the part of its sums a tile that read `count` quads lacks;
+    /// `None` when it read them all.
+    #[inline(always)]
+    fn suffix(&self, w: &Enc0Split, count: usize, k: usize, o: usize) -> Option<&[i32]> {
+        let c = self.clamped.filter(|_| count < QUADS)?;
+        Some(&c.sums[(count * 3 + k) * padded(w) + o..][..LANES])
+    }
 }
 
 fn check(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, clamped: Option<Clamped>, out: &[f32]) {
@@ -158,7 +178,7 @@ pub fn enc0_split(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, clampe
     #[cfg(target_arch = "x86_64")]
     // SAFETY: the features the kernel is compiled for were detected above.
     unsafe {
-        x86::run(raw, wide, pixels, w, clamped, out)
+        x86::run(Costs { raw, wide, clamped }, pixels, w, out)
     };
 }
 
@@ -180,7 +200,7 @@ pub fn enc0_split_avx2(
     #[cfg(target_arch = "x86_64")]
     // SAFETY: AVX2 was detected above.
     unsafe {
-        ymm::run_avx2(raw, wide, pixels, w, clamped, out)
+        ymm::run_avx2(Costs { raw, wide, clamped }, pixels, w, out)
     };
 }
 
@@ -200,7 +220,7 @@ pub fn enc0_split_avx_vnni(
     #[cfg(target_arch = "x86_64")]
     // SAFETY: AVX2 and AVX-VNNI were detected above.
     unsafe {
-        ymm::run_avx_vnni(raw, wide, pixels, w, clamped, out)
+        ymm::run_avx_vnni(Costs { raw, wide, clamped }, pixels, w, out)
     };
 }
 
@@ -220,7 +240,7 @@ pub fn enc0_split_ymm_evex(
     #[cfg(target_arch = "x86_64")]
     // SAFETY: AVX512-VNNI and VL (hence AVX2 on every such CPU) were detected above.
     unsafe {
-        ymm::run_evex(raw, wide, pixels, w, clamped, out)
+        ymm::run_evex(Costs { raw, wide, clamped }, pixels, w, out)
     };
 }
 
@@ -232,7 +252,7 @@ mod ymm {
     //! kinds run four a lane on the ISA's byte dot product (`Q`) where it is
     //! exact for them, else on 16-bit pairs, bytes and weights widened (`D`):
     //! the same i32 sums either way.
-    use super::{Clamped, DISPARITIES, Enc0Form, Enc0Split, FEATURES, LANES, QUADS, quads_read};
+    use super::{Costs, DISPARITIES, Enc0Form, Enc0Split, FEATURES, LANES};
     use crate::int8::x86::{Avx2, Avx512Vnni, AvxVnni, EvexQuads, PairDot, QuadDot, VexQuads};
     use std::arch::x86_64::*;
 
@@ -255,53 +275,25 @@ mod ymm {
     }
 
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn run_avx2(
-        raw: &[u8],
-        wide: &[u16],
-        pixels: usize,
-        w: &Enc0Split,
-        clamped: Option<Clamped>,
-        out: &mut [f32],
-    ) {
+    pub(super) unsafe fn run_avx2(c: Costs, pixels: usize, w: &Enc0Split, out: &mut [f32]) {
         // SAFETY: the caller's contract (AVX2 and FMA present).
-        unsafe { run::<Avx2, MaddubsQuads>(raw, wide, pixels, w, clamped, out) }
+        unsafe { run::<Avx2, MaddubsQuads>(c, pixels, w, out) }
     }
 
     #[target_feature(enable = "avx2,fma,avxvnni")]
-    pub(super) unsafe fn run_avx_vnni(
-        raw: &[u8],
-        wide: &[u16],
-        pixels: usize,
-        w: &Enc0Split,
-        clamped: Option<Clamped>,
-        out: &mut [f32],
-    ) {
+    pub(super) unsafe fn run_avx_vnni(c: Costs, pixels: usize, w: &Enc0Split, out: &mut [f32]) {
         // SAFETY: the caller's contract (AVX2, FMA and AVX-VNNI present).
-        unsafe { run::<AvxVnni, VexQuads>(raw, wide, pixels, w, clamped, out) }
+        unsafe { run::<AvxVnni, VexQuads>(c, pixels, w, out) }
     }
 
     #[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512vnni")]
-    pub(super) unsafe fn run_evex(
-        raw: &[u8],
-        wide: &[u16],
-        pixels: usize,
-        w: &Enc0Split,
-        clamped: Option<Clamped>,
-        out: &mut [f32],
-    ) {
+    pub(super) unsafe fn run_evex(c: Costs, pixels: usize, w: &Enc0Split, out: &mut [f32]) {
         // SAFETY: the caller's contract (AVX512-VNNI and VL present).
-        unsafe { run::<Avx512Vnni, EvexQuads>(raw, wide, pixels, w, clamped, out) }
+        unsafe { run::<Avx512Vnni, EvexQuads>(c, pixels, w, out) }
     }
 
     #[inline(always)]
-    unsafe fn run<D: PairDot, Q: QuadDot>(
-        raw: &[u8],
-        wide: &[u16],
-        pixels: usize,
-        w: &Enc0Split,
-        clamped: Option<Clamped>,
-        out: &mut [f32],
-    ) {
+    unsafe fn run<D: PairDot, Q: QuadDot>(c: Costs, pixels: usize, w: &Enc0Split, out: &mut [f32]) {
         let blocks = w.cout.div_ceil(LANES);
         let mut p0 = 0;
         while p0 < pixels {
@@ -309,9 +301,9 @@ mod ymm {
                 // SAFETY: pixels and block inside the layer (asserted in `tile`).
                 unsafe {
                     if pixels - p0 >= P {
-                        tile::<D, Q, P>(raw, wide, p0, w, clamped, b, out);
+                        tile::<D, Q, P>(c, p0, w, b, out);
                     } else {
-                        tile::<D, Q, 1>(raw, wide, p0, w, clamped, b, out);
+                        tile::<D, Q, 1>(c, p0, w, b, out);
                     }
                 }
             }
@@ -322,14 +314,13 @@ mod ymm {
     /// Pixels `p0 .. p0 + PX` × the 16 outputs of block `b`.
     #[inline(always)]
     unsafe fn tile<D: PairDot, Q: QuadDot, const PX: usize>(
-        raw: &[u8],
-        wide: &[u16],
+        c: Costs,
         p0: usize,
         w: &Enc0Split,
-        clamped: Option<Clamped>,
         b: usize,
         out: &mut [f32],
     ) {
+        let (raw, wide) = (c.raw, c.wide);
         // int8 Hamming weights run as byte quads; 15-bit ones as 16-bit pairs.
         let hamming_quads = w.form != Enc0Form::Split;
         assert!((p0 + PX) * FEATURES <= raw.len() && (p0 + PX) * FEATURES <= wide.len());
@@ -341,8 +332,7 @@ mod ymm {
         let colour_len = if Q::ANY_BYTE { w.colour.len() } else { w.colour_pairs.len() };
         assert!((b + 1) * DISPARITIES * LANES <= hamming_len);
         assert!((b + 1) * 2 * DISPARITIES * LANES <= colour_len);
-        let count = quads_read(clamped, p0, PX);
-        let padded = w.cout.div_ceil(LANES) * LANES;
+        let count = c.quads_read(p0, PX);
         // SAFETY: AVX, which the callers' features include.
         let mut f = unsafe { [[_mm256_setzero_ps(); 2]; PX] };
         for k in 0..3 {
@@ -372,9 +362,8 @@ mod ymm {
                     })
                 }
             };
-            if let Some(c) = clamped.filter(|_| count < QUADS) {
+            if let Some(suffix) = c.suffix(w, count, k, b * LANES) {
                 // The clamped disparities from quad `count` on: the row's suffix sums.
-                let suffix = &c.sums[(count * 3 + k) * padded + b * LANES..][..LANES];
                 for row in sums.iter_mut() {
                     for (h, s) in row.iter_mut().enumerate() {
                         // SAFETY: 8 i32 inside `suffix`; AVX2 as above.
@@ -485,21 +474,14 @@ mod ymm {
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Clamped, DISPARITIES, Enc0Form, Enc0Split, FEATURES, LANES, QUADS, quads_read};
+    use super::{Costs, DISPARITIES, Enc0Form, Enc0Split, FEATURES, LANES};
     use std::arch::x86_64::*;
 
     /// Pixels of a register tile.
     const P: usize = 6;
 
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
-    pub(super) fn run(
-        raw: &[u8],
-        wide: &[u16],
-        pixels: usize,
-        w: &Enc0Split,
-        clamped: Option<Clamped>,
-        out: &mut [f32],
-    ) {
+    pub(super) fn run(c: Costs, pixels: usize, w: &Enc0Split, out: &mut [f32]) {
         // Whole tiles of P pixels, then single pixels; pairs of blocks, then one.
         let blocks = w.cout.div_ceil(LANES);
         let mut p0 = 0;
@@ -509,10 +491,10 @@ mod x86 {
             while b0 < blocks {
                 let two = blocks - b0 >= 2;
                 match (whole, two) {
-                    (true, true) => tile::<P, 2>(raw, wide, p0, w, clamped, b0, out),
-                    (true, false) => tile::<P, 1>(raw, wide, p0, w, clamped, b0, out),
-                    (false, true) => tile::<1, 2>(raw, wide, p0, w, clamped, b0, out),
-                    (false, false) => tile::<1, 1>(raw, wide, p0, w, clamped, b0, out),
+                    (true, true) => tile::<P, 2>(c, p0, w, b0, out),
+                    (true, false) => tile::<P, 1>(c, p0, w, b0, out),
+                    (false, true) => tile::<1, 2>(c, p0, w, b0, out),
+                    (false, false) => tile::<1, 1>(c, p0, w, b0, out),
                 }
                 b0 += if two { 2 } else { 1 };
             }
@@ -553,19 +535,18 @@ mod x86 {
     /// from quad `count` (nothing when the tile summed every quad).
     ///
     /// # Safety
-    /// AVX512F; `sums` as [`super::check`] asserts it.
+    /// AVX512F.
     #[inline(always)]
     unsafe fn add_suffix<const PX: usize, const NB: usize>(
         acc: &mut [[__m512i; NB]; PX],
-        clamped: Option<Clamped>,
+        c: Costs,
+        w: &Enc0Split,
         count: usize,
         k: usize,
         b0: usize,
-        padded: usize,
     ) {
-        let Some(c) = clamped.filter(|_| count < QUADS) else { return };
         for b in 0..NB {
-            let suffix = &c.sums[(count * 3 + k) * padded + (b0 + b) * LANES..][..LANES];
+            let Some(suffix) = c.suffix(w, count, k, (b0 + b) * LANES) else { return };
             // SAFETY: 16 i32 inside `suffix`; AVX512F (the caller's).
             let s = unsafe { _mm512_loadu_si512(suffix.as_ptr().cast()) };
             for row in acc.iter_mut() {
@@ -577,15 +558,8 @@ mod x86 {
 
     /// Pixels `p0 .. p0 + PX` × blocks `b0 .. b0 + NB`.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
-    fn tile<const PX: usize, const NB: usize>(
-        raw: &[u8],
-        wide: &[u16],
-        p0: usize,
-        w: &Enc0Split,
-        clamped: Option<Clamped>,
-        b0: usize,
-        out: &mut [f32],
-    ) {
+    fn tile<const PX: usize, const NB: usize>(c: Costs, p0: usize, w: &Enc0Split, b0: usize, out: &mut [f32]) {
+        let (raw, wide) = (c.raw, c.wide);
         // Bounds of every access below, once: the tile's last pixel's costs,
         // and the last block's weights.
         assert!((p0 + PX) * FEATURES <= raw.len() && (p0 + PX) * FEATURES <= wide.len());
@@ -596,7 +570,7 @@ mod x86 {
         assert!((b0 + NB) * 2 * DISPARITIES * LANES <= w.colour.len());
         let (hamming, colour) = (w.hamming.as_ptr(), w.colour.as_ptr());
         let (xw, xr) = (wide.as_ptr(), raw.as_ptr());
-        let (count, padded) = (quads_read(clamped, p0, PX), w.cout.div_ceil(LANES) * LANES);
+        let count = c.quads_read(p0, PX);
         let mut f = [[_mm512_setzero_ps(); NB]; PX];
         // SAFETY (every block below): reads stay within the bounds asserted
         // above — pixel p < PX, pair j < 2·count ≤ 64, quad j < count ≤ 32,
@@ -625,7 +599,7 @@ mod x86 {
                 }
                 acc
             };
-            add_suffix(&mut acc, clamped, count, 0, b0, padded);
+            add_suffix(&mut acc, c, w, count, 0, b0);
             for (p, row) in f.iter_mut().enumerate() {
                 for (b, fb) in row.iter_mut().enumerate() {
                     let scale = _mm512_loadu_ps(w.scales[0][(b0 + b) * LANES..].as_ptr());
@@ -641,7 +615,7 @@ mod x86 {
                     |b, j| colour.add((((b0 + b) * 2 + k) * DISPARITIES / 4 + j) * 4 * LANES),
                     |p, j| xr.add((p0 + p) * FEATURES + (k + 1) * DISPARITIES + 4 * j),
                 );
-                add_suffix(&mut acc, clamped, count, k + 1, b0, padded);
+                add_suffix(&mut acc, c, w, count, k + 1, b0);
                 for (p, row) in f.iter_mut().enumerate() {
                     for (b, fb) in row.iter_mut().enumerate() {
                         let scale = _mm512_loadu_ps(w.scales[k + 1][(b0 + b) * LANES..].as_ptr());
