@@ -371,6 +371,30 @@ mod enc0_split {
         wide
     }
 
+    /// Every enc0 split kernel this CPU runs, each with the form it reads
+    /// (`w`, or for AVX2 `widened`: the same weights), the zmm one and the
+    /// ymm loops; the others are skipped, saying so.
+    fn runnable_kernels<'a>(
+        w: &'a Enc0Split,
+        widened: &'a Enc0Split,
+    ) -> Vec<(&'static str, Enc0SplitKernel, &'a Enc0Split)> {
+        let kernels: [(&str, &str, bool, Enc0SplitKernel, &Enc0Split); 4] = [
+            ("avx512-vnni zmm", "avx512-vnni", available(), enc0_split, w),
+            ("avx512-vnni ymm", "avx512-vnni", Enc0Isa::Avx512Vnni.available(), enc0_split_ymm_evex, w),
+            ("avx-vnni", "avx-vnni", Enc0Isa::AvxVnni.available(), enc0_split_avx_vnni, w),
+            ("avx2", "avx2", Enc0Isa::Avx2.available(), enc0_split_avx2, widened),
+        ];
+        let mut runnable = Vec::new();
+        for (name, isa, runs, kernel, form) in kernels {
+            if runs {
+                runnable.push((name, kernel, form));
+            } else {
+                skips::skip_cpu_feature(isa, skips::cpu_has_isa(isa), "its split enc0 cannot run here");
+            }
+        }
+        runnable
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig { cases: 32, failure_persistence: None, ..ProptestConfig::default() })]
 
@@ -460,18 +484,7 @@ mod enc0_split {
                 }
             }
             let (w, w_widened) = (q.split.as_ref().unwrap(), widened_form.split.as_ref().unwrap());
-            let kernels: [(&str, bool, Enc0SplitKernel, &Enc0Split); 4] = [
-                ("avx512-vnni zmm", available(), enc0_split, w),
-                ("avx512-vnni ymm", Enc0Isa::Avx512Vnni.available(), enc0_split_ymm_evex, w),
-                ("avx-vnni", Enc0Isa::AvxVnni.available(), enc0_split_avx_vnni, w),
-                ("avx2", Enc0Isa::Avx2.available(), enc0_split_avx2, w_widened),
-            ];
-            for (name, runs, kernel, form) in kernels {
-                if !runs {
-                    let isa = name.split(' ').next().unwrap();
-                    skips::skip_cpu_feature(isa, skips::cpu_has_isa(isa), "its split enc0 cannot run here");
-                    continue;
-                }
+            for (name, kernel, form) in runnable_kernels(w, w_widened) {
                 let wide = widened_for(&raw, form);
                 let mut expected = vec![f32::NAN; pixels * cout];
                 enc0_split_reference(&raw, &wide, pixels, form, None, &mut expected);
@@ -561,8 +574,9 @@ mod enc0_split {
         let (cout, pixels) = (32usize, 13usize);
         let hwio: Vec<f32> =
             (0..FEATURES * cout).map(|i| if (i / cout) % 7 == 3 && i % cout != 5 { -1.0 } else { 1.0 }).collect();
-        let q = Enc0Int8::new_bytes(&fdscs_kernels::ConvWeights::new(1, 1, FEATURES, cout, &hwio, &vec![0.0; cout]));
-        let w = q.split.as_ref().unwrap();
+        let layer = fdscs_kernels::ConvWeights::new(1, 1, FEATURES, cout, &hwio, &vec![0.0; cout]);
+        let (q, widened) = (Enc0Int8::new_bytes(&layer), Enc0Int8::new_bytes_widened(&layer));
+        let (w, w_widened) = (q.split.as_ref().unwrap(), widened.split.as_ref().unwrap());
         assert!(w.q0.iter().all(|&v| v.unsigned_abs() == 127), "every Hamming weight ±127");
         let raw: Vec<u8> = (0..pixels.div_ceil(super::JOB_PIXELS) * super::JOB_PIXELS * FEATURES)
             .map(|i| if i % FEATURES < DISPARITIES { 24 } else { 255 })
@@ -570,26 +584,7 @@ mod enc0_split {
         let wide = widened_for(&raw, w);
         let mut expected = vec![f32::NAN; pixels * cout];
         enc0_split_reference(&raw, &wide, pixels, w, None, &mut expected);
-        let widened = Enc0Int8::new_bytes_widened(&fdscs_kernels::ConvWeights::new(
-            1,
-            1,
-            FEATURES,
-            cout,
-            &hwio,
-            &vec![0.0; cout],
-        ));
-        let w_widened = widened.split.as_ref().unwrap();
-        let kernels: [(&str, bool, Enc0SplitKernel, &Enc0Split); 4] = [
-            ("avx512-vnni", available(), enc0_split, w),
-            ("avx512-vnni", Enc0Isa::Avx512Vnni.available(), enc0_split_ymm_evex, w),
-            ("avx-vnni", Enc0Isa::AvxVnni.available(), enc0_split_avx_vnni, w),
-            ("avx2", Enc0Isa::Avx2.available(), enc0_split_avx2, w_widened),
-        ];
-        for (name, runs, kernel, form) in kernels {
-            if !runs {
-                skips::skip_cpu_feature(name, skips::cpu_has_isa(name), "its split enc0 cannot run here");
-                continue;
-            }
+        for (name, kernel, form) in runnable_kernels(w, w_widened) {
             let mut out = vec![f32::NAN; pixels * cout];
             kernel(&raw, &widened_for(&raw, form), pixels, form, None, &mut out);
             for (i, (a, b)) in out.iter().zip(&expected).enumerate() {
