@@ -272,7 +272,7 @@ impl Pipeline<'_, '_> {
                 let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
                 // Each link carries only the rows its consumer will read again.
                 // cenc2 reads cenc1's rows from `read` on.
-                let (r2, r1, read) = (rows.reach(2, h, align), rows.reach(1, h, align), rows.grow(1, h).start);
+                let (r2, r1, read) = rows.chain(h, align);
                 cenc.fill_keeping(r2, cenc1.first_read(r1, read), |todo, out| {
                     let head = (lrl, 3);
                     conv_on_pair(kernels, layers[0], head, (signature, 32, signature_format), todo, h, w, out)
@@ -334,7 +334,7 @@ impl Pipeline<'_, '_> {
                 for y0 in (c0..c1).step_by(band_rows) {
                     let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
                     // u2_5 reads u1u1_5's rows from `read` on.
-                    let (r2, r1, read) = (rows.reach(2, ph, align), rows.reach(1, ph, align), rows.grow(1, ph).start);
+                    let (r2, r1, read) = rows.chain(ph, align);
                     padded.hold((r2, first.first_read(r1, read)), kernels, lrl, context, h, w);
                     first.fill_keeping(r1, read, |todo, out| padded.first_layer(kernels, u1u1, todo, ph, pw, out));
                     let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];

@@ -32,6 +32,14 @@ impl Rows {
         (0..k).fold(*self, |r, _| r.grow(1, height).aligned(height, align))
     }
 
+    /// What a band's two-link chain needs for these output rows: the rows of
+    /// the layer two before the output (`reach(2)`), of the layer just before
+    /// (`reach(1)`), and the first row of the latter that the output layer
+    /// reads (one above these rows) — what its link must still carry.
+    pub fn chain(&self, height: usize, align: usize) -> (Rows, Rows, usize) {
+        (self.reach(2, height, align), self.reach(1, height, align), self.grow(1, height).start)
+    }
+
     /// These rows widened to tile bounds of `align` rows (clipped to the map).
     pub fn aligned(&self, height: usize, align: usize) -> Rows {
         Rows { start: self.start / align * align, end: self.end.next_multiple_of(align).min(height) }
@@ -261,8 +269,7 @@ impl UpPath<'_> {
         for y0 in (span.start..span.end).step_by(band_rows) {
             let rows = Rows { start: y0, end: (y0 + band_rows).min(span.end) };
             // refine reads the merged rows from `read` on.
-            let (r2, r1, read) =
-                (rows.reach(2, height, align), rows.reach(1, height, align), rows.grow(1, height).start);
+            let (r2, r1, read) = rows.chain(height, align);
             // Whole coarse rows: pairs of fine rows.
             let keep = merged.first_read(r1, read) / 2 * 2;
             let todo = upsampled.slide_keeping(Rows { start: r2.start / 2 * 2, end: r2.end.div_ceil(2) * 2 }, keep);
