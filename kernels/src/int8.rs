@@ -36,7 +36,7 @@ pub const MAX_CIN: usize = 192;
 /// Pixels of one register tile.
 const TILE_PIXELS: usize = 6;
 
-/// The raw u8 costs of `raw` as u16 (the pairs kernels' input).
+/// Bytes as u16 (the pair kernels' input: raw costs, and AVX2's enc1…enc3 pixels).
 pub fn widen_costs(raw: &[u8], out: &mut [u16]) {
     assert_eq!(raw.len(), out.len(), "one u16 a cost");
     for (o, &r) in out.iter_mut().zip(raw) {
@@ -498,9 +498,7 @@ pub(crate) mod x86 {
         let mut wide = [0u16; TILE_PIXELS * MAX_CIN];
         for p0 in (0..pixels).step_by(TILE_PIXELS) {
             let n = (pixels - p0).min(TILE_PIXELS);
-            for (d, &s) in wide.iter_mut().zip(&x[p0 * cin..(p0 + n) * cin]) {
-                *d = u16::from(s);
-            }
+            super::widen_costs(&x[p0 * cin..(p0 + n) * cin], &mut wide[..n * cin]);
             // SAFETY: the caller's contract (sizes checked, CPU has AVX2);
             // the group's pixels are inside `x`, `steps` and `out`.
             unsafe {
