@@ -6,12 +6,15 @@
 //! enc0 on int8 tiles (128-pixel tiles, as the fast path runs it); with
 //! `winograd`, the 3×3 layer on the Winograd F(4, 3) kernel (GMAC/s of the
 //! direct convolution's multiply-adds, so the two compare as rates); with
-//! `winograd-bf16`, on the bf16 F(2, 3) kernel of the `avx512-bf16` tier.
+//! `winograd-bf16`, on the bf16 F(2, 3) kernel of the `avx512-bf16` tier;
+//! with `winograd-2d`, on the int8 tiers' F(4×4, 3×3) kernel. A seventh
+//! argument FIRST makes the 3×3 input a pair of maps, FIRST channels and the
+//! rest, as the engine's `[lrl, features]` (3) and merge layers (half) are.
 //! 1×1: CIN1 → 192 channels on PIXELS pixels (enc0: 384 48, in cache).
 //! 3×3: CIN3 → COUT3 on a ROWS × 624 map (4 rows: in cache; 192: a whole level-5 map);
 //! its GMAC/s count the taps inside the map (before session 7 they counted nine
 //! taps a pixel, overstating a 4-row map by 20 %).
-use fdscs_kernels::{Concat, ConvWeights, Epilogue, amx, conv1x1, conv3x3, winograd, winograd_bf16};
+use fdscs_kernels::{Concat, ConvWeights, Epilogue, amx, conv1x1, conv3x3, winograd, winograd_bf16, winograd2d};
 use std::time::Instant;
 
 type Conv1x1 = fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]);
@@ -30,6 +33,8 @@ fn main() {
         )
     } else if std::env::args().nth(6).as_deref() == Some("winograd") {
         (conv1x1::conv1x1, winograd::conv3x3_winograd)
+    } else if std::env::args().nth(6).as_deref() == Some("winograd-2d") {
+        (conv1x1::conv1x1, winograd2d::conv3x3_winograd_2d)
     } else if std::env::args().nth(6).as_deref() == Some("winograd-bf16") {
         assert!(winograd_bf16::available(), "no AVX512-BF16 here");
         (conv1x1::conv1x1, winograd_bf16::conv3x3_winograd_bf16)
@@ -55,19 +60,27 @@ fn main() {
     }
 
     let (cin, cout, h, wd) = (arg(3, 32), arg(4, 32), arg(5, 4), 624);
+    let first = arg(7, cin).min(cin);
     let mut w = ConvWeights::new(3, 3, cin, cout, &vec![0.01; 9 * cin * cout], &vec![0.0; cout]);
     w.pack_tiles();
     w.pack_winograd_bf16(None);
     w.pack_winograd();
+    w.pack_winograd_2d();
     let x = vec![0.5f32; h * wd * cin];
+    let src = Concat::pair(&x[..h * wd * first], first, &x[h * wd * first..], cin - first);
     let mut out = vec![0.0f32; h * wd * cout];
     let reps = (1200 / h).max(1);
-    let t = Instant::now();
-    for _ in 0..reps {
-        k3(Concat::single(&x, cin), h, wd, &w, Epilogue::Relu, &mut out, 0);
-        std::hint::black_box(&out);
-    }
-    let s = t.elapsed().as_secs_f64();
+    // The fastest of 9 rounds: on a shared VM the slower ones measure the neighbours.
+    let s = (0..9)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..reps {
+                k3(src, h, wd, &w, Epilogue::Relu, &mut out, 0);
+                std::hint::black_box(&out);
+            }
+            t.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min);
     // The taps inside the map only: its first and last rows (and columns) have
     // one row (column) of taps fewer, which a few-row map would otherwise overstate.
     let tap_rows = if h == 1 { 1 } else { 3 * h - 2 };

@@ -42,11 +42,17 @@ const N: usize = 6;
 const COMPONENTS: usize = N * N;
 /// Outputs per axis of a tile.
 const QUAD: usize = 4;
-/// Input channels transformed at once (the GEMM's inner run).
-const CHUNK: usize = 32;
+/// The most input channels transformed at once (the GEMM's inner run between
+/// two visits to the sums): three vector runs, so that `[lrl, features]`
+/// (3 + 32) and the 48-channel layers take one pass each, not two (6–10 %
+/// faster layers, docs/perf-log.md).
+const CHUNK: usize = 48;
+/// The plane's stride for layers whose chunks hold at most 32 channels.
+const NARROW: usize = 32;
 /// The most tiles a register tile spans (AVX-512, one 16-channel block).
 const MAX_TILES: usize = 16;
-/// Floats of the transformed chunk a tile column holds: `[component][tile][CHUNK]`.
+/// Floats of the transformed chunk a tile column holds: `[component][tile][channel]`,
+/// a tile's channels [`chunk_limit`] apart.
 const PLANE_FLOATS: usize = COMPONENTS * MAX_TILES * CHUNK;
 
 /// The rows a call's output range starts at (a multiple of, in map rows).
@@ -119,17 +125,13 @@ pub fn conv3x3_winograd_2d(
     let rows = check(&src, height, width, w, out_rows, row0);
     let job = Job { src: &src, height, width, w, wg, row0, rows, epilogue };
     PLANE.with_borrow_mut(|plane| {
-        let blocks = w.blocks();
-        let mut b = 0;
-        while b < blocks {
-            let nb = (blocks - b).min(PANEL_BLOCKS);
-            match nb {
-                4 => job.run_2d::<{ tile_pixels(4) }, 4>(b, out_rows, plane),
-                3 => job.run_2d::<{ tile_pixels(3) }, 3>(b, out_rows, plane),
-                2 => job.run_2d::<{ tile_pixels(2) }, 2>(b, out_rows, plane),
-                _ => job.run_2d::<{ tile_pixels(1) }, 1>(b, out_rows, plane),
-            }
-            b += nb;
+        // The plane's stride a constant of the loops: the GEMM's loads then
+        // take their tiles' offsets as immediates (a run-time stride made the
+        // 32-output layers about a quarter slower).
+        if chunk_limit(w.cin) > NARROW {
+            job.panels::<CHUNK>(out_rows, plane)
+        } else {
+            job.panels::<NARROW>(out_rows, plane)
         }
     })
 }
@@ -151,25 +153,42 @@ pub fn reserve_scratch() {
 
 /// The 2-D kernel's steps, on the row-wise kernel's call record.
 impl Job<'_> {
+    /// Every panel of output channels, a plane of stride `S`.
+    fn panels<const S: usize>(&self, out_rows: &mut [f32], plane: &mut [f32; PLANE_FLOATS]) {
+        let blocks = self.w.blocks();
+        let mut b = 0;
+        while b < blocks {
+            let nb = (blocks - b).min(PANEL_BLOCKS);
+            match nb {
+                4 => self.run_2d::<{ tile_pixels(4) }, 4, S>(b, out_rows, plane),
+                3 => self.run_2d::<{ tile_pixels(3) }, 3, S>(b, out_rows, plane),
+                2 => self.run_2d::<{ tile_pixels(2) }, 2, S>(b, out_rows, plane),
+                _ => self.run_2d::<{ tile_pixels(1) }, 1, S>(b, out_rows, plane),
+            }
+            b += nb;
+        }
+    }
+
     /// The tile columns of `P` tiles (the last one ragged) for the panel from block `b0`.
     #[inline(always)]
-    fn run_2d<const P: usize, const NB: usize>(
+    fn run_2d<const P: usize, const NB: usize, const S: usize>(
         &self,
         b0: usize,
         out_rows: &mut [f32],
         plane: &mut [f32; PLANE_FLOATS],
     ) {
-        const { assert!(P <= MAX_TILES) };
-        let cin = self.w.cin;
+        const { assert!(P <= MAX_TILES && S <= CHUNK) };
+        let (cin, stride) = (self.w.cin, S);
+        debug_assert!(chunk_limit(cin) <= S, "each chunk fits its stride");
         let mut sums = [[[V::ZERO; NB]; P]; COMPONENTS];
         for q0 in (0..self.width.div_ceil(QUAD)).step_by(P) {
             for r0 in (0..self.rows).step_by(QUAD) {
                 for (c0, channels) in chunks(cin, self.src.first_channels) {
-                    self.transform_tiles::<P>(self.row0 + r0, q0, c0, channels, plane);
+                    self.transform_tiles::<P>(self.row0 + r0, q0, (c0, channels, stride), plane);
                     for (c, sum) in sums.iter_mut().enumerate() {
                         // A local tile, so that the accumulators stay in registers.
                         let mut acc = if c0 == 0 { [[V::ZERO; NB]; P] } else { *sum };
-                        let run = TileInput { data: &plane[..], base: c * P * CHUNK, stride: CHUNK, channels };
+                        let run = TileInput { data: &plane[..], base: c * P * stride, stride, channels };
                         accumulate::<P, NB>(&mut acc, run, self.wg, b0, c, c0);
                         *sum = acc;
                     }
@@ -181,10 +200,17 @@ impl Job<'_> {
 
     /// `Bᵀ d B` of input channels `c0 .. c0 + channels` for the tiles
     /// `q0 .. q0 + P` of the row of tiles whose first output row is map row
-    /// `y0`, into `plane[component][tile][channel − c0]`.
+    /// `y0`, into `plane[component][tile][channel − c0]`, a tile's channels
+    /// `stride` apart.
     #[inline(always)]
     #[allow(clippy::needless_range_loop)] // the indices address components across arrays
-    fn transform_tiles<const P: usize>(&self, y0: usize, q0: usize, c0: usize, channels: usize, plane: &mut [f32]) {
+    fn transform_tiles<const P: usize>(
+        &self,
+        y0: usize,
+        q0: usize,
+        (c0, channels, stride): (usize, usize, usize),
+        plane: &mut [f32],
+    ) {
         let src = self.src;
         let sources = [(src.first, 0, src.first_channels), (src.second, src.first_channels, src.second_channels)];
         let (height, width) = (self.height, self.width);
@@ -199,13 +225,14 @@ impl Job<'_> {
                 let column = ch - offset;
                 let rows_inside = y0 >= 1 && y0 + 5 <= height;
                 for q in 0..P {
-                    let at = q * CHUNK + ch - c0;
+                    let at = q * stride + ch - c0;
                     if rows_inside && inner.contains(&q) {
                         let first = ((y0 - 1) * width + (q0 + q) * QUAD - 1) * count + column;
                         if lanes == LANES {
-                            transform_inner::<P>(data, first, width * count, count, plane, at);
+                            transform_inner(data, first, width * count, count, (&mut *plane, at, P * stride));
                         } else {
-                            transform_inner_partial::<P>(data, first, width * count, count, lanes, plane, at);
+                            let to = (&mut *plane, at, P * stride);
+                            transform_inner_partial(data, first, width * count, count, lanes, to);
                         }
                         continue;
                     }
@@ -229,7 +256,7 @@ impl Job<'_> {
                     for cx in 0..N {
                         let v = input_transform(std::array::from_fn(|j| t[j][cx]));
                         for (cy, &vc) in v.iter().enumerate() {
-                            store(plane, (cy * N + cx) * P * CHUNK + at, vc, lanes);
+                            store(plane, (cy * N + cx) * P * stride + at, vc, lanes);
                         }
                     }
                 }
@@ -280,16 +307,16 @@ impl Job<'_> {
 
 /// `Bᵀ d B` of one tile whose 6×6 inputs are all inside the map, 16
 /// channels: pixel `(j, i)` of the tile at `data[first + j·row + i·pixel ..]`,
-/// component `c` stored at `plane[c·P·CHUNK + at ..]` — the common case, its
+/// component `c` stored at `plane[c·component + at ..]` — the common case, its
 /// bounds checked once instead of per load and store.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // the indices address components across arrays
-fn transform_inner<const P: usize>(data: &[f32], first: usize, row: usize, pixel: usize, plane: &mut [f32], at: usize) {
+fn transform_inner(data: &[f32], first: usize, row: usize, pixel: usize, (plane, at, component): Plane) {
     assert!(first + 5 * row + 5 * pixel + LANES <= data.len(), "tile inputs inside the map");
-    assert!((COMPONENTS - 1) * P * CHUNK + at + LANES <= plane.len(), "tile inside the plane");
+    assert!((COMPONENTS - 1) * component + at + LANES <= plane.len(), "tile inside the plane");
     let (input, output) = (data.as_ptr(), plane.as_mut_ptr());
     // SAFETY: every load reads 16 floats from `first + j·row + i·pixel`
-    // (j, i ≤ 5) and every store writes 16 floats at `c·P·CHUNK + at`
+    // (j, i ≤ 5) and every store writes 16 floats at `c·component + at`
     // (c ≤ 35): the two asserts bound the last of each.
     unsafe {
         let t: [[V; N]; N] = std::array::from_fn(|j| {
@@ -300,7 +327,7 @@ fn transform_inner<const P: usize>(data: &[f32], first: usize, row: usize, pixel
         for cx in 0..N {
             let v = input_transform(std::array::from_fn(|j| t[j][cx]));
             for (cy, vc) in v.into_iter().enumerate() {
-                *(output.add((cy * N + cx) * P * CHUNK + at) as *mut [f32; LANES]) = vc.to_array();
+                *(output.add((cy * N + cx) * component + at) as *mut [f32; LANES]) = vc.to_array();
             }
         }
     }
@@ -310,35 +337,52 @@ fn transform_inner<const P: usize>(data: &[f32], first: usize, row: usize, pixel
 /// channels of a concatenated input): masked loads and stores, no copies.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // the indices address components across arrays
-fn transform_inner_partial<const P: usize>(
-    data: &[f32],
-    first: usize,
-    row: usize,
-    pixel: usize,
-    lanes: usize,
-    plane: &mut [f32],
-    at: usize,
-) {
+fn transform_inner_partial(data: &[f32], first: usize, row: usize, pixel: usize, lanes: usize, to: Plane) {
+    let (plane, at, component) = to;
     let t: [[V; N]; N] = std::array::from_fn(|j| {
         input_transform(std::array::from_fn(|i| load_partial(data, first + j * row + i * pixel, lanes)))
     });
     for cx in 0..N {
         let v = input_transform(std::array::from_fn(|j| t[j][cx]));
         for (cy, vc) in v.into_iter().enumerate() {
-            store(plane, (cy * N + cx) * P * CHUNK + at, vc, lanes);
+            store(plane, (cy * N + cx) * component + at, vc, lanes);
         }
     }
 }
 
+/// Where a tile's transformed values go: the plane, the tile's first
+/// channel in it, and the floats between two components.
+type Plane<'a> = (&'a mut [f32], usize, usize);
+
+/// The most channels a chunk of a layer with `cin` inputs holds, and the
+/// floats between two tiles' runs in the plane: as even as whole vector runs
+/// allow (64 channels: 32 + 32, not 48 + 16), so that a 32-channel layer's
+/// plane is as dense as its chunk.
+fn chunk_limit(cin: usize) -> usize {
+    cin.div_ceil(cin.div_ceil(CHUNK)).next_multiple_of(LANES).min(CHUNK)
+}
+
 /// The input channel chunks `(c0, channels)` of a layer with `cin` inputs,
-/// the first `first` from one map: runs of [`CHUNK`], split at the maps'
-/// boundary when it is not a multiple of 16 (`[lrl, features]`: 3 + 32), so
-/// that only one run of each chunk is a partial vector. The GEMM sums the
-/// channels in the same increasing order whatever the chunks.
+/// the first `first` from one map: each map's channels in vector runs of 16
+/// from its own start (`[lrl, features]`: 3, then 16s), grouped in order into
+/// as few chunks of at most [`CHUNK`] as they fit, about even, so that a
+/// chunk holds at most one partial run a map. The GEMM sums the channels in the same increasing order whatever
+/// the chunks.
 fn chunks(cin: usize, first: usize) -> impl Iterator<Item = (usize, usize)> {
-    let split = if !first.is_multiple_of(LANES) && first < cin { first } else { 0 };
-    let runs = [(0, split), (split, cin)];
-    runs.into_iter().flat_map(|(lo, hi)| (lo..hi).step_by(CHUNK).map(move |c0| (c0, CHUNK.min(hi - c0))))
+    let (first, limit) = (first.min(cin), chunk_limit(cin));
+    let runs = |lo: usize, hi: usize| (lo..hi).step_by(LANES).map(move |c| (c, LANES.min(hi - c)));
+    let mut runs = runs(0, first).chain(runs(first, cin)).peekable();
+    std::iter::from_fn(move || {
+        let (c0, mut n) = runs.next()?;
+        while let Some(&(_, m)) = runs.peek() {
+            if n + m > limit {
+                break;
+            }
+            n += m;
+            runs.next();
+        }
+        Some((c0, n))
+    })
 }
 
 /// Scalar oracle of [`conv3x3_winograd_2d`], bit for bit: the same transforms
@@ -396,5 +440,39 @@ pub fn conv3x3_winograd_2d_reference(
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The chunks cover the channels in order, each at most [`CHUNK`] and made
+    /// of whole vector runs of its map (so at most one partial run a map), and
+    /// `[lrl, features]` and a 48-channel layer take one pass.
+    #[test]
+    fn chunks_are_whole_runs_in_order() {
+        for cin in 1..=130 {
+            for first in [0, 1, 3, 16, 17, 32, 48, cin / 2, cin] {
+                let list: Vec<_> = chunks(cin, first).collect();
+                let mut next = 0;
+                for &(c0, n) in &list {
+                    assert!(c0 == next && n > 0 && n <= CHUNK, "{cin}/{first}: {list:?}");
+                    let first = first.min(cin);
+                    for boundary in [c0, c0 + n] {
+                        let from = if boundary <= first { 0 } else { first };
+                        let whole = (boundary - from).is_multiple_of(LANES);
+                        assert!(whole || boundary == first || boundary == cin, "{cin}/{first}: {list:?}");
+                    }
+                    next = c0 + n;
+                }
+                assert_eq!(next, cin);
+            }
+        }
+        assert_eq!(chunks(35, 3).collect::<Vec<_>>(), [(0, 35)]);
+        assert_eq!(chunks(48, 48).collect::<Vec<_>>(), [(0, 48)]);
+        assert_eq!(chunks(96, 48).collect::<Vec<_>>(), [(0, 48), (48, 48)]);
+        assert_eq!(chunks(64, 32).collect::<Vec<_>>(), [(0, 32), (32, 32)]);
+        assert_eq!(chunks(128, 64).count(), 3);
     }
 }

@@ -21,7 +21,7 @@ proptest! {
 
     #[test]
     // Widths past 64 pixels cross the widest tile column (16 tiles), so later
-    // columns and the ragged last one run; channels past 32 cross chunks, and
+    // columns and the ragged last one run; channels past 48 cross chunks, and
     // the pair's split falls inside a 16-lane run.
     fn winograd_2d_matches(height in 1usize..14,
                            width in prop::sample::select([&EDGE_SIZES[..], &[47, 63, 64, 65, 101, 130]].concat()),
