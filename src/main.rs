@@ -44,6 +44,7 @@ use args::{
 };
 
 fn main() -> ExitCode {
+    fixed_mmap_threshold();
     // Every feature the build enabled, before anything else runs.
     if let Err(e) = fdscs::cpu::check() {
         eprintln!("error: {e}");
@@ -591,6 +592,22 @@ fn write_text(path: &Path, text: &str) -> Result<()> {
 }
 
 /// Peak resident set size of this process, in MB (Linux; 0 elsewhere).
+/// glibc serves blocks under its mmap threshold from the heap, and raises the
+/// threshold (up to 32 MB) whenever a larger mapped block is freed, as loading
+/// the weights does: the frame's buffers then come from a heap holding the
+/// loader's freed chunks, which stay resident (peak RSS 2.9–4.4 MB higher on
+/// a KITTI frame, and moving with the command line's length). A fixed
+/// threshold gives every block of 128 KB or more a mapping of its own, unmapped
+/// when freed. An embedder sets it for its own process (docs/embedding.md).
+fn fixed_mmap_threshold() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: `mallopt` sets an allocator parameter; called first in `main`,
+    // before any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 128 * 1024);
+    }
+}
+
 fn peak_rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
