@@ -124,46 +124,55 @@ pub fn conv3x3_winograd_2d(
     };
     let rows = check(&src, height, width, w, out_rows, row0);
     let job = Job { src: &src, height, width, w, wg, row0, rows, epilogue };
-    PLANE.with_borrow_mut(|plane| {
+    SCRATCH.with_borrow_mut(|s| {
         // The plane's stride a constant of the loops: the GEMM's loads then
         // take their tiles' offsets as immediates (a run-time stride made the
         // 32-output layers about a quarter slower).
-        if chunk_limit(w.cin) > NARROW {
-            job.panels::<CHUNK>(out_rows, plane)
-        } else {
-            job.panels::<NARROW>(out_rows, plane)
-        }
+        if chunk_limit(w.cin) > NARROW { job.panels::<CHUNK>(out_rows, s) } else { job.panels::<NARROW>(out_rows, s) }
     })
 }
 
-thread_local! {
-    /// Each thread's transformed-input plane, allocated by its first call and
-    /// reused: on the stack the 72 KB array was zeroed every call (`memset`,
-    /// 1.1 % of the samples with the engine's 4-row bands). Every value the
-    /// GEMM reads is written by the chunk's transform first.
-    static PLANE: std::cell::RefCell<Box<[f32; PLANE_FLOATS]>> =
-        std::cell::RefCell::new(vec![0.0f32; PLANE_FLOATS].into_boxed_slice().try_into().expect("PLANE_FLOATS values"));
+/// The most accumulators of a register tile (`P · NB`), any build.
+const MAX_ACC: usize = 24;
+
+/// One thread's buffers, allocated by its first call and reused: on the
+/// stack they were zeroed every call (`memset`: 1.1 % of the samples for the
+/// plane with the engine's 4-row bands, then 0.8 % for the sums, 2 % of the
+/// `x86-64-v3` build's instructions). Nothing is read before it is written:
+/// the plane by the chunk's transform, the sums by the first chunk's GEMM.
+struct Scratch {
+    /// The transformed inputs of one chunk, `[component][tile][channel]`.
+    plane: Box<[f32; PLANE_FLOATS]>,
+    /// A tile column's sums, `[component][tile][block]` (`P · NB` of `MAX_ACC` a component).
+    sums: Box<[V]>,
 }
 
-/// Creates this thread's plane (the table's `reserve_scratch`: run on every
-/// worker thread after a first frame, so that no later frame allocates it).
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch {
+        plane: vec![0.0f32; PLANE_FLOATS].into_boxed_slice().try_into().expect("PLANE_FLOATS values"),
+        sums: vec![V::ZERO; COMPONENTS * MAX_ACC].into_boxed_slice(),
+    });
+}
+
+/// Creates this thread's buffers (the table's `reserve_scratch`: run on every
+/// worker thread after a first frame, so that no later frame allocates them).
 pub fn reserve_scratch() {
-    PLANE.with(|_| ());
+    SCRATCH.with(|_| ());
 }
 
 /// The 2-D kernel's steps, on the row-wise kernel's call record.
 impl Job<'_> {
     /// Every panel of output channels, a plane of stride `S`.
-    fn panels<const S: usize>(&self, out_rows: &mut [f32], plane: &mut [f32; PLANE_FLOATS]) {
+    fn panels<const S: usize>(&self, out_rows: &mut [f32], s: &mut Scratch) {
         let blocks = self.w.blocks();
         let mut b = 0;
         while b < blocks {
             let nb = (blocks - b).min(PANEL_BLOCKS);
             match nb {
-                4 => self.run_2d::<{ tile_pixels(4) }, 4, S>(b, out_rows, plane),
-                3 => self.run_2d::<{ tile_pixels(3) }, 3, S>(b, out_rows, plane),
-                2 => self.run_2d::<{ tile_pixels(2) }, 2, S>(b, out_rows, plane),
-                _ => self.run_2d::<{ tile_pixels(1) }, 1, S>(b, out_rows, plane),
+                4 => self.run_2d::<{ tile_pixels(4) }, 4, S>(b, out_rows, s),
+                3 => self.run_2d::<{ tile_pixels(3) }, 3, S>(b, out_rows, s),
+                2 => self.run_2d::<{ tile_pixels(2) }, 2, S>(b, out_rows, s),
+                _ => self.run_2d::<{ tile_pixels(1) }, 1, S>(b, out_rows, s),
             }
             b += nb;
         }
@@ -175,16 +184,18 @@ impl Job<'_> {
         &self,
         b0: usize,
         out_rows: &mut [f32],
-        plane: &mut [f32; PLANE_FLOATS],
+        Scratch { plane, sums }: &mut Scratch,
     ) {
-        const { assert!(P <= MAX_TILES && S <= CHUNK) };
+        const { assert!(P <= MAX_TILES && S <= CHUNK && P * NB <= MAX_ACC) };
         let (cin, stride) = (self.w.cin, S);
         debug_assert!(chunk_limit(cin) <= S, "each chunk fits its stride");
-        let mut sums = [[[V::ZERO; NB]; P]; COMPONENTS];
+        // As an array, so that the component loops index without bounds checks.
+        let sums: &mut [[[V; NB]; P]; COMPONENTS] =
+            bytemuck::cast_slice_mut(&mut sums[..COMPONENTS * P * NB]).try_into().expect("a tile column's sums");
         for q0 in (0..self.width.div_ceil(QUAD)).step_by(P) {
             for r0 in (0..self.rows).step_by(QUAD) {
                 for (c0, channels) in chunks(cin, self.src.first_channels) {
-                    self.transform_tiles::<P>(self.row0 + r0, q0, (c0, channels, stride), plane);
+                    self.transform_tiles::<P>(self.row0 + r0, q0, (c0, channels, stride), &mut plane[..]);
                     for (c, sum) in sums.iter_mut().enumerate() {
                         // A local tile, so that the accumulators stay in registers.
                         let mut acc = if c0 == 0 { [[V::ZERO; NB]; P] } else { *sum };
@@ -193,7 +204,7 @@ impl Job<'_> {
                         *sum = acc;
                     }
                 }
-                self.finish_tiles::<P, NB>(&sums, q0, r0, b0, out_rows);
+                self.finish_tiles::<P, NB>(sums, q0, r0, b0, out_rows);
             }
         }
     }
