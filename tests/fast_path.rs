@@ -517,3 +517,31 @@ fn bf16_tier_runs_its_kernels_and_tracks_its_reference() {
     let int8 = run(Isa::Avx512Vnni, KernelSet::Simd);
     assert!(bits(&int8.0) != bits(&simd.0), "the bf16 tier ran the fp32 3×3 kernels");
 }
+
+/// The memory budget: a KITTI frame peaks at no more than 64 MB of
+/// RSS in the command, on the fast path and the exact one (measured 59.4–59.8
+/// and 53.9 MB on Zen 4, PERFORMANCE.md; `VmHWM`, so a Linux figure).
+#[test]
+fn a_kitti_frame_stays_within_the_memory_budget() {
+    let Some(weights) = weights_path() else { return };
+    let Some(dir) = require(shared_dir().join("data/kitti2015/000000")) else { return };
+    for precision in ["fast", "exact"] {
+        let out = Command::new(env!("CARGO_BIN_EXE_fdscs"))
+            .arg("bench")
+            .arg(dir.join("left.png"))
+            .arg(dir.join("right.png"))
+            .args(["--runs", "1", "--threads", "2", "--json", "--precision", precision, "--weights"])
+            .arg(&weights)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", stderr(&out));
+        let json = String::from_utf8_lossy(&out.stdout);
+        let rss: f64 = json
+            .split("\"peak_rss_mb\":")
+            .nth(1)
+            .and_then(|r| r.split([',', '}']).next())
+            .and_then(|v| v.parse().ok())
+            .expect("bench --json reports peak_rss_mb");
+        assert!(rss > 1.0 && rss <= 64.0, "{precision}: peak RSS {rss} MB, the budget is 64 MB");
+    }
+}
