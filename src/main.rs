@@ -595,8 +595,7 @@ fn write_text(path: &Path, text: &str) -> Result<()> {
 /// glibc serves blocks under its mmap threshold from the heap, and raises the
 /// threshold (up to 32 MB) whenever a larger mapped block is freed, as loading
 /// the weights does: the frame's buffers then come from a heap holding the
-/// loader's freed chunks, which stay resident (peak RSS 2.9–4.4 MB higher on
-/// a KITTI frame, and moving with the command line's length). A fixed
+/// loader's freed chunks, which stay resident (a few MB of peak RSS). A fixed
 /// threshold gives every block of 128 KB or more a mapping of its own, unmapped
 /// when freed. An embedder sets it for its own process (docs/embedding.md).
 fn fixed_mmap_threshold() {

@@ -44,8 +44,7 @@ const COMPONENTS: usize = N * N;
 const QUAD: usize = 4;
 /// The most input channels transformed at once (the GEMM's inner run between
 /// two visits to the sums): three vector runs, so that `[lrl, features]`
-/// (3 + 32) and the 48-channel layers take one pass each, not two (6–10 %
-/// faster layers, docs/perf-log.md).
+/// (3 + 32) and the 48-channel layers take one pass each, not two.
 const CHUNK: usize = 48;
 /// The plane's stride for layers whose chunks hold at most 32 channels.
 const NARROW: usize = 32;
@@ -126,8 +125,7 @@ pub fn conv3x3_winograd_2d(
     let job = Job { src: &src, height, width, w, wg, row0, rows, epilogue };
     SCRATCH.with_borrow_mut(|s| {
         // The plane's stride a constant of the loops: the GEMM's loads then
-        // take their tiles' offsets as immediates (a run-time stride made the
-        // 32-output layers about a quarter slower).
+        // take their tiles' offsets as immediates (docs/perf-log.md, session 19).
         if chunk_limit(w.cin) > NARROW { job.panels::<CHUNK>(out_rows, s) } else { job.panels::<NARROW>(out_rows, s) }
     })
 }
@@ -135,11 +133,10 @@ pub fn conv3x3_winograd_2d(
 /// The most accumulators of a register tile (`P · NB`), any build.
 const MAX_ACC: usize = 24;
 
-/// One thread's buffers, allocated by its first call and reused: on the
-/// stack they were zeroed every call (`memset`: 1.1 % of the samples for the
-/// plane with the engine's 4-row bands, then 0.8 % for the sums, 2 % of the
-/// `x86-64-v3` build's instructions). Nothing is read before it is written:
-/// the plane by the chunk's transform, the sums by the first chunk's GEMM.
+/// One thread's buffers, allocated by its first call and reused (on the stack
+/// they were zeroed every call, a measurable `memset`). Nothing is read
+/// before it is written: the plane by the chunk's transform, the sums by the
+/// first chunk's GEMM.
 struct Scratch {
     /// The transformed inputs of one chunk, `[component][tile][channel]`.
     plane: Box<[f32; PLANE_FLOATS]>,
