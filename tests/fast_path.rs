@@ -528,7 +528,7 @@ fn a_kitti_frame_stays_within_the_memory_budget() {
     let Some(weights) = weights_path() else { return };
     let Some(dir) = require(shared_dir().join("data/kitti2015/000000")) else { return };
     for precision in ["fast", "exact"] {
-        let out = Command::new(env!("CARGO_BIN_EXE_fdscs"))
+        let out = fdscs()
             .arg("bench")
             .arg(dir.join("left.png"))
             .arg(dir.join("right.png"))
