@@ -3,7 +3,7 @@
 //! plus per-thread band scratch for the streamed chains of 3×3 layers.
 //!
 //! With `P` the pixels of the padded U-Net map, slab A holds 32·P floats and
-//! slab B 43·P. Which region lives where, stage by stage:
+//! slab B 36·P. Which region lives where, stage by stage:
 //!
 //! | stage                         | reads                 | writes                          |
 //! |-------------------------------|-----------------------|---------------------------------|
@@ -11,7 +11,8 @@
 //! | census                        | B: yuv                | B: census (luma scratch in B)   |
 //! | signature                     | B: yuv, census        | A: signature                    |
 //! | context (streamed)            | A: signature, B: lrl  | B: context (over yuv, census)   |
-//! | U-Net head (streamed)         | B: lrl, context       | A: skip₅ (over signature), B: L4 input (pooled skip₅) |
+//! | U-Net head (streamed)         | B: lrl, context       | A: skip₅ (over signature)       |
+//! | max-pool of skip₅             | A: skip₅              | B: L4 input (context dead)      |
 //! | levels 4…1                    | A: skip₅              | B: carved as below              |
 //! | U-Net tail + out (streamed)   | A: skip₅, B: L4 up    | half-res disparity              |
 //!
@@ -20,10 +21,12 @@
 //! maps: its input, its skip and its `up` (the up path's output, read by the
 //! level above). Each down pair max-pools its output band by band into the
 //! next level's input, so that input must not overlap what the pair reads.
-//! Levels 4…1 in B, in units of P: `[0, 12)` L4 skip, `[35, 43)` L4 input
-//! (past context and lrl, which the head reads while it writes it), `[24, 36)`
-//! L4 up, and L3, L2, L1 carved from 12·P on (all dead but L3's up by the time
-//! L4's up path runs; L3's up, carved first, is `[12, 16)`).
+//! Levels 4…1 in B, in units of P: `[0, 12)` L4 skip, `[24, 36)` L4 up with
+//! L4's input in its first 8 (dead before L4's up path writes it), and L3,
+//! L2, L1 carved from 12·P on (all dead but L3's up by the time L4's up path
+//! runs; L3's up, carved first, is `[12, 16)`). The head pools skip₅ in a
+//! pass of its own, once context and lrl are dead: pooled band by band, L4's
+//! input had to lie past them, and B held 43·P (3.4 MB more at KITTI's size).
 //!
 //! On the fast path the signature, context and skip₅ regions hold their rows as bf16,
 //! each in the first half of its fp32 row slot (`streaming::bf16_in_slot`): the
@@ -139,7 +142,7 @@ impl BufferPlan {
     /// The plan and the slabs for an `h × w` half-resolution map padded to `ph × pw`.
     pub fn new(h: usize, w: usize, ph: usize, pw: usize) -> (BufferPlan, Slabs) {
         let p = ph * pw;
-        let (cap_a, cap_b) = (32 * p, 43 * p);
+        let (cap_a, cap_b) = (32 * p, 36 * p);
         let hw = h * w;
         // B: the context map, with the short-lived inputs of census and signature
         // inside it (dead before context is written), then lrl after it.
@@ -168,9 +171,9 @@ impl BufferPlan {
         let l4 = {
             let n = unet_channels(4) * px(4); // 12·P
             let skip = Region { slab: Slab::B, start: 0, len: n };
-            // Past context and lrl: the head writes it (pooling skip₅ band by band) while reading them.
-            let input = Region { slab: Slab::B, start: 35 * p, len: unet_channels(5) * px(4) };
             let up = Region { slab: Slab::B, start: 2 * n, len: n };
+            // Inside `up`: written after the head (context dead), read by the down pair before `up` is written.
+            let input = Region { slab: Slab::B, start: up.start, len: unet_channels(5) * px(4) };
             level(4, input, skip, up)
         };
         let mut lower = Carver::new(Slab::B, l4.skip.len, cap_b);

@@ -310,8 +310,7 @@ impl Pipeline<'_, '_> {
         let macs = layer_macs(u1u1, ph * pw) + layer_macs(u2, ph * pw);
         let levels = ws.plan.levels;
         let (context_format, skip5_format) = (self.formats.context, self.formats.skip5);
-        let [lrl, context, skip5, input4] =
-            ws.slabs.regions([ws.plan.lrl, ws.plan.context, ws.plan.skip5, levels[3].input]);
+        let [lrl, context, skip5] = ws.slabs.regions([ws.plan.lrl, ws.plan.context, ws.plan.skip5]);
         let (lrl, context): (&[f32], &[f32]) = (lrl, context);
         let probing = self.whole_probe();
         let mut padded_probe = Vec::new();
@@ -320,32 +319,23 @@ impl Pipeline<'_, '_> {
         let kernels = self.kernels;
         let row_len = pw * 32;
         let align = kernels.row_align(&[u1u1, u2]);
-        self.chunked_pooled(
-            &ws.band_scratch,
-            skip5,
-            ChunkRows { row_len, map_width: pw, align },
-            Some(input4),
-            |c0, chunk, mut pooled, s| {
-                // Padded input (±2 rows) in a window and u1u1_5 (±1 row) in a link, carried down the chunk.
-                let c1 = c0 + chunk.len() / row_len;
-                let mut padded = PaddedInput::new(&mut s.first, pw, context_format, kernels);
-                let mut first =
-                    Carried::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2 * align));
-                for y0 in (c0..c1).step_by(band_rows) {
-                    let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
-                    // u2_5 reads u1u1_5's rows from `read` on.
-                    let (r2, r1, read) = rows.chain(ph, align);
-                    padded.hold((r2, first.first_read(r1, read)), kernels, lrl, context, h, w);
-                    first.fill_keeping(r1, read, |todo, out| padded.first_layer(kernels, u1u1, todo, ph, pw, out));
-                    let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
-                    // skip₅ is pooled band by band while its rows are in cache (in bf16 the
-                    // max of rounded values is the rounding of the max: level 4 rounds its input).
-                    first.feed(kernels, u2, rows, pw, skip5_format.rows_out(out, row_len));
-                    pool_rows(kernels, skip5_format, out, rows, c0, pw, 32, pooled.as_deref_mut());
-                }
-            },
-        );
-        self.profile.push(StageTime { name: "pad+u1u1_5+u2_5+pool", time: start.elapsed(), macs });
+        self.chunked(&ws.band_scratch, skip5, ChunkRows { row_len, map_width: pw, align }, |c0, chunk, s| {
+            // Padded input (±2 rows) in a window and u1u1_5 (±1 row) in a link, carried down the chunk.
+            let c1 = c0 + chunk.len() / row_len;
+            let mut padded = PaddedInput::new(&mut s.first, pw, context_format, kernels);
+            let mut first =
+                Carried::new(kernels, &mut s.second, ph, pw, 32, (!probing).then_some(band_rows + 2 * align));
+            for y0 in (c0..c1).step_by(band_rows) {
+                let rows = Rows { start: y0, end: (y0 + band_rows).min(c1) };
+                // u2_5 reads u1u1_5's rows from `read` on.
+                let (r2, r1, read) = rows.chain(ph, align);
+                padded.hold((r2, first.first_read(r1, read)), kernels, lrl, context, h, w);
+                first.fill_keeping(r1, read, |todo, out| padded.first_layer(kernels, u1u1, todo, ph, pw, out));
+                let out = &mut chunk[(rows.start - c0) * row_len..(rows.end - c0) * row_len];
+                first.feed(kernels, u2, rows, pw, skip5_format.rows_out(out, row_len));
+            }
+        });
+        // While probing, before the pool overwrites context.
         if probing {
             padded_probe.resize(ph * pw * 35, 0.0);
             pad(Concat::pair(lrl, 3, context, 32), h, w, &mut padded_probe, 0);
@@ -354,6 +344,17 @@ impl Pipeline<'_, '_> {
             self.probe("unet_in_padded", Probe::F32(&padded_probe));
             self.probe("u1u1_5", Probe::F32(&first));
         }
+        // Level 4's input, over the dead context (buffers.rs). In bf16 the max of
+        // rounded values is the rounding of the max: level 4 rounds its input.
+        let [skip5, input4] = ws.slabs.regions([ws.plan.skip5, levels[3].input]);
+        let pair_rows = ph.div_ceil(4 * rayon::current_num_threads()).max(1);
+        skip5.par_chunks(2 * pair_rows * row_len).zip(input4.par_chunks_mut(pair_rows * row_len / 2)).for_each(
+            |(rows, pooled)| {
+                let band = Rows { start: 0, end: rows.len() / row_len };
+                pool_rows(kernels, skip5_format, rows, band, 0, pw, 32, Some(pooled));
+            },
+        );
+        self.profile.push(StageTime { name: "pad+u1u1_5+u2_5+pool", time: start.elapsed(), macs });
         self.probe("u2_5", Probe::F32(skip5));
         self.probe(NAMES.pooled[4], Probe::F32(input4));
 
