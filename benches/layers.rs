@@ -178,7 +178,7 @@ fn form_layers(c: &mut Criterion, name: &str, pack: fn(&mut ConvWeights), kernel
     group.finish();
 }
 
-/// The int8 tiers' 3×3 layers (fp32 Winograd F(4×4, 3×3); levels 1–2 direct),
+/// The int8 tiers' 3×3 layers (fp32 Winograd F(4×4, 3×3), every level),
 /// one row of tiles a call.
 fn wino2d_layers(c: &mut Criterion) {
     let pack = |w: &mut ConvWeights| {

@@ -86,12 +86,13 @@ fn transformed(w: &ConvWeights) -> Vec<f32> {
 impl ConvWeights {
     /// Packs the F(4×4, 3×3) form of a 3×3 layer (from `hwio`: call it before
     /// [`ConvWeights::drop_reference_layout`]): a weight set of 36 taps, one
-    /// a component, in the usual panel layout. Layers the exact path runs on
-    /// the direct kernel ([`crate::winograd::fits`]: U-Net levels 1–2, 1 % of
-    /// the multiply-adds but 55 % of the 3×3 weights, which this form would
-    /// quadruple) get none and keep running it; so do other kernel sizes.
+    /// a component, in the usual panel layout; other kernel sizes get none.
+    /// Every 3×3 layer gets it, U-Net levels 1–2 too (which the exact path
+    /// runs on the direct kernel): their small maps ran the direct kernel at
+    /// 35–46 GMAC/s, their weights are 55 % of the 3×3 weights, and the form
+    /// quadruples them (+5 MB, docs/fast-path.md "Memory").
     pub fn pack_winograd_2d(&mut self) {
-        if (self.kh, self.kw) != (3, 3) || !crate::winograd::fits(self) {
+        if (self.kh, self.kw) != (3, 3) {
             return;
         }
         let mut form = ConvWeights::new(COMPONENTS, 1, self.cin, self.cout, &transformed(self), &vec![0.0; self.cout]);
@@ -393,10 +394,9 @@ fn chunks(cin: usize, first: usize) -> impl Iterator<Item = (usize, usize)> {
     })
 }
 
-/// Scalar oracle of [`conv3x3_winograd_2d`], bit for bit: the same transforms
-/// and sums, one output channel at a time (weights from `hwio`); a layer
-/// without the form goes to the direct kernel's reference, as the kernel
-/// goes to the direct kernel.
+/// Scalar oracle of [`conv3x3_winograd_2d`] on a layer given its form, bit
+/// for bit: the same transforms and sums, one output channel at a time
+/// (weights from `hwio`).
 #[allow(clippy::needless_range_loop)] // the indices address components across arrays
 pub fn conv3x3_winograd_2d_reference(
     src: Concat,
@@ -407,9 +407,6 @@ pub fn conv3x3_winograd_2d_reference(
     out_rows: &mut [f32],
     row0: usize,
 ) {
-    if !crate::winograd::fits(w) {
-        return crate::conv3x3::conv3x3_reference(src, height, width, w, epilogue, out_rows, row0);
-    }
     let rows = check(&src, height, width, w, out_rows, row0);
     let u = transformed(w);
     let (cin, cout) = (w.cin, w.cout);

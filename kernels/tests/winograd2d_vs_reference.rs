@@ -3,7 +3,7 @@
 //! and on the row bands the engine hands out (starting at multiples of 4).
 
 use fdscs_kernels::Concat;
-use fdscs_kernels::conv3x3::{conv3x3, conv3x3_reference};
+use fdscs_kernels::conv3x3::conv3x3_reference;
 use fdscs_kernels::winograd::fits;
 use fdscs_kernels::winograd2d::{ROW_ALIGN, conv3x3_winograd_2d, conv3x3_winograd_2d_reference};
 use proptest::prelude::*;
@@ -31,8 +31,7 @@ proptest! {
         let mut r = rng(seed);
         let mut w = weights(&mut r, 3, ca + cb, cout, exact);
         w.pack_winograd_2d();
-        // Layers too wide for the exact path's Winograd form keep the direct kernel.
-        prop_assert_eq!(w.has_winograd_2d(), fits(&w));
+        prop_assert!(w.has_winograd_2d(), "every 3×3 layer has the form");
         let draw = |r: &mut Rng, n| if exact { quarters(r, n) } else { floats(r, n) };
         let (first, second) = (draw(&mut r, height * width * ca), draw(&mut r, height * width * cb));
         let src = Concat::pair(&first, ca, &second, cb);
@@ -43,13 +42,8 @@ proptest! {
         let rows = end - row0;
         let (mut a, mut b) = (vec![f32::NAN; rows * row_len], vec![f32::NAN; rows * row_len]);
         conv3x3_winograd_2d(src, height, width, &w, epilogue(epi), &mut a, row0);
-        if fits(&w) {
-            conv3x3_winograd_2d_reference(src, height, width, &w, epilogue(epi), &mut b, row0);
-            prop_assert!(same_bits(&a, &b), "the kernel repeats its reference bit for bit");
-        } else {
-            conv3x3(src, height, width, &w, epilogue(epi), &mut b, row0);
-            prop_assert!(same_bits(&a, &b), "the direct kernel, bit for bit");
-        }
+        conv3x3_winograd_2d_reference(src, height, width, &w, epilogue(epi), &mut b, row0);
+        prop_assert!(same_bits(&a, &b), "the kernel repeats its reference bit for bit");
         // Against the direct sum: the transforms (×5, ×8, 1/6 …) on both axes
         // round about four times as much as the direct kernel.
         let mut direct = vec![f32::NAN; rows * row_len];
@@ -62,21 +56,22 @@ proptest! {
     }
 }
 
-/// The table asks for whole tiles of rows only for the layers its tiled
-/// kernel runs (those with a Winograd form); the direct kernel's layers
-/// (U-Net levels 1–2) and the exact tier go row by row.
+/// The int8 tiers compute every 3×3 layer in tiles of rows, U-Net levels
+/// 1–2 too (which the exact path runs on the direct kernel); 1×1 layers and
+/// the exact tier go row by row.
 #[test]
-fn row_tiles_only_for_the_tiled_layers() {
+fn row_tiles_for_the_3x3_layers_of_the_int8_tiers() {
     use fdscs_kernels::table::{KernelSet, Kernels, isa::Isa};
     let mut r = rng(7);
     let level5 = weights(&mut r, 3, 32, 32, true);
     let level1 = weights(&mut r, 3, 96, 96, true);
-    assert!(fits(&level5) && !fits(&level1), "level 5 has a Winograd form, level 1 none");
+    let upsampling = weights(&mut r, 1, 96, 320, true);
+    assert!(fits(&level5) && !fits(&level1), "the exact path: level 5 in Winograd F(4, 3), level 1 direct");
     for set in [KernelSet::Simd, KernelSet::Reference] {
         let int8 = Kernels::of_tier(set, Isa::Avx2);
         assert_eq!(int8.row_align(&[&level5]), ROW_ALIGN);
-        assert_eq!(int8.row_align(&[&level1, &level5]), ROW_ALIGN, "a chain with one tiled layer");
-        assert_eq!(int8.row_align(&[&level1, &level1]), 1);
+        assert_eq!(int8.row_align(&[&level1, &level1]), ROW_ALIGN);
+        assert_eq!(int8.row_align(&[&upsampling]), 1);
         assert_eq!(Kernels::of_tier(set, Isa::Fp32).row_align(&[&level5]), 1);
     }
 }

@@ -118,13 +118,12 @@ impl Kernels {
         }
     }
 
-    /// The row tiles a chain of 3×3 `layers` is computed in: the tier's
-    /// `Tuning::row_align` when one of them has a Winograd form (the tiled
-    /// kernels' layers, U-Net levels 3–5), else 1 — the direct kernel the
-    /// others run on computes each row the same way whatever range it is in,
-    /// so levels 1–2 need not recompute whole tiles at every band's edge.
+    /// The row tiles a chain of `layers` is computed in: the tier's
+    /// `Tuning::row_align` when one of them is a 3×3 layer (the int8 tiers'
+    /// 2-D Winograd kernel computes tiles of 4 rows), else 1 — the other
+    /// kernels compute each row the same way whatever range it is in.
     pub fn row_align(&self, layers: &[&ConvWeights]) -> usize {
-        let tiled = layers.iter().any(|w| (w.kh, w.kw) == (3, 3) && crate::winograd::fits(w));
+        let tiled = layers.iter().any(|w| (w.kh, w.kw) == (3, 3));
         if tiled { self.tuning.row_align } else { 1 }
     }
 }
