@@ -51,6 +51,10 @@ pub(crate) struct Pipeline<'a, 'p> {
     pub formats: MapFormats,
 }
 
+/// The fewest row tiles a chunk of a streamed chain takes (measured on U-Net
+/// levels 1–2, docs/perf-log.md session 20).
+const MIN_CHUNK_TILES: usize = 6;
+
 /// The rows [`Pipeline::chunked`] splits a map into: `row_len` floats a row
 /// of the output, its map `map_width` pixels wide, chunks starting at
 /// multiples of `align` rows ([`fdscs_kernels::table::Kernels::row_align`]
@@ -226,9 +230,14 @@ impl Pipeline<'_, '_> {
             task(0, out, pooled, &mut whole);
             return;
         }
-        // Chunks of whole tiles (`align` rows) of the 3×3 kernels' rows.
+        // Chunks of whole tiles (`align` rows) of the 3×3 kernels' rows, at
+        // least MIN_CHUNK_TILES tiles: each chunk recomputes its chains' halo
+        // tiles, which on U-Net levels 1–2 cost more than a second thread gains.
         let tuning = self.kernels.tuning;
-        let mut chunk_rows = rows.div_ceil(tuning.chunks_per_thread * ws_scratch.len()).max(1).next_multiple_of(align);
+        let mut chunk_rows = rows
+            .div_ceil(tuning.chunks_per_thread * ws_scratch.len())
+            .max(MIN_CHUNK_TILES * align)
+            .next_multiple_of(align);
         if pooled.is_some() {
             chunk_rows = chunk_rows.next_multiple_of(2);
         }
