@@ -134,21 +134,23 @@ pub fn conv3x3_winograd_2d(
 /// The most accumulators of a register tile (`P · NB`), any build.
 const MAX_ACC: usize = 24;
 
-/// One thread's buffers, allocated by its first call and reused (on the stack
-/// they were zeroed every call, a measurable `memset`). Nothing is read
-/// before it is written: the plane by the chunk's transform, the sums by the
-/// first chunk's GEMM.
+/// One thread's buffers, allocated by its first call (the sums grown by the
+/// first call with more output channels) and reused (on the stack they were
+/// zeroed every call, a measurable `memset`). Nothing is read before it is
+/// written: the plane by the chunk's transform, the sums by the first
+/// chunk's GEMM.
 struct Scratch {
     /// The transformed inputs of one chunk, `[component][tile][channel]`.
     plane: Box<[f32; PLANE_FLOATS]>,
-    /// A tile column's sums, `[component][tile][block]` (`P · NB` of `MAX_ACC` a component).
-    sums: Box<[V]>,
+    /// A tile column's sums, each panel's `[component][tile][block in panel]`
+    /// after the panels before it.
+    sums: Vec<V>,
 }
 
 thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch {
         plane: vec![0.0f32; PLANE_FLOATS].into_boxed_slice().try_into().expect("PLANE_FLOATS values"),
-        sums: vec![V::ZERO; COMPONENTS * MAX_ACC].into_boxed_slice(),
+        sums: Vec::new(),
     });
 }
 
@@ -160,50 +162,81 @@ pub fn reserve_scratch() {
 
 /// The 2-D kernel's steps, on the row-wise kernel's call record.
 impl Job<'_> {
-    /// Every panel of output channels, a plane of stride `S`.
+    /// Every panel of output channels on one plane of stride `S`, in tile
+    /// columns of as many tiles as the first (widest) panel's register tile holds.
     fn panels<const S: usize>(&self, out_rows: &mut [f32], s: &mut Scratch) {
-        let blocks = self.w.blocks();
-        let mut b = 0;
-        while b < blocks {
-            let nb = (blocks - b).min(PANEL_BLOCKS);
-            match nb {
-                4 => self.run_2d::<{ tile_pixels(4) }, 4, S>(b, out_rows, s),
-                3 => self.run_2d::<{ tile_pixels(3) }, 3, S>(b, out_rows, s),
-                2 => self.run_2d::<{ tile_pixels(2) }, 2, S>(b, out_rows, s),
-                _ => self.run_2d::<{ tile_pixels(1) }, 1, S>(b, out_rows, s),
-            }
-            b += nb;
+        match self.w.blocks().min(PANEL_BLOCKS) {
+            4 => self.run_2d::<{ tile_pixels(4) }, S>(out_rows, s),
+            3 => self.run_2d::<{ tile_pixels(3) }, S>(out_rows, s),
+            2 => self.run_2d::<{ tile_pixels(2) }, S>(out_rows, s),
+            _ => self.run_2d::<{ tile_pixels(1) }, S>(out_rows, s),
         }
     }
 
-    /// The tile columns of `P` tiles (the last one ragged) for the panel from block `b0`.
+    /// The panels `(first block, blocks)` of the layer's output channels.
+    fn panel_list(&self) -> impl Iterator<Item = (usize, usize)> {
+        let blocks = self.w.blocks();
+        (0..blocks).step_by(PANEL_BLOCKS).map(move |b| (b, (blocks - b).min(PANEL_BLOCKS)))
+    }
+
+    /// The tile columns of `P` tiles (the last one ragged): each chunk of
+    /// input channels is transformed once for all the panels (AVX2 builds
+    /// have one-block panels, so a 64-output layer took four transforms).
     #[inline(always)]
-    fn run_2d<const P: usize, const NB: usize, const S: usize>(
-        &self,
-        b0: usize,
-        out_rows: &mut [f32],
-        Scratch { plane, sums }: &mut Scratch,
-    ) {
-        const { assert!(P <= MAX_TILES && S <= CHUNK && P * NB <= MAX_ACC) };
+    fn run_2d<const P: usize, const S: usize>(&self, out_rows: &mut [f32], Scratch { plane, sums }: &mut Scratch) {
+        const { assert!(P <= MAX_TILES && S <= CHUNK) };
         let (cin, stride) = (self.w.cin, S);
         debug_assert!(chunk_limit(cin) <= S, "each chunk fits its stride");
-        // As an array, so that the component loops index without bounds checks.
-        let sums: &mut [[[V; NB]; P]; COMPONENTS] =
-            bytemuck::cast_slice_mut(&mut sums[..COMPONENTS * P * NB]).try_into().expect("a tile column's sums");
+        let need = COMPONENTS * P * self.w.blocks();
+        if sums.len() < need {
+            sums.resize(need, V::ZERO);
+        }
         for q0 in (0..self.width.div_ceil(QUAD)).step_by(P) {
             for r0 in (0..self.rows).step_by(QUAD) {
                 for (c0, channels) in chunks(cin, self.src.first_channels) {
                     self.transform_tiles::<P>(self.row0 + r0, q0, (c0, channels, stride), &mut plane[..]);
-                    for (c, sum) in sums.iter_mut().enumerate() {
-                        // A local tile, so that the accumulators stay in registers.
-                        let mut acc = if c0 == 0 { [[V::ZERO; NB]; P] } else { *sum };
-                        let run = TileInput { data: &plane[..], base: c * P * stride, stride, channels };
-                        accumulate::<P, NB>(&mut acc, run, self.wg, b0, c, c0);
-                        *sum = acc;
+                    for (b0, nb) in self.panel_list() {
+                        let at = COMPONENTS * P * b0;
+                        let run = (&plane[..], c0, channels);
+                        match nb {
+                            4 => self.gemm::<P, 4, S>(run, b0, &mut sums[at..]),
+                            3 => self.gemm::<P, 3, S>(run, b0, &mut sums[at..]),
+                            2 => self.gemm::<P, 2, S>(run, b0, &mut sums[at..]),
+                            _ => self.gemm::<P, 1, S>(run, b0, &mut sums[at..]),
+                        }
                     }
                 }
-                self.finish_tiles::<P, NB>(sums, q0, r0, b0, out_rows);
+                for (b0, nb) in self.panel_list() {
+                    let at = COMPONENTS * P * b0;
+                    match nb {
+                        4 => self.finish_tiles::<P, 4>(panel_sums(&mut sums[at..]), q0, r0, b0, out_rows),
+                        3 => self.finish_tiles::<P, 3>(panel_sums(&mut sums[at..]), q0, r0, b0, out_rows),
+                        2 => self.finish_tiles::<P, 2>(panel_sums(&mut sums[at..]), q0, r0, b0, out_rows),
+                        _ => self.finish_tiles::<P, 1>(panel_sums(&mut sums[at..]), q0, r0, b0, out_rows),
+                    }
+                }
             }
+        }
+    }
+
+    /// The 36 GEMMs of one chunk `(plane, c0, channels)` into the sums of the
+    /// panel from block `b0` (`NB` blocks).
+    #[inline(always)]
+    fn gemm<const P: usize, const NB: usize, const S: usize>(
+        &self,
+        (plane, c0, channels): (&[f32], usize, usize),
+        b0: usize,
+        sums: &mut [V],
+    ) {
+        debug_assert!(P * NB <= MAX_ACC, "the register tile of the first panel is the widest");
+        // As an array, so that the component loops index without bounds checks.
+        let sums: &mut [[[V; NB]; P]; COMPONENTS] = panel_sums(sums);
+        for (c, sum) in sums.iter_mut().enumerate() {
+            // A local tile, so that the accumulators stay in registers.
+            let mut acc = if c0 == 0 { [[V::ZERO; NB]; P] } else { *sum };
+            let run = TileInput { data: plane, base: c * P * S, stride: S, channels };
+            accumulate::<P, NB>(&mut acc, run, self.wg, b0, c, c0);
+            *sum = acc;
         }
     }
 
@@ -312,6 +345,11 @@ impl Job<'_> {
             }
         }
     }
+}
+
+/// One panel's sums, `[component][tile][block]`, at the front of `sums`.
+fn panel_sums<const P: usize, const NB: usize>(sums: &mut [V]) -> &mut [[[V; NB]; P]; COMPONENTS] {
+    bytemuck::cast_slice_mut(&mut sums[..COMPONENTS * P * NB]).try_into().expect("a panel's sums")
 }
 
 /// `Bᵀ d B` of one tile whose 6×6 inputs are all inside the map, 16
