@@ -327,8 +327,11 @@ impl Job<'_> {
             }
             for j in 0..NB {
                 let bias = crate::vector::load(&self.w.packed_bias2, (b0 + j) * LANES);
-                let by_row: [[V; QUAD]; N] =
-                    std::array::from_fn(|cy| output_transform(std::array::from_fn(|cx| m[cy * N + cx][q][j])));
+                // A loop, not `array::from_fn`: x86-64-v3 builds called that out of line.
+                let mut by_row = [[V::ZERO; QUAD]; N];
+                for (cy, row) in by_row.iter_mut().enumerate() {
+                    *row = output_transform(std::array::from_fn(|cx| m[cy * N + cx][q][j]));
+                }
                 let co = (b0 + j) * LANES;
                 let lanes = (cout - co).min(LANES);
                 for ix in 0..QUAD.min(width - x0) {
