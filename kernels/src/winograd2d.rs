@@ -133,24 +133,27 @@ pub fn conv3x3_winograd_2d(
 
 /// The most accumulators of a register tile (`P · NB`), any build.
 const MAX_ACC: usize = 24;
+/// The most sums a component holds for a tile column (`P` times the blocks of
+/// the panels that share a transform): 128 outputs at AVX-512's 6-tile
+/// columns, every FDSCS layer in one group; wider layers take groups.
+const MAX_COLUMN: usize = 48;
 
-/// One thread's buffers, allocated by its first call (the sums grown by the
-/// first call with more output channels) and reused (on the stack they were
-/// zeroed every call, a measurable `memset`). Nothing is read before it is
-/// written: the plane by the chunk's transform, the sums by the first
-/// chunk's GEMM.
+/// One thread's buffers, allocated by its first call and reused (on the stack
+/// they were zeroed every call, a measurable `memset`). Nothing is read
+/// before it is written: the plane by the chunk's transform, the sums by the
+/// first chunk's GEMM.
 struct Scratch {
     /// The transformed inputs of one chunk, `[component][tile][channel]`.
     plane: Box<[f32; PLANE_FLOATS]>,
     /// A tile column's sums, each panel's `[component][tile][block in panel]`
-    /// after the panels before it.
-    sums: Vec<V>,
+    /// after the group's panels before it (`COMPONENTS · MAX_COLUMN`).
+    sums: Box<[V]>,
 }
 
 thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch {
         plane: vec![0.0f32; PLANE_FLOATS].into_boxed_slice().try_into().expect("PLANE_FLOATS values"),
-        sums: Vec::new(),
+        sums: vec![V::ZERO; COMPONENTS * MAX_COLUMN].into_boxed_slice(),
     });
 }
 
@@ -173,46 +176,47 @@ impl Job<'_> {
         }
     }
 
-    /// The panels `(first block, blocks)` of the layer's output channels.
-    fn panel_list(&self) -> impl Iterator<Item = (usize, usize)> {
-        let blocks = self.w.blocks();
-        (0..blocks).step_by(PANEL_BLOCKS).map(move |b| (b, (blocks - b).min(PANEL_BLOCKS)))
+    /// The panels `(first block, blocks)` of the output blocks `blocks`.
+    fn panel_list(blocks: std::ops::Range<usize>) -> impl Iterator<Item = (usize, usize)> {
+        blocks.clone().step_by(PANEL_BLOCKS).map(move |b| (b, (blocks.end - b).min(PANEL_BLOCKS)))
     }
 
     /// The tile columns of `P` tiles (the last one ragged): each chunk of
-    /// input channels is transformed once for all the panels (AVX2 builds
-    /// have one-block panels, so a 64-output layer took four transforms).
+    /// input channels is transformed once for all the panels of a group
+    /// (AVX2 builds have one-block panels, so a 64-output layer took four
+    /// transforms), the groups as wide as the scratch's sums hold.
     #[inline(always)]
     fn run_2d<const P: usize, const S: usize>(&self, out_rows: &mut [f32], Scratch { plane, sums }: &mut Scratch) {
         const { assert!(P <= MAX_TILES && S <= CHUNK) };
-        let (cin, stride) = (self.w.cin, S);
+        let (cin, stride, blocks) = (self.w.cin, S, self.w.blocks());
         debug_assert!(chunk_limit(cin) <= S, "each chunk fits its stride");
-        let need = COMPONENTS * P * self.w.blocks();
-        if sums.len() < need {
-            sums.resize(need, V::ZERO);
-        }
-        for q0 in (0..self.width.div_ceil(QUAD)).step_by(P) {
-            for r0 in (0..self.rows).step_by(QUAD) {
-                for (c0, channels) in chunks(cin, self.src.first_channels) {
-                    self.transform_tiles::<P>(self.row0 + r0, q0, (c0, channels, stride), &mut plane[..]);
-                    for (b0, nb) in self.panel_list() {
-                        let at = COMPONENTS * P * b0;
-                        let run = (&plane[..], c0, channels);
-                        match nb {
-                            4 => self.gemm::<P, 4, S>(run, b0, &mut sums[at..]),
-                            3 => self.gemm::<P, 3, S>(run, b0, &mut sums[at..]),
-                            2 => self.gemm::<P, 2, S>(run, b0, &mut sums[at..]),
-                            _ => self.gemm::<P, 1, S>(run, b0, &mut sums[at..]),
+        // P ≥ 8 only for layers of at most 3 blocks (one panel), which fit.
+        let group = (MAX_COLUMN / P / PANEL_BLOCKS).max(1) * PANEL_BLOCKS;
+        for g0 in (0..blocks).step_by(group) {
+            let panels = g0..(g0 + group).min(blocks);
+            assert!(P * panels.len() <= MAX_COLUMN, "a group's sums fit the scratch");
+            for q0 in (0..self.width.div_ceil(QUAD)).step_by(P) {
+                for r0 in (0..self.rows).step_by(QUAD) {
+                    for (c0, channels) in chunks(cin, self.src.first_channels) {
+                        self.transform_tiles::<P>(self.row0 + r0, q0, (c0, channels, stride), &mut plane[..]);
+                        for (b0, nb) in Self::panel_list(panels.clone()) {
+                            let (at, run) = (COMPONENTS * P * (b0 - g0), (&plane[..], c0, channels));
+                            match nb {
+                                4 => self.gemm::<P, 4, S>(run, b0, &mut sums[at..]),
+                                3 => self.gemm::<P, 3, S>(run, b0, &mut sums[at..]),
+                                2 => self.gemm::<P, 2, S>(run, b0, &mut sums[at..]),
+                                _ => self.gemm::<P, 1, S>(run, b0, &mut sums[at..]),
+                            }
                         }
                     }
-                }
-                for (b0, nb) in self.panel_list() {
-                    let at = COMPONENTS * P * b0;
-                    match nb {
-                        4 => self.finish_tiles::<P, 4>(panel_sums(&mut sums[at..]), q0, r0, b0, out_rows),
-                        3 => self.finish_tiles::<P, 3>(panel_sums(&mut sums[at..]), q0, r0, b0, out_rows),
-                        2 => self.finish_tiles::<P, 2>(panel_sums(&mut sums[at..]), q0, r0, b0, out_rows),
-                        _ => self.finish_tiles::<P, 1>(panel_sums(&mut sums[at..]), q0, r0, b0, out_rows),
+                    for (b0, nb) in Self::panel_list(panels.clone()) {
+                        let m = &mut sums[COMPONENTS * P * (b0 - g0)..];
+                        match nb {
+                            4 => self.finish_tiles::<P, 4>(panel_sums(m), q0, r0, b0, out_rows),
+                            3 => self.finish_tiles::<P, 3>(panel_sums(m), q0, r0, b0, out_rows),
+                            2 => self.finish_tiles::<P, 2>(panel_sums(m), q0, r0, b0, out_rows),
+                            _ => self.finish_tiles::<P, 1>(panel_sums(m), q0, r0, b0, out_rows),
+                        }
                     }
                 }
             }

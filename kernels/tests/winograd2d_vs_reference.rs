@@ -22,11 +22,12 @@ proptest! {
     #[test]
     // Widths past 64 pixels cross the widest tile column (16 tiles), so later
     // columns and the ragged last one run; channels past 48 cross chunks, and
-    // the pair's split falls inside a 16-lane run.
+    // the pair's split falls inside a 16-lane run; 80 outputs take two
+    // panels on AVX-512, 144 two groups of panels on every build.
     fn winograd_2d_matches(height in 1usize..14,
                            width in prop::sample::select([&EDGE_SIZES[..], &[47, 63, 64, 65, 101, 130]].concat()),
                            ca in 1usize..40, cb in prop::sample::select(vec![0usize, 1, 3, 16, 17, 32, 64]),
-                           cout in prop::sample::select(vec![1usize, 15, 16, 17, 32, 48, 64, 80]),
+                           cout in prop::sample::select(vec![1usize, 15, 16, 17, 32, 48, 64, 80, 144]),
                            exact: bool, epi: u8, seed: u64, band in 0usize..3, band_tiles in 1usize..3) {
         let mut r = rng(seed);
         let mut w = weights(&mut r, 3, ca + cb, cout, exact);
