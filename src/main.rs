@@ -591,7 +591,7 @@ fn write_text(path: &Path, text: &str) -> Result<()> {
     fdscs::files::write_atomic(path, text.as_bytes())
 }
 
-/// Peak resident set size of this process, in MB (Linux; 0 elsewhere).
+/// Fixes glibc's mmap threshold at 128 KB (glibc only; nothing elsewhere).
 /// glibc serves blocks under its mmap threshold from the heap, and raises the
 /// threshold (up to 32 MB) whenever a larger mapped block is freed, as loading
 /// the weights does: the frame's buffers then come from a heap holding the
@@ -607,6 +607,7 @@ fn fixed_mmap_threshold() {
     }
 }
 
+/// Peak resident set size of this process, in MB (Linux; 0 elsewhere).
 fn peak_rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()

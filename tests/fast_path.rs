@@ -519,9 +519,9 @@ fn bf16_tier_runs_its_kernels_and_tracks_its_reference() {
 }
 
 /// The memory budget: a KITTI frame peaks at no more than 64 MB of
-/// RSS in the command, on the fast path and the exact one (measured 59.4–59.8
-/// and 53.9 MB on Zen 4, PERFORMANCE.md; `VmHWM`: a Linux figure, so a
-/// Linux test).
+/// RSS in the command, on the fast path and the exact one (measured 61.2–61.7
+/// and 51.0 MB on Zen 4, PERFORMANCE.md session 20; `VmHWM`: a Linux figure,
+/// so a Linux test).
 #[cfg(target_os = "linux")]
 #[test]
 fn a_kitti_frame_stays_within_the_memory_budget() {
