@@ -1,5 +1,6 @@
-//! Groundwork for the int8 3×3 layers of the VNNI tiers (not in the kernel
-//! table yet: docs/fast-path.md, "Why only enc0"): u8 activations × s8
+//! An int8 3×3 convolution for the VNNI tiers, measured and kept out of the
+//! kernel table (one byte a weight breaks the accuracy contract:
+//! docs/fast-path.md, "Why not the 3×3 layers"): u8 activations × s8
 //! weights summed four channels a lane, as `vpdpbusd` does.
 //!
 //! Quantisation of one layer ([`Conv3x3Int8::new`]): the input is one or two
