@@ -37,6 +37,13 @@ mod streaming;
 pub mod weights;
 mod workspace;
 
+/// The README's Rust example, compiled by `cargo test` (doctests) so that it
+/// stays true; its C and Python examples are run by `capi/tests` and
+/// `python/tests`.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;
+
 pub use engine::{Backend, Engine, EngineOptions};
 pub use error::{Error, ErrorKind, Result, WEIGHTS_SHA256, WEIGHTS_URL};
 pub use fdscs_kernels::table::isa::{ISA_ENV, Isa};

@@ -1,7 +1,8 @@
 //! The C library from C: `examples/c/stereo.c` built with the README's command
 //! gives `fdscs run`'s PFM byte for byte on every shared pair; `api.c` checks
 //! the interface's contract; both run clean under AddressSanitizer and
-//! LeakSanitizer (valgrind 3.19 cannot decode the AVX-512 the native build uses).
+//! LeakSanitizer (valgrind 3.19 cannot decode the AVX-512 the native build uses);
+//! the README's C lines, pasted into `readme.c`, give `fdscs run`'s disparity.
 //!
 //! Needs `target/release/libfdscs.so` and the `fdscs` binary beside this test:
 //! `cargo test --release --workspace` builds both.
@@ -302,4 +303,69 @@ fn api_contract_holds_from_c() {
 #[test]
 fn api_and_example_are_clean_under_address_and_leak_sanitizers() {
     api_checks(true);
+}
+
+/// The README's ```c block, the one a reader copies.
+fn readme_c_block() -> String {
+    let readme = std::fs::read_to_string(repo().join("README.md")).unwrap();
+    let start = readme.find("```c\n").expect("README.md has a ```c block") + 5;
+    let len = readme[start..].find("```").expect("the ```c block ends");
+    readme[start..start + len].to_string()
+}
+
+/// A PFM's floats (little endian, rows bottom to top) in rows top to bottom.
+fn pfm_top_down(bytes: &[u8]) -> (usize, usize, Vec<f32>) {
+    let mut lines = bytes.splitn(4, |&b| b == b'\n');
+    let (magic, size, scale) = (lines.next().unwrap(), lines.next().unwrap(), lines.next().unwrap());
+    assert_eq!(magic, b"Pf", "a grey PFM");
+    assert!(text(scale).trim().starts_with('-'), "little endian");
+    let dims: Vec<usize> = text(size).split_whitespace().map(|n| n.parse().unwrap()).collect();
+    let (w, h) = (dims[0], dims[1]);
+    let data = lines.next().unwrap();
+    let rows: Vec<f32> = data.chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).collect();
+    assert_eq!(rows.len(), w * h);
+    (w, h, rows.chunks_exact(w).rev().flatten().copied().collect())
+}
+
+#[test]
+fn readme_c_lines_give_the_cli_disparity() {
+    let Some(weights) = weights() else { return };
+    let kitti = shared_dir().join("data/kitti2015/000000");
+    if !kitti.exists() {
+        skip_missing(&kitti.display().to_string());
+        return;
+    }
+    let dir = temp_dir("readme");
+    let harness = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/readme.c")).unwrap();
+    assert!(harness.contains("    /* README */\n"));
+    let source = dir.join("readme.c");
+    std::fs::write(&source, harness.replace("    /* README */\n", &readme_c_block())).unwrap();
+    let exe = dir.join("readme");
+    compile(&source, &exe, &[]);
+    let (l, r, raw, pfm) = (dir.join("l.ppm"), dir.join("r.ppm"), dir.join("d.f32"), dir.join("d.pfm"));
+    ppm_of(&kitti.join("left.png"), &l, None);
+    ppm_of(&kitti.join("right.png"), &r, None);
+    let w = weights.to_str().unwrap();
+    let o = run_c(&exe, &[&l, &r, &raw], &[("FDSCS_WEIGHTS", w)]);
+    assert!(o.status.success(), "the README's C lines failed ({}): {}", o.status, text(&o.stderr));
+    let cli = Command::new(out_dir().join("fdscs"))
+        .arg("run")
+        .args([kitti.join("left.png"), kitti.join("right.png")])
+        .arg("-o")
+        .arg(dir.join("d.png"))
+        .arg("--pfm")
+        .arg(&pfm)
+        .args(["--weights", w])
+        .output()
+        .expect("the fdscs binary beside this test (cargo test --workspace builds it)");
+    assert!(cli.status.success(), "fdscs run failed: {}", text(&cli.stderr));
+    let (width, height, expected) = pfm_top_down(&std::fs::read(&pfm).unwrap());
+    let ours: Vec<f32> =
+        std::fs::read(&raw).unwrap().chunks_exact(4).map(|b| f32::from_ne_bytes(b.try_into().unwrap())).collect();
+    assert_eq!((width, height), (1242, 375));
+    assert!(
+        ours.len() == expected.len() && ours.iter().zip(&expected).all(|(a, b)| a.to_bits() == b.to_bits()),
+        "the README's C lines give another disparity than `fdscs run --pfm`"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

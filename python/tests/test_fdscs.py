@@ -334,3 +334,18 @@ def test_version_and_repr(engine):
     assert fdscs.__version__.count(".") == 2
     assert engine.precision == "exact" and engine.notice is None and engine.threads == 2
     assert "Engine" in repr(engine)
+
+
+def test_the_readme_s_python_lines_give_the_cli_s_disparity(cli, weights, monkeypatch):
+    # The README's ```python block, run as a reader would paste it, on a shared pair.
+    readme = (REPO / "README.md").read_text()
+    start = readme.index("```python\n") + len("```python\n")
+    block = readme[start : readme.index("```", start)]
+    monkeypatch.setenv("FDSCS_WEIGHTS", str(weights))
+    name = "kitti2015/000000"
+    left, right = pair(name)
+    scope = {"left": left, "right": right}
+    exec(compile(block, "README.md", "exec"), scope)
+    ref, _ = run_cli(cli, weights, name)
+    assert np.array_equal(scope["disp"].view(np.uint32), ref.view(np.uint32)), "the README's disparity differs"
+    assert np.array_equal(scope["z"], fdscs.depth(ref, 721.5, 0.54))
