@@ -34,6 +34,7 @@ pub const WEIGHT_LEVELS: f64 = 127.0;
 pub const MAX_CIN: usize = 192;
 
 /// Pixels of one register tile.
+#[cfg(target_arch = "x86_64")]
 const TILE_PIXELS: usize = 6;
 
 /// Bytes as u16 (the pair kernels' input: raw costs, and AVX2's enc1…enc3 pixels).

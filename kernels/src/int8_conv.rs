@@ -30,6 +30,7 @@ use crate::{Concat, ConvWeights, Epilogue};
 /// Outputs of one weight vector (8 i32 lanes of a ymm).
 pub const BLOCK: usize = 8;
 /// Pixels of one register tile.
+#[cfg(target_arch = "x86_64")]
 const TILE_PIXELS: usize = 4;
 
 /// A 3×3 layer quantised for u8 × s8 sums.

@@ -23,7 +23,9 @@
 //! narrower images).
 
 use crate::LANES;
-use crate::amx::int8::{Enc0Form, Enc0Split};
+#[cfg(target_arch = "x86_64")]
+use crate::amx::int8::Enc0Form;
+use crate::amx::int8::Enc0Split;
 use crate::cost::{DISPARITIES, FEATURES};
 use crate::int8::Enc0Isa;
 
@@ -87,6 +89,7 @@ pub fn clamped_suffix_sums(first: &[u8], w: &Enc0Split, sums: &mut [i32]) {
 
 /// What the SIMD loops read of a call: the raw costs, their widened copy
 /// and the row's clamped-disparity sums.
+#[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
 struct Costs<'a> {
     raw: &'a [u8],
@@ -94,6 +97,7 @@ struct Costs<'a> {
     clamped: Option<Clamped<'a>>,
 }
 
+#[cfg(target_arch = "x86_64")]
 impl Costs<'_> {
     /// The quads of disparities a tile of pixels `p0 .. p0 + px` sums from
     /// its costs: up to the one holding its last pixel's `d = x` (all of them
