@@ -195,6 +195,32 @@ fn check_output(path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// What `run` writes for each output flag, by the extensions its name may end
+/// in (in any case): `-o out.jpg` would be a PNG under a JPEG name, so a name
+/// with another extension is refused; a name without one (a device, a FIFO)
+/// gets the flag's format.
+const OUTPUT_KINDS: [(&str, &[&str], &str); 7] = [
+    ("-o", &["png"], "a KITTI 16-bit PNG"),
+    ("--pfm", &["pfm"], "a PFM"),
+    ("--color", &["png"], "a PNG"),
+    ("--depth", &["png", "pfm"], "a 16-bit PNG in millimetres or a PFM in metres"),
+    ("--ply", &["ply"], "a PLY point cloud"),
+    ("--meta", &["json"], "JSON"),
+    ("--confidence", &["png"], "a 16-bit PNG"),
+];
+
+fn check_output_kind(flag: &str, path: &Path) -> Result<()> {
+    let Some((_, exts, what)) = OUTPUT_KINDS.iter().find(|(f, ..)| *f == flag) else { return Ok(()) };
+    match path.extension().map(|e| e.to_string_lossy()) {
+        Some(e) if !exts.iter().any(|x| e.eq_ignore_ascii_case(x)) => Err(Error::InvalidArgument(format!(
+            "{flag} {}: writes {what}, so its name ends in .{}, not .{e}",
+            path.display(),
+            exts.join(" or .")
+        ))),
+        _ => Ok(()),
+    }
+}
+
 fn run(args: RunArgs) -> Result<()> {
     // Install the signal flags before any output is written.
     std::sync::LazyLock::force(&SIGNALS);
@@ -231,6 +257,10 @@ fn run(args: RunArgs) -> Result<()> {
     }
     let outs: Vec<(&str, &Path)> = outputs.iter().map(|(k, p)| (*k, p.as_path())).collect();
     fdscs::files::check_distinct(&inputs, &outs)?;
+    // After the clobber check: an output over an input is the graver error to name.
+    for (flag, p) in &outs {
+        check_output_kind(flag, p)?;
+    }
     let mut engine = engine(&args.engine, KernelsArg::Simd)?;
     let (l, r) = load_pair(&left, &right, engine.max_pixels())?;
     let camera = camera(&args, l.width, l.height)?;
@@ -337,7 +367,7 @@ fn write_depth_outputs(
     let Some(camera) = camera else { return Ok(()) };
     if let Some(p) = &args.depth {
         let depth = fdscs::depth::depth_map(disp, camera);
-        if p.extension().is_some_and(|e| e == "pfm") {
+        if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("pfm")) {
             write_pfm(p, &depth, left.width, left.height)?;
         } else {
             fdscs::depth::write_depth_png_mm(p, &depth, left.width, left.height)?;

@@ -250,3 +250,43 @@ fn errors_about_a_file_name_it() {
     let o = run(&case.join("left.png"), &small).unwrap();
     assert_fails_with(&o, "small.png: left image is 32x32 but right image is 20x20");
 }
+
+#[test]
+fn an_output_name_with_another_format_s_extension_is_refused() {
+    let Some(case) = golden_case("min_32x32") else { return };
+    let Some(w) = weights_path() else { return };
+    let dir = temp_dir("kinds");
+    let (l, r) = (case.join("left.png"), case.join("right.png"));
+    let at = |name: &str| dir.join(name).to_string_lossy().into_owned();
+    let run = |extra: &[String]| {
+        let mut c = fdscs();
+        c.arg("run").arg(&l).arg(&r).arg("--weights").arg(&w).args(extra);
+        c.output().unwrap()
+    };
+    let camera = ["--focal", "700", "--baseline", "0.5"].map(String::from);
+    let cases: [(Vec<String>, &str); 6] = [
+        (vec!["-o".into(), at("d.jpg")], "d.jpg: writes a KITTI 16-bit PNG, so its name ends in .png, not .jpg"),
+        (vec!["-o".into(), at("d.png"), "--pfm".into(), at("d.png.txt")], "--pfm"),
+        (vec!["-o".into(), at("d.png"), "--color".into(), at("c.jpeg")], "--color"),
+        (
+            [vec!["-o".into(), at("d.png"), "--depth".into(), at("z.jpg")], camera.to_vec()].concat(),
+            "ends in .png or .pfm, not .jpg",
+        ),
+        ([vec!["-o".into(), at("d.png"), "--ply".into(), at("p.xyz")], camera.to_vec()].concat(), "--ply"),
+        (vec!["-o".into(), at("d.png"), "--meta".into(), at("m.txt")], "--meta"),
+    ];
+    for (extra, needle) in &cases {
+        assert_fails_with(&run(extra), needle);
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "{extra:?}: a refused run wrote a file");
+    }
+    // The extension in any case, and `--depth`'s format follows it.
+    let o = run(&[vec!["-o".into(), at("D.PNG"), "--depth".into(), at("Z.PFM")], camera.to_vec()].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read(dir.join("Z.PFM")).unwrap().starts_with(b"Pf\n"), "--depth Z.PFM is a PFM");
+    assert!(std::fs::read(dir.join("D.PNG")).unwrap().starts_with(b"\x89PNG"));
+    // A name without an extension (a device, a FIFO, a bare name) gets the flag's format.
+    let o = run(&["-o".into(), at("disparity")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read(dir.join("disparity")).unwrap().starts_with(b"\x89PNG"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
