@@ -336,9 +336,10 @@ def test_version_and_repr(engine):
     assert "Engine" in repr(engine)
 
 
-def test_the_readme_s_python_lines_give_the_cli_s_disparity(cli, weights, monkeypatch):
+@pytest.mark.parametrize("readme", ["README.md", "python/README.md"])
+def test_the_readme_s_python_lines_give_the_cli_s_disparity(cli, weights, monkeypatch, readme):
     # The README's ```python block, run as a reader would paste it, on a shared pair.
-    readme = (REPO / "README.md").read_text()
+    readme = (REPO / readme).read_text()
     start = readme.index("```python\n") + len("```python\n")
     block = readme[start : readme.index("```", start)]
     monkeypatch.setenv("FDSCS_WEIGHTS", str(weights))
@@ -348,4 +349,5 @@ def test_the_readme_s_python_lines_give_the_cli_s_disparity(cli, weights, monkey
     exec(compile(block, "README.md", "exec"), scope)
     ref, _ = run_cli(cli, weights, name)
     assert np.array_equal(scope["disp"].view(np.uint32), ref.view(np.uint32)), "the README's disparity differs"
-    assert np.array_equal(scope["z"], fdscs.depth(ref, 721.5, 0.54))
+    depth = scope.get("z", scope.get("depth"))
+    assert np.array_equal(depth, fdscs.depth(ref, 721.5, 0.54))
