@@ -195,11 +195,11 @@ fn check_output(path: &Path) -> Result<()> {
     Ok(())
 }
 
-/// What `run` writes for each output flag, by the extensions its name may end
+/// What `run` and `eval` write for each output flag, by the extensions its name may end
 /// in (in any case): `-o out.jpg` would be a PNG under a JPEG name, so a name
 /// with another extension is refused; a name without one (a device, a FIFO)
 /// gets the flag's format.
-const OUTPUT_KINDS: [(&str, &[&str], &str); 7] = [
+const OUTPUT_KINDS: [(&str, &[&str], &str); 9] = [
     ("-o", &["png"], "a KITTI 16-bit PNG"),
     ("--pfm", &["pfm"], "a PFM"),
     ("--color", &["png"], "a PNG"),
@@ -207,6 +207,8 @@ const OUTPUT_KINDS: [(&str, &[&str], &str); 7] = [
     ("--ply", &["ply"], "a PLY point cloud"),
     ("--meta", &["json"], "JSON"),
     ("--confidence", &["png"], "a 16-bit PNG"),
+    ("--json", &["json"], "JSON"),
+    ("--csv", &["csv"], "CSV"),
 ];
 
 fn check_output_kind(flag: &str, path: &Path) -> Result<()> {
@@ -517,6 +519,9 @@ fn eval(args: EvalArgs) -> Result<()> {
         .filter_map(|(k, p)| Some((k, p?)))
         .collect();
     fdscs::files::check_distinct(&inputs, &outputs)?;
+    for (flag, p) in &outputs {
+        check_output_kind(flag, p)?;
+    }
     for dir in [&args.errors, &args.plots].into_iter().flatten() {
         std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.clone(), source: e })?;
     }

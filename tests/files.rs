@@ -288,5 +288,12 @@ fn an_output_name_with_another_format_s_extension_is_refused() {
     let o = run(&["-o".into(), at("disparity")]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(std::fs::read(dir.join("disparity")).unwrap().starts_with(b"\x89PNG"));
+    // eval's score files, the same way.
+    let Some(data) = require(shared_dir().join("data/middlebury2001")) else { return };
+    for (flag, name, needle) in [("--json", "s.csv", "--json"), ("--csv", "s.json", "so its name ends in .csv")] {
+        let o = fdscs().arg("eval").arg(&data).arg(flag).arg(at(name)).arg("--weights").arg(&w).output().unwrap();
+        assert_fails_with(&o, needle);
+        assert!(!dir.join(name).exists());
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
