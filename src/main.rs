@@ -195,10 +195,10 @@ fn check_output(path: &Path) -> Result<()> {
     Ok(())
 }
 
-/// What `run` and `eval` write for each output flag, by the extensions its name may end
-/// in (in any case): `-o out.jpg` would be a PNG under a JPEG name, so a name
-/// with another extension is refused; a name without one (a device, a FIFO)
-/// gets the flag's format.
+/// What `run` and `eval` write for each output flag, by the extensions its
+/// name may end in (in any case). A name whose extension says another format
+/// (`-o out.jpg`: a PNG under a JPEG name) is refused; any other name (none,
+/// as for a device or a FIFO, or `out.png.part`) gets the flag's format.
 const OUTPUT_KINDS: [(&str, &[&str], &str); 9] = [
     ("-o", &["png"], "a KITTI 16-bit PNG"),
     ("--pfm", &["pfm"], "a PFM"),
@@ -211,16 +211,24 @@ const OUTPUT_KINDS: [(&str, &[&str], &str); 9] = [
     ("--csv", &["csv"], "CSV"),
 ];
 
+/// Extensions that name a file format a reader would expect to find.
+const FORMAT_EXTENSIONS: [&str; 22] = [
+    "png", "pfm", "jpg", "jpeg", "tif", "tiff", "bmp", "gif", "webp", "ppm", "pgm", "pnm", "exr", "hdr", "ply", "pcd",
+    "obj", "xyz", "json", "csv", "npy", "txt",
+];
+
 fn check_output_kind(flag: &str, path: &Path) -> Result<()> {
     let Some((_, exts, what)) = OUTPUT_KINDS.iter().find(|(f, ..)| *f == flag) else { return Ok(()) };
-    match path.extension().map(|e| e.to_string_lossy()) {
-        Some(e) if !exts.iter().any(|x| e.eq_ignore_ascii_case(x)) => Err(Error::InvalidArgument(format!(
+    let Some(e) = path.extension().map(|e| e.to_string_lossy()) else { return Ok(()) };
+    let says_another = FORMAT_EXTENSIONS.iter().any(|x| e.eq_ignore_ascii_case(x));
+    if says_another && !exts.iter().any(|x| e.eq_ignore_ascii_case(x)) {
+        return Err(Error::InvalidArgument(format!(
             "{flag} {}: writes {what}, so its name ends in .{}, not .{e}",
             path.display(),
             exts.join(" or .")
-        ))),
-        _ => Ok(()),
+        )));
     }
+    Ok(())
 }
 
 fn run(args: RunArgs) -> Result<()> {

@@ -284,10 +284,13 @@ fn an_output_name_with_another_format_s_extension_is_refused() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(std::fs::read(dir.join("Z.PFM")).unwrap().starts_with(b"Pf\n"), "--depth Z.PFM is a PFM");
     assert!(std::fs::read(dir.join("D.PNG")).unwrap().starts_with(b"\x89PNG"));
-    // A name without an extension (a device, a FIFO, a bare name) gets the flag's format.
-    let o = run(&["-o".into(), at("disparity")]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(std::fs::read(dir.join("disparity")).unwrap().starts_with(b"\x89PNG"));
+    // A name without an extension (a device, a FIFO, a bare name), or with one
+    // that names no format, gets the flag's format.
+    for name in ["disparity", "d.png.part"] {
+        let o = run(&["-o".into(), at(name)]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(std::fs::read(dir.join(name)).unwrap().starts_with(b"\x89PNG"), "{name}");
+    }
     // eval's score files, the same way.
     let Some(data) = require(shared_dir().join("data/middlebury2001")) else { return };
     for (flag, name, needle) in [("--json", "s.csv", "--json"), ("--csv", "s.json", "so its name ends in .csv")] {
