@@ -9,15 +9,18 @@
 #      `--precision fast` (fp32 there, with a note): the aarch64 build's
 #      disparity must be the native build's, bit for bit (the exact path's
 #      sums run in an order that does not depend on the vector width, and
-#      NEON's fmla is fused like x86's FMA).
+#      NEON's fmla is fused like x86's FMA);
+#   3. the C library: libfdscs.so built for aarch64, examples/c/stereo.c
+#      cross-compiled against it, whose PFM must be the native CLI's, byte
+#      for byte.
 # Needs: rustup target add aarch64-unknown-linux-gnu;
-#        apt-get install gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user
+#        apt-get install gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user netpbm
 set -euo pipefail
 cd "$(dirname "$0")/.."
 shared="${FDSCS_SHARED:-$(pwd)/../shared}"
 weights="${FDSCS_WEIGHTS:-$shared/weights/bn600k.npz}"
 target=aarch64-unknown-linux-gnu
-for tool in aarch64-linux-gnu-gcc qemu-aarch64; do
+for tool in aarch64-linux-gnu-gcc qemu-aarch64 pngtopnm; do
   command -v "$tool" >/dev/null || { echo "error: $tool not found (see the header of $0)" >&2; exit 1; }
 done
 rustup target list --installed | grep -qx "$target" ||
@@ -72,6 +75,24 @@ for case in min_32x32 narrow_40x101 synth_37x261 synth_61x285; do
       fi
     done
   done
+done
+echo "== the C library: examples/c/stereo.c on the aarch64 libfdscs.so"
+cargo build --release -p fdscs-capi --target "$target" --target-dir "$dir"
+aarch64-linux-gnu-gcc -O2 -Wall -Werror examples/c/stereo.c -Iinclude -L"$dir/$target/release" -lfdscs -o "$out/stereo"
+for case in narrow_40x101 synth_61x285; do
+  pair="$shared/golden/$case"
+  pngtopnm "$pair/left.png" > "$out/l.ppm"
+  pngtopnm "$pair/right.png" > "$out/r.ppm"
+  FDSCS_WEIGHTS="$weights" qemu-aarch64 -L /usr/aarch64-linux-gnu -E LD_LIBRARY_PATH="$dir/$target/release" \
+    "$out/stereo" "$out/l.ppm" "$out/r.ppm" "$out/c.pfm" --threads 2
+  $native run "$pair/left.png" "$pair/right.png" -o "$out/n.png" --pfm "$out/n.pfm" --weights "$weights" --threads 2
+  if cmp -s "$out/n.pfm" "$out/c.pfm"; then
+    echo "ok: $case: the C example on the aarch64 library writes the native CLI's PFM, byte for byte"
+    passed=$((passed + 1))
+  else
+    echo "FAILED: $case: the C example on the aarch64 library writes another PFM than the native CLI" >&2
+    failed=$((failed + 1))
+  fi
 done
 echo "test result: $([ $failed = 0 ] && echo ok || echo FAILED). $passed passed; $failed failed (aarch64 build)"
 [ $failed = 0 ]
