@@ -47,6 +47,16 @@ out="$(mktemp -d)"
 trap 'rm -rf "$out"' EXIT
 passed=0
 failed=0
+# verdict STATUS OK-TEXT FAILED-TEXT: counts and prints one check (STATUS 0 = ok).
+verdict() {
+  if [ "$1" = 0 ]; then
+    echo "ok: $2"
+    passed=$((passed + 1))
+  else
+    echo "FAILED: $3" >&2
+    failed=$((failed + 1))
+  fi
+}
 for case in min_32x32 narrow_40x101 synth_37x261 synth_61x285; do
   pair="$shared/golden/$case"
   [ -f "$pair/left.png" ] || { echo "error: $pair/left.png not found" >&2; exit 1; }
@@ -58,21 +68,19 @@ for case in min_32x32 narrow_40x101 synth_37x261 synth_61x285; do
         $exe run "$pair/left.png" "$pair/right.png" -o "$out/$bin.png" --pfm "$out/$bin.pfm" --weights "$weights" \
           --threads "$threads" --precision "$precision" 2> "$out/$bin.err"
       done
-      if [ "$precision" = fast ] && ! grep -q "^note: " "$out/arm.err"; then
-        echo "FAILED: $case fast: the aarch64 build ran a low-precision tier without its note" >&2
-        failed=$((failed + 1))
-      elif [ "$precision" = exact ] && cmp -s "$out/native.pfm" "$out/arm.pfm"; then
-        echo "ok: $case, $threads thread(s), exact: the aarch64 disparity is the native one, bit for bit"
-        passed=$((passed + 1))
-      elif [ "$precision" = fast ] && FDSCS_ISA=fp32 $native run "$pair/left.png" "$pair/right.png" -o "$out/n.png" \
-        --pfm "$out/n.pfm" --weights "$weights" --threads "$threads" --precision fast 2>/dev/null &&
-        cmp -s "$out/n.pfm" "$out/arm.pfm"; then
-        echo "ok: $case, $threads thread(s), fast: fp32 with a note, the native fp32 bits"
-        passed=$((passed + 1))
-      else
-        echo "FAILED: $case, $threads thread(s), $precision: the aarch64 disparity differs from the native one" >&2
-        failed=$((failed + 1))
+      what="$case, $threads thread(s), $precision"
+      expected="$out/native.pfm"
+      if [ "$precision" = fast ]; then
+        # No low-precision tier on aarch64 yet: fast runs fp32 and says so.
+        verdict "$(grep -q '^note: no int8 tier on this CPU: running fp32' "$out/arm.err"; echo $?)" \
+          "$what: the aarch64 build says it runs fp32" "$what: the aarch64 build ran fast without its note"
+        FDSCS_ISA=fp32 $native run "$pair/left.png" "$pair/right.png" -o "$out/n.png" --pfm "$out/n.pfm" \
+          --weights "$weights" --threads "$threads" --precision fast 2> /dev/null
+        expected="$out/n.pfm"
       fi
+      verdict "$(cmp -s "$expected" "$out/arm.pfm"; echo $?)" \
+        "$what: the aarch64 disparity is the native fp32 one, bit for bit" \
+        "$what: the aarch64 disparity differs from the native fp32 one"
     done
   done
 done
@@ -86,13 +94,9 @@ for case in narrow_40x101 synth_61x285; do
   FDSCS_WEIGHTS="$weights" qemu-aarch64 -L /usr/aarch64-linux-gnu -E LD_LIBRARY_PATH="$dir/$target/release" \
     "$out/stereo" "$out/l.ppm" "$out/r.ppm" "$out/c.pfm" --threads 2
   $native run "$pair/left.png" "$pair/right.png" -o "$out/n.png" --pfm "$out/n.pfm" --weights "$weights" --threads 2
-  if cmp -s "$out/n.pfm" "$out/c.pfm"; then
-    echo "ok: $case: the C example on the aarch64 library writes the native CLI's PFM, byte for byte"
-    passed=$((passed + 1))
-  else
-    echo "FAILED: $case: the C example on the aarch64 library writes another PFM than the native CLI" >&2
-    failed=$((failed + 1))
-  fi
+  verdict "$(cmp -s "$out/n.pfm" "$out/c.pfm"; echo $?)" \
+    "$case: the C example on the aarch64 library writes the native CLI's PFM, byte for byte" \
+    "$case: the C example on the aarch64 library writes another PFM than the native CLI"
 done
 echo "test result: $([ $failed = 0 ] && echo ok || echo FAILED). $passed passed; $failed failed (aarch64 build)"
 [ $failed = 0 ]
