@@ -660,6 +660,25 @@ fn peak_rss_mb() -> f64 {
         .map_or(0.0, |kb| kb / 1024.0)
 }
 
+/// Where a `bench --json` figure comes from: the CPU's model name (Linux's
+/// `/proc/cpuinfo`; "unknown" elsewhere), the architecture, and the widest
+/// vectors the build was compiled for (a native AVX-512 build and an
+/// `x86-64-v3` one run different fp32 kernels on the same CPU).
+fn machine_json() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines().find_map(|l| {
+                l.split_once(':').filter(|(k, _)| k.trim() == "model name").map(|(_, v)| v.trim().to_string())
+            })
+        })
+        .unwrap_or_else(|| "unknown".into());
+    let cpu: String = cpu.chars().filter(|c| !c.is_control() && *c != '"' && *c != '\\').collect();
+    let features = fdscs::cpu::BUILD_TARGET_FEATURES;
+    let build = ["avx512f", "avx2", "neon"].into_iter().find(|f| features.contains(f)).unwrap_or("baseline");
+    format!("\"cpu\":\"{cpu}\",\"arch\":\"{}\",\"build\":\"{build}\"", std::env::consts::ARCH)
+}
+
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
@@ -723,12 +742,13 @@ fn bench(args: BenchArgs) -> Result<()> {
             .map(|(n, ms, g)| format!("{{\"name\":\"{n}\",\"ms\":{ms:.4},\"gmacs_per_s\":{g:.3}}}"))
             .collect();
         out!(
-            "{{\"width\":{},\"height\":{},\"median_ms\":{med:.3},\"min_ms\":{min:.3},\"max_ms\":{max:.3},\"runs\":{runs},\"threads\":{},\"isa\":\"{}\",\"precision\":\"{}\",\"peak_rss_mb\":{rss:.1},\"layers\":[{}]}}",
+            "{{\"width\":{},\"height\":{},\"median_ms\":{med:.3},\"min_ms\":{min:.3},\"max_ms\":{max:.3},\"runs\":{runs},\"threads\":{},\"isa\":\"{}\",\"precision\":\"{}\",\"peak_rss_mb\":{rss:.1},{},\"layers\":[{}]}}",
             l.width,
             l.height,
             engine.threads(),
             engine.tier(),
             engine.precision().name(),
+            machine_json(),
             layer_json.join(",")
         );
     } else {

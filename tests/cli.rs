@@ -187,7 +187,20 @@ fn every_command_has_help_and_misspelt_flags_get_a_suggestion() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(String::from_utf8_lossy(&o.stdout).contains("\"runs\":1"), "{}", String::from_utf8_lossy(&o.stdout));
+    let json = String::from_utf8_lossy(&o.stdout);
+    assert!(json.contains("\"runs\":1"), "{json}");
+    // Where the figure comes from: the CPU, the architecture, the build's vectors.
+    assert!(json.contains(&format!("\"arch\":\"{}\"", std::env::consts::ARCH)), "{json}");
+    let build = if cfg!(target_feature = "avx512f") {
+        "avx512f"
+    } else if cfg!(target_feature = "avx2") {
+        "avx2"
+    } else if cfg!(target_feature = "neon") {
+        "neon"
+    } else {
+        "baseline"
+    };
+    assert!(json.contains(&format!("\"build\":\"{build}\"")) && json.contains("\"cpu\":\""), "{json}");
 }
 
 #[test]
