@@ -182,7 +182,7 @@ fdscs_status fdscs_engine_destroy(fdscs_engine *engine);
 // (e.g. "fast" on a CPU without the instructions), or "". Valid until the engine is destroyed.
 const char *fdscs_engine_notice(fdscs_engine *engine);
 
-// The kernel tier the engine runs: "fp32", "avx2", "avx-vnni", "avx512-vnni",
+// The kernel tier the engine runs: "fp32", "neon-dotprod", "avx2", "avx-vnni", "avx512-vnni",
 // "avx512-bf16", "amx" (`FDSCS_ISA` caps it), a reference entry's name, or
 // "gpu"; "" for a handle that is not a live engine or while another thread
 // runs it. Valid until the engine is destroyed.

@@ -210,7 +210,7 @@ impl Engine {
         self.precision
     }
 
-    /// The kernel tier that runs: "fp32", "avx2", "avx-vnni", "avx512-vnni",
+    /// The kernel tier that runs: "fp32", "neon-dotprod", "avx2", "avx-vnni", "avx512-vnni",
     /// "avx512-bf16", "amx" ([`Isa::name`]), a reference entry's name, or "gpu".
     pub fn tier(&self) -> &'static str {
         self.backend.tier()

@@ -6,10 +6,14 @@
 #   1. the kernels crate's tests (every SIMD kernel against its scalar
 #      reference on ragged shapes; the x86-only tiers are compiled out);
 #   2. the CLI on the small golden pairs, 1 and 2 threads, exact and
-#      `--precision fast` (fp32 there, with a note): the aarch64 build's
-#      disparity must be the native build's, bit for bit (the exact path's
-#      sums run in an order that does not depend on the vector width, and
-#      NEON's fmla is fused like x86's FMA);
+#      `--precision fast`: the aarch64 build's disparity must be the native
+#      build's, bit for bit (the sums run in an order that does not depend
+#      on the vector width, NEON's fmla is fused like x86's FMA, and the
+#      int8 tiers' integer sums are exact): `exact` against the native
+#      exact, `fast` (the `neon-dotprod` tier on qemu's default CPU, which
+#      has FEAT_DotProd) against the native int8 tier, and `fast` on a core
+#      without dotprod (`-cpu cortex-a72`: fp32, with a note) against the
+#      native `FDSCS_ISA=fp32`;
 #   3. the C library: libfdscs.so built for aarch64, examples/c/stereo.c
 #      cross-compiled against it, whose PFM must be the native CLI's, byte
 #      for byte.
@@ -42,6 +46,7 @@ echo "== the CLI: the aarch64 build's disparity against the native build's"
 cargo build --release --bin fdscs --target "$target" --target-dir "$dir"
 (unset RUSTFLAGS CARGO_PROFILE_RELEASE_DEBUG; cargo build --release --bin fdscs)
 arm="qemu-aarch64 -L /usr/aarch64-linux-gnu $dir/$target/release/fdscs"
+arm_nodot="qemu-aarch64 -cpu cortex-a72 -L /usr/aarch64-linux-gnu $dir/$target/release/fdscs"
 native=target/release/fdscs
 out="$(mktemp -d)"
 trap 'rm -rf "$out"' EXIT
@@ -57,31 +62,47 @@ verdict() {
     failed=$((failed + 1))
   fi
 }
+# run EXE PAIR THREADS PRECISION NAME [ENV…]: the disparity as $out/NAME.pfm, stderr as $out/NAME.err.
+run() {
+  local exe=$1 pair=$2 threads=$3 precision=$4 name=$5
+  shift 5
+  env "$@" $exe run "$pair/left.png" "$pair/right.png" -o "$out/$name.png" --pfm "$out/$name.pfm" \
+    --weights "$weights" --threads "$threads" --precision "$precision" -v 2> "$out/$name.err"
+}
 for case in min_32x32 narrow_40x101 synth_37x261 synth_61x285; do
   pair="$shared/golden/$case"
   [ -f "$pair/left.png" ] || { echo "error: $pair/left.png not found" >&2; exit 1; }
   for threads in 1 2; do
-    for precision in exact fast; do
-      for bin in native arm; do
-        exe=$native
-        [ $bin = arm ] && exe=$arm
-        $exe run "$pair/left.png" "$pair/right.png" -o "$out/$bin.png" --pfm "$out/$bin.pfm" --weights "$weights" \
-          --threads "$threads" --precision "$precision" 2> "$out/$bin.err"
-      done
-      what="$case, $threads thread(s), $precision"
-      expected="$out/native.pfm"
-      if [ "$precision" = fast ]; then
-        # No low-precision tier on aarch64 yet: fast runs fp32 and says so.
-        verdict "$(grep -q '^note: no int8 tier on this CPU: running fp32' "$out/arm.err"; echo $?)" \
-          "$what: the aarch64 build says it runs fp32" "$what: the aarch64 build ran fast without its note"
-        FDSCS_ISA=fp32 $native run "$pair/left.png" "$pair/right.png" -o "$out/n.png" --pfm "$out/n.pfm" \
-          --weights "$weights" --threads "$threads" --precision fast 2> /dev/null
-        expected="$out/n.pfm"
-      fi
-      verdict "$(cmp -s "$expected" "$out/arm.pfm"; echo $?)" \
-        "$what: the aarch64 disparity is the native fp32 one, bit for bit" \
-        "$what: the aarch64 disparity differs from the native fp32 one"
-    done
+    what="$case, $threads thread(s)"
+    run "$native" "$pair" "$threads" exact native
+    run "$arm" "$pair" "$threads" exact arm
+    verdict "$(cmp -s "$out/native.pfm" "$out/arm.pfm"; echo $?)" \
+      "$what, exact: the aarch64 disparity is the native one, bit for bit" \
+      "$what, exact: the aarch64 disparity differs from the native one"
+    # fast: the int8 tier on both sides (the native build's best int8 tier: they all give the same bits).
+    run "$native" "$pair" "$threads" fast native
+    run "$arm" "$pair" "$threads" fast arm
+    tier=$(sed -n 's/^note: running the \([a-z0-9-]*\) tier.*/\1/p' "$out/native.err")
+    verdict "$(grep -q '^note: running the neon-dotprod tier (fast precision)' "$out/arm.err"; echo $?)" \
+      "$what, fast: the aarch64 build runs neon-dotprod" "$what, fast: the aarch64 build ran another tier"
+    case "$tier" in
+      avx512-vnni | avx-vnni | avx2) ok=0 ;;
+      *) ok=1 ;;
+    esac
+    verdict "$ok" "$what, fast: the native build runs an int8 tier ($tier)" \
+      "$what, fast: the native build ran $tier, not an int8 tier"
+    verdict "$(cmp -s "$out/native.pfm" "$out/arm.pfm"; echo $?)" \
+      "$what, fast: the neon-dotprod disparity is the native $tier one, bit for bit" \
+      "$what, fast: the neon-dotprod disparity differs from the native $tier one"
+    # fast on an ARMv8.0 core without dotprod: fp32, and a note saying so.
+    run "$native" "$pair" "$threads" fast native FDSCS_ISA=fp32
+    run "$arm_nodot" "$pair" "$threads" fast arm
+    verdict "$(grep -q '^note: no int8 tier on this CPU: running fp32' "$out/arm.err"; echo $?)" \
+      "$what, fast without dotprod: the aarch64 build says it runs fp32" \
+      "$what, fast without dotprod: the aarch64 build ran without its note"
+    verdict "$(cmp -s "$out/native.pfm" "$out/arm.pfm"; echo $?)" \
+      "$what, fast without dotprod: the aarch64 disparity is the native fp32 one, bit for bit" \
+      "$what, fast without dotprod: the aarch64 disparity differs from the native fp32 one"
   done
 done
 echo "== the C library: examples/c/stereo.c on the aarch64 libfdscs.so"

@@ -38,10 +38,11 @@ fn simd_tier() -> Option<Isa> {
     tier
 }
 
-/// The int8 tiers without AMX that this CPU runs; each one CPUID lists but
-/// that cannot run is a visible skip (a failure under CI).
+/// The int8 tiers without AMX that this CPU runs (AArch64's among them);
+/// each one the CPU lists but that cannot run is a visible skip (a failure
+/// under CI).
 fn int8_tiers() -> Vec<Isa> {
-    [Isa::Avx2, Isa::AvxVnni, Isa::Avx512Vnni]
+    [Isa::Avx2, Isa::AvxVnni, Isa::Avx512Vnni, Isa::NeonDot]
         .into_iter()
         .filter(|&t| {
             let ok = t.available();

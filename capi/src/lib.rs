@@ -515,7 +515,7 @@ pub extern "C" fn fdscs_engine_notice(engine: *mut fdscs_engine) -> *const c_cha
     slot_text(engine, "fdscs_engine_notice", |slot| &slot.notice)
 }
 
-/// The kernel tier the engine runs: "fp32", "avx2", "avx-vnni", "avx512-vnni",
+/// The kernel tier the engine runs: "fp32", "neon-dotprod", "avx2", "avx-vnni", "avx512-vnni",
 /// "avx512-bf16", "amx" (`FDSCS_ISA` caps it), a reference entry's name, or
 /// "gpu"; "" for a handle that is not a live engine or while another thread
 /// runs it. Valid until the engine is destroyed.

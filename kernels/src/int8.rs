@@ -76,6 +76,10 @@ pub struct Bytes1x1 {
     pub quads: Vec<i8>,
     /// `q` widened and packed `[block of 8 outputs][pair][output lane][2]` (AVX2).
     pub pairs: Vec<i16>,
+    /// `128 · Σ_i q[i][o]` (zero-padded): what a signed byte dot product
+    /// (AArch64 `sdot`, `crate::int8_neon`) loses by reading each input
+    /// byte as `x − 128`.
+    pub offsets: Vec<i32>,
 }
 
 impl Bytes1x1 {
@@ -101,7 +105,11 @@ impl Bytes1x1 {
         }
         let wide: Vec<i16> = q.iter().map(|&v| i16::from(v)).collect();
         let (quads, pairs) = (pack_groups::<_, 4>(&q, cin, cout), pack_groups::<_, 2>(&wide, cin, cout));
-        Bytes1x1 { cin, cout, q, scales, bias, quads, pairs }
+        let mut offsets = vec![0i32; padded];
+        for (o, offset) in offsets.iter_mut().enumerate().take(cout) {
+            *offset = 128 * (0..cin).map(|i| i32::from(q[i * cout + o])).sum::<i32>();
+        }
+        Bytes1x1 { cin, cout, q, scales, bias, quads, pairs, offsets }
     }
 
     pub(crate) fn panels(&self) -> Panels<'_> {
@@ -236,8 +244,8 @@ pub fn bytes_1x1_reference(x: &[u8], pixels: usize, w: &Bytes1x1, steps: &[f32],
 /// A 1×1 layer on [`quantise_pixels`]' output with `isa`'s dot product,
 /// bit for bit [`bytes_1x1_reference`]. Panics if the CPU lacks it.
 pub fn bytes_1x1_with(isa: Enc0Isa, x: &[u8], pixels: usize, w: &Bytes1x1, steps: &[f32], out: &mut [f32]) {
-    let w = w.panels();
-    check_layer(x, pixels, w, out);
+    let panels = w.panels();
+    check_layer(x, pixels, panels, out);
     assert!(steps.len() >= pixels, "one step a pixel");
     assert!(isa.available(), "{isa:?} kernel on a CPU without it");
     #[cfg(target_arch = "x86_64")]
@@ -246,12 +254,20 @@ pub fn bytes_1x1_with(isa: Enc0Isa, x: &[u8], pixels: usize, w: &Bytes1x1, steps
     // and `steps` holds a step a pixel.
     unsafe {
         match isa {
-            Enc0Isa::Avx2 => x86::bytes_avx2(x, pixels, w, steps, out),
-            Enc0Isa::AvxVnni => x86::bytes_avx_vnni(x, pixels, w, steps, out),
-            Enc0Isa::Avx512Vnni => x86::bytes_avx512_vnni(x, pixels, w, steps, out),
+            Enc0Isa::Avx2 => x86::bytes_avx2(x, pixels, panels, steps, out),
+            Enc0Isa::AvxVnni => x86::bytes_avx_vnni(x, pixels, panels, steps, out),
+            Enc0Isa::Avx512Vnni => x86::bytes_avx512_vnni(x, pixels, panels, steps, out),
+            Enc0Isa::NeonDot => unreachable!("an AArch64 kernel on x86-64"),
         }
     }
-    #[cfg(not(target_arch = "x86_64"))]
+    #[cfg(target_arch = "aarch64")]
+    // SAFETY: the CPU has FEAT_DotProd (asserted above: the only ISA
+    // available on AArch64); the sizes were checked by `check_layer`, and
+    // `steps` holds a step a pixel.
+    unsafe {
+        crate::int8_neon::bytes_1x1(x, pixels, w, steps, out)
+    }
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
     let _ = (x, pixels, w, steps, out);
 }
 
@@ -268,6 +284,11 @@ pub fn bytes_1x1_avx_vnni(x: &[u8], pixels: usize, w: &Bytes1x1, steps: &[f32], 
 /// [`bytes_1x1_with`] on AVX512-VNNI.
 pub fn bytes_1x1_avx512_vnni(x: &[u8], pixels: usize, w: &Bytes1x1, steps: &[f32], out: &mut [f32]) {
     bytes_1x1_with(Enc0Isa::Avx512Vnni, x, pixels, w, steps, out)
+}
+
+/// [`bytes_1x1_with`] on AArch64 with the dot-product extension.
+pub fn bytes_1x1_neon_dotprod(x: &[u8], pixels: usize, w: &Bytes1x1, steps: &[f32], out: &mut [f32]) {
+    bytes_1x1_with(Enc0Isa::NeonDot, x, pixels, w, steps, out)
 }
 
 fn check_layer(x: &[u8], pixels: usize, w: Panels, out: &[f32]) {
@@ -290,6 +311,9 @@ pub enum Enc0Isa {
     AvxVnni,
     /// EVEX `vpdpbusd` and `vpdpwssd` on zmm (ymm for the ragged pixels; AVX512-VNNI with VL).
     Avx512Vnni,
+    /// AArch64 `sdot` (FEAT_DotProd) on bytes read as `x − 128`, the
+    /// weights' offsets added back (`crate::int8_neon`).
+    NeonDot,
 }
 
 impl Enc0Isa {
@@ -301,9 +325,14 @@ impl Enc0Isa {
                 Enc0Isa::Avx2 => is_x86_feature_detected!("avx2"),
                 Enc0Isa::AvxVnni => is_x86_feature_detected!("avx2") && is_x86_feature_detected!("avxvnni"),
                 Enc0Isa::Avx512Vnni => is_x86_feature_detected!("avx512vnni") && is_x86_feature_detected!("avx512vl"),
+                Enc0Isa::NeonDot => false,
             }
         }
-        #[cfg(not(target_arch = "x86_64"))]
+        #[cfg(target_arch = "aarch64")]
+        {
+            self == Enc0Isa::NeonDot && std::arch::is_aarch64_feature_detected!("dotprod")
+        }
+        #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
         {
             let _ = self;
             false

@@ -117,7 +117,7 @@ impl Costs<'_> {
     }
 }
 
-fn check(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, clamped: Option<Clamped>, out: &[f32]) {
+pub(crate) fn check(raw: &[u8], wide: &[u16], pixels: usize, w: &Enc0Split, clamped: Option<Clamped>, out: &[f32]) {
     assert!(raw.len() >= pixels * FEATURES && wide.len() >= pixels * FEATURES, "384 costs a pixel");
     assert!(out.len() >= pixels * w.cout, "cout outputs a pixel");
     if let Some(c) = clamped {

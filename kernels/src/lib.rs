@@ -24,6 +24,7 @@ pub mod conv3x3;
 pub mod cost;
 pub mod int8;
 pub mod int8_conv;
+pub mod int8_neon;
 pub mod int8_split;
 mod microkernel;
 pub mod pad;

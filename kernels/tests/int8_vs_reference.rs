@@ -30,8 +30,12 @@ fn raw_costs(r: &mut common::Rng, pixels: usize) -> Vec<u8> {
         .collect()
 }
 
-const ISAS: [(Enc0Isa, &str); 3] =
-    [(Enc0Isa::Avx2, "avx2"), (Enc0Isa::AvxVnni, "avx-vnni"), (Enc0Isa::Avx512Vnni, "avx512-vnni")];
+const ISAS: [(Enc0Isa, &str); 4] = [
+    (Enc0Isa::Avx2, "avx2"),
+    (Enc0Isa::AvxVnni, "avx-vnni"),
+    (Enc0Isa::Avx512Vnni, "avx512-vnni"),
+    (Enc0Isa::NeonDot, "neon-dotprod"),
+];
 
 mod conv3x3 {
     //! The int8 3×3 groundwork (`fdscs_kernels::int8_conv`): each dot-product
@@ -345,9 +349,10 @@ mod enc0_split {
     //! form (15 bits on every kind, the AMX tier's) within the error-diffusion bound; the
     //! diffused weights' partial sums within half a step.
     use super::{common, raw_costs, skips};
-    use fdscs_kernels::amx::int8::{Enc0Int8, Enc0Split, STEP, enc0_int8_reference};
+    use fdscs_kernels::amx::int8::{Enc0Form, Enc0Int8, Enc0Split, STEP, enc0_int8_reference};
     use fdscs_kernels::cost::{DISPARITIES, FEATURES, SCALE};
     use fdscs_kernels::int8::{Enc0Isa, widen_costs};
+    use fdscs_kernels::int8_neon::enc0_split_neon_dotprod;
     use fdscs_kernels::int8_split::{
         Clamped, available, clamped_suffix_sums, enc0_split, enc0_split_avx_vnni, enc0_split_avx2,
         enc0_split_reference, enc0_split_ymm_evex, suffix_len,
@@ -373,19 +378,24 @@ mod enc0_split {
 
     /// Every enc0 split kernel this CPU runs, each with the form it reads
     /// (`w`, or for AVX2 `widened`: the same weights), the zmm one and the
-    /// ymm loops; the others are skipped, saying so.
+    /// ymm loops, and on AArch64 the `sdot` one where `w` is the all-byte
+    /// form (the only one it reads); the others are skipped, saying so.
     fn runnable_kernels<'a>(
         w: &'a Enc0Split,
         widened: &'a Enc0Split,
     ) -> Vec<(&'static str, Enc0SplitKernel, &'a Enc0Split)> {
-        let kernels: [(&str, &str, bool, Enc0SplitKernel, &Enc0Split); 4] = [
+        let kernels: [(&str, &str, bool, Enc0SplitKernel, &Enc0Split); 5] = [
             ("avx512-vnni zmm", "avx512-vnni", available(), enc0_split, w),
             ("avx512-vnni ymm", "avx512-vnni", Enc0Isa::Avx512Vnni.available(), enc0_split_ymm_evex, w),
             ("avx-vnni", "avx-vnni", Enc0Isa::AvxVnni.available(), enc0_split_avx_vnni, w),
             ("avx2", "avx2", Enc0Isa::Avx2.available(), enc0_split_avx2, widened),
+            ("neon-dotprod", "neon-dotprod", Enc0Isa::NeonDot.available(), enc0_split_neon_dotprod, w),
         ];
         let mut runnable = Vec::new();
         for (name, isa, runs, kernel, form) in kernels {
+            if isa == "neon-dotprod" && form.form != Enc0Form::Bytes {
+                continue;
+            }
             if runs {
                 runnable.push((name, kernel, form));
             } else {
@@ -398,24 +408,26 @@ mod enc0_split {
     proptest! {
         #![proptest_config(ProptestConfig { cases: 32, failure_persistence: None, ..ProptestConfig::default() })]
 
+        /// Every kernel this CPU runs (the zmm one; on AArch64 the `sdot`
+        /// one, whose inputs are cost bytes read as `x − 128`, the colour
+        /// weights' offsets added back) against the reference, both forms.
         #[test]
         fn enc0_split_is_bit_exact(pixels in 1usize..40,
             cout in prop::sample::select(vec![1usize, 7, 16, 17, 32, 33, 48, 192]), bytes: bool, seed: u64) {
             let mut r = common::rng(seed);
-            let q = form(bytes)(&common::weights(&mut r, 1, FEATURES, cout, false));
-            let w = q.split.as_ref().unwrap();
+            let layer = common::weights(&mut r, 1, FEATURES, cout, false);
+            let (q, widened_form) = (form(bytes)(&layer), Enc0Int8::new_bytes_widened(&layer));
+            let (w, w_widened) = (q.split.as_ref().unwrap(), widened_form.split.as_ref().unwrap());
             let raw = raw_costs(&mut r, pixels);
-            let wide = widened_for(&raw, w);
-            let mut expected = vec![f32::NAN; pixels * cout];
-            enc0_split_reference(&raw, &wide, pixels, w, None, &mut expected);
-            if !available() {
-                skips::skip_cpu_feature("avx512-vnni", skips::cpu_has_isa("avx512-vnni"), "its split enc0 cannot run here");
-                return Ok(());
-            }
-            let mut out = vec![f32::NAN; pixels * cout];
-            enc0_split(&raw, &wide, pixels, w, None, &mut out);
-            if let Some(i) = (0..out.len()).find(|&i| out[i].to_bits() != expected[i].to_bits()) {
-                prop_assert!(false, "pixel {} output {}: {} vs {}", i / cout, i % cout, out[i], expected[i]);
+            for (name, kernel, form) in runnable_kernels(w, w_widened) {
+                let wide = widened_for(&raw, form);
+                let mut expected = vec![f32::NAN; pixels * cout];
+                enc0_split_reference(&raw, &wide, pixels, form, None, &mut expected);
+                let mut out = vec![f32::NAN; pixels * cout];
+                kernel(&raw, &wide, pixels, form, None, &mut out);
+                if let Some(i) = (0..out.len()).find(|&i| out[i].to_bits() != expected[i].to_bits()) {
+                    prop_assert!(false, "{name}: pixel {} output {}: {} vs {}", i / cout, i % cout, out[i], expected[i]);
+                }
             }
         }
 

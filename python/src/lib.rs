@@ -197,7 +197,7 @@ impl PyEngine {
         self.precision
     }
 
-    /// The kernel tier that runs: "fp32", "avx2", "avx-vnni", "avx512-vnni",
+    /// The kernel tier that runs: "fp32", "neon-dotprod", "avx2", "avx-vnni", "avx512-vnni",
     /// "avx512-bf16" or "amx" (the environment variable FDSCS_ISA caps it).
     #[getter]
     fn tier(&self) -> &'static str {

@@ -99,7 +99,7 @@ def test_fast_precision_is_the_cli_s_bit_for_bit(weights, cli):
     eng = fdscs.Engine(weights=weights, threads=2, precision="fast")
     assert eng.precision in ("fast", "exact")
     assert (eng.notice is None) == (eng.precision == "fast")
-    assert eng.tier in ("fp32", "avx2", "avx-vnni", "avx512-vnni", "avx512-bf16", "amx")
+    assert eng.tier in ("fp32", "neon-dotprod", "avx2", "avx-vnni", "avx512-vnni", "avx512-bf16", "amx")
     assert (eng.tier == "fp32") == (eng.precision == "exact")
     left, right = pair("kitti2015/000000")
     ref, _ = run_cli(cli, weights, "kitti2015/000000", "--precision", "fast")

@@ -74,6 +74,14 @@ pub fn cpuid_bit(subleaf: u32, register: usize, bit: u32) -> bool {
     }
 }
 
+/// AArch64's dot-product extension, as the kernel reads it from the OS (`HWCAP_ASIMDDP`).
+fn cpu_has_dotprod() -> bool {
+    #[cfg(target_arch = "aarch64")]
+    return std::arch::is_aarch64_feature_detected!("dotprod");
+    #[allow(unreachable_code)]
+    false
+}
+
 /// Whether CPUID lists the int8 tiers' instructions, by the names `FDSCS_ISA` uses.
 pub fn cpu_has_isa(name: &str) -> bool {
     match name {
@@ -82,6 +90,7 @@ pub fn cpu_has_isa(name: &str) -> bool {
         "avx512-vnni" => cpuid_bit(0, 2, 11),
         "avx512-bf16" => cpuid_bit(1, 0, 5),
         "amx" => cpu_has_amx(),
+        "neon-dotprod" => cpu_has_dotprod(),
         _ => false,
     }
 }

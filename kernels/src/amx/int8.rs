@@ -142,6 +142,11 @@ pub struct Enc0Split {
     /// `q12` widened to i16 as `[block of 16][kind − 1][pair (64)][output (16)][2]`:
     /// two ymm a (block, kind, pair); `BytesWidened` only.
     pub colour_pairs: Vec<i16>,
+    /// `128 · Σ_{d < 4j} q_k[d][o]` as `[k − 1][j (0 ..= 32)][padded output]`:
+    /// what a signed byte dot product (AArch64 `sdot`, `crate::int8_neon`)
+    /// loses by reading each colour byte of the first `j` quads as `x − 128`;
+    /// `Bytes` only.
+    pub colour_offsets: Vec<i32>,
 }
 
 impl Enc0Split {
@@ -205,7 +210,32 @@ impl Enc0Split {
                 }
             }
         }
-        Enc0Split { cout, form, q0, q12, scales, bias: bias.to_vec(), hamming, colour, colour_pairs, hamming_quads }
+        let quads = DISPARITIES / 4;
+        let mut colour_offsets = vec![0i32; if form == Enc0Form::Bytes { 2 * (quads + 1) * padded } else { 0 }];
+        for (k, kind) in colour_offsets.chunks_exact_mut((quads + 1) * padded).enumerate() {
+            for o in 0..cout {
+                let mut sum = 0i32;
+                for j in 0..=quads {
+                    kind[j * padded + o] = 128 * sum;
+                    for d in (4 * j..4 * j + 4).filter(|&d| d < DISPARITIES) {
+                        sum += i32::from(q12[(k * DISPARITIES + d) * cout + o]);
+                    }
+                }
+            }
+        }
+        Enc0Split {
+            cout,
+            form,
+            q0,
+            q12,
+            scales,
+            bias: bias.to_vec(),
+            hamming,
+            colour,
+            colour_pairs,
+            hamming_quads,
+            colour_offsets,
+        }
     }
 }
 

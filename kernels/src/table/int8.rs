@@ -16,6 +16,7 @@ use super::isa::Isa;
 use super::{KernelSet, Kernels, Tuning};
 use crate::amx::int8::{self as quant, Enc0Int8};
 use crate::int8::{self as bytes, Bytes1x1, Enc0Isa};
+use crate::int8_neon::enc0_split_neon_dotprod;
 use crate::int8_split::{enc0_split, enc0_split_avx_vnni, enc0_split_avx2, enc0_split_reference};
 use crate::signature::signature_tile_int8_split;
 use crate::signature::{Bytes1x1Kernel, Enc0SplitKernel, RawCostKernel, SignatureKernels};
@@ -105,6 +106,7 @@ fn int8_kernels(set: KernelSet, tier: Isa) -> Kernels {
                 Enc0Isa::Avx2 => (enc0_split_avx2, Enc0Int8::new_bytes_widened, bytes::bytes_1x1_avx2),
                 Enc0Isa::AvxVnni => (enc0_split_avx_vnni, Enc0Int8::new_bytes, bytes::bytes_1x1_avx_vnni),
                 Enc0Isa::Avx512Vnni => (enc0_split, Enc0Int8::new_bytes, bytes::bytes_1x1_avx512_vnni),
+                Enc0Isa::NeonDot => (enc0_split_neon_dotprod, Enc0Int8::new_bytes, bytes::bytes_1x1_neon_dotprod),
             };
             (tier.name(), quant::raw_costs, enc0, quantise, layer, conv3x3_winograd_2d)
         }

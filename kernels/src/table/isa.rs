@@ -12,6 +12,11 @@ pub const ISA_ENV: &str = "FDSCS_ISA";
 pub enum Isa {
     /// No low-precision tier: the exact fp32 path.
     Fp32,
+    /// AArch64 with the dot-product extension: the int8 tiers' sums on
+    /// `sdot` (`crate::int8_neon`), the other kernels NEON: the same bits as
+    /// the x86 int8 tiers. (Its place in the order matters only against
+    /// `Fp32`: no CPU has both it and an x86 tier.)
+    NeonDot,
     /// int8 enc0 on bytes and enc1…enc3 on 16-bit pairs, summed as 16-bit
     /// pairs (`vpmaddwd`); the 3×3 layers in fp32 Winograd F(4×4, 3×3), the
     /// other layers fp32.
@@ -33,12 +38,14 @@ pub enum Isa {
 
 impl Isa {
     /// Every tier, fastest first.
-    pub const ALL: [Isa; 6] = [Isa::Amx, Isa::Avx512Vnni, Isa::Avx512Bf16, Isa::AvxVnni, Isa::Avx2, Isa::Fp32];
+    pub const ALL: [Isa; 7] =
+        [Isa::Amx, Isa::Avx512Vnni, Isa::Avx512Bf16, Isa::AvxVnni, Isa::Avx2, Isa::NeonDot, Isa::Fp32];
 
     /// The name reports and `FDSCS_ISA` use.
     pub fn name(self) -> &'static str {
         match self {
             Isa::Fp32 => "fp32",
+            Isa::NeonDot => "neon-dotprod",
             Isa::Avx2 => "avx2",
             Isa::AvxVnni => "avx-vnni",
             Isa::Avx512Vnni => "avx512-vnni",
@@ -58,6 +65,7 @@ impl Isa {
         match self {
             Isa::Fp32 => true,
             Isa::Avx2 => Enc0Isa::Avx2.available(),
+            Isa::NeonDot => Enc0Isa::NeonDot.available(),
             Isa::AvxVnni => Enc0Isa::AvxVnni.available(),
             Isa::Avx512Vnni => Enc0Isa::Avx512Vnni.available(),
             Isa::Avx512Bf16 => Enc0Isa::Avx512Vnni.available() && crate::winograd_bf16::available(),
@@ -69,6 +77,7 @@ impl Isa {
     pub fn enc0(self) -> Option<Enc0Isa> {
         match self {
             Isa::Avx2 => Some(Enc0Isa::Avx2),
+            Isa::NeonDot => Some(Enc0Isa::NeonDot),
             Isa::AvxVnni => Some(Enc0Isa::AvxVnni),
             Isa::Avx512Vnni | Isa::Avx512Bf16 => Some(Enc0Isa::Avx512Vnni),
             Isa::Fp32 | Isa::Amx => None,
