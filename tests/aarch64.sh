@@ -13,7 +13,7 @@
 #      exact, `fast` (the `neon-dotprod` tier on qemu's default CPU, which
 #      has FEAT_DotProd) against the native int8 tier, and `fast` on a core
 #      without dotprod (`-cpu cortex-a72`: fp32, with a note) against the
-#      native `FDSCS_ISA=fp32`;
+#      native `FDSCS_ISA=fp32`; and `fast` on one KITTI pair (375×1242);
 #   3. the C library: libfdscs.so built for aarch64, examples/c/stereo.c
 #      cross-compiled against it, whose PFM must be the native CLI's, byte
 #      for byte.
@@ -105,6 +105,17 @@ for case in min_32x32 narrow_40x101 synth_37x261 synth_61x285; do
       "$what, fast without dotprod: the aarch64 disparity differs from the native fp32 one"
   done
 done
+# One KITTI-sized pair (375×1242: pixels past d = 127, many bands and chunks), fast only (qemu takes minutes).
+kitti="$shared/data/kitti2015/000000"
+if [ -f "$kitti/left.png" ]; then
+  run "$native" "$kitti" 2 fast native
+  run "$arm" "$kitti" 2 fast arm
+  verdict "$(cmp -s "$out/native.pfm" "$out/arm.pfm"; echo $?)" \
+    "KITTI 000000, 2 threads, fast: the neon-dotprod disparity is the native int8 tier's, bit for bit" \
+    "KITTI 000000, 2 threads, fast: the neon-dotprod disparity differs from the native int8 tier's"
+else
+  verdict 1 "" "$kitti/left.png not found"
+fi
 echo "== the C library: examples/c/stereo.c on the aarch64 libfdscs.so"
 cargo build --release -p fdscs-capi --target "$target" --target-dir "$dir"
 aarch64-linux-gnu-gcc -O2 -Wall -Werror examples/c/stereo.c -Iinclude -L"$dir/$target/release" -lfdscs -o "$out/stereo"
