@@ -16,8 +16,10 @@
 //! AVX512-VNNI takes 12 pixels × 32 outputs on zmm (24 accumulators of its 32
 //! registers; the ymm tile for the ragged ends). Each ISA is a
 //! `#[target_feature]` function over the same loop, chosen at run time
-//! ([`Enc0Isa`]), so one `x86-64-v3` binary carries all three. (enc0 of
-//! these tiers is `crate::int8_split`'s, on bytes too.)
+//! ([`Enc0Isa`]), so one `x86-64-v3` binary carries all three. On AArch64
+//! with the dot-product extension, `crate::int8_neon`'s `sdot` kernel
+//! computes the same sums ([`bytes_1x1_neon_dotprod`]). (enc0 of these
+//! tiers is `crate::int8_split`'s, on bytes too, and `int8_neon`'s on ARM.)
 
 use crate::ConvWeights;
 pub use crate::amx::int8::PAIR_BLOCK as BLOCK;

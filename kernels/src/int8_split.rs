@@ -6,7 +6,8 @@
 //! `avx512-bf16` tier's form (`new_split`) keeps 15-bit Hamming weights on
 //! `vpdpwssd` pairs (128 instructions). Kernels without a byte dot product
 //! for every byte (AVX2) multiply the colour kinds as 16-bit pairs of the
-//! widened costs: the same integers.
+//! widened costs: the same integers. AArch64's kernel is
+//! `crate::int8_neon::enc0_split_neon_dotprod` (the all-byte form on `sdot`).
 //!
 //! Three exact i32 sums an output (`128·255·16383 < 2³¹`), then one fp32
 //! sequence: `f = σ₀·a₀`, `f = fma(σ₁, a₁, f)`, `f = fma(σ₂, a₂, f)`,
