@@ -155,12 +155,10 @@ mod neon {
         }
     }
 
-    /// `acc += v[at .. at + 4·H]`, a group of 4 lanes a register.
-    ///
-    /// # Safety
-    /// `4·H` i32 inside `v` from `at` (asserted).
+    /// `acc += v[at .. at + 4·H]`, a group of 4 lanes a register (panics
+    /// past the end of `v`).
     #[inline(always)]
-    unsafe fn add_lanes<const H: usize>(acc: &mut [int32x4_t; H], v: &[i32], at: usize) {
+    fn add_lanes<const H: usize>(acc: &mut [int32x4_t; H], v: &[i32], at: usize) {
         let v = &v[at..at + 4 * H];
         for (h, a) in acc.iter_mut().enumerate() {
             // SAFETY: 4 i32 inside `v` (sliced above).
