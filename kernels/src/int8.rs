@@ -263,11 +263,20 @@ pub fn bytes_1x1_with(isa: Enc0Isa, x: &[u8], pixels: usize, w: &Bytes1x1, steps
         }
     }
     #[cfg(target_arch = "aarch64")]
-    // SAFETY: the CPU has FEAT_DotProd (asserted above: the only ISA
-    // available on AArch64); the sizes were checked by `check_layer`, and
-    // `steps` holds a step a pixel.
-    unsafe {
-        crate::int8_neon::bytes_1x1(x, pixels, w, steps, out)
+    {
+        let layer = crate::int8_neon::BytesLayer {
+            cin: w.cin,
+            cout: w.cout,
+            quads: &w.quads,
+            offsets: &w.offsets,
+            scales: &w.scales,
+            bias: &w.bias,
+        };
+        assert!(w.offsets.len() >= w.cout.div_ceil(BLOCK) * BLOCK, "padded offsets");
+        // SAFETY: the CPU has FEAT_DotProd (asserted above: the only ISA
+        // available on AArch64); the sizes were checked by `check_layer` and
+        // above, and `steps` holds a step a pixel.
+        unsafe { crate::int8_neon::bytes_1x1(x, pixels, layer, steps, out) }
     }
     #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
     let _ = (x, pixels, w, steps, out);
@@ -332,7 +341,7 @@ impl Enc0Isa {
         }
         #[cfg(target_arch = "aarch64")]
         {
-            self == Enc0Isa::NeonDot && std::arch::is_aarch64_feature_detected!("dotprod")
+            self == Enc0Isa::NeonDot && crate::int8_neon::available()
         }
         #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
         {

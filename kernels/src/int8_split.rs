@@ -6,8 +6,8 @@
 //! `avx512-bf16` tier's form (`new_split`) keeps 15-bit Hamming weights on
 //! `vpdpwssd` pairs (128 instructions). Kernels without a byte dot product
 //! for every byte (AVX2) multiply the colour kinds as 16-bit pairs of the
-//! widened costs: the same integers. AArch64's kernel is
-//! `crate::int8_neon::enc0_split_neon_dotprod` (the all-byte form on `sdot`).
+//! widened costs: the same integers. On AArch64, [`enc0_split_neon_dotprod`]
+//! runs the all-byte form on `sdot` (`crate::int8_neon`).
 //!
 //! Three exact i32 sums an output (`128·255·16383 < 2³¹`), then one fp32
 //! sequence: `f = σ₀·a₀`, `f = fma(σ₁, a₁, f)`, `f = fma(σ₂, a₂, f)`,
@@ -247,6 +247,36 @@ pub fn enc0_split_ymm_evex(
     unsafe {
         ymm::run_evex(Costs { raw, wide, clamped }, pixels, w, out)
     };
+}
+
+/// [`enc0_split`]'s contract on AArch64 with the dot-product extension
+/// (`crate::int8_neon`: `sdot` on the cost bytes read as `x − 128`, the
+/// colour weights' offsets added back), on the `Bytes` form (every weight
+/// int8; `wide` is not read). Panics if the CPU lacks it.
+pub fn enc0_split_neon_dotprod(
+    raw: &[u8],
+    wide: &[u16],
+    pixels: usize,
+    w: &Enc0Split,
+    clamped: Option<Clamped>,
+    out: &mut [f32],
+) {
+    check(raw, wide, pixels, w, clamped, out);
+    assert!(Enc0Isa::NeonDot.available(), "enc0_split_neon_dotprod needs AArch64 dotprod");
+    assert_eq!(w.form, crate::amx::int8::Enc0Form::Bytes, "the all-byte form");
+    let blocks = w.cout.div_ceil(LANES);
+    assert!(w.hamming_quads.len() >= blocks * DISPARITIES * LANES, "packed Hamming quads");
+    assert!(w.colour.len() >= blocks * 2 * DISPARITIES * LANES, "packed colour quads");
+    assert!(w.colour_offsets.len() >= 2 * (QUADS + 1) * blocks * LANES, "colour offsets");
+    #[cfg(target_arch = "aarch64")]
+    // SAFETY: the CPU has FEAT_DotProd (asserted); the costs, weights,
+    // offsets, suffix sums and outputs hold what the kernel reads and
+    // writes (asserted here and in `check`).
+    unsafe {
+        crate::int8_neon::enc0(raw, pixels, w, clamped.map(|c| (c.x0, c.sums)), out)
+    }
+    #[cfg(not(target_arch = "aarch64"))]
+    let _ = (raw, pixels, w, clamped, out);
 }
 
 #[cfg(target_arch = "x86_64")]

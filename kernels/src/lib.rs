@@ -24,7 +24,8 @@ pub mod conv3x3;
 pub mod cost;
 pub mod int8;
 pub mod int8_conv;
-pub mod int8_neon;
+#[cfg(target_arch = "aarch64")]
+mod int8_neon;
 pub mod int8_split;
 mod microkernel;
 pub mod pad;

@@ -352,10 +352,9 @@ mod enc0_split {
     use fdscs_kernels::amx::int8::{Enc0Form, Enc0Int8, Enc0Split, STEP, enc0_int8_reference};
     use fdscs_kernels::cost::{DISPARITIES, FEATURES, SCALE};
     use fdscs_kernels::int8::{Enc0Isa, widen_costs};
-    use fdscs_kernels::int8_neon::enc0_split_neon_dotprod;
     use fdscs_kernels::int8_split::{
         Clamped, available, clamped_suffix_sums, enc0_split, enc0_split_avx_vnni, enc0_split_avx2,
-        enc0_split_reference, enc0_split_ymm_evex, suffix_len,
+        enc0_split_neon_dotprod, enc0_split_reference, enc0_split_ymm_evex, suffix_len,
     };
     use fdscs_kernels::signature::Enc0SplitKernel;
     use proptest::prelude::*;

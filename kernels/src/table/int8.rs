@@ -16,8 +16,9 @@ use super::isa::Isa;
 use super::{KernelSet, Kernels, Tuning};
 use crate::amx::int8::{self as quant, Enc0Int8};
 use crate::int8::{self as bytes, Bytes1x1, Enc0Isa};
-use crate::int8_neon::enc0_split_neon_dotprod;
-use crate::int8_split::{enc0_split, enc0_split_avx_vnni, enc0_split_avx2, enc0_split_reference};
+use crate::int8_split::{
+    enc0_split, enc0_split_avx_vnni, enc0_split_avx2, enc0_split_neon_dotprod, enc0_split_reference,
+};
 use crate::signature::signature_tile_int8_split;
 use crate::signature::{Bytes1x1Kernel, Enc0SplitKernel, RawCostKernel, SignatureKernels};
 use crate::winograd_bf16::{conv3x3_winograd_bf16, conv3x3_winograd_bf16_reference};
