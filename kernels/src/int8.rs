@@ -272,10 +272,9 @@ pub fn bytes_1x1_with(isa: Enc0Isa, x: &[u8], pixels: usize, w: &Bytes1x1, steps
             scales: &w.scales,
             bias: &w.bias,
         };
-        assert!(w.offsets.len() >= w.cout.div_ceil(BLOCK) * BLOCK, "padded offsets");
         // SAFETY: the CPU has FEAT_DotProd (asserted above: the only ISA
-        // available on AArch64); the sizes were checked by `check_layer` and
-        // above, and `steps` holds a step a pixel.
+        // available on AArch64); the sizes were checked by `check_layer` (the
+        // padded offsets by the kernel itself), and `steps` holds a step a pixel.
         unsafe { crate::int8_neon::bytes_1x1(x, pixels, layer, steps, out) }
     }
     #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
