@@ -141,19 +141,26 @@ fn by_winograd(
     let rows = check(&src, height, width, w, out_rows, row0);
     let blocks = w.blocks();
     let job = Job { src: &src, height, width, w, wg, row0, rows, epilogue };
-    let mut ring = [0.0f32; RING_FLOATS];
+    // On a cache line (a plain array is only 4-byte aligned): no 64-byte
+    // access to it splits across two lines.
+    let mut ring = Ring([0.0f32; RING_FLOATS]);
+    let ring = &mut ring.0;
     let mut b = 0;
     while b < blocks {
         let nb = (blocks - b).min(PANEL_BLOCKS);
         match nb {
-            4 => job.run::<{ tile_pixels(4) }, 4>(b, out_rows, &mut ring),
-            3 => job.run::<{ tile_pixels(3) }, 3>(b, out_rows, &mut ring),
-            2 => job.run::<{ tile_pixels(2) }, 2>(b, out_rows, &mut ring),
-            _ => job.run::<{ tile_pixels(1) }, 1>(b, out_rows, &mut ring),
+            4 => job.run::<{ tile_pixels(4) }, 4>(b, out_rows, ring),
+            3 => job.run::<{ tile_pixels(3) }, 3>(b, out_rows, ring),
+            2 => job.run::<{ tile_pixels(2) }, 2>(b, out_rows, ring),
+            _ => job.run::<{ tile_pixels(1) }, 1>(b, out_rows, ring),
         }
         b += nb;
     }
 }
+
+/// The transformed-row ring, on a cache line.
+#[repr(C, align(64))]
+struct Ring([f32; RING_FLOATS]);
 
 /// One call's map, weights (`wg`: the Winograd form) and rows; the 2-D
 /// kernel (`winograd2d.rs`) runs on it too.

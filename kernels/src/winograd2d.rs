@@ -29,6 +29,7 @@
 //! bias and epilogue. Nothing depends on the vector width, so an AVX2 build
 //! and an AVX-512 build give the same bits.
 
+use crate::aligned::AlignedBuf;
 use crate::conv1x1::with_bias;
 use crate::conv3x3::check;
 use crate::microkernel::{TileInput, accumulate, tile_pixels};
@@ -143,8 +144,10 @@ const MAX_COLUMN: usize = 48;
 /// before it is written: the plane by the chunk's transform, the sums by the
 /// first chunk's GEMM.
 struct Scratch {
-    /// The transformed inputs of one chunk, `[component][tile][channel]`.
-    plane: Box<[f32; PLANE_FLOATS]>,
+    /// The transformed inputs of one chunk, `[component][tile][channel]`, on a
+    /// cache line: the allocator put it 16 or 48 bytes past one, which split
+    /// every 64-byte store of the input transform across two lines.
+    plane: AlignedBuf<f32>,
     /// A tile column's sums, each panel's `[component][tile][block in panel]`
     /// after the group's panels before it (`COMPONENTS · MAX_COLUMN`).
     sums: Box<[V]>,
@@ -152,7 +155,7 @@ struct Scratch {
 
 thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch {
-        plane: vec![0.0f32; PLANE_FLOATS].into_boxed_slice().try_into().expect("PLANE_FLOATS values"),
+        plane: AlignedBuf::zeroed(PLANE_FLOATS),
         sums: vec![V::ZERO; COMPONENTS * MAX_COLUMN].into_boxed_slice(),
     });
 }

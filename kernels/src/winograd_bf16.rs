@@ -277,7 +277,7 @@ mod x86 {
         let job = Job { src, height, width, w, epilogue, row0, rows };
         RING_BUF.with(|ring| {
             let mut ring = ring.borrow_mut();
-            let ring: &mut [u16; RING] = &mut ring;
+            let ring: &mut [u16; RING] = (&mut ring[..]).try_into().expect("RING values");
             let blocks = w.cout.div_ceil(LANES);
             for b0 in (0..blocks).step_by(PANEL_BLOCKS) {
                 match (blocks - b0).min(PANEL_BLOCKS) {
@@ -295,8 +295,9 @@ mod x86 {
         /// stack the 46 KB array was zeroed every call (`memset` took 3 % of
         /// the samples on 4-row maps, as the streamed bands are). Every value
         /// the kernel reads is written first (a slot is filled before it is held).
-        pub(super) static RING_BUF: std::cell::RefCell<Box<[u16; RING]>> =
-            std::cell::RefCell::new(vec![0u16; RING].into_boxed_slice().try_into().expect("RING values"));
+        /// On a cache line, so that no 64-byte access splits across two.
+        pub(super) static RING_BUF: std::cell::RefCell<crate::AlignedBuf<u16>> =
+            std::cell::RefCell::new(crate::AlignedBuf::zeroed(RING));
     }
 
     impl Job<'_> {
