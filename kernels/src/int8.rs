@@ -21,9 +21,9 @@
 //! computes the same sums ([`bytes_1x1_neon_dotprod`]). (enc0 of these
 //! tiers is `crate::int8_split`'s, on bytes too, and `int8_neon`'s on ARM.)
 
-use crate::ConvWeights;
 pub use crate::amx::int8::PAIR_BLOCK as BLOCK;
 use crate::vector::load;
+use crate::{AlignedBuf, ConvWeights};
 use crate::{LANES, vector::V};
 use wide::u32x16;
 
@@ -74,10 +74,12 @@ pub struct Bytes1x1 {
     pub scales: Vec<f32>,
     /// The layer's `bias2` (zero-padded).
     pub bias: Vec<f32>,
-    /// `q` packed `[block of 8 outputs][quad][output lane][4]` (the `vpdpbusd` kernels).
-    pub quads: Vec<i8>,
+    /// `q` packed `[block of 8 outputs][quad][output lane][4]` (the `vpdpbusd`
+    /// kernels), on a cache line as `pairs` (from the allocator they sat 32 or
+    /// 48 bytes past one, so a block's 32-byte loads could span two).
+    pub quads: AlignedBuf<i8>,
     /// `q` widened and packed `[block of 8 outputs][pair][output lane][2]` (AVX2).
-    pub pairs: Vec<i16>,
+    pub pairs: AlignedBuf<i16>,
     /// `128 · Σ_i q[i][o]` (zero-padded): what a signed byte dot product
     /// (AArch64 `sdot`, `crate::int8_neon`) loses by reading each input
     /// byte as `x − 128`.
@@ -129,9 +131,9 @@ impl Bytes1x1 {
 /// `q` (`[i][o]`, `cin` a multiple of `G`) as `[block of 8 outputs][group of
 /// G inputs][lane][G]`, zero-padded to whole blocks: the quads (`G = 4`) and
 /// the pairs (`G = 2`) the kernels read, 32 bytes a block and group either way.
-fn pack_groups<T: Copy + Default, const G: usize>(q: &[T], cin: usize, cout: usize) -> Vec<T> {
+fn pack_groups<T: bytemuck::Pod, const G: usize>(q: &[T], cin: usize, cout: usize) -> AlignedBuf<T> {
     let (blocks, groups) = (cout.div_ceil(BLOCK), cin / G);
-    let mut panels = vec![T::default(); blocks * groups * BLOCK * G];
+    let mut panels = AlignedBuf::zeroed(blocks * groups * BLOCK * G);
     for b in 0..blocks {
         for j in 0..groups {
             for l in 0..BLOCK.min(cout - b * BLOCK) {

@@ -132,16 +132,16 @@ pub struct Enc0Split {
     pub bias: Vec<f32>,
     /// `q0` as `[block of 16][pair (64)][output (16)][2]`: one zmm a (block,
     /// pair); `Split` only.
-    pub hamming: Vec<i16>,
+    pub hamming: AlignedBuf<i16>,
     /// `q12` as `[block of 16][kind − 1][quad (32)][output (16)][4]`: one zmm a
     /// (block, kind, quad); `Split` and `Bytes` only.
-    pub colour: Vec<i8>,
+    pub colour: AlignedBuf<i8>,
     /// `q0` as `colour` holds a kind, `[block of 16][quad (32)][output (16)][4]`;
     /// `Bytes` and `BytesWidened`.
-    pub hamming_quads: Vec<i8>,
+    pub hamming_quads: AlignedBuf<i8>,
     /// `q12` widened to i16 as `[block of 16][kind − 1][pair (64)][output (16)][2]`:
     /// two ymm a (block, kind, pair); `BytesWidened` only.
-    pub colour_pairs: Vec<i16>,
+    pub colour_pairs: AlignedBuf<i16>,
     /// `128 · Σ_{d < 4j} q_k[d][o]` as `[k − 1][j (0 ..= 32)][padded output]`:
     /// what a signed byte dot product (AArch64 `sdot`, `crate::int8_neon`)
     /// loses by reading each colour byte of the first `j` quads as `x − 128`;
@@ -187,10 +187,12 @@ impl Enc0Split {
         // int8 Hamming weights (every form but `Split`) run as byte quads.
         let bytes = form != Enc0Form::Split;
         let sized = |on: bool, kinds: usize| if on { blocks * kinds * DISPARITIES * LANES } else { 0 };
-        let mut hamming = vec![0i16; sized(!bytes, 1)];
-        let mut colour = vec![0i8; sized(quads, 2)];
-        let mut hamming_quads = vec![0i8; sized(bytes, 1)];
-        let mut colour_pairs = vec![0i16; sized(pairs, 2)];
+        // On a cache line, so that no weight vector load spans two (the
+        // allocator put `colour` 48 bytes past one).
+        let mut hamming = AlignedBuf::<i16>::zeroed(sized(!bytes, 1));
+        let mut colour = AlignedBuf::<i8>::zeroed(sized(quads, 2));
+        let mut hamming_quads = AlignedBuf::<i8>::zeroed(sized(bytes, 1));
+        let mut colour_pairs = AlignedBuf::<i16>::zeroed(sized(pairs, 2));
         for o in 0..cout {
             let (b, l) = (o / LANES, o % LANES);
             for d in 0..DISPARITIES {
