@@ -396,11 +396,22 @@ fn transform_inner(data: &[f32], first: usize, row: usize, pixel: usize, (plane,
 #[allow(clippy::needless_range_loop)] // the indices address components across arrays
 fn transform_inner_partial(data: &[f32], first: usize, row: usize, pixel: usize, lanes: usize, to: Plane) {
     let (plane, at, component) = to;
-    let t: [[V; N]; N] = std::array::from_fn(|j| {
-        input_transform(std::array::from_fn(|i| load_partial(data, first + j * row + i * pixel, lanes)))
-    });
+    // Loops, not `array::from_fn`: its closures around the masked loads were
+    // called out of line (2 % of a one-thread fast frame's samples).
+    let mut t = [[V::ZERO; N]; N];
+    for (j, tj) in t.iter_mut().enumerate() {
+        let mut d = [V::ZERO; N];
+        for (i, di) in d.iter_mut().enumerate() {
+            *di = load_partial(data, first + j * row + i * pixel, lanes);
+        }
+        *tj = input_transform(d);
+    }
     for cx in 0..N {
-        let v = input_transform(std::array::from_fn(|j| t[j][cx]));
+        let mut column = [V::ZERO; N];
+        for (j, cj) in column.iter_mut().enumerate() {
+            *cj = t[j][cx];
+        }
+        let v = input_transform(column);
         for (cy, vc) in v.into_iter().enumerate() {
             store(plane, (cy * N + cx) * component + at, vc, lanes);
         }
