@@ -14,7 +14,9 @@
 //! 3×3: CIN3 → COUT3 on a ROWS × 624 map (4 rows: in cache; 192: a whole level-5 map);
 //! its GMAC/s count the taps inside the map (before session 7 they counted nine
 //! taps a pixel, overstating a 4-row map by 20 %).
-use fdscs_kernels::{Concat, ConvWeights, Epilogue, amx, conv1x1, conv3x3, winograd, winograd_bf16, winograd2d};
+use fdscs_kernels::{
+    AlignedBuf, Concat, ConvWeights, Epilogue, amx, conv1x1, conv3x3, winograd, winograd_bf16, winograd2d,
+};
 use std::time::Instant;
 
 type Conv1x1 = fn(&[f32], usize, &ConvWeights, Epilogue, &mut [f32]);
@@ -66,9 +68,11 @@ fn main() {
     w.pack_winograd_bf16(None);
     w.pack_winograd();
     w.pack_winograd_2d();
-    let x = vec![0.5f32; h * wd * cin];
+    // On cache lines, as the engine's windows are (a Vec sits wherever malloc puts it).
+    let mut x = AlignedBuf::<f32>::zeroed(h * wd * cin);
+    x.fill(0.5);
     let src = Concat::pair(&x[..h * wd * first], first, &x[h * wd * first..], cin - first);
-    let mut out = vec![0.0f32; h * wd * cout];
+    let mut out = AlignedBuf::<f32>::zeroed(h * wd * cout);
     let reps = (1200 / h).max(1);
     // The fastest of 9 rounds: on a shared VM the slower ones measure the neighbours.
     let s = (0..9)
