@@ -22,6 +22,7 @@
 //! error is about twice the direct kernel's (the proptest's bound; the golden
 //! tensors in docs/kernels.md), far inside the golden tolerances.
 
+use crate::aligned::OnCacheLine;
 use crate::conv1x1::with_bias;
 use crate::conv3x3::check;
 use crate::microkernel::{TileInput, accumulate, pixels_for, tile_pixels};
@@ -143,7 +144,7 @@ fn by_winograd(
     let job = Job { src: &src, height, width, w, wg, row0, rows, epilogue };
     // On a cache line (a plain array is only 4-byte aligned): no 64-byte
     // access to it splits across two lines.
-    let mut ring = Ring([0.0f32; RING_FLOATS]);
+    let mut ring = OnCacheLine([0.0f32; RING_FLOATS]);
     let ring = &mut ring.0;
     let mut b = 0;
     while b < blocks {
@@ -157,10 +158,6 @@ fn by_winograd(
         b += nb;
     }
 }
-
-/// The transformed-row ring, on a cache line.
-#[repr(C, align(64))]
-struct Ring([f32; RING_FLOATS]);
 
 /// One call's map, weights (`wg`: the Winograd form) and rows; the 2-D
 /// kernel (`winograd2d.rs`) runs on it too.
