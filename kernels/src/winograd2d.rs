@@ -397,7 +397,7 @@ fn transform_inner(data: &[f32], first: usize, row: usize, pixel: usize, (plane,
 fn transform_inner_partial(data: &[f32], first: usize, row: usize, pixel: usize, lanes: usize, to: Plane) {
     let (plane, at, component) = to;
     // Loops, not `array::from_fn`: its closures around the masked loads were
-    // called out of line (2 % of a one-thread fast frame's samples).
+    // called out of line (docs/perf-log.md, session 25).
     let mut t = [[V::ZERO; N]; N];
     for (j, tj) in t.iter_mut().enumerate() {
         let mut d = [V::ZERO; N];
