@@ -83,6 +83,24 @@ def gptq(w, h, step, act_order, damp=0.01):
     return q[np.argsort(order)]
 
 
+def fail(message):
+    """Bad input: one `error:` line on stderr, exit status 1, nothing written."""
+    sys.exit(f"error: {message}")
+
+
+def check_pairs(pairs):
+    """Each calibration pair: a folder with left.png and right.png at 375×1242 (the export's size)."""
+    from PIL import Image
+    for pair in pairs:
+        for side in ("left.png", "right.png"):
+            path = os.path.join(pair, side)
+            if not os.path.isfile(path):
+                fail(f"{pair}: no {side} (a calibration pair is a folder with left.png and right.png)")
+            with Image.open(path) as image:
+                if image.size != (1242, 375):
+                    fail(f"{path}: {image.size[0]}x{image.size[1]}; the ONNX export takes 1242x375 pairs only")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("out")
@@ -93,10 +111,23 @@ def main():
     ap.add_argument("--layers", default=",".join(LAYERS))
     a = ap.parse_args()
     if a.mode == "gptq" and not a.calibrate:
-        ap.error("gptq needs --calibrate pairs")
+        fail("--mode gptq needs --calibrate pairs")
+    out = a.out if a.out.endswith(".npz") else a.out + ".npz"  # what np.savez writes
+    if not os.path.isfile(a.weights):
+        fail(f"{a.weights}: no such weights file")
+    if os.path.exists(out) and os.path.samefile(out, a.weights):
+        fail(f"{out} is the input weights file; write the rounded weights elsewhere")
+    layers = a.layers.split(",")
+    unknown = [layer for layer in layers if layer not in LAYERS + ["u1u5_5"]]
+    if unknown:
+        fail(f"--layers: {', '.join(unknown)} not a 3×3 layer ({', '.join(LAYERS)}, u1u5_5)")
+    check_pairs(a.calibrate)
     weights = dict(np.load(a.weights))
+    missing = [layer + "_w" for layer in layers if layer + "_w" not in weights]
+    if missing:
+        fail(f"{a.weights}: no {', '.join(missing)}")
     moments = patch_moments(a.calibrate) if a.mode == "gptq" else {}
-    for layer in a.layers.split(","):
+    for layer in layers:
         w = weights[layer + "_w"]  # HWIO: rows (ky, kx, ci) match the patches
         flat = w.reshape(-1, w.shape[3]).astype(np.float64)
         step = np.abs(flat).max(0) / 127
@@ -106,7 +137,7 @@ def main():
         else:
             q = gptq(flat, moments[layer], step, a.act_order)
         weights[layer + "_w"] = q.reshape(w.shape).astype(np.float32)
-    np.savez(a.out, **weights)
+    np.savez(out, **weights)
 
 
 if __name__ == "__main__":
