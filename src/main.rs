@@ -117,7 +117,8 @@ fn clap_exit(e: clap::Error) -> ExitCode {
 
 /// SIGINT / SIGTERM as flags that `run` checks between pairs: a batch stops
 /// after the pair it is writing, leaves no temporary file, and exits 130 / 143.
-/// A second signal of the same kind ends the process at once.
+/// A second signal of the same kind ends the process at once. Installed only
+/// once the inputs are read (`run`, `run_batch`), so a read that blocks stays killable.
 struct Signals {
     int: Arc<AtomicBool>,
     term: Arc<AtomicBool>,
@@ -232,8 +233,6 @@ fn check_output_kind(flag: &str, path: &Path) -> Result<()> {
 }
 
 fn run(args: RunArgs) -> Result<()> {
-    // Install the signal flags before any output is written.
-    std::sync::LazyLock::force(&SIGNALS);
     if args.left_dir.is_some() || args.right_dir.is_some() || args.out_dir.is_some() {
         return run_batch(&args);
     }
@@ -273,8 +272,12 @@ fn run(args: RunArgs) -> Result<()> {
     }
     let mut engine = engine(&args.engine, KernelsArg::Simd)?;
     let (l, r) = load_pair(&left, &right, engine.max_pixels())?;
-    let camera = camera(&args, l.width, l.height)?;
+    let camera = camera(&args, kitti_calib(&args)?, l.width, l.height)?;
     let (disp, rated) = infer(&mut engine, &args.outputs, confidence.is_some(), &l, &r)?;
+    // The signal flags only once every input is read: until then a signal ends
+    // the process at once (nothing is written, and a read that blocks, as of a
+    // FIFO with no writer, stays killable); from here it lets the outputs finish.
+    std::sync::LazyLock::force(&SIGNALS);
     let beyond = disp.iter().filter(|d| d.is_finite() && **d > 255.99).count();
     if beyond > 0 {
         eprintln!(
@@ -350,10 +353,17 @@ fn infer(
 }
 
 /// The camera for `--depth` / `--ply`: `--calib FILE` (KITTI) or `--focal PX --baseline M`.
-fn camera(args: &RunArgs, width: usize, height: usize) -> Result<Option<Camera>> {
+/// The camera of `--calib`, its file read (once a run: a batch shares it).
+fn kitti_calib(args: &RunArgs) -> Result<Option<Camera>> {
+    args.calib.as_deref().map(Camera::from_kitti_calib).transpose()
+}
+
+/// The camera of the run: `calib` (from [`kitti_calib`]) or `--focal` and
+/// `--baseline` for an image of `width × height`.
+fn camera(args: &RunArgs, calib: Option<Camera>, width: usize, height: usize) -> Result<Option<Camera>> {
     let wanted = args.depth.is_some() || args.ply.is_some();
-    let camera = match (&args.calib, args.focal, args.baseline) {
-        (Some(calib), None, None) => Some(Camera::from_kitti_calib(calib)?),
+    let camera = match (calib, args.focal, args.baseline) {
+        (Some(calib), None, None) => Some(calib),
         (None, Some(f), Some(b)) => Some(Camera::new(f, b, width, height)?),
         (None, None, None) => None,
         _ => return Err(Error::InvalidArgument("give either --calib FILE or both --focal PX and --baseline M".into())),
@@ -426,6 +436,10 @@ fn run_batch(args: &RunArgs) -> Result<()> {
         .collect();
     lefts.sort();
     let mut engine = engine(&args.engine, KernelsArg::Simd)?;
+    let calib = if meta { kitti_calib(args)? } else { None };
+    // After the weights and calibration are read (a signal until then ends the
+    // process at once); each pair's images are regular files, as below.
+    std::sync::LazyLock::force(&SIGNALS);
     let bar = progress_bar(lefts.len() as u64);
     let (mut skipped, mut done, mut existing) = (Vec::new(), 0, 0);
     for left in &lefts {
@@ -452,6 +466,10 @@ fn run_batch(args: &RunArgs) -> Result<()> {
             if !right.exists() {
                 return Err(Error::InvalidArgument("no right image of that name".into()));
             }
+            if !right.is_file() {
+                // As the left images: a FIFO could block the batch past its signals.
+                return Err(Error::InvalidArgument("the right image of that name is not a regular file".into()));
+            }
             let named: Vec<(&str, &Path)> = outs.iter().map(|p| ("output", p.as_path())).collect();
             fdscs::files::check_distinct(&[("left image", left), ("right image", &right)], &named)?;
             let (l, r) = load_pair(left, &right, engine.max_pixels())?;
@@ -464,7 +482,7 @@ fn run_batch(args: &RunArgs) -> Result<()> {
             }
             match &meta_path {
                 Some(p) => {
-                    let camera = camera(args, l.width, l.height)?;
+                    let camera = camera(args, calib, l.width, l.height)?;
                     write_meta(p, &engine, &args.outputs, camera.as_ref(), l.width, l.height)
                 }
                 None => Ok(()),

@@ -122,16 +122,16 @@ fn writes_are_atomic_and_special_files_are_written_in_place() {
     assert!(std::fs::symlink_metadata(dir.join("link.pfm")).unwrap().file_type().is_symlink());
     assert_eq!(std::fs::read(dir.join("target.pfm")).unwrap(), std::fs::read(dir.join("o.pfm")).unwrap());
     // A FIFO is written through, not replaced.
-    let fifo = dir.join("fifo.pfm");
-    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let fifo_pfm = dir.join("fifo.pfm");
+    fifo(&fifo_pfm);
     let reader = {
-        let fifo = fifo.clone();
-        std::thread::spawn(move || std::fs::read(fifo).unwrap())
+        let fifo_pfm = fifo_pfm.clone();
+        std::thread::spawn(move || std::fs::read(fifo_pfm).unwrap())
     };
     let o = run(&["-o", "o.png", "--pfm", "fifo.pfm"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(reader.join().unwrap(), std::fs::read(dir.join("o.pfm")).unwrap(), "the FIFO's reader got the PFM");
-    assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo_like());
+    assert!(std::fs::symlink_metadata(&fifo_pfm).unwrap().file_type().is_fifo_like());
     // /dev/stdout: the PFM reaches the pipe.
     let o = run(&["-o", "o.png", "--pfm", "/dev/stdout"]);
     assert!(o.status.success() && o.stdout.starts_with(b"Pf\n32 32\n"), "{}", stderr(&o));
@@ -299,4 +299,120 @@ fn an_output_name_with_another_format_s_extension_is_refused() {
         assert!(!dir.join(name).exists());
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A FIFO at `path`: with no writer, opening it to read blocks.
+fn fifo(path: &Path) {
+    assert!(Command::new("mkfifo").arg(path).status().unwrap().success(), "mkfifo {}", path.display());
+}
+
+/// Starts `c`, checks that it is still running (blocked) after a moment,
+/// sends it SIGTERM and returns how it ended, within ten seconds.
+fn terminated_while_blocked(mut c: Command) -> std::process::ExitStatus {
+    let mut child = c.stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    std::thread::sleep(Duration::from_millis(700));
+    assert!(child.try_wait().unwrap().is_none(), "ended before it was signalled: it did not block");
+    assert!(Command::new("kill").arg("-TERM").arg(child.id().to_string()).status().unwrap().success());
+    let start = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        if start.elapsed() > Duration::from_secs(10) {
+            let _ = child.kill();
+            panic!("SIGTERM did not end a run blocked on an input");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn an_input_that_blocks_stays_killable_and_a_batch_skips_a_right_fifo() {
+    use std::os::unix::process::ExitStatusExt;
+    let Some(case) = golden_case("min_32x32") else { return };
+    let Some(w) = weights_path() else { return };
+    let dir = temp_dir("fifo");
+    let (l, r, pipe) = (case.join("left.png"), case.join("right.png"), dir.join("pipe"));
+    fifo(&pipe);
+    // A single run blocked on an image, the weights or the calibration.
+    let single = |left: &Path, weights: &Path, calib: Option<&Path>| {
+        let mut c = fdscs();
+        c.arg("run").arg(left).arg(&r).arg("-o").arg(dir.join("o.png")).arg("--weights").arg(weights);
+        if let Some(calib) = calib {
+            c.arg("--depth").arg(dir.join("d.png")).arg("--calib").arg(calib);
+        }
+        c
+    };
+    for c in [single(&pipe, &w, None), single(&l, &pipe, None), single(&l, &w, Some(&pipe))] {
+        assert_eq!(terminated_while_blocked(c).signal(), Some(15), "ended by SIGTERM itself");
+        assert!(!dir.join("o.png").exists() && !dir.join("d.png").exists());
+        no_temp_files(&dir);
+    }
+    // A batch blocked on its weights.
+    let (ld, rd, od) = (dir.join("L"), dir.join("R"), dir.join("O"));
+    for d in [&ld, &rd, &od] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    let batch = |weights: &Path| {
+        let mut c = fdscs();
+        c.arg("run").arg("--left-dir").arg(&ld).arg("--right-dir").arg(&rd).arg("--out-dir").arg(&od);
+        c.arg("--weights").arg(weights);
+        c
+    };
+    for name in ["a.png", "b.png"] {
+        std::fs::copy(&l, ld.join(name)).unwrap();
+    }
+    std::fs::copy(&r, rd.join("a.png")).unwrap();
+    fifo(&rd.join("b.png"));
+    assert_eq!(terminated_while_blocked(batch(&pipe)).signal(), Some(15));
+    // A FIFO as a right image is skipped, not opened: the batch ends by itself.
+    let o = output_within(batch(&w), Duration::from_secs(60));
+    let err = stderr(&o);
+    assert!(!o.status.success(), "{err}");
+    assert!(
+        err.contains("1 pairs written") && err.contains("b.png: the right image of that name is not a regular file")
+    );
+    assert!(od.join("a.png").is_file() && !od.join("b.png").exists(), "{err}");
+}
+
+#[test]
+fn a_batch_reads_its_calibration_once() {
+    let Some(case) = golden_case("min_32x32") else { return };
+    let Some(w) = weights_path() else { return };
+    let dir = temp_dir("calib-once");
+    let (ld, rd, od, pipe) = (dir.join("L"), dir.join("R"), dir.join("O"), dir.join("calib"));
+    for d in [&ld, &rd, &od] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    for name in ["a.png", "b.png", "c.png"] {
+        std::fs::copy(case.join("left.png"), ld.join(name)).unwrap();
+        std::fs::copy(case.join("right.png"), rd.join(name)).unwrap();
+    }
+    // Through a FIFO, which holds the text only for its first reader.
+    fifo(&pipe);
+    let row = |k: &str, t: f64| format!("{k}: 721.5 0 16.0 {t} 0 721.5 16.0 0 0 0 1 0\n");
+    let text = format!("calib_time: x\n{}{}", row("P_rect_02", 44.9), row("P_rect_03", -339.5));
+    let writer = {
+        let pipe = pipe.clone();
+        // Its error (a reader gone) shows as the run's own failure below.
+        std::thread::spawn(move || {
+            let _ = std::fs::write(pipe, text);
+        })
+    };
+    let mut c = fdscs();
+    c.arg("run").arg("--left-dir").arg(&ld).arg("--right-dir").arg(&rd).arg("--out-dir").arg(&od);
+    c.arg("--weights").arg(&w).arg("--meta").arg("--calib").arg(&pipe);
+    let o = output_within(c, Duration::from_secs(60));
+    if !writer.is_finished() {
+        // The run ended without opening the calibration: a reader that does not
+        // block lets the writer finish.
+        use std::os::unix::fs::OpenOptionsExt;
+        let _ = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NONBLOCK).open(&pipe);
+    }
+    writer.join().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    for name in ["a", "b", "c"] {
+        let meta = std::fs::read_to_string(od.join(format!("{name}.json"))).unwrap();
+        assert!(meta.contains("\"f\": 721.5") || meta.contains("\"f\":721.5"), "{name}.json: {meta}");
+    }
 }
