@@ -24,7 +24,7 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 pub fn fetch_weights(url: &str, dest: &Path, expected_sha256: &str, progress: bool) -> Result<()> {
     let download_err = |reason: String| Error::Download { url: url.to_string(), reason };
     if let Some(dir) = dest.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.to_path_buf(), source: e })?;
+        crate::files::create_folder(dir)?;
     }
     let response = ureq::get(url).call().map_err(|e| download_err(e.to_string()))?;
     let total: Option<u64> =

@@ -122,6 +122,17 @@ fn same_file(a: &Path, b: &Path) -> bool {
     resolved(a) == resolved(b) || identity(a).is_some_and(|id| identity(b) == Some(id))
 }
 
+/// `create_dir_all`, with an error that names the file in the way when the
+/// folder or one above it exists as something else (`EEXIST` / `ENOTDIR`
+/// alone read "File exists").
+pub fn create_folder(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| match dir.ancestors().find(|a| a.exists() && !a.is_dir()) {
+        Some(a) if a == dir => Error::InvalidArgument(format!("{}: exists and is not a folder", dir.display())),
+        Some(a) => Error::InvalidArgument(format!("{}: {} is not a folder", dir.display(), a.display())),
+        None => Error::Io { path: dir.to_path_buf(), source: e },
+    })
+}
+
 /// Refuses, before any work, an output that is one of the inputs or another
 /// output of the same run. `inputs` and `outputs` are (role, path) pairs.
 pub fn check_distinct(inputs: &[(&str, &Path)], outputs: &[(&str, &Path)]) -> Result<()> {

@@ -549,7 +549,7 @@ fn eval(args: EvalArgs) -> Result<()> {
         check_output_kind(flag, p)?;
     }
     for dir in [&args.errors, &args.plots].into_iter().flatten() {
-        std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.clone(), source: e })?;
+        fdscs::files::create_folder(dir)?;
     }
     let mut engine = engine(&args.engine, KernelsArg::Simd)?;
     let lr_check = args.lr_check.then(|| fdscs::LrCheck { threshold: args.lr_threshold.unwrap_or(1.0) as f32 });
@@ -827,7 +827,7 @@ fn demo(args: DemoArgs) -> Result<()> {
         eprintln!("weights not found; fetching them first (use --offline to refuse)");
         fdscs::fetch::fetch_weights(&fdscs::fetch::weights_url(), &dest, fdscs::WEIGHTS_SHA256, true)?;
     }
-    std::fs::create_dir_all(&out_dir).map_err(|e| Error::Io { path: out_dir.clone(), source: e })?;
+    fdscs::files::create_folder(&out_dir)?;
     let engine_args = EngineArgs {
         verbose: false,
         weights: args.weights,

@@ -416,3 +416,24 @@ fn a_batch_reads_its_calibration_once() {
         assert!(meta.contains("\"f\": 721.5") || meta.contains("\"f\":721.5"), "{name}.json: {meta}");
     }
 }
+
+#[test]
+fn an_output_folder_that_is_a_file_is_named_and_left_alone() {
+    let Some(w) = weights_path() else { return };
+    let Some(kitti) = require(shared_dir().join("data/kitti2015")) else { return };
+    let dir = temp_dir("folder-is-file");
+    let file = dir.join("f");
+    std::fs::write(&file, b"keep").unwrap();
+    let demo = |out: &Path| {
+        let mut c = fdscs();
+        c.args(["demo", "--offline", "--out"]).arg(out).arg("--weights").arg(&w);
+        c.output().unwrap()
+    };
+    assert_fails_with(&demo(&file), &format!("{}: exists and is not a folder", file.display()));
+    let below = file.join("sub");
+    assert_fails_with(&demo(&below), &format!("{}: {} is not a folder", below.display(), file.display()));
+    let mut c = fdscs();
+    c.arg("eval").arg(&kitti).arg("--errors").arg(&file).arg("--weights").arg(&w);
+    assert_fails_with(&c.output().unwrap(), "exists and is not a folder");
+    assert_eq!(std::fs::read(&file).unwrap(), b"keep");
+}
