@@ -17,8 +17,9 @@
  * functions are thread-safe.
  * Undefined: pointers to less memory than the sizes passed say, strings
  * without a terminating NUL. Checked: NULL pointers, strides, sizes, handles
- * that were destroyed (handle numbers are never reused).
- * Outputs this version has: disparity. */
+ * that were destroyed (handle numbers are never reused), an output buffer
+ * that overlaps an image or the other output (by the sizes stated).
+ * Outputs this version has: disparity, confidence. */
 
 #ifndef FDSCS_H
 #define FDSCS_H

@@ -569,6 +569,34 @@ unsafe fn packed_rgb<'a>(img: &'a fdscs_image, side: &str, staging: &'a mut Vec<
     Ok(staging)
 }
 
+/// The bytes `n` values at `p` span, as addresses (saturating: a stated size
+/// past the address space still meets everything after `p`).
+fn span<T>(p: *const T, n: usize) -> (usize, usize) {
+    let start = p as usize;
+    (start, start.saturating_add(n.saturating_mul(std::mem::size_of::<T>())))
+}
+
+/// Each output buffer apart from both images' data and from the other output,
+/// by the sizes the caller states (the slices made of them).
+fn check_disjoint(left: &fdscs_image, right: &fdscs_image, o: &fdscs_outputs) -> Result<(), Failure> {
+    let meet = |a: (usize, usize), b: (usize, usize)| a.0 < b.1 && b.0 < a.1;
+    let outs = [("disparity", o.disparity, o.disparity_size), ("confidence", o.confidence, o.confidence_size)];
+    for (name, p, n) in outs.into_iter().filter(|(_, p, _)| !p.is_null()) {
+        for (side, img) in [("left", left), ("right", right)] {
+            if !img.data.is_null() && meet(span(p, n), span(img.data, img.size)) {
+                return fail(FDSCS_ERR_INVALID_ARGUMENT, format!("outputs->{name} overlaps the {side} image's data"));
+            }
+        }
+    }
+    if !o.disparity.is_null()
+        && !o.confidence.is_null()
+        && meet(span(o.disparity, o.disparity_size), span(o.confidence, o.confidence_size))
+    {
+        return fail(FDSCS_ERR_INVALID_ARGUMENT, "the confidence and disparity buffers overlap");
+    }
+    Ok(())
+}
+
 /// Estimates the disparity of a rectified pair into the caller's buffers.
 /// Both images have one size; `outputs->disparity` receives `height` rows of
 /// `width` floats (left-image pixels, the authors' model's output).
@@ -592,6 +620,9 @@ pub unsafe extern "C" fn fdscs_engine_infer(
         let (left, right) = unsafe { (*left, *right) };
         // SAFETY: a filled outputs struct, by the contract.
         let outputs = unsafe { read_sized(outputs, DEFAULT_OUTPUTS, "fdscs_outputs") }?;
+        // Before any slice is made of them: an output that shares memory with
+        // an image or with the other output would be written while read.
+        check_disjoint(&left, &right, &outputs)?;
         with_slot(engine, "fdscs_engine_infer", |slot| {
             let Slot { engine, left: left_buf, right: right_buf, disparity: disp_buf, confidence: conf_buf, .. } = slot;
             // SAFETY: each image's data holds its stated size, by the contract.
@@ -617,7 +648,7 @@ pub unsafe extern "C" fn fdscs_engine_infer(
             let confidence = if outputs.confidence.is_null() {
                 None
             } else {
-                // SAFETY: as above, for `confidence`; distinct from `disparity`, checked below.
+                // SAFETY: as above, for `confidence`; apart from `disparity` (`check_disjoint`).
                 Some(unsafe {
                     Strided::new(
                         outputs.confidence,
@@ -629,11 +660,6 @@ pub unsafe extern "C" fn fdscs_engine_infer(
                     )
                 }?)
             };
-            if let Some(c) = &confidence
-                && c.overlaps(&out)
-            {
-                return fail(FDSCS_ERR_INVALID_ARGUMENT, "the confidence and disparity buffers overlap");
-            }
             let lr_check = (outputs.lr_check != 0).then(|| {
                 let threshold = if outputs.lr_threshold == 0.0 { 1.0 } else { outputs.lr_threshold };
                 engine::LrCheck { threshold }
@@ -692,12 +718,6 @@ impl<'a> Strided<'a> {
         // cover every row written; not aliased during the call.
         let data = unsafe { std::slice::from_raw_parts_mut(ptr, size) };
         Ok(Strided { data, stride, width: w, height: h })
-    }
-
-    fn overlaps(&self, other: &Strided) -> bool {
-        let range = |s: &Strided| s.data.as_ptr_range();
-        let (a, b) = (range(self), range(other));
-        a.start < b.end && b.start < a.end
     }
 
     /// Where the engine writes: the caller's buffer when its rows are packed, else `staging`.

@@ -256,6 +256,33 @@ int main(int argc, char **argv) {
     free(conf_s);
     free(checked);
 
+    /* An output in an image's memory is refused before anything is read or written. */
+    size_t image_bytes = pixels * 3, gap = (image_bytes + 63) / 64 * 64;
+    unsigned char *block = malloc(gap + pixels * sizeof(float));
+    memcpy(block, left, image_bytes);
+    fdscs_image lb = {block, w, h, (size_t)w * 3, image_bytes}, rb = lb;
+    rb.data = block + gap - image_bytes; /* a right image ending where the 64-byte room does */
+    rb.size = image_bytes;
+    fdscs_outputs oi = o;
+    oi.disparity = (float *)(block + gap - 64); /* the last 64 bytes of the image's room */
+    oi.disparity_size = pixels;
+    EXPECT(fdscs_engine_infer(engine, &lb, &r, &oi), FDSCS_ERR_INVALID_ARGUMENT,
+           "outputs->disparity overlaps the left image's data");
+    CHECK(memcmp(block, left, image_bytes) == 0, "the left image was written");
+    EXPECT(fdscs_engine_infer(engine, &l, &rb, &oi), FDSCS_ERR_INVALID_ARGUMENT,
+           "outputs->disparity overlaps the right image's data");
+    oi.disparity = ref;
+    oi.confidence = (float *)block;
+    oi.confidence_stride = w;
+    oi.confidence_size = pixels;
+    EXPECT(fdscs_engine_infer(engine, &lb, &r, &oi), FDSCS_ERR_INVALID_ARGUMENT,
+           "outputs->confidence overlaps the left image's data");
+    oi.confidence = NULL;
+    oi.disparity = (float *)(block + gap); /* just past the image: apart */
+    EXPECT(fdscs_engine_infer(engine, &lb, &r, &oi), FDSCS_OK, "");
+    CHECK(memcmp(block + gap, ref, pixels * sizeof(float)) == 0, "beside its image, another result");
+    free(block);
+
     /* Bad buffers and arguments. */
     EXPECT(fdscs_engine_infer(engine, NULL, &r, &o), FDSCS_ERR_NULL, "NULL");
     EXPECT(fdscs_engine_infer(engine, &l, &r, NULL), FDSCS_ERR_NULL, "NULL");
