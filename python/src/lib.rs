@@ -304,9 +304,17 @@ impl PyEngine {
         let Slot { engine, left: lbuf, right: rbuf } = &mut *slot;
         let li = Image { width: w, height: h, rgb: packed(&lro, lbuf) };
         let ri = Image { width: w, height: h, rgb: packed(&rro, rbuf) };
-        let mut dw = disparity.try_readwrite().map_err(|e| invalid(py, format!("out: {e}")))?;
+        // rust-numpy refuses a second borrow of memory already borrowed: an
+        // output array that shares memory with an input or the other output.
+        let shared = |name: &str, e: numpy::BorrowError| match e {
+            numpy::BorrowError::AlreadyBorrowed => {
+                invalid(py, format!("{name} shares memory with left, right or the other output array"))
+            }
+            e => invalid(py, format!("{name}: {e}")),
+        };
+        let mut dw = disparity.try_readwrite().map_err(|e| shared("out", e))?;
         let mut cw = match &confidence {
-            Some(c) => Some(c.try_readwrite().map_err(|e| invalid(py, format!("confidence_out: {e}")))?),
+            Some(c) => Some(c.try_readwrite().map_err(|e| shared("confidence_out", e))?),
             None => None,
         };
         let dst = dw.as_slice_mut().map_err(|e| invalid(py, format!("out: {e}")))?;

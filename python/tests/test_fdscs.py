@@ -146,6 +146,28 @@ def test_out_is_written_in_place(engine):
             engine.infer(left, right, out=bad)
 
 
+def test_an_output_sharing_memory_with_an_input_is_refused_and_the_input_kept(engine):
+    left, right = pair("middlebury2001/tsukuba")
+    h, w = left.shape[:2]
+    # One block of memory holds the left image and, over it, the output.
+    block = np.zeros(h * w * 4, np.uint8)
+    inside = block[: h * w * 3].reshape(h, w, 3)
+    inside[:] = left
+    out = block.view(np.float32).reshape(h, w)
+    with pytest.raises(fdscs.InvalidInputError, match="out shares memory with left, right"):
+        engine.infer(inside, right, out=out)
+    assert np.array_equal(inside, left)
+    # Two outputs overlapping by half, and a read-only output: each named.
+    spare = np.zeros(2 * h * w, np.float32)
+    a, b = spare[: h * w].reshape(h, w), spare[h * w // 2 : h * w // 2 + h * w].reshape(h, w)
+    with pytest.raises(fdscs.InvalidInputError, match="confidence_out shares memory"):
+        engine.infer_with_confidence(left, right, out=a, confidence_out=b)
+    frozen = np.zeros((h, w), np.float32)
+    frozen.flags.writeable = False
+    with pytest.raises(fdscs.InvalidInputError, match="out: .*not writeable"):
+        engine.infer(left, right, out=frozen)
+
+
 def test_the_lr_check_is_the_cli_s(engine, cli, weights):
     name = "kitti2015/000000"
     left, right = pair(name)
