@@ -624,7 +624,17 @@ fn eval(args: EvalArgs) -> Result<()> {
         }
     }
     bar.finish_and_clear();
-    let mean_ms = rows.iter().map(|r| r.2).sum::<f64>() / rows.len().max(1) as f64;
+    // No table or file of scores over no pixels: they would read as perfect.
+    if rows.is_empty() {
+        return Err(Error::InvalidArgument(format!("no sample could be evaluated ({skipped} skipped)")));
+    }
+    if total.all.pixels == 0 {
+        return Err(Error::InvalidArgument(format!(
+            "the ground truth of the {} samples evaluated has no valid pixel (0 or not finite everywhere)",
+            rows.len()
+        )));
+    }
+    let mean_ms = rows.iter().map(|r| r.2).sum::<f64>() / rows.len() as f64;
     report::print_eval_table(&rows, &total, mean_ms);
     if args.confidence {
         report::print_sparsification(&sparsification);

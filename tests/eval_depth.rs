@@ -139,6 +139,50 @@ fn eval_of_a_folder_without_samples_fails_clearly() {
 }
 
 #[test]
+fn eval_prints_no_score_over_no_pixels() {
+    let Some(case) = golden_case("min_32x32") else { return };
+    let Some(w) = weights_path() else { return };
+    let root = temp_dir("no-pixels");
+    let scene = |name: &str, truth: &[f32], side: usize| {
+        let dir = root.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        for f in ["left.png", "right.png"] {
+            std::fs::copy(case.join(f), dir.join(f)).unwrap();
+        }
+        write_kitti_truth(&dir.join("disp.png"), truth, side, side);
+    };
+    let eval = || {
+        let json = root.join("scores.json");
+        let mut c = Command::new(env!("CARGO_BIN_EXE_fdscs"));
+        c.arg("eval").arg(&root).arg("--weights").arg(&w).arg("--json").arg(&json);
+        let o = c.output().unwrap();
+        (o, json)
+    };
+    // Every sample skipped (its truth the wrong size): an error, no table, no file.
+    scene("a", &[5.0; 100], 10);
+    let (o, json) = eval();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("error: no sample could be evaluated (1 skipped)"), "{err}");
+    assert!(o.stdout.is_empty() && !json.exists(), "{}", String::from_utf8_lossy(&o.stdout));
+    // Truth with no valid pixel (written as KITTI's 0, "unknown"): likewise, not a perfect score.
+    scene("a", &[NAN; 1024], 32);
+    let (o, json) = eval();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("has no valid pixel"), "{err}");
+    assert!(o.stdout.is_empty() && !json.exists());
+    // Beside a sample with truth, the empty one's scores are blanks and nulls, not zeros.
+    scene("b", &[5.0; 1024], 32);
+    let (o, json) = eval();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stdout);
+    let row_a = table.lines().find(|l| l.starts_with("a ")).unwrap();
+    assert!(row_a.split_whitespace().skip(2).take(8).all(|c| c == "-"), "{row_a}");
+    let text = std::fs::read_to_string(json).unwrap();
+    assert!(text.contains(r#"{"name":"a","pixels":0,"epe":null,"#) && text.contains(r#""d1_all":null"#), "{text}");
+    assert!(text.contains(r#"{"name":"b","pixels":1024,"epe":"#), "{text}");
+}
+
+#[test]
 fn batch_run_matches_by_name_and_reports_skipped_pairs() {
     let (Some(a), Some(b)) = (golden_case("min_32x32"), golden_case("narrow_40x101")) else { return };
     let Some(weights) = weights_path() else { return };

@@ -1,27 +1,30 @@
 //! `eval`'s table, JSON and CSV.
 
 use super::stdout_failed;
-use fdscs::eval::{CheckedScores, DENSITIES, Scores, Sparsification};
+use fdscs::eval::{CheckedScores, Counts, DENSITIES, Scores, Sparsification};
 
-/// The columns of a result row: (header, value) pairs; `None` prints as empty / null.
+/// The columns of a result row: (header, value) pairs; `None` prints as empty / null,
+/// as does every score of a set with no pixel of truth (not a perfect 0).
 fn eval_columns(s: &Scores, ms: f64) -> Vec<(&'static str, Option<f64>)> {
-    let noc = s.noc.as_ref();
+    let some = |c: &Counts| (c.pixels > 0).then_some(*c);
+    let (all, noc) = (some(&s.all), s.noc.as_ref().and_then(some));
+    let (all, noc) = (all.as_ref(), noc.as_ref());
     vec![
         ("pixels", Some(s.all.pixels as f64)),
-        ("epe", Some(s.all.epe())),
-        ("out_all_2", Some(s.all.out(2))),
-        ("out_all_3", Some(s.all.out(3))),
-        ("out_all_4", Some(s.all.out(4))),
-        ("out_all_5", Some(s.all.out(5))),
+        ("epe", all.map(|c| c.epe())),
+        ("out_all_2", all.map(|c| c.out(2))),
+        ("out_all_3", all.map(|c| c.out(3))),
+        ("out_all_4", all.map(|c| c.out(4))),
+        ("out_all_5", all.map(|c| c.out(5))),
         ("epe_noc", noc.map(|c| c.epe())),
         ("out_noc_2", noc.map(|c| c.out(2))),
         ("out_noc_3", noc.map(|c| c.out(3))),
         ("out_noc_4", noc.map(|c| c.out(4))),
         ("out_noc_5", noc.map(|c| c.out(5))),
-        ("d1_all", Some(s.all.d1())),
+        ("d1_all", all.map(|c| c.d1())),
         ("d1_noc", noc.map(|c| c.d1())),
-        ("d1_bg", s.bg.as_ref().map(|c| c.d1())),
-        ("d1_fg", s.fg.as_ref().map(|c| c.d1())),
+        ("d1_bg", s.bg.as_ref().and_then(some).map(|c| c.d1())),
+        ("d1_fg", s.fg.as_ref().and_then(some).map(|c| c.d1())),
         ("ms", Some(ms)),
     ]
 }
