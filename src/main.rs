@@ -7,8 +7,6 @@ use fdscs::io::{color_image, load_rgb_limited, write_kitti_png, write_pfm, write
 use fdscs::{Engine, EngineOptions, Error, KernelSet, Model, Precision, Result};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// `println!` for the CLI's results, except that a closed stdout (`fdscs bench |
@@ -37,11 +35,14 @@ mod args;
 mod plots;
 #[path = "cli/report.rs"]
 mod report;
+#[path = "cli/signals.rs"]
+mod signals;
 
 use args::{
     BackendArg, BenchArgs, Cli, Command, DemoArgs, EngineArgs, EvalArgs, FetchArgs, KernelsArg, OutputArgs,
     PrecisionArg, RunArgs,
 };
+use signals::SIGNALS;
 
 fn main() -> ExitCode {
     fixed_mmap_threshold();
@@ -115,34 +116,6 @@ fn clap_exit(e: clap::Error) -> ExitCode {
     ExitCode::from(2)
 }
 
-/// SIGINT / SIGTERM as flags that `run` checks between pairs: a batch stops
-/// after the pair it is writing, leaves no temporary file, and exits 130 / 143.
-/// A second signal of the same kind ends the process at once. Installed only
-/// once the inputs are read (`run`, `run_batch`), so a read that blocks stays killable.
-struct Signals {
-    int: Arc<AtomicBool>,
-    term: Arc<AtomicBool>,
-}
-
-static SIGNALS: std::sync::LazyLock<Signals> = std::sync::LazyLock::new(|| {
-    let s = Signals { int: Arc::new(AtomicBool::new(false)), term: Arc::new(AtomicBool::new(false)) };
-    for (sig, flag) in [(signal_hook::consts::SIGINT, &s.int), (signal_hook::consts::SIGTERM, &s.term)] {
-        // The conditional shutdown runs first: on a second signal the flag is already set.
-        let _ = signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, Arc::clone(flag));
-        let _ = signal_hook::flag::register(sig, Arc::clone(flag));
-    }
-    s
-});
-
-impl Signals {
-    fn interrupted(&self) -> bool {
-        self.int.load(Ordering::Relaxed) || self.term.load(Ordering::Relaxed)
-    }
-    fn exit_status(&self) -> u8 {
-        if self.int.load(Ordering::Relaxed) { 130 } else { 143 }
-    }
-}
-
 fn engine(args: &EngineArgs, kernels: KernelsArg) -> Result<Engine> {
     let model = Model::load_default(args.weights.as_deref())?;
     let options = EngineOptions {
@@ -165,6 +138,11 @@ fn engine(args: &EngineArgs, kernels: KernelsArg) -> Result<Engine> {
     let engine = Engine::with_options(model, options)?;
     if let Some(notice) = engine.notice() {
         eprintln!("note: {notice}");
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if let Some(t) = args.threads.filter(|&t| t as usize > cores) {
+        // Measured: 4 and 8 threads on 2 cores, 1.1x and 1.3x the time of 2 (docs/PERFORMANCE.md).
+        eprintln!("note: {t} threads on {cores} cores: a frame runs slower than with {cores}, in more memory");
     }
     if args.verbose {
         eprintln!("note: running the {} tier ({} precision)", engine.tier(), engine.precision().name());

@@ -468,3 +468,20 @@ fn max_disparity_reaches_a_deep_scene_and_the_png_says_what_it_cannot_hold() {
     // Beyond 255.99 px the PNG holds its largest value, 255 · 256.
     assert!(kitti.pixels().all(|p| p.0[0] <= 255 * 256) && kitti.pixels().any(|p| p.0[0] == 255 * 256));
 }
+
+#[test]
+fn more_threads_than_cores_get_a_note() {
+    let Some(weights) = weights_path() else { return };
+    let cores = std::thread::available_parallelism().unwrap().get();
+    let bench = |threads: usize| {
+        let mut c = fdscs();
+        c.args(["bench", "--synthetic", "64x48", "--runs", "1", "--threads", &threads.to_string(), "--weights"]);
+        c.arg(&weights).output().unwrap()
+    };
+    let o = bench(cores + 1);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let want = format!("note: {} threads on {cores} cores: a frame runs slower than with {cores}", cores + 1);
+    assert!(stderr(&o).contains(&want), "{}", stderr(&o));
+    let o = bench(cores);
+    assert!(o.status.success() && !stderr(&o).contains("threads on"), "{}", stderr(&o));
+}
