@@ -330,14 +330,13 @@ fn infer(
     Ok((disp, confidence))
 }
 
-/// The camera for `--depth` / `--ply`: `--calib FILE` (KITTI) or `--focal PX --baseline M`.
-/// The camera of `--calib`, its file read (once a run: a batch shares it).
+/// The camera of `--calib FILE` (KITTI), its file read (once a run: a batch shares it).
 fn kitti_calib(args: &RunArgs) -> Result<Option<Camera>> {
     args.calib.as_deref().map(Camera::from_kitti_calib).transpose()
 }
 
-/// The camera of the run: `calib` (from [`kitti_calib`]) or `--focal` and
-/// `--baseline` for an image of `width × height`.
+/// The camera for `--depth` / `--ply` / `--meta`: `calib` (from [`kitti_calib`])
+/// or `--focal PX --baseline M` for an image of `width × height`.
 fn camera(args: &RunArgs, calib: Option<Camera>, width: usize, height: usize) -> Result<Option<Camera>> {
     let wanted = args.depth.is_some() || args.ply.is_some();
     let camera = match (calib, args.focal, args.baseline) {
