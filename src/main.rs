@@ -419,6 +419,7 @@ fn run_batch(args: &RunArgs) -> Result<()> {
     std::sync::LazyLock::force(&SIGNALS);
     let bar = progress_bar(lefts.len() as u64);
     let (mut skipped, mut done, mut existing) = (Vec::new(), 0, 0);
+    let mut claimed: std::collections::HashMap<PathBuf, PathBuf> = std::collections::HashMap::new();
     for left in &lefts {
         if SIGNALS.interrupted() {
             break;
@@ -435,6 +436,14 @@ fn run_batch(args: &RunArgs) -> Result<()> {
         let meta_path = meta.then(|| out_dir.join(format!("{stem}.json")));
         let confidence_path = rate.then(|| out_dir.join(format!("{stem}_confidence.png")));
         outs.extend(meta_path.iter().chain(&confidence_path).cloned());
+        // Before --skip-existing: `a.jpg` after `a.png` (or `a_color.png` after
+        // `a.png`) would overwrite, or count as done, the outputs of another pair.
+        if let Some((out, owner)) = outs.iter().find_map(|o| claimed.get(o).map(|l| (o, l))) {
+            let owner = owner.file_name().unwrap_or_default().to_string_lossy();
+            skipped.push(format!("{}: its output {} is {owner}'s too; rename one", left.display(), out.display()));
+            continue;
+        }
+        claimed.extend(outs.iter().map(|o| (o.clone(), left.clone())));
         if args.skip_existing && outs.iter().all(|p| p.is_file()) {
             existing += 1;
             continue;

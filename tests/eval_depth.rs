@@ -183,6 +183,39 @@ fn eval_prints_no_score_over_no_pixels() {
 }
 
 #[test]
+fn a_batch_never_gives_two_pairs_one_output() {
+    let (Some(a), Some(b)) = (golden_case("min_32x32"), golden_case("narrow_40x101")) else { return };
+    let Some(weights) = weights_path() else { return };
+    let root = temp_dir("batch-names");
+    let (l, r, o) = (root.join("L"), root.join("R"), root.join("O"));
+    for d in [&l, &r, &o] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    // a.jpg (first by name) and a.png share `a.*`; a_color.png's `a_color.png` is a.jpg's colour map.
+    for (name, case) in [("a.jpg", &b), ("a.png", &a), ("a_color.png", &a)] {
+        for (side, dir) in [("left", &l), ("right", &r)] {
+            image::open(case.join(format!("{side}.png"))).unwrap().to_rgb8().save(dir.join(name)).unwrap();
+        }
+    }
+    let batch = |extra: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_fdscs"));
+        c.args(["run", "--left-dir"]).arg(&l).arg("--right-dir").arg(&r).arg("--out-dir").arg(&o);
+        c.arg("--weights").arg(&weights).args(extra).output().unwrap()
+    };
+    for extra in [&[][..], &["--skip-existing"]] {
+        let out = batch(extra);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains("2 skipped"), "{err}");
+        assert!(err.contains("a.png: its output") && err.contains("is a.jpg's too; rename one"), "{err}");
+        assert!(err.contains("a_color.png: its output"), "{err}");
+        // What O holds is a.jpg's pair alone (narrow_40x101: 101 × 40 pixels).
+        let (_, w, h) = fdscs::io::read_pfm(&o.join("a.pfm")).unwrap();
+        assert_eq!((w, h), (101, 40));
+        assert_eq!(image::image_dimensions(o.join("a_color.png")).unwrap(), (101, 40));
+    }
+}
+
+#[test]
 fn batch_run_matches_by_name_and_reports_skipped_pairs() {
     let (Some(a), Some(b)) = (golden_case("min_32x32"), golden_case("narrow_40x101")) else { return };
     let Some(weights) = weights_path() else { return };
