@@ -436,15 +436,19 @@ fn run_batch(args: &RunArgs) -> Result<()> {
         let meta_path = meta.then(|| out_dir.join(format!("{stem}.json")));
         let confidence_path = rate.then(|| out_dir.join(format!("{stem}_confidence.png")));
         outs.extend(meta_path.iter().chain(&confidence_path).cloned());
-        // Before --skip-existing: `a.jpg` after `a.png` (or `a_color.png` after
-        // `a.png`) would overwrite, or count as done, the outputs of another pair.
+        // Before --skip-existing: `a.png` after `a.jpg` (or `a_color.png` beside
+        // `a.png`) would overwrite, or count as done, the outputs of another
+        // pair. Every pair with a right image claims its names, in name order,
+        // whatever becomes of it, so a rerun sees the same owners.
         if let Some((out, owner)) = outs.iter().find_map(|o| claimed.get(o).map(|l| (o, l))) {
             let owner = owner.file_name().unwrap_or_default().to_string_lossy();
             skipped.push(format!("{}: its output {} is {owner}'s too; rename one", left.display(), out.display()));
             continue;
         }
-        claimed.extend(outs.iter().map(|o| (o.clone(), left.clone())));
-        if args.skip_existing && outs.iter().all(|p| p.is_file()) {
+        if right.is_file() {
+            claimed.extend(outs.iter().map(|o| (o.clone(), left.clone())));
+        }
+        if args.skip_existing && right.is_file() && outs.iter().all(|p| p.is_file()) {
             existing += 1;
             continue;
         }
