@@ -218,6 +218,51 @@ fn a_batch_never_gives_two_pairs_one_output() {
 }
 
 #[test]
+fn a_single_run_s_files_are_refused_in_a_batch_and_batch_flags_in_a_single_run() {
+    let Some(a) = golden_case("min_32x32") else { return };
+    let Some(weights) = weights_path() else { return };
+    let root = temp_dir("batch-flags");
+    let (l, r, o) = (root.join("L"), root.join("R"), root.join("O"));
+    for (d, side) in [(&l, "left"), (&r, "right")] {
+        std::fs::create_dir_all(d).unwrap();
+        std::fs::copy(a.join(format!("{side}.png")), d.join("a.png")).unwrap();
+    }
+    std::fs::create_dir_all(&o).unwrap();
+    let run = |args: &[&str]| {
+        let mut c = fdscs();
+        c.arg("run").args(args).arg("--weights").arg(&weights);
+        c.output().unwrap()
+    };
+    let dirs = |extra: &[&str]| {
+        let mut v: Vec<String> = ["--left-dir", l.to_str().unwrap(), "--right-dir", r.to_str().unwrap()]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        v.extend(["--out-dir".to_string(), o.to_str().unwrap().to_string()]);
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    for (extra, needle) in [
+        (&["-o", "x.png"][..], "-o is for a single run"),
+        (
+            &["--depth", "d.png", "--focal", "700", "--baseline", "0.5", "--ply-ascii"],
+            "--depth, --ply-ascii are for a single run",
+        ),
+        (&["--pfm", "x.pfm", "--color", "c.png"], "--pfm, --color are for a single run"),
+    ] {
+        let args = dirs(extra);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        assert_fails_with(&run(&args), needle);
+    }
+    assert_eq!(std::fs::read_dir(&o).unwrap().count(), 0, "nothing written");
+    let (left, right) = (a.join("left.png"), a.join("right.png"));
+    let out = root.join("o.png");
+    let args = [left.to_str().unwrap(), right.to_str().unwrap(), "-o", out.to_str().unwrap(), "--skip-existing"];
+    assert_fails_with(&run(&args), "--skip-existing is for batch runs");
+    assert!(!out.exists());
+}
+
+#[test]
 fn batch_run_matches_by_name_and_reports_skipped_pairs() {
     let (Some(a), Some(b)) = (golden_case("min_32x32"), golden_case("narrow_40x101")) else { return };
     let Some(weights) = weights_path() else { return };
