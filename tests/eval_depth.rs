@@ -6,7 +6,7 @@ mod common;
 use common::*;
 use fdscs::depth::{Camera, depth_map, point_cloud, write_ply};
 use fdscs::eval::{Counts, Truth, discover, score};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 const NAN: f32 = f32::NAN;
@@ -182,15 +182,21 @@ fn eval_prints_no_score_over_no_pixels() {
     assert!(text.contains(r#"{"name":"b","pixels":1024,"epe":"#), "{text}");
 }
 
-#[test]
-fn a_batch_never_gives_two_pairs_one_output() {
-    let (Some(a), Some(b)) = (golden_case("min_32x32"), golden_case("narrow_40x101")) else { return };
-    let Some(weights) = weights_path() else { return };
-    let root = temp_dir("batch-names");
+/// Empty folders `L`, `R` and `O` of a batch run, in a fresh temp folder.
+fn batch_dirs(tag: &str) -> (PathBuf, PathBuf, PathBuf) {
+    let root = temp_dir(tag);
     let (l, r, o) = (root.join("L"), root.join("R"), root.join("O"));
     for d in [&l, &r, &o] {
         std::fs::create_dir_all(d).unwrap();
     }
+    (l, r, o)
+}
+
+#[test]
+fn a_batch_never_gives_two_pairs_one_output() {
+    let (Some(a), Some(b)) = (golden_case("min_32x32"), golden_case("narrow_40x101")) else { return };
+    let Some(weights) = weights_path() else { return };
+    let (l, r, o) = batch_dirs("batch-names");
     // a.jpg (first by name) and a.png share `a.*`; a_color.png's `a_color.png`
     // is a.jpg's colour map; a.bin has no right image and claims nothing.
     for (name, case) in [("a.jpg", &b), ("a.png", &a), ("a_color.png", &a)] {
@@ -221,13 +227,11 @@ fn a_batch_never_gives_two_pairs_one_output() {
 fn a_single_run_s_files_are_refused_in_a_batch_and_batch_flags_in_a_single_run() {
     let Some(a) = golden_case("min_32x32") else { return };
     let Some(weights) = weights_path() else { return };
-    let root = temp_dir("batch-flags");
-    let (l, r, o) = (root.join("L"), root.join("R"), root.join("O"));
+    let (l, r, o) = batch_dirs("batch-flags");
+    let root = o.parent().unwrap().to_path_buf();
     for (d, side) in [(&l, "left"), (&r, "right")] {
-        std::fs::create_dir_all(d).unwrap();
         std::fs::copy(a.join(format!("{side}.png")), d.join("a.png")).unwrap();
     }
-    std::fs::create_dir_all(&o).unwrap();
     let run = |args: &[&str]| {
         let mut c = fdscs();
         c.arg("run").args(args).arg("--weights").arg(&weights);
@@ -266,11 +270,7 @@ fn a_single_run_s_files_are_refused_in_a_batch_and_batch_flags_in_a_single_run()
 fn batch_run_matches_by_name_and_reports_skipped_pairs() {
     let (Some(a), Some(b)) = (golden_case("min_32x32"), golden_case("narrow_40x101")) else { return };
     let Some(weights) = weights_path() else { return };
-    let root = temp_dir("batch");
-    let (l, r, o) = (root.join("L"), root.join("R"), root.join("O"));
-    for d in [&l, &r, &o] {
-        std::fs::create_dir_all(d).unwrap();
-    }
+    let (l, r, o) = batch_dirs("batch");
     for (name, case) in [("a.png", &a), ("b.png", &b)] {
         std::fs::copy(case.join("left.png"), l.join(name)).unwrap();
         std::fs::copy(case.join("right.png"), r.join(name)).unwrap();
