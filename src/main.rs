@@ -180,7 +180,7 @@ fn check_output(path: &Path) -> Result<()> {
 /// name may end in (in any case). A name whose extension says another format
 /// (`-o out.jpg`: a PNG under a JPEG name) is refused; any other name (none,
 /// as for a device or a FIFO, or `out.png.part`) gets the flag's format.
-const OUTPUT_KINDS: [(&str, &[&str], &str); 9] = [
+const OUTPUT_KINDS: [(&str, &[&str], &str); 10] = [
     ("-o", &["png"], "a KITTI 16-bit PNG"),
     ("--pfm", &["pfm"], "a PFM"),
     ("--color", &["png"], "a PNG"),
@@ -190,12 +190,13 @@ const OUTPUT_KINDS: [(&str, &[&str], &str); 9] = [
     ("--confidence", &["png"], "a 16-bit PNG"),
     ("--json", &["json"], "JSON"),
     ("--csv", &["csv"], "CSV"),
+    ("--to", &["npz"], "the weights (an .npz archive)"),
 ];
 
 /// Extensions that name a file format a reader would expect to find.
-const FORMAT_EXTENSIONS: [&str; 22] = [
+const FORMAT_EXTENSIONS: [&str; 23] = [
     "png", "pfm", "jpg", "jpeg", "tif", "tiff", "bmp", "gif", "webp", "ppm", "pgm", "pnm", "exr", "hdr", "ply", "pcd",
-    "obj", "xyz", "json", "csv", "npy", "txt",
+    "obj", "xyz", "json", "csv", "npy", "txt", "npz",
 ];
 
 fn check_output_kind(flag: &str, path: &Path) -> Result<()> {
@@ -687,6 +688,15 @@ fn synthetic_pair(
 
 fn fetch(args: FetchArgs) -> Result<()> {
     let dest = args.to.unwrap_or_else(fdscs::default_weights_path);
+    check_output_kind("--to", &dest)?;
+    // Only a weights file (or an empty one) is replaced: `--to README.md` or a
+    // device (rename(2) would replace its node) is left alone.
+    if dest.exists() && !replaceable_weights(&dest) {
+        return Err(Error::InvalidArgument(format!(
+            "{}: exists and is not an .npz archive; not replaced (remove it or give another --to)",
+            dest.display()
+        )));
+    }
     if dest.exists() && !args.force {
         let bytes = fdscs::files::read_bounded(&dest, fdscs::weights::MAX_WEIGHTS_FILE_BYTES)?;
         if fdscs::fetch::sha256_hex(&bytes) == fdscs::WEIGHTS_SHA256 {
@@ -700,6 +710,18 @@ fn fetch(args: FetchArgs) -> Result<()> {
     fdscs::fetch::fetch_weights(&url, &dest, fdscs::WEIGHTS_SHA256, true)?;
     eprintln!("weights saved to {} (sha256 verified)", dest.display());
     Ok(())
+}
+
+/// A regular file named `.npz` that is empty or starts as a zip archive does
+/// (opened only once known regular: a FIFO's open would block).
+fn replaceable_weights(path: &Path) -> bool {
+    use std::io::Read;
+    if !(path.is_file() && path.extension().is_some_and(|e| e.eq_ignore_ascii_case("npz"))) {
+        return false;
+    }
+    let mut head = Vec::new();
+    let read = std::fs::File::open(path).and_then(|f| f.take(4).read_to_end(&mut head));
+    read.is_ok() && (head.is_empty() || head.starts_with(b"PK"))
 }
 
 fn demo(args: DemoArgs) -> Result<()> {

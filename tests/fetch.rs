@@ -89,6 +89,44 @@ fn a_checksum_mismatch_deletes_the_file_and_fails() {
 }
 
 #[test]
+fn only_a_weights_archive_is_replaced() {
+    let Some(weights) = weights_path() else {
+        return;
+    };
+    let base = serve(std::fs::read(&weights).unwrap(), 4);
+    let dir = temp_dir("replace");
+    let fetch = |dest: &std::path::Path| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_fdscs"));
+        c.env("FDSCS_WEIGHTS_URL", format!("{base}/good")).args(["fetch-weights", "--force", "--to"]).arg(dest);
+        c.output().unwrap()
+    };
+    // Another file, a FIFO, another format's name: refused before any download.
+    let notes = dir.join("notes.md");
+    std::fs::write(&notes, "keep me").unwrap();
+    let unnamed = dir.join("weights");
+    std::fs::write(&unnamed, "keep me too").unwrap();
+    // (A FIFO stands for a device: rename(2) would replace the node.)
+    let fifo = dir.join("pipe.npz");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    for dest in [&notes, &unnamed, &fifo] {
+        assert_fails_with(&fetch(dest), "exists and is not an .npz archive; not replaced");
+    }
+    assert_fails_with(&fetch(&dir.join("w.png")), "so its name ends in .npz, not .png");
+    assert_eq!(std::fs::read(&notes).unwrap(), b"keep me");
+    assert_eq!(std::fs::read(&unnamed).unwrap(), b"keep me too");
+    use std::os::unix::fs::FileTypeExt;
+    assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo());
+    // A damaged archive or an empty file of that name is what a download replaces.
+    for (name, bytes) in [("damaged.npz", &b"PK\x03\x04 not the weights"[..]), ("empty.npz", &b""[..])] {
+        let dest = dir.join(name);
+        std::fs::write(&dest, bytes).unwrap();
+        let o = fetch(&dest);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_eq!(std::fs::read(&dest).unwrap(), std::fs::read(&weights).unwrap());
+    }
+}
+
+#[test]
 fn demo_fetches_missing_weights_first() {
     let Some(weights) = weights_path() else {
         return;
