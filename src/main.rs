@@ -724,9 +724,30 @@ fn replaceable_weights(path: &Path) -> bool {
     read.is_ok() && (head.is_empty() || head.starts_with(b"PK"))
 }
 
+/// The file that marks a folder as a demo's own: a later demo may write over it.
+const DEMO_MARK: &str = ".fdscs-demo";
+
+/// `--out` is new, empty, or a demo's: the demo writes `left.png`, `right.png`
+/// and five more, which in a folder of the user's would be their files.
+fn check_demo_folder(dir: &Path) -> Result<()> {
+    if !dir.is_dir() || dir.join(DEMO_MARK).is_file() {
+        return Ok(());
+    }
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::Io { path: dir.to_path_buf(), source: e })?;
+    match entries.filter_map(|e| e.ok()).next() {
+        Some(e) => Err(Error::InvalidArgument(format!(
+            "--out {}: holds files no demo wrote ({}, …); give a new or empty folder",
+            dir.display(),
+            e.file_name().to_string_lossy()
+        ))),
+        None => Ok(()),
+    }
+}
+
 fn demo(args: DemoArgs) -> Result<()> {
     let out_dir = args.out.clone();
     let explicit = args.weights.clone();
+    check_demo_folder(&out_dir)?;
     if fdscs::locate_weights(explicit.as_deref()).is_err() {
         if args.offline || explicit.is_some() {
             fdscs::locate_weights(explicit.as_deref())?;
@@ -736,6 +757,10 @@ fn demo(args: DemoArgs) -> Result<()> {
         fdscs::fetch::fetch_weights(&fdscs::fetch::weights_url(), &dest, fdscs::WEIGHTS_SHA256, true)?;
     }
     fdscs::files::create_folder(&out_dir)?;
+    fdscs::files::write_atomic(
+        &out_dir.join(DEMO_MARK),
+        b"written by fdscs demo: a later demo writes over this folder\n",
+    )?;
     let engine_args = EngineArgs {
         verbose: false,
         weights: args.weights,

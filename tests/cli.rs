@@ -285,7 +285,7 @@ fn demo_renders_scores_and_writes_its_images() {
         return;
     };
     let dir = temp_dir("demo");
-    let o = fdscs().args(["demo", "--offline", "--out"]).arg(&dir).arg("--weights").arg(weights).output().unwrap();
+    let o = fdscs().args(["demo", "--offline", "--out"]).arg(&dir).arg("--weights").arg(&weights).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);
     let epe: f64 = stdout.split("EPE ").nth(1).and_then(|s| s.split(' ').next()).unwrap().parse().unwrap();
@@ -302,6 +302,17 @@ fn demo_renders_scores_and_writes_its_images() {
     ] {
         assert!(dir.join(f).exists(), "{f} missing");
     }
+    // Its own folder again: written over. A folder of someone's files: refused, kept.
+    let again = |out: &std::path::Path| {
+        fdscs().args(["demo", "--offline", "--out"]).arg(out).arg("--weights").arg(&weights).output().unwrap()
+    };
+    let o = again(&dir);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let theirs = temp_dir("demo-theirs");
+    std::fs::write(theirs.join("left.png"), b"their image").unwrap();
+    assert_fails_with(&again(&theirs), "holds files no demo wrote (left.png");
+    assert_eq!(std::fs::read(theirs.join("left.png")).unwrap(), b"their image");
+    assert_eq!(std::fs::read_dir(&theirs).unwrap().count(), 1);
 }
 
 #[test]
