@@ -197,14 +197,18 @@ fn a_batch_never_gives_two_pairs_one_output() {
     let (Some(a), Some(b)) = (golden_case("min_32x32"), golden_case("narrow_40x101")) else { return };
     let Some(weights) = weights_path() else { return };
     let (l, r, o) = batch_dirs("batch-names");
-    // a.jpg (first by name) and a.png share `a.*`; a_color.png's `a_color.png`
-    // is a.jpg's colour map; a.bin has no right image and claims nothing.
+    // a.jpg and a.png share `a.*`; a_color.png's `a_color.png` is a.jpg's
+    // colour map; a.bin (first by name, no image, on both sides) and a.gif
+    // (no right image) claim nothing.
     for (name, case) in [("a.jpg", &b), ("a.png", &a), ("a_color.png", &a)] {
         for (side, dir) in [("left", &l), ("right", &r)] {
             image::open(case.join(format!("{side}.png"))).unwrap().to_rgb8().save(dir.join(name)).unwrap();
         }
     }
-    std::fs::copy(a.join("left.png"), l.join("a.bin")).unwrap();
+    for dir in [&l, &r] {
+        std::fs::write(dir.join("a.bin"), "not an image").unwrap();
+    }
+    std::fs::copy(a.join("left.png"), l.join("a.gif")).unwrap();
     let batch = |extra: &[&str]| {
         let mut c = Command::new(env!("CARGO_BIN_EXE_fdscs"));
         c.args(["run", "--left-dir"]).arg(&l).arg("--right-dir").arg(&r).arg("--out-dir").arg(&o);
@@ -213,7 +217,13 @@ fn a_batch_never_gives_two_pairs_one_output() {
     for extra in [&[][..], &["--skip-existing"]] {
         let out = batch(extra);
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success() && err.contains("3 skipped") && err.contains("a.bin: no right image"), "{err}");
+        assert!(
+            !out.status.success()
+                && err.contains("4 skipped")
+                && err.contains("a.bin: ")
+                && err.contains("a.gif: no right image"),
+            "{err}"
+        );
         assert!(err.contains("a.png: its output") && err.contains("is a.jpg's too; rename one"), "{err}");
         assert!(err.contains("a_color.png: its output"), "{err}");
         // What O holds is a.jpg's pair alone (narrow_40x101: 101 × 40 pixels).

@@ -88,17 +88,19 @@ pub fn run_batch(args: &RunArgs) -> Result<()> {
         outs.extend(meta_path.iter().chain(&confidence_path).cloned());
         // Before --skip-existing: `a.png` after `a.jpg` (or `a_color.png` beside
         // `a.png`) would overwrite, or count as done, the outputs of another
-        // pair. Every pair with a right image claims its names, in name order,
-        // whatever becomes of it, so a rerun sees the same owners.
+        // pair. Every pair of a right image and a left that starts as an image
+        // claims its names, in name order, whatever becomes of it, so a rerun
+        // sees the same owners (`a.json` beside `a.png` claims nothing).
         if let Some((out, owner)) = outs.iter().find_map(|o| claimed.get(o).map(|l| (o, l))) {
             let owner = owner.file_name().unwrap_or_default().to_string_lossy();
             skipped.push(format!("{}: its output {} is {owner}'s too; rename one", left.display(), out.display()));
             continue;
         }
-        if right.is_file() {
+        let pair = right.is_file() && starts_as_image(left);
+        if pair {
             claimed.extend(outs.iter().map(|o| (o.clone(), left.clone())));
         }
-        if args.skip_existing && right.is_file() && outs.iter().all(|p| p.is_file()) {
+        if args.skip_existing && pair && outs.iter().all(|p| p.is_file()) {
             existing += 1;
             continue;
         }
@@ -147,4 +149,13 @@ pub fn run_batch(args: &RunArgs) -> Result<()> {
     } else {
         Err(Error::InvalidArgument(format!("{} of {} pairs skipped", skipped.len(), lefts.len())))
     }
+}
+
+/// Whether a regular file starts as a PNG or a JPEG does (the images a pair
+/// takes; the decoder says more of a file that does).
+fn starts_as_image(path: &Path) -> bool {
+    use std::io::Read;
+    let mut head = Vec::new();
+    let read = std::fs::File::open(path).and_then(|f| f.take(16).read_to_end(&mut head));
+    read.is_ok() && matches!(image::guess_format(&head), Ok(image::ImageFormat::Png | image::ImageFormat::Jpeg))
 }
