@@ -41,6 +41,17 @@ pub fn read_bounded(path: &Path, limit: u64) -> Result<Vec<u8>> {
     Ok(bytes)
 }
 
+/// The first `n` bytes of a regular file (fewer if it is shorter); `None` for
+/// anything else, which is not opened (a FIFO's open would block).
+pub fn head(path: &Path, n: u64) -> Option<Vec<u8>> {
+    if !path.is_file() {
+        return None;
+    }
+    let mut bytes = Vec::new();
+    std::fs::File::open(path).and_then(|f| f.take(n).read_to_end(&mut bytes)).ok()?;
+    Some(bytes)
+}
+
 /// A text file (UTF-8) of at most [`MAX_TEXT_FILE_BYTES`].
 pub fn read_text(path: &Path) -> Result<String> {
     String::from_utf8(read_bounded(path, MAX_TEXT_FILE_BYTES)?)

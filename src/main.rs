@@ -712,16 +712,10 @@ fn fetch(args: FetchArgs) -> Result<()> {
     Ok(())
 }
 
-/// A regular file named `.npz` that is empty or starts as a zip archive does
-/// (opened only once known regular: a FIFO's open would block).
+/// A regular file named `.npz` that is empty or starts as a zip archive does.
 fn replaceable_weights(path: &Path) -> bool {
-    use std::io::Read;
-    if !(path.is_file() && path.extension().is_some_and(|e| e.eq_ignore_ascii_case("npz"))) {
-        return false;
-    }
-    let mut head = Vec::new();
-    let read = std::fs::File::open(path).and_then(|f| f.take(4).read_to_end(&mut head));
-    read.is_ok() && (head.is_empty() || head.starts_with(b"PK"))
+    let named = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("npz"));
+    named && fdscs::files::head(path, 4).is_some_and(|h| h.is_empty() || h.starts_with(b"PK"))
 }
 
 /// The file that marks a folder as a demo's own: a later demo may write over it.

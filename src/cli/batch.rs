@@ -154,8 +154,6 @@ pub fn run_batch(args: &RunArgs) -> Result<()> {
 /// Whether a regular file starts as a PNG or a JPEG does (the images a pair
 /// takes; the decoder says more of a file that does).
 fn starts_as_image(path: &Path) -> bool {
-    use std::io::Read;
-    let mut head = Vec::new();
-    let read = std::fs::File::open(path).and_then(|f| f.take(16).read_to_end(&mut head));
-    read.is_ok() && matches!(image::guess_format(&head), Ok(image::ImageFormat::Png | image::ImageFormat::Jpeg))
+    fdscs::files::head(path, 16)
+        .is_some_and(|h| matches!(image::guess_format(&h), Ok(image::ImageFormat::Png | image::ImageFormat::Jpeg)))
 }
