@@ -43,6 +43,13 @@ fn serve(weights: Vec<u8>, requests: usize) -> String {
     format!("http://{addr}")
 }
 
+/// `fdscs fetch-weights [extra] --to dest` from `url`.
+fn fetch(url: &str, extra: &[&str], dest: &std::path::Path) -> std::process::Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_fdscs"));
+    c.env("FDSCS_WEIGHTS_URL", url).arg("fetch-weights").args(extra).arg("--to").arg(dest);
+    c.output().unwrap()
+}
+
 #[test]
 fn fetch_weights_downloads_and_verifies() {
     let Some(weights) = weights_path() else {
@@ -51,12 +58,7 @@ fn fetch_weights_downloads_and_verifies() {
     let base = serve(std::fs::read(&weights).unwrap(), 4);
     let dir = temp_dir("good");
     let dest = dir.join("nested/bn600k.npz");
-    let o = Command::new(env!("CARGO_BIN_EXE_fdscs"))
-        .env("FDSCS_WEIGHTS_URL", format!("{base}/good"))
-        .args(["fetch-weights", "--to"])
-        .arg(&dest)
-        .output()
-        .unwrap();
+    let o = fetch(&format!("{base}/good"), &[], &dest);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("downloading weights") && err.contains("sha256 verified"), "{err}");
@@ -72,12 +74,7 @@ fn a_checksum_mismatch_deletes_the_file_and_fails() {
     let base = serve(std::fs::read(&weights).unwrap(), 4);
     let dir = temp_dir("bad");
     let dest = dir.join("bn600k.npz");
-    let o = Command::new(env!("CARGO_BIN_EXE_fdscs"))
-        .env("FDSCS_WEIGHTS_URL", format!("{base}/bad"))
-        .args(["fetch-weights", "--to"])
-        .arg(&dest)
-        .output()
-        .unwrap();
+    let o = fetch(&format!("{base}/bad"), &[], &dest);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
     assert!(err.contains("error: downloaded weights have sha256") && err.contains("the file was deleted"), "{err}");
@@ -95,11 +92,8 @@ fn only_a_weights_archive_is_replaced() {
     };
     let base = serve(std::fs::read(&weights).unwrap(), 4);
     let dir = temp_dir("replace");
-    let fetch = |dest: &std::path::Path| {
-        let mut c = Command::new(env!("CARGO_BIN_EXE_fdscs"));
-        c.env("FDSCS_WEIGHTS_URL", format!("{base}/good")).args(["fetch-weights", "--force", "--to"]).arg(dest);
-        c.output().unwrap()
-    };
+    let url = format!("{base}/good");
+    let fetch = |dest: &std::path::Path| fetch(&url, &["--force"], dest);
     // Another file, a FIFO, another format's name: refused before any download.
     let notes = dir.join("notes.md");
     std::fs::write(&notes, "keep me").unwrap();
@@ -107,7 +101,7 @@ fn only_a_weights_archive_is_replaced() {
     std::fs::write(&unnamed, "keep me too").unwrap();
     // (A FIFO stands for a device: rename(2) would replace the node.)
     let fifo = dir.join("pipe.npz");
-    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    make_fifo(&fifo);
     for dest in [&notes, &unnamed, &fifo] {
         assert_fails_with(&fetch(dest), "exists and is not an .npz archive; not replaced");
     }

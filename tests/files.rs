@@ -123,7 +123,7 @@ fn writes_are_atomic_and_special_files_are_written_in_place() {
     assert_eq!(std::fs::read(dir.join("target.pfm")).unwrap(), std::fs::read(dir.join("o.pfm")).unwrap());
     // A FIFO is written through, not replaced.
     let fifo_pfm = dir.join("fifo.pfm");
-    fifo(&fifo_pfm);
+    make_fifo(&fifo_pfm);
     let reader = {
         let fifo_pfm = fifo_pfm.clone();
         std::thread::spawn(move || std::fs::read(fifo_pfm).unwrap())
@@ -301,11 +301,6 @@ fn an_output_name_with_another_format_s_extension_is_refused() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A FIFO at `path`: with no writer, opening it to read blocks.
-fn fifo(path: &Path) {
-    assert!(Command::new("mkfifo").arg(path).status().unwrap().success(), "mkfifo {}", path.display());
-}
-
 /// Starts `c`, checks that it is still running (blocked) after a moment,
 /// sends it SIGTERM and returns how it ended, within ten seconds.
 fn terminated_while_blocked(mut c: Command) -> std::process::ExitStatus {
@@ -333,7 +328,7 @@ fn an_input_that_blocks_stays_killable_and_a_batch_skips_a_right_fifo() {
     let Some(w) = weights_path() else { return };
     let dir = temp_dir("fifo");
     let (l, r, pipe) = (case.join("left.png"), case.join("right.png"), dir.join("pipe"));
-    fifo(&pipe);
+    make_fifo(&pipe);
     // A single run blocked on an image, the weights or the calibration.
     let single = |left: &Path, weights: &Path, calib: Option<&Path>| {
         let mut c = fdscs();
@@ -363,7 +358,7 @@ fn an_input_that_blocks_stays_killable_and_a_batch_skips_a_right_fifo() {
         std::fs::copy(&l, ld.join(name)).unwrap();
     }
     std::fs::copy(&r, rd.join("a.png")).unwrap();
-    fifo(&rd.join("b.png"));
+    make_fifo(&rd.join("b.png"));
     assert_eq!(terminated_while_blocked(batch(&pipe)).signal(), Some(15));
     // A FIFO as a right image is skipped, not opened: the batch ends by itself.
     let o = output_within(batch(&w), Duration::from_secs(60));
@@ -389,7 +384,7 @@ fn a_batch_reads_its_calibration_once() {
         std::fs::copy(case.join("right.png"), rd.join(name)).unwrap();
     }
     // Through a FIFO, which holds the text only for its first reader.
-    fifo(&pipe);
+    make_fifo(&pipe);
     let row = |k: &str, t: f64| format!("{k}: 721.5 0 16.0 {t} 0 721.5 16.0 0 0 0 1 0\n");
     let text = format!("calib_time: x\n{}{}", row("P_rect_02", 44.9), row("P_rect_03", -339.5));
     let writer = {

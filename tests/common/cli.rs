@@ -30,3 +30,8 @@ pub fn assert_fails_with(o: &Output, needle: &str) {
     assert_eq!(err.trim_end().lines().count(), 1, "one-line error expected, got: {err}");
     assert!(err.starts_with("error: ") && err.contains(needle), "stderr {err:?} lacks {needle:?}");
 }
+
+/// A FIFO at `path`: with no writer, opening it to read blocks.
+pub fn make_fifo(path: &std::path::Path) {
+    assert!(Command::new("mkfifo").arg(path).status().unwrap().success(), "mkfifo {}", path.display());
+}
